@@ -1,0 +1,161 @@
+//! Triangle BVH for closest-hit and occlusion queries: obvhs' compressed wide BVH (CWBVH, 8-wide)
+//! built with PLOC, traversed on the CPU with its SIMD node tests.
+
+use crate::math::{Ray, Vec3};
+use crate::scene::Scene;
+use glam::Vec3A;
+use obvhs::cwbvh::CwBvh;
+use obvhs::rt_triangle::RtTriangle;
+use obvhs::triangle::Triangle as BvhTriangle;
+use std::time::Duration;
+
+pub struct Accel {
+    bvh: CwBvh,
+    /// Triangles in BVH leaf order (no indirection at traversal time), with their scene ids.
+    tris: Vec<RtTriangle>,
+    ids: Vec<u32>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Hit {
+    pub t: f32,
+    pub tri: u32,
+    /// Barycentric weights of vertex 1 and vertex 2.
+    pub b1: f32,
+    pub b2: f32,
+}
+
+impl Accel {
+    pub fn build(scene: &Scene) -> Self {
+        let tris: Vec<BvhTriangle> = scene
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.v.map(|i| Vec3A::from(scene.positions[i as usize]));
+                BvhTriangle {
+                    v0: a,
+                    v1: b,
+                    v2: c,
+                }
+            })
+            .collect();
+        if tris.is_empty() {
+            return Accel {
+                bvh: CwBvh::default(),
+                tris: vec![],
+                ids: vec![],
+            };
+        }
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
+            &tris,
+            obvhs::BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
+        let ids: Vec<u32> = bvh.primitive_indices.clone();
+        let rt: Vec<RtTriangle> = ids
+            .iter()
+            .map(|&i| RtTriangle::from(&tris[i as usize]))
+            .collect();
+        Accel { bvh, tris: rt, ids }
+    }
+
+    fn to_obvhs(ray: &Ray) -> obvhs::ray::Ray {
+        obvhs::ray::Ray::new(Vec3A::from(ray.o), Vec3A::from(ray.d), 0.0, ray.tmax)
+    }
+
+    /// Closest hit along `ray` within `(0, ray.tmax)`.
+    pub fn intersect(&self, ray: &Ray) -> Option<Hit> {
+        if self.tris.is_empty() || !ray.o.is_finite() || !ray.d.is_finite() {
+            return None;
+        }
+        let r = Self::to_obvhs(ray);
+        let mut hit = obvhs::ray::RayHit::none();
+        if self
+            .bvh
+            .ray_traverse(r, &mut hit, |r, id| self.tris[id].intersect(r))
+        {
+            let i = hit.primitive_id as usize;
+            let bc = self.tris[i].compute_barycentric(&r);
+            Some(Hit {
+                t: hit.t,
+                tri: self.ids[i],
+                b1: bc.x,
+                b2: bc.y,
+            })
+        } else {
+            None
+        }
+    }
+
+    /// True when anything blocks `ray` before `ray.tmax`.
+    pub fn occluded(&self, ray: &Ray) -> bool {
+        if self.tris.is_empty() {
+            return false;
+        }
+        let r = Self::to_obvhs(ray);
+        !self
+            .bvh
+            .ray_traverse_miss(r, |r, id| self.tris[id].intersect(r))
+    }
+
+    /// Every hit along `ray` up to `tmax`, unordered (for masks and transparent shadows).
+    pub fn for_each_hit(&self, ray: &Ray, mut f: impl FnMut(Hit)) {
+        if self.tris.is_empty() {
+            return;
+        }
+        let r = Self::to_obvhs(ray);
+        self.bvh.ray_traverse_anyhit(r, |r, id| {
+            let t = self.tris[id].intersect(r);
+            if t < r.tmax && t > 0.0 {
+                let bc = self.tris[id].compute_barycentric(r);
+                f(Hit {
+                    t,
+                    tri: self.ids[id],
+                    b1: bc.x,
+                    b2: bc.y,
+                });
+            }
+        });
+    }
+
+    pub fn len(&self) -> usize {
+        self.tris.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.tris.is_empty()
+    }
+}
+
+/// Where a ray hit, with everything shading needs.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfaceHit {
+    pub p: Vec3,
+    /// Geometric normal (winding order), not flipped towards the ray.
+    pub ng: Vec3,
+    /// Shading frame normal (interpolated), on the same side as `ng`.
+    pub ns: Vec3,
+    pub uv: glam::Vec2,
+    pub tri: u32,
+    pub t: f32,
+}
+
+impl SurfaceHit {
+    pub fn new(scene: &Scene, ray: &Ray, h: &Hit) -> Self {
+        let [a, b, c] = scene.tri_vertices(h.tri);
+        let p = a * (1.0 - h.b1 - h.b2) + b * h.b1 + c * h.b2;
+        let ng = (b - a).cross(c - a).normalize();
+        let mut ns = scene.shading_normal(h.tri, h.b1, h.b2);
+        if ns.dot(ng) < 0.0 {
+            ns = -ns;
+        }
+        let _ = ray;
+        SurfaceHit {
+            p,
+            ng,
+            ns,
+            uv: scene.tri_uv(h.tri, h.b1, h.b2),
+            tri: h.tri,
+            t: h.t,
+        }
+    }
+}

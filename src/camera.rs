@@ -1,0 +1,156 @@
+//! Cameras in Mitsuba's convention: camera space looks down +z, +y is up and +x is *left*
+//! (what `lookat` builds), so image x grows towards camera −x.
+
+use crate::math::{Mat4, Ray, Vec2, Vec3};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FovAxis {
+    X,
+    Y,
+    Diagonal,
+    Smaller,
+    Larger,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Projection {
+    /// Field of view in degrees along `fov_axis`.
+    Perspective { fov: f32, fov_axis: FovAxis },
+    /// Half-height of the view in world units (YafaRay `scale` / 2).
+    Orthographic { half_height: f32 },
+}
+
+#[derive(Clone, Debug)]
+pub struct Camera {
+    pub to_world: Mat4,
+    pub projection: Projection,
+    pub near_clip: f32,
+    pub far_clip: f32,
+    /// Thin-lens aperture radius (0: pinhole) and focus distance.
+    pub aperture_radius: f32,
+    pub focus_distance: f32,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            to_world: Mat4::IDENTITY,
+            projection: Projection::Perspective {
+                fov: 45.0,
+                fov_axis: FovAxis::X,
+            },
+            near_clip: 1e-2,
+            far_clip: 1e4,
+            aperture_radius: 0.0,
+            focus_distance: 1.0,
+        }
+    }
+}
+
+impl Camera {
+    /// Builds Mitsuba's `lookat` camera-to-world matrix.
+    pub fn look_at(origin: Vec3, target: Vec3, up: Vec3) -> Mat4 {
+        let dir = (target - origin).normalize();
+        let left = up.cross(dir).normalize();
+        let new_up = dir.cross(left);
+        Mat4::from_cols(
+            left.extend(0.0),
+            new_up.extend(0.0),
+            dir.extend(0.0),
+            origin.extend(1.0),
+        )
+    }
+
+    /// Half extents of the image plane at z = 1 for a film of `w`×`h` pixels.
+    fn half_extent(&self, w: u32, h: u32) -> Vec2 {
+        let aspect = w as f32 / h as f32;
+        match self.projection {
+            Projection::Perspective { fov, fov_axis } => {
+                let t = (fov.to_radians() * 0.5).tan();
+                let axis = match fov_axis {
+                    FovAxis::Smaller => {
+                        if aspect > 1.0 {
+                            FovAxis::Y
+                        } else {
+                            FovAxis::X
+                        }
+                    }
+                    FovAxis::Larger => {
+                        if aspect > 1.0 {
+                            FovAxis::X
+                        } else {
+                            FovAxis::Y
+                        }
+                    }
+                    a => a,
+                };
+                match axis {
+                    FovAxis::X => Vec2::new(t, t / aspect),
+                    FovAxis::Y => Vec2::new(t * aspect, t),
+                    _ => {
+                        let diag = (1.0 + aspect * aspect).sqrt();
+                        Vec2::new(t * aspect / diag, t / diag)
+                    }
+                }
+            }
+            Projection::Orthographic { half_height } => {
+                Vec2::new(half_height * aspect, half_height)
+            }
+        }
+    }
+
+    /// Primary ray through film position `film` (pixels, (0,0) = top-left corner) of a `w`×`h` film;
+    /// `lens` is a unit-square sample for the aperture.
+    pub fn generate_ray(&self, film: Vec2, w: u32, h: u32, lens: Vec2) -> Ray {
+        let e = self.half_extent(w, h);
+        let sx = 1.0 - 2.0 * film.x / w as f32;
+        let sy = 1.0 - 2.0 * film.y / h as f32;
+        let (o_cam, d_cam) = match self.projection {
+            Projection::Perspective { .. } => {
+                let d = Vec3::new(sx * e.x, sy * e.y, 1.0).normalize();
+                if self.aperture_radius > 0.0 {
+                    let focus = d * (self.focus_distance / d.z);
+                    let l = crate::sampling::square_to_concentric_disc(lens) * self.aperture_radius;
+                    let o = Vec3::new(l.x, l.y, 0.0);
+                    (o, (focus - o).normalize())
+                } else {
+                    (Vec3::ZERO, d)
+                }
+            }
+            Projection::Orthographic { .. } => (Vec3::new(sx * e.x, sy * e.y, 0.0), Vec3::Z),
+        };
+        // Start at the near plane, as Mitsuba does; the far plane bounds the ray.
+        let o = self.to_world.transform_point3(o_cam);
+        let d = self.to_world.transform_vector3(d_cam);
+        let scale = d.length();
+        let d = d / scale;
+        let near_t = self.near_clip / d_cam.z.max(1e-6) * scale;
+        let far_t = self.far_clip / d_cam.z.max(1e-6) * scale;
+        Ray {
+            o: o + d * near_t,
+            d,
+            tmax: far_t - near_t,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn centre_ray_looks_at_target_and_left_is_left() {
+        let m = Camera::look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y);
+        let cam = Camera {
+            to_world: m,
+            near_clip: 0.0,
+            ..Default::default()
+        };
+        let r = cam.generate_ray(Vec2::new(50.0, 50.0), 100, 100, Vec2::ZERO);
+        assert!((r.d - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
+        // The left edge of the image must look towards world -x when looking down -z with y up.
+        let left = cam.generate_ray(Vec2::new(0.0, 50.0), 100, 100, Vec2::ZERO);
+        assert!(left.d.x < 0.0);
+        let top = cam.generate_ray(Vec2::new(50.0, 0.0), 100, 100, Vec2::ZERO);
+        assert!(top.d.y > 0.0);
+    }
+}

@@ -1,0 +1,193 @@
+//! The film: filtered sample accumulation (box / tent / gaussian, Mitsuba's normalised splatting)
+//! and output to EXR (linear float), PNG (sRGB 8-bit) and Radiance HDR, chosen by extension.
+
+use crate::error::{Error, Result};
+use crate::math::{Rgb, Vec2};
+use crate::scene::Filter;
+use std::path::Path;
+
+/// Accumulated weighted radiance and filter weight of a rectangle of pixels.
+#[derive(Clone, Debug)]
+pub struct FilmTile {
+    pub x0: i32,
+    pub y0: i32,
+    pub w: i32,
+    pub h: i32,
+    pub sum: Vec<Rgb>,
+    pub weight: Vec<f32>,
+}
+
+impl FilmTile {
+    /// A tile covering pixels [x0, x0+w) × [y0, y0+h) plus a margin for the filter radius.
+    pub fn new(x0: i32, y0: i32, w: i32, h: i32, filter: &Filter) -> Self {
+        let m = (filter.radius() - 0.5).ceil().max(0.0) as i32;
+        let (x0, y0, w, h) = (x0 - m, y0 - m, w + 2 * m, h + 2 * m);
+        FilmTile {
+            x0,
+            y0,
+            w,
+            h,
+            sum: vec![Rgb::ZERO; (w * h) as usize],
+            weight: vec![0.0; (w * h) as usize],
+        }
+    }
+
+    /// Splats radiance `l` sampled at film position `p` (pixels, continuous) with the filter.
+    pub fn add(&mut self, p: Vec2, l: Rgb, filter: &Filter) {
+        let l = if l.is_finite() { l } else { Rgb::ZERO };
+        let r = filter.radius();
+        let (xa, xb) = (
+            (p.x - r - 0.5).ceil() as i32,
+            (p.x + r - 0.5).floor() as i32,
+        );
+        let (ya, yb) = (
+            (p.y - r - 0.5).ceil() as i32,
+            (p.y + r - 0.5).floor() as i32,
+        );
+        for y in ya.max(self.y0)..=yb.min(self.y0 + self.h - 1) {
+            let wy = filter.eval(y as f32 + 0.5 - p.y);
+            if wy == 0.0 {
+                continue;
+            }
+            for x in xa.max(self.x0)..=xb.min(self.x0 + self.w - 1) {
+                let w = wy * filter.eval(x as f32 + 0.5 - p.x);
+                if w == 0.0 {
+                    continue;
+                }
+                let i = ((y - self.y0) * self.w + (x - self.x0)) as usize;
+                self.sum[i] += l * w;
+                self.weight[i] += w;
+            }
+        }
+    }
+}
+
+pub struct Film {
+    pub width: u32,
+    pub height: u32,
+    pub filter: Filter,
+    sum: Vec<Rgb>,
+    weight: Vec<f32>,
+}
+
+impl Film {
+    pub fn new(width: u32, height: u32, filter: Filter) -> Self {
+        let n = (width * height) as usize;
+        Film {
+            width,
+            height,
+            filter,
+            sum: vec![Rgb::ZERO; n],
+            weight: vec![0.0; n],
+        }
+    }
+
+    /// Adds a finished tile. Callers merge tiles in a fixed order so the sums are deterministic.
+    pub fn merge(&mut self, t: &FilmTile) {
+        for ty in 0..t.h {
+            let y = t.y0 + ty;
+            if y < 0 || y >= self.height as i32 {
+                continue;
+            }
+            for tx in 0..t.w {
+                let x = t.x0 + tx;
+                if x < 0 || x >= self.width as i32 {
+                    continue;
+                }
+                let i = (ty * t.w + tx) as usize;
+                let j = (y as u32 * self.width + x as u32) as usize;
+                self.sum[j] += t.sum[i];
+                self.weight[j] += t.weight[i];
+            }
+        }
+    }
+
+    /// The developed image (linear RGB, row-major, top row first).
+    pub fn pixels(&self) -> Vec<Rgb> {
+        self.sum
+            .iter()
+            .zip(&self.weight)
+            .map(|(s, &w)| if w > 0.0 { *s / w } else { Rgb::ZERO })
+            .collect()
+    }
+}
+
+fn linear_to_srgb(c: f32) -> f32 {
+    if c <= 0.0031308 {
+        12.92 * c
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Writes linear RGB `pixels` to `path`; the extension picks the format.
+pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let io = |msg: String| Error::Image {
+        path: path.into(),
+        msg,
+    };
+    match ext.as_str() {
+        "exr" => {
+            let px = |x: usize, y: usize| {
+                let c = pixels[y * width as usize + x];
+                (c.x, c.y, c.z)
+            };
+            exr::prelude::write_rgb_file(path, width as usize, height as usize, px)
+                .map_err(|e| io(e.to_string()))
+        }
+        "png" | "jpg" | "jpeg" | "tga" | "tif" | "tiff" => {
+            let mut buf = image::RgbImage::new(width, height);
+            for (i, p) in buf.pixels_mut().enumerate() {
+                let c = pixels[i];
+                let q = |v: f32| (linear_to_srgb(v.clamp(0.0, 1.0)) * 255.0 + 0.5) as u8;
+                *p = image::Rgb([q(c.x), q(c.y), q(c.z)]);
+            }
+            buf.save(path).map_err(|e| io(e.to_string()))
+        }
+        "hdr" => {
+            let mut buf = image::Rgb32FImage::new(width, height);
+            for (i, p) in buf.pixels_mut().enumerate() {
+                let c = pixels[i].max(Rgb::ZERO);
+                *p = image::Rgb([c.x, c.y, c.z]);
+            }
+            image::DynamicImage::ImageRgb32F(buf)
+                .save(path)
+                .map_err(|e| io(e.to_string()))
+        }
+        _ => Err(io(format!(
+            "unknown output format '.{ext}' (use .exr, .png or .hdr)"
+        ))),
+    }
+}
+
+/// Reads an image as linear RGB (EXR/HDR as stored, 8-bit formats decoded from sRGB).
+pub fn read_image(path: &Path) -> Result<(u32, u32, Vec<Rgb>)> {
+    let img = crate::texture::Image::load(path, crate::texture::ColorSpace::Srgb)?;
+    Ok((img.width as u32, img.height as u32, img.rgb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn filters_are_normalised_per_pixel() {
+        for f in [Filter::Box, Filter::Tent, Filter::Gaussian { stddev: 0.5 }] {
+            let mut t = FilmTile::new(0, 0, 4, 4, &f);
+            let mut rng = crate::sampling::Pcg32::new(1, 1);
+            for _ in 0..4000 {
+                let p = rng.next_2d() * 4.0;
+                t.add(p, Rgb::splat(2.0), &f);
+            }
+            let mut film = Film::new(4, 4, f);
+            film.merge(&t);
+            for c in film.pixels() {
+                assert!((c - Rgb::splat(2.0)).abs().max_element() < 1e-4);
+            }
+        }
+    }
+}

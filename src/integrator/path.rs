@@ -1,0 +1,165 @@
+//! Unidirectional path tracer with next-event estimation and multiple importance sampling (power
+//! heuristic), Russian roulette, and Mitsuba's `max_depth` meaning (1: emitters seen directly,
+//! 2: direct light, −1: unbounded). This is the project's ground truth.
+
+use super::{Interaction, SceneContext, mis, passes_through};
+use crate::accel::SurfaceHit;
+use crate::math::{Ray, Rgb};
+use crate::sampling::Pcg32;
+use crate::scene::NO_LIGHT;
+
+#[derive(Clone, Copy, Debug)]
+pub struct PathSettings {
+    pub max_depth: i32,
+    pub rr_depth: i32,
+}
+
+impl Default for PathSettings {
+    fn default() -> Self {
+        PathSettings {
+            max_depth: -1,
+            rr_depth: 5,
+        }
+    }
+}
+
+/// Next-event estimation from `it`: one light chosen by power, one shadow ray, MIS against the BSDF
+/// pdf. Returns the contribution (without the path throughput).
+pub fn direct_light(sc: &SceneContext, it: &Interaction, rng: &mut Pcg32) -> Rgb {
+    let scene = sc.scene;
+    let mat = it.material(scene);
+    if mat.is_delta() || scene.lights.is_empty() {
+        return Rgb::ZERO;
+    }
+    let (li, pick, _) = sc.light_dist.sample_discrete(rng.next_f32());
+    let u = rng.next_2d();
+    if pick <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let light = sc.light(li as u32);
+    let Some(ls) = light.sample_li(scene, it.hit.p, u) else {
+        return Rgb::ZERO;
+    };
+    if ls.le == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let wi = it.frame.to_local(ls.wi);
+    let f = mat.eval(&it.ctx, it.wo, wi);
+    if f == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let shadow = if ls.dist.is_finite() {
+        Ray::spawn_to(it.hit.p, it.hit.ng, it.hit.p + ls.wi * ls.dist)
+    } else {
+        Ray::spawn(it.hit.p, it.hit.ng, ls.wi)
+    };
+    if sc.accel.occluded(&shadow) {
+        return Rgb::ZERO;
+    }
+    let light_pdf = ls.pdf * pick;
+    let w = if ls.delta {
+        1.0
+    } else {
+        mis(light_pdf, mat.pdf(&it.ctx, it.wo, wi))
+    };
+    f * ls.le * (w / light_pdf)
+}
+
+/// One path sample along the camera ray.
+pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &mut Pcg32) -> Rgb {
+    let scene = sc.scene;
+    let mut l = Rgb::ZERO;
+    let mut beta = Rgb::ONE;
+    let mut eta_scale = 1.0f32;
+    let mut depth = 0i32;
+    // Previous scattering vertex, for MIS of emitter hits.
+    let mut prev_p = ray.o;
+    let mut prev_pdf = 0.0f32;
+    let mut prev_delta = true;
+    let mut null_hops = 0;
+    loop {
+        let Some(h) = sc.accel.intersect(&ray) else {
+            for &i in &sc.infinite {
+                let le = sc.light(i).background(ray.d);
+                if le == Rgb::ZERO {
+                    continue;
+                }
+                let w = if prev_delta {
+                    1.0
+                } else {
+                    mis(
+                        prev_pdf,
+                        sc.light(i).pdf_li(scene, prev_p, ray.d, prev_p) * sc.light_pick_pdf(i),
+                    )
+                };
+                l += beta * le * w;
+            }
+            break;
+        };
+        let hit = SurfaceHit::new(scene, &ray, &h);
+        if passes_through(scene, &hit, rng) {
+            // A masked-out or null surface: a delta event that is not a bounce.
+            null_hops += 1;
+            if null_hops > 256 {
+                break;
+            }
+            ray = Ray::spawn(hit.p, hit.ng, ray.d);
+            prev_delta = true;
+            continue;
+        }
+        let tri = &scene.triangles[hit.tri as usize];
+        if tri.light != NO_LIGHT {
+            let light = sc.light(tri.light);
+            let le = light.area_emission(scene, ray.d);
+            if le != Rgb::ZERO {
+                let w = if prev_delta {
+                    1.0
+                } else {
+                    mis(
+                        prev_pdf,
+                        light.pdf_li(scene, prev_p, ray.d, hit.p) * sc.light_pick_pdf(tri.light),
+                    )
+                };
+                l += beta * le * w;
+            }
+        }
+        depth += 1;
+        if settings.max_depth >= 0 && depth >= settings.max_depth {
+            break;
+        }
+        let it = Interaction::new(scene, &ray, hit);
+        let mat = it.material(scene);
+        l += beta * direct_light(sc, &it, rng);
+
+        let u_lobe = rng.next_f32();
+        let u = rng.next_2d();
+        let Some(bs) = mat.sample(&it.ctx, it.wo, u_lobe, u) else {
+            break;
+        };
+        let wi = it.frame.to_world(bs.wi);
+        // Reject samples on the wrong side of the geometric surface for reflection lobes
+        // (shading-normal artefacts); transmission must cross it.
+        let transmit = bs.wi.z * it.wo.z < 0.0;
+        let geo_side = wi.dot(hit.ng) * (-ray.d).dot(hit.ng);
+        if (geo_side < 0.0) != transmit {
+            break;
+        }
+        beta *= bs.weight;
+        eta_scale *= bs.eta * bs.eta;
+        prev_p = hit.p;
+        prev_pdf = bs.pdf;
+        prev_delta = bs.delta;
+        ray = Ray::spawn(hit.p, hit.ng, wi);
+        if beta == Rgb::ZERO {
+            break;
+        }
+        if depth >= settings.rr_depth {
+            let q = (beta.max_element() * eta_scale).min(0.95);
+            if rng.next_f32() >= q {
+                break;
+            }
+            beta /= q;
+        }
+    }
+    l
+}

@@ -1,0 +1,10 @@
+//! Random numbers, low-discrepancy sequences, warps between the unit square and directions (each
+//! with its analytic inverse, which the microrenderer needs to splat), and discrete distributions.
+
+mod distribution;
+mod rng;
+mod warp;
+
+pub use distribution::{Distribution1D, Distribution2D};
+pub use rng::{Pcg32, hash_u64, radical_inverse, sample_seed};
+pub use warp::*;

@@ -1,0 +1,98 @@
+//! Scene loaders. The format is chosen by extension and, for `.xml`, by the root element.
+
+pub mod gltf;
+pub mod mitsuba;
+pub mod obj;
+pub mod yafaray;
+
+use crate::error::{Error, Result};
+use crate::math::Vec3;
+use crate::scene::Scene;
+use std::path::Path;
+
+/// What the command line may pass to loaders.
+#[derive(Clone, Debug, Default)]
+pub struct LoadOptions {
+    /// Mitsuba `-D name=value` substitutions of `<default>` parameters.
+    pub defines: Vec<(String, String)>,
+    /// Camera placement for formats without a camera (standalone OBJ).
+    pub camera_from: Option<Vec3>,
+    pub camera_to: Option<Vec3>,
+    pub fov: Option<f32>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Mitsuba,
+    YafaRay,
+    Gltf,
+    Obj,
+}
+
+/// Detects the format of `path`: by extension, and for `.xml` by its root element.
+pub fn detect(path: &Path) -> Result<Format> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    match ext.as_str() {
+        "gltf" | "glb" => Ok(Format::Gltf),
+        "obj" => Ok(Format::Obj),
+        "xml" => {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+            let doc = roxmltree::Document::parse(&text).map_err(|e| {
+                let pos = e.pos();
+                Error::scene(path, Some(pos.row), format!("malformed XML: {e}"))
+            })?;
+            let root = doc.root_element();
+            match root.tag_name().name() {
+                "yafaray_container" => Ok(Format::YafaRay),
+                // YafaRay v3 files have <scene type="triangle|universal"> and parameters as elements
+                // with ival/fval/sval attributes; Mitsuba scenes carry a version attribute.
+                "scene"
+                    if root.attribute("version").is_none() && root.attribute("type").is_some() =>
+                {
+                    Ok(Format::YafaRay)
+                }
+                "scene"
+                    if root.attribute("version").is_none()
+                        && root.children().any(|c| c.has_tag_name("render")) =>
+                {
+                    Ok(Format::YafaRay)
+                }
+                "scene" => Ok(Format::Mitsuba),
+                other => Err(Error::scene(
+                    path,
+                    Some(1),
+                    format!(
+                        "unknown root element <{other}> (expected <scene> or <yafaray_container>)"
+                    ),
+                )),
+            }
+        }
+        _ => Err(Error::scene(
+            path,
+            None,
+            format!("unknown scene format '.{ext}' (expected .xml, .gltf, .glb or .obj)"),
+        )),
+    }
+}
+
+/// Loads any supported scene file into the IR and validates it.
+pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
+    if !path.exists() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "scene file not found"),
+        ));
+    }
+    let scene = match detect(path)? {
+        Format::Mitsuba => mitsuba::load(path, opts)?,
+        Format::YafaRay => yafaray::load(path, opts)?,
+        Format::Gltf => gltf::load(path, opts)?,
+        Format::Obj => obj::load_standalone(path, opts)?,
+    };
+    scene.validate()?;
+    Ok(scene)
+}

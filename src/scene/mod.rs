@@ -1,0 +1,312 @@
+//! The scene IR: flat arenas addressed by `u32` ids. Every loader produces a [`Scene`]; everything
+//! downstream (BVH, lights, photon maps, point hierarchy) reads only this.
+
+pub mod cornell;
+pub mod load;
+
+use crate::camera::Camera;
+use crate::light::Light;
+use crate::material::Material;
+use crate::math::{Mat4, Rgb, Vec2, Vec3};
+use crate::texture::Image;
+use std::path::PathBuf;
+
+pub const NO_LIGHT: u32 = u32::MAX;
+
+/// Triangle flags.
+pub const TRI_SMOOTH: u32 = 1; // interpolate the vertex normals (otherwise: face normal)
+pub const TRI_UV: u32 = 2; // has texture coordinates
+
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Triangle {
+    /// Indices into `Scene::positions` (and `normals`, `uvs`, which are parallel arrays).
+    pub v: [u32; 3],
+    pub material: u32,
+    /// Index into `Scene::lights` of the area light this triangle is, or [`NO_LIGHT`].
+    pub light: u32,
+    pub flags: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Filter {
+    Box,
+    /// Radius 1 pixel (Mitsuba's `tent` default).
+    Tent,
+    /// Mitsuba's default: stddev 0.5 px, truncated at 4 stddev.
+    Gaussian {
+        stddev: f32,
+    },
+}
+
+impl Filter {
+    pub fn radius(&self) -> f32 {
+        match *self {
+            Filter::Box => 0.5,
+            Filter::Tent => 1.0,
+            Filter::Gaussian { stddev } => 4.0 * stddev,
+        }
+    }
+    pub fn eval(&self, x: f32) -> f32 {
+        match *self {
+            Filter::Box => {
+                if x.abs() <= 0.5 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Filter::Tent => (1.0 - x.abs()).max(0.0),
+            Filter::Gaussian { stddev } => {
+                let r = 4.0 * stddev;
+                let g = |x: f32| (-x * x / (2.0 * stddev * stddev)).exp();
+                (g(x) - g(r)).max(0.0) * if x.abs() <= r { 1.0 } else { 0.0 }
+            }
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct FilmSettings {
+    pub width: u32,
+    pub height: u32,
+    pub filter: Filter,
+}
+
+/// Which integrator a scene file asks for, and its parameters by name (YafaRay names for photon
+/// mapping; the integrator parses and validates them).
+#[derive(Clone, Debug, Default)]
+pub struct IntegratorSettings {
+    /// "path", "photon", … as named by the file; `None` when the file names none we know.
+    pub kind: Option<String>,
+    /// Mitsuba meaning: longest path in segments; -1 = unbounded.
+    pub max_depth: i32,
+    /// Mitsuba `rr_depth`: depth at which Russian roulette starts.
+    pub rr_depth: i32,
+    pub params: Vec<(String, String)>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The file this scene came from ("<built-in>" for the Cornell box): for messages and cache keys.
+    pub source: PathBuf,
+    pub positions: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    pub uvs: Vec<Vec2>,
+    pub triangles: Vec<Triangle>,
+    pub materials: Vec<Material>,
+    pub images: Vec<Image>,
+    pub lights: Vec<Light>,
+    pub camera: Camera,
+    pub film: FilmSettings,
+    pub spp: u32,
+    pub integrator: IntegratorSettings,
+    pub warnings: Vec<String>,
+}
+
+impl Scene {
+    pub fn empty(source: impl Into<PathBuf>) -> Self {
+        Scene {
+            source: source.into(),
+            positions: vec![],
+            normals: vec![],
+            uvs: vec![],
+            triangles: vec![],
+            materials: vec![],
+            images: vec![],
+            lights: vec![],
+            camera: Camera::default(),
+            film: FilmSettings {
+                width: 768,
+                height: 576,
+                filter: Filter::Gaussian { stddev: 0.5 },
+            },
+            spp: 16,
+            integrator: IntegratorSettings {
+                kind: None,
+                max_depth: -1,
+                rr_depth: 5,
+                params: vec![],
+            },
+            warnings: vec![],
+        }
+    }
+
+    /// Appends a mesh already in world space. `normals`/`uvs` may be empty or parallel to `positions`.
+    /// Degenerate triangles (zero area or non-finite) are dropped and counted in the return value.
+    pub fn add_mesh(
+        &mut self,
+        positions: &[Vec3],
+        normals: &[Vec3],
+        uvs: &[Vec2],
+        indices: &[[u32; 3]],
+        material: u32,
+        face_normals: bool,
+    ) -> usize {
+        let base = self.positions.len() as u32;
+        let smooth = !face_normals && normals.len() == positions.len() && !normals.is_empty();
+        let has_uv = uvs.len() == positions.len() && !uvs.is_empty();
+        self.positions.extend_from_slice(positions);
+        if smooth {
+            self.normals
+                .extend(normals.iter().map(|n| n.normalize_or_zero()));
+        } else {
+            self.normals
+                .extend(std::iter::repeat_n(Vec3::ZERO, positions.len()));
+        }
+        if has_uv {
+            self.uvs.extend_from_slice(uvs);
+        } else {
+            self.uvs
+                .extend(std::iter::repeat_n(Vec2::ZERO, positions.len()));
+        }
+        let flags = (if smooth { TRI_SMOOTH } else { 0 }) | (if has_uv { TRI_UV } else { 0 });
+        let mut dropped = 0;
+        for idx in indices {
+            let [a, b, c] = idx.map(|i| positions[i as usize]);
+            let area2 = (b - a).cross(c - a).length();
+            if !(area2 > 0.0 && area2.is_finite()) {
+                dropped += 1;
+                continue;
+            }
+            let mut v = idx.map(|i| i + base);
+            // Orient the winding by the vertex normals, so that the geometric normal and the
+            // shading normal agree (as Mitsuba flips its geometric normal to the shading one).
+            if smooth {
+                let ns: Vec3 = idx.iter().map(|&i| normals[i as usize]).sum();
+                if ns.dot((b - a).cross(c - a)) < 0.0 {
+                    v.swap(1, 2);
+                }
+            }
+            self.triangles.push(Triangle {
+                v,
+                material,
+                light: NO_LIGHT,
+                flags,
+            });
+        }
+        dropped
+    }
+
+    pub fn tri_vertices(&self, t: u32) -> [Vec3; 3] {
+        self.triangles[t as usize]
+            .v
+            .map(|i| self.positions[i as usize])
+    }
+
+    pub fn tri_area(&self, t: u32) -> f32 {
+        let [a, b, c] = self.tri_vertices(t);
+        0.5 * (b - a).cross(c - a).length()
+    }
+
+    /// Geometric normal (by winding: counter-clockwise is the front).
+    pub fn tri_normal(&self, t: u32) -> Vec3 {
+        let [a, b, c] = self.tri_vertices(t);
+        (b - a).cross(c - a).normalize()
+    }
+
+    /// Shading normal at barycentrics (b1, b2) (weights of v1 and v2).
+    pub fn shading_normal(&self, t: u32, b1: f32, b2: f32) -> Vec3 {
+        let tri = &self.triangles[t as usize];
+        if tri.flags & TRI_SMOOTH != 0 {
+            let [n0, n1, n2] = tri.v.map(|i| self.normals[i as usize]);
+            let n = n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2;
+            let n = n.normalize_or_zero();
+            if n != Vec3::ZERO {
+                return n;
+            }
+        }
+        self.tri_normal(t)
+    }
+
+    pub fn tri_uv(&self, t: u32, b1: f32, b2: f32) -> Vec2 {
+        let tri = &self.triangles[t as usize];
+        if tri.flags & TRI_UV != 0 {
+            let [u0, u1, u2] = tri.v.map(|i| self.uvs[i as usize]);
+            u0 * (1.0 - b1 - b2) + u1 * b1 + u2 * b2
+        } else {
+            Vec2::new(b1, b2)
+        }
+    }
+
+    /// Axis-aligned bounds of all geometry (min, max).
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        let mut lo = Vec3::splat(f32::INFINITY);
+        let mut hi = Vec3::splat(f32::NEG_INFINITY);
+        for t in &self.triangles {
+            for &i in &t.v {
+                lo = lo.min(self.positions[i as usize]);
+                hi = hi.max(self.positions[i as usize]);
+            }
+        }
+        if lo.x > hi.x {
+            (Vec3::ZERO, Vec3::ZERO)
+        } else {
+            (lo, hi)
+        }
+    }
+
+    /// Bounding sphere (centre, radius) used by distant lights.
+    pub fn bounding_sphere(&self) -> (Vec3, f32) {
+        let (lo, hi) = self.bounds();
+        let c = (lo + hi) * 0.5;
+        (c, ((hi - lo).length() * 0.5).max(1e-3))
+    }
+
+    /// Makes the triangles with material-emission `radiance` area lights. Returns the number made.
+    pub fn make_area_lights(&mut self, first_tri: usize, radiance: Rgb, two_sided: bool) -> usize {
+        let mut n = 0;
+        for t in first_tri..self.triangles.len() {
+            let id = self.lights.len() as u32;
+            self.lights.push(Light::Area {
+                tri: t as u32,
+                radiance,
+                two_sided,
+            });
+            self.triangles[t].light = id;
+            n += 1;
+        }
+        n
+    }
+
+    /// Checks the invariants every consumer relies on; loaders call it last.
+    pub fn validate(&self) -> crate::Result<()> {
+        let err = |m: String| crate::Error::scene(&self.source, None, m);
+        if self.triangles.is_empty() && !self.lights.iter().any(|l| l.is_infinite()) {
+            return Err(err("scene has no geometry".into()));
+        }
+        if self.lights.is_empty() {
+            return Err(err(
+                "scene has no light source (no emitter, no emissive material, no background light)"
+                    .into(),
+            ));
+        }
+        for (i, t) in self.triangles.iter().enumerate() {
+            if t.material as usize >= self.materials.len() {
+                return Err(err(format!(
+                    "triangle {i} refers to missing material {}",
+                    t.material
+                )));
+            }
+        }
+        if self.film.width == 0
+            || self.film.height == 0
+            || self.film.width > 32768
+            || self.film.height > 32768
+        {
+            return Err(err(format!(
+                "film size {}x{} is out of range (1..=32768)",
+                self.film.width, self.film.height
+            )));
+        }
+        if !self.camera.to_world.is_finite() {
+            return Err(err("camera transform is not finite".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Transforms a normal by the inverse transpose of `m`.
+pub fn transform_normal(m: &Mat4, n: Vec3) -> Vec3 {
+    let it = m.inverse().transpose();
+    it.transform_vector3(n).normalize_or_zero()
+}

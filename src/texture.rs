@@ -1,0 +1,183 @@
+//! Image textures: decoded once into linear RGB (+ alpha), looked up bilinearly with wrapping.
+//!
+//! UV convention of the scene IR: `v = 0` is the *bottom* row of the image (OBJ / OpenGL / Mitsuba's
+//! convention after its OBJ loader flips). Loaders whose format puts `v = 0` at the top (glTF) flip.
+
+use crate::error::{Error, Result};
+use crate::math::Rgb;
+use glam::Vec2;
+use std::path::Path;
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    /// Row-major, row 0 at the top, linear RGB.
+    pub rgb: Vec<Rgb>,
+    pub alpha: Option<Vec<f32>>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColorSpace {
+    /// Decode 8/16-bit values with the sRGB curve (Mitsuba's default for LDR files).
+    Srgb,
+    /// Values are used as stored (`raw=true`, or float formats).
+    Linear,
+}
+
+fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+impl Image {
+    pub fn constant(c: Rgb) -> Self {
+        Image {
+            width: 1,
+            height: 1,
+            rgb: vec![c],
+            alpha: None,
+        }
+    }
+
+    /// Loads PNG, JPEG, TGA, TIFF, HDR, EXR. Float formats are linear whatever `cs` says.
+    pub fn load(path: &Path, cs: ColorSpace) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
+            .with_guessed_format()
+            .map_err(|e| Error::Image {
+                path: path.into(),
+                msg: e.to_string(),
+            })?;
+        let img = reader.decode().map_err(|e| Error::Image {
+            path: path.into(),
+            msg: e.to_string(),
+        })?;
+        let float = matches!(
+            img,
+            image::DynamicImage::ImageRgb32F(_) | image::DynamicImage::ImageRgba32F(_)
+        );
+        let has_alpha = img.color().has_alpha();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        if w == 0 || h == 0 {
+            return Err(Error::Image {
+                path: path.into(),
+                msg: "empty image".into(),
+            });
+        }
+        let data = img.into_rgba32f();
+        let decode = |v: f32| {
+            if !float && cs == ColorSpace::Srgb {
+                srgb_to_linear(v)
+            } else {
+                v
+            }
+        };
+        let mut rgb = Vec::with_capacity(w * h);
+        let mut alpha = Vec::with_capacity(if has_alpha { w * h } else { 0 });
+        for p in data.pixels() {
+            let c = Rgb::new(decode(p[0]), decode(p[1]), decode(p[2]));
+            rgb.push(if c.is_finite() { c } else { Rgb::ZERO });
+            if has_alpha {
+                alpha.push(p[3]);
+            }
+        }
+        Ok(Image {
+            width: w,
+            height: h,
+            rgb,
+            alpha: has_alpha.then_some(alpha),
+        })
+    }
+
+    fn texel(&self, x: i64, y: i64) -> usize {
+        let xi = x.rem_euclid(self.width as i64) as usize;
+        let yi = y.rem_euclid(self.height as i64) as usize;
+        yi * self.width + xi
+    }
+
+    /// Bilinear weights and texel indices for `uv` (v = 0 at the bottom, repeat wrap).
+    fn footprint(&self, uv: Vec2) -> [(usize, f32); 4] {
+        let x = uv.x * self.width as f32 - 0.5;
+        let y = (1.0 - uv.y) * self.height as f32 - 0.5;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (x0, y0) = (x0 as i64, y0 as i64);
+        [
+            (self.texel(x0, y0), (1.0 - fx) * (1.0 - fy)),
+            (self.texel(x0 + 1, y0), fx * (1.0 - fy)),
+            (self.texel(x0, y0 + 1), (1.0 - fx) * fy),
+            (self.texel(x0 + 1, y0 + 1), fx * fy),
+        ]
+    }
+
+    pub fn eval(&self, uv: Vec2) -> Rgb {
+        if !uv.is_finite() {
+            return self.rgb[0];
+        }
+        self.footprint(uv)
+            .iter()
+            .map(|&(i, w)| self.rgb[i] * w)
+            .sum()
+    }
+
+    pub fn eval_alpha(&self, uv: Vec2) -> f32 {
+        match &self.alpha {
+            None => 1.0,
+            Some(a) if uv.is_finite() => self.footprint(uv).iter().map(|&(i, w)| a[i] * w).sum(),
+            Some(a) => a[0],
+        }
+    }
+
+    /// Pixel-centre lookup by row and column (row 0 at the top), for environment maps.
+    pub fn pixel(&self, x: usize, y: usize) -> Rgb {
+        self.rgb[y.min(self.height - 1) * self.width + x.min(self.width - 1)]
+    }
+
+    pub fn mean(&self) -> Rgb {
+        self.rgb.iter().copied().sum::<Rgb>() / self.rgb.len() as f32
+    }
+}
+
+/// A colour parameter: a constant or an image (by id in [`crate::scene::Scene::images`]), with a scale.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Tex {
+    Const(Rgb),
+    Image {
+        id: u32,
+        scale: Rgb,
+    },
+    /// The image's alpha channel (Mitsuba `mask` opacity from an RGBA bitmap).
+    Alpha {
+        id: u32,
+    },
+}
+
+impl Tex {
+    pub fn eval(&self, images: &[Image], uv: Vec2) -> Rgb {
+        match *self {
+            Tex::Const(c) => c,
+            Tex::Image { id, scale } => images[id as usize].eval(uv) * scale,
+            Tex::Alpha { id } => Rgb::splat(images[id as usize].eval_alpha(uv)),
+        }
+    }
+    /// Mean value over the texture (power estimates, photon flux checks).
+    pub fn mean(&self, images: &[Image]) -> Rgb {
+        match *self {
+            Tex::Const(c) => c,
+            Tex::Image { id, scale } => images[id as usize].mean() * scale,
+            Tex::Alpha { id } => {
+                let im = &images[id as usize];
+                Rgb::splat(
+                    im.alpha
+                        .as_ref()
+                        .map(|a| a.iter().sum::<f32>() / a.len() as f32)
+                        .unwrap_or(1.0),
+                )
+            }
+        }
+    }
+}
