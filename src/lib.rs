@@ -12,6 +12,7 @@ pub mod integrator;
 pub mod light;
 pub mod material;
 pub mod math;
+pub mod micro;
 pub mod render;
 pub mod sampling;
 pub mod scene;

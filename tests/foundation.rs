@@ -14,21 +14,40 @@ fn furnace_box(rho: f32, le: f32) -> Scene {
     let mut s = Scene::empty("<furnace>");
     s.materials.push(Material::diffuse("wall", Rgb::splat(rho)));
     // Unit cube corners; faces wound so that normals point inwards.
-    let p: Vec<Vec3> = (0..8).map(|i| Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0).collect();
-    let quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]];
+    let p: Vec<Vec3> = (0..8)
+        .map(|i| {
+            Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 2.0 - 1.0
+        })
+        .collect();
+    let quads = [
+        [0, 1, 3, 2],
+        [4, 6, 7, 5],
+        [0, 4, 5, 1],
+        [2, 3, 7, 6],
+        [0, 2, 6, 4],
+        [1, 5, 7, 3],
+    ];
     let mut idx = vec![];
     for q in quads {
         // Orient each quad so its normal points to the centre.
         let (a, b, c) = (p[q[0]], p[q[1]], p[q[2]]);
         let n = (b - a).cross(c - a);
         let centre = (a + c) * 0.5;
-        let q = if n.dot(-centre) > 0.0 { q } else { [q[0], q[3], q[2], q[1]] };
+        let q = if n.dot(-centre) > 0.0 {
+            q
+        } else {
+            [q[0], q[3], q[2], q[1]]
+        };
         idx.push([q[0] as u32, q[1] as u32, q[2] as u32]);
         idx.push([q[0] as u32, q[2] as u32, q[3] as u32]);
     }
     s.add_mesh(&p, &[], &[], &idx, 0, true);
     s.make_area_lights(0, Rgb::splat(le), false);
-    s.camera.to_world = Camera::look_at(Vec3::new(0.1, -0.2, -0.5), Vec3::new(0.3, 0.2, 1.0), Vec3::Y);
+    s.camera.to_world = Camera::look_at(
+        Vec3::new(0.1, -0.2, -0.5),
+        Vec3::new(0.3, 0.2, 1.0),
+        Vec3::Y,
+    );
     s.film.width = 16;
     s.film.height = 16;
     s.film.filter = Filter::Box;
@@ -39,10 +58,18 @@ fn furnace_box(rho: f32, le: f32) -> Scene {
 fn render_path(s: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
     let accel = Accel::build(s);
     let ctx = SceneContext::new(s, &accel);
-    let settings = PathSettings { max_depth: s.integrator.max_depth, rr_depth: s.integrator.rr_depth };
+    let settings = PathSettings {
+        max_depth: s.integrator.max_depth,
+        rr_depth: s.integrator.rr_depth,
+    };
     let (w, h) = (s.film.width, s.film.height);
     render::render(w, h, s.film.filter, spp, seed, true, |p: Vec2, rng| {
-        radiance(&ctx, &settings, s.camera.generate_ray(p, w, h, rng.next_2d()), rng)
+        radiance(
+            &ctx,
+            &settings,
+            s.camera.generate_ray(p, w, h, rng.next_2d()),
+            rng,
+        )
     })
     .film
     .pixels()
@@ -53,9 +80,16 @@ fn white_furnace_diffuse_box() {
     for rho in [0.3f32, 0.5, 0.8] {
         let s = furnace_box(rho, 1.0);
         let img = render_path(&s, 64, 1);
-        let mean: f64 = img.iter().map(|c| (c.x + c.y + c.z) as f64 / 3.0).sum::<f64>() / img.len() as f64;
+        let mean: f64 = img
+            .iter()
+            .map(|c| (c.x + c.y + c.z) as f64 / 3.0)
+            .sum::<f64>()
+            / img.len() as f64;
         let expected = 1.0 / (1.0 - rho as f64);
-        assert!((mean / expected - 1.0).abs() < 0.01, "rho {rho}: mean {mean}, expected {expected}");
+        assert!(
+            (mean / expected - 1.0).abs() < 0.01,
+            "rho {rho}: mean {mean}, expected {expected}"
+        );
     }
 }
 
@@ -65,12 +99,29 @@ fn same_seed_same_image_whatever_the_thread_count() {
     let mut s = s;
     s.film.width = 48;
     s.film.height = 48;
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| render_path(&s, 4, 7));
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(|| render_path(&s, 4, 7));
-    let bytes = |v: &[Rgb]| v.iter().flat_map(|c| c.to_array()).map(f32::to_bits).collect::<Vec<_>>();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| render_path(&s, 4, 7));
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| render_path(&s, 4, 7));
+    let bytes = |v: &[Rgb]| {
+        v.iter()
+            .flat_map(|c| c.to_array())
+            .map(f32::to_bits)
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bytes(&one), bytes(&two));
     let other_seed = render_path(&s, 4, 8);
-    assert_ne!(bytes(&one), bytes(&other_seed), "a different seed must give a different image");
+    assert_ne!(
+        bytes(&one),
+        bytes(&other_seed),
+        "a different seed must give a different image"
+    );
 }
 
 #[test]
@@ -83,5 +134,8 @@ fn builtin_cornell_box_is_lit_and_coloured() {
     let left = img[16 * 32 + 1];
     let right = img[16 * 32 + 30];
     assert!(left.x > 2.0 * left.y, "left wall should be red: {left}");
-    assert!(right.y > 1.5 * right.x, "right wall should be green: {right}");
+    assert!(
+        right.y > 1.5 * right.x,
+        "right wall should be green: {right}"
+    );
 }

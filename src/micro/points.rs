@@ -1,0 +1,247 @@
+//! Surface points for the point hierarchy: area-proportional counts per triangle, uniform
+//! barycentric candidates, and best-candidate selection against every point placed so far (across
+//! triangle borders) through an incremental hash grid. Each point becomes a disc.
+
+use crate::math::{Vec2, Vec3};
+use crate::sampling::{Pcg32, hash_u64, square_to_triangle};
+use crate::scene::Scene;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// One surface sample: a disc of the scene's surface.
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+pub struct SurfacePoint {
+    pub p: Vec3,
+    /// Unit normal on the front side of the triangle (its shading normal at `p`).
+    pub n: Vec3,
+    pub radius: f32,
+    /// Surface area this point stands for (`1 / density`).
+    pub area: f32,
+    pub tri: u32,
+    pub uv: Vec2,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct PointParams {
+    /// Target total number of points (ignored when `density` is set).
+    pub points: usize,
+    /// Points per unit area; overrides `points` when `Some`.
+    pub density: Option<f32>,
+    /// Candidates per point for best-candidate selection (1 = plain uniform sampling).
+    pub candidates: u32,
+    /// Disc radius = factor · sqrt(area per point / π): > 1 makes neighbouring discs overlap.
+    pub radius_factor: f32,
+    pub seed: u64,
+}
+
+impl Default for PointParams {
+    fn default() -> Self {
+        PointParams {
+            points: 1_000_000,
+            density: None,
+            candidates: 8,
+            radius_factor: 1.5,
+            seed: 0,
+        }
+    }
+}
+
+/// Multiplicative hash of packed cell coordinates: collisions only cost extra distance tests.
+#[derive(Default)]
+struct CellHasher(u64);
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, _: &[u8]) {
+        unreachable!("cells are hashed as u64")
+    }
+    fn write_u64(&mut self, k: u64) {
+        self.0 = k.wrapping_mul(0x9E3779B97F4A7C15);
+    }
+}
+
+/// Incremental uniform grid of placed points for nearest-distance queries.
+struct Grid {
+    cell: f32,
+    cells: HashMap<u64, Vec<u32>, BuildHasherDefault<CellHasher>>,
+}
+
+impl Grid {
+    fn key(c: [i32; 3]) -> u64 {
+        ((c[0] as u64 & 0x1F_FFFF) << 42)
+            | ((c[1] as u64 & 0x1F_FFFF) << 21)
+            | (c[2] as u64 & 0x1F_FFFF)
+    }
+    fn coord(&self, p: Vec3) -> [i32; 3] {
+        let q = (p / self.cell).floor();
+        [q.x as i32, q.y as i32, q.z as i32]
+    }
+    fn insert(&mut self, p: Vec3, id: u32) {
+        self.cells
+            .entry(Self::key(self.coord(p)))
+            .or_default()
+            .push(id);
+    }
+    /// Squared distance from `p` to the nearest placed point, capped at `cap²` (points farther than
+    /// one cell are all "far enough").
+    fn nearest2(&self, p: Vec3, pts: &[SurfacePoint], cap: f32) -> f32 {
+        let mut best = cap * cap;
+        let lo = self.coord(p - Vec3::splat(cap));
+        let hi = self.coord(p + Vec3::splat(cap));
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    if let Some(v) = self.cells.get(&Self::key([x, y, z])) {
+                        for &i in v {
+                            best = best.min((pts[i as usize].p - p).length_squared());
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
+}
+
+/// The density (points per unit area) that `params` asks for on `scene`.
+pub fn density(scene: &Scene, params: &PointParams) -> f32 {
+    match params.density {
+        Some(d) => d,
+        None => {
+            let total: f64 = (0..scene.triangles.len() as u32)
+                .map(|t| scene.tri_area(t) as f64)
+                .sum();
+            (params.points as f64 / total.max(1e-12)) as f32
+        }
+    }
+}
+
+/// Generates the discs. Sequential by construction: best-candidate selection depends on the
+/// order of placement, and a fixed order keeps the result identical whatever the thread count.
+pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
+    let dens = density(scene, params).max(1e-12);
+    let area_per_point = 1.0 / dens;
+    let spacing = area_per_point.sqrt();
+    let radius = params.radius_factor * (area_per_point / std::f32::consts::PI).sqrt();
+    let mut grid = Grid {
+        cell: spacing,
+        cells: HashMap::default(),
+    };
+    let mut pts: Vec<SurfacePoint> = Vec::new();
+    for t in 0..scene.triangles.len() as u32 {
+        let area = scene.tri_area(t);
+        let mut rng = Pcg32::new(
+            hash_u64(params.seed ^ (t as u64).wrapping_mul(0x2545F4914F6CDD1D)),
+            t as u64,
+        );
+        let expected = area * dens;
+        // The fractional remainder is drawn, so small triangles still get their expected share.
+        let n = expected.floor() as usize + usize::from(rng.next_f32() < expected.fract());
+        let [a, b, c] = scene.tri_vertices(t);
+        for _ in 0..n {
+            let mut best = (f32::NEG_INFINITY, Vec2::ZERO);
+            for _ in 0..params.candidates.max(1) {
+                let bc = square_to_triangle(rng.next_2d());
+                let p = a * (1.0 - bc.x - bc.y) + b * bc.x + c * bc.y;
+                let d2 = if params.candidates > 1 {
+                    grid.nearest2(p, &pts, spacing)
+                } else {
+                    0.0
+                };
+                if d2 > best.0 {
+                    best = (d2, bc);
+                }
+            }
+            let bc = best.1;
+            let p = a * (1.0 - bc.x - bc.y) + b * bc.x + c * bc.y;
+            let n = scene.shading_normal(t, bc.x, bc.y);
+            let id = pts.len() as u32;
+            pts.push(SurfacePoint {
+                p,
+                n,
+                radius,
+                area: area_per_point,
+                tri: t,
+                uv: scene.tri_uv(t, bc.x, bc.y),
+            });
+            grid.insert(p, id);
+        }
+    }
+    pts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_follow_area_and_best_candidate_spreads_points() {
+        let s = crate::scene::cornell::cornell_box();
+        let total: f32 = (0..s.triangles.len() as u32).map(|t| s.tri_area(t)).sum();
+        let uniform = generate(
+            &s,
+            &PointParams {
+                points: 20_000,
+                candidates: 1,
+                ..Default::default()
+            },
+        );
+        let blue = generate(
+            &s,
+            &PointParams {
+                points: 20_000,
+                candidates: 8,
+                ..Default::default()
+            },
+        );
+        assert!(
+            (uniform.len() as f32 / 20_000.0 - 1.0).abs() < 0.03,
+            "{}",
+            uniform.len()
+        );
+        // Per-triangle counts are proportional to area (within Poisson-like noise of the remainder).
+        let floor_area = s.tri_area(0) + s.tri_area(1);
+        let on_floor = blue.iter().filter(|p| p.tri < 2).count() as f32;
+        assert!((on_floor / blue.len() as f32 - floor_area / total).abs() < 0.01);
+        // Best-candidate: the mean nearest-neighbour distance grows versus uniform sampling.
+        let mean_nn = |pts: &[SurfacePoint]| {
+            let mut g = Grid {
+                cell: 0.5 * (total / 20_000.0).sqrt(),
+                cells: HashMap::default(),
+            };
+            for (i, p) in pts.iter().enumerate() {
+                g.insert(p.p, i as u32);
+            }
+            let cap = 10.0 * g.cell;
+            pts.iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let mut best = cap * cap;
+                    let lo = g.coord(p.p - Vec3::splat(cap));
+                    let hi = g.coord(p.p + Vec3::splat(cap));
+                    for x in lo[0]..=hi[0] {
+                        for y in lo[1]..=hi[1] {
+                            for z in lo[2]..=hi[2] {
+                                for &j in g
+                                    .cells
+                                    .get(&Grid::key([x, y, z]))
+                                    .map(|v| v.as_slice())
+                                    .unwrap_or(&[])
+                                {
+                                    if j as usize != i {
+                                        best = best.min((pts[j as usize].p - p.p).length_squared());
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    best.sqrt() as f64
+                })
+                .sum::<f64>()
+                / pts.len() as f64
+        };
+        let (mu, mb) = (mean_nn(&uniform), mean_nn(&blue));
+        assert!(mb > 1.3 * mu, "best-candidate mean NN {mb} vs uniform {mu}");
+    }
+}
