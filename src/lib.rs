@@ -5,6 +5,7 @@
 
 pub mod accel;
 pub mod camera;
+pub mod cl;
 pub mod compare;
 pub mod error;
 pub mod film;

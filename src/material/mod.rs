@@ -11,6 +11,7 @@
 //! Delta parts (mirror reflection, smooth refraction) are not lobes; the integrators follow them
 //! by recursion.
 
+pub mod gpu;
 mod lambert;
 
 use crate::math::{Rgb, Vec2, Vec3};

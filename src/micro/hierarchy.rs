@@ -45,6 +45,11 @@ pub struct Node {
     pub flags: u32,
 }
 
+crate::cl_layout!(Node, "Node", {
+    center: "float[3]", radius: "float", axis: "float[3]", cone_cos: "float",
+    front: "float[3]", slab: "float", back: "float[3]", flags: "uint",
+});
+
 impl Node {
     pub fn center(&self) -> Vec3 {
         Vec3::from_array(self.center)

@@ -5,15 +5,16 @@
 pub mod buffer;
 pub mod hierarchy;
 pub mod points;
+pub mod task;
 
 use crate::material::BsdfCtx;
-use crate::math::{Frame, Rgb, Vec2, Vec3, ray_epsilon};
-use crate::sampling::{Pcg32, hash_u64};
+use crate::math::{Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use buffer::{LobeQuery, MicroBuffer, TraversalStats};
 use hierarchy::{Hierarchy, LeafShade};
 use points::{PointParams, SurfacePoint};
 use rayon::prelude::*;
+use task::LobeTask;
 
 #[derive(Clone, Copy, Debug)]
 pub struct MicroParams {
@@ -64,44 +65,32 @@ pub fn two_sided(scene: &Scene, tri: u32) -> bool {
     scene.materials[scene.triangles[tri as usize].material as usize].two_sided
 }
 
-/// The micro gather of one point: the sum over the material's lobes of their buffers' sums.
-pub fn gather_point(
+/// Renders one lobe task's micro-buffer and returns its sum.
+pub fn gather_task(
     h: &Hierarchy,
     scene: &Scene,
-    q: &MicroQuery,
+    task: &LobeTask,
     params: &MicroParams,
     buf: &mut MicroBuffer,
     background: &dyn Fn(Vec3) -> Rgb,
     stats: &mut TraversalStats,
 ) -> Rgb {
-    let material = &scene.materials[q.material as usize];
-    let ctx = BsdfCtx {
-        images: &scene.images,
-        uv: q.uv,
+    let material = &scene.materials[task.material as usize];
+    let lq = LobeQuery {
+        x: Vec3::from_array(task.x),
+        frame: task.frame(),
+        wo: Vec3::from_array(task.wo),
+        material,
+        ctx: BsdfCtx {
+            images: &scene.images,
+            uv: task::uv(task),
+        },
+        lobe: task.lobe as usize,
+        hemi: Vec3::from_array(task.hemi),
     };
-    let frame = Frame::from_normal(q.ns);
-    let mut rng = Pcg32::new(hash_u64(q.seed), 0x5eed);
-    let mut total = Rgb::ZERO;
-    let side = if q.wo.z >= 0.0 { 1.0 } else { -1.0 };
-    for lobe in 0..material.lobe_count() {
-        let transmit = material.lobe_transmits(lobe);
-        let hemi_sign = if transmit { -side } else { side };
-        let hemi = q.ns * hemi_sign;
-        let ng_side = if q.ng.dot(hemi) >= 0.0 { q.ng } else { -q.ng };
-        let lq = LobeQuery {
-            x: q.p + ng_side * ray_epsilon(q.p),
-            frame,
-            wo: q.wo,
-            material,
-            ctx,
-            lobe,
-            hemi,
-        };
-        buffer::setup_directions(&lq, rng.next_2d(), buf);
-        buffer::traverse(h, &lq, params.threshold, buf, stats);
-        total += buffer::sum(h, &lq, buf, background, stats);
-    }
-    total
+    buffer::setup_directions(&lq, Vec2::from_array(task.jitter), buf);
+    buffer::traverse(h, &lq, params.threshold, buf, stats);
+    buffer::sum(h, &lq, buf, background, stats)
 }
 
 /// Gathers a batch in parallel; deterministic (each point's jitter comes from its own seed).
@@ -112,24 +101,46 @@ pub fn gather_batch(
     params: &MicroParams,
     background: &(dyn Fn(Vec3) -> Rgb + Sync),
 ) -> (Vec<Rgb>, TraversalStats) {
+    let tasks = task::make_tasks(scene, queries);
+    let (sums, stats) = gather_tasks(h, scene, &tasks, params, background);
+    (accumulate(queries.len(), &tasks, &sums), stats)
+}
+
+/// Renders every task's buffer (rayon over chunks of tasks); returns the per-task sums.
+pub fn gather_tasks(
+    h: &Hierarchy,
+    scene: &Scene,
+    tasks: &[LobeTask],
+    params: &MicroParams,
+    background: &(dyn Fn(Vec3) -> Rgb + Sync),
+) -> (Vec<Rgb>, TraversalStats) {
     let res = params.resolution.clamp(1, 64);
-    let parts: Vec<(Vec<Rgb>, TraversalStats)> = queries
-        .par_chunks(256)
+    let parts: Vec<(Vec<Rgb>, TraversalStats)> = tasks
+        .par_chunks(128)
         .map(|chunk| {
             let mut buf = MicroBuffer::new(res);
             let mut st = TraversalStats::default();
             let out = chunk
                 .iter()
-                .map(|q| gather_point(h, scene, q, params, &mut buf, background, &mut st))
+                .map(|t| gather_task(h, scene, t, params, &mut buf, background, &mut st))
                 .collect();
             (out, st)
         })
         .collect();
     let mut stats = TraversalStats::default();
-    let mut out = Vec::with_capacity(queries.len());
+    let mut out = Vec::with_capacity(tasks.len());
     for (v, s) in parts {
         out.extend(v);
         stats.add(&s);
     }
     (out, stats)
+}
+
+/// Sums per-task results into per-query radiance (lobes of one point add up).
+pub fn accumulate(nqueries: usize, tasks: &[LobeTask], sums: &[Rgb]) -> Vec<Rgb> {
+    let mut out = vec![Rgb::ZERO; nqueries];
+    for (t, s) in tasks.iter().zip(sums) {
+        out[t.query as usize] += *s;
+    }
+    out
 }

@@ -1,0 +1,198 @@
+//! OpenCL runtime (loaded at run time through `opencl3`'s dynamic loader, so the binary runs where
+//! no OpenCL is installed): device discovery and choice, program assembly and build with a binary
+//! cache, and build logs mapped back to the snippet files.
+
+pub mod layout;
+pub mod micro;
+pub mod program;
+
+use opencl3::context::Context;
+use opencl3::device::{CL_DEVICE_TYPE_ALL, CL_DEVICE_TYPE_CPU, CL_DEVICE_TYPE_GPU, Device};
+use opencl3::platform::get_platforms;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClError {
+    #[error(
+        "no OpenCL runtime could be loaded (install an ICD loader and a driver, e.g. pocl-opencl-icd)"
+    )]
+    NoRuntime,
+    #[error("no OpenCL device of the requested kind ({0})")]
+    NoDevice(String),
+    #[error("OpenCL {what} failed: {code} ({name})", name = opencl3::error_codes::ClError(*code))]
+    Api { what: String, code: i32 },
+    #[error("OpenCL program build failed on {device}:\n{log}")]
+    Build { device: String, log: String },
+    #[error("material '{0}' has no OpenCL snippet: the OpenCL gather cannot render this scene")]
+    Unsupported(String),
+    #[error("{0}")]
+    Memory(String),
+}
+
+pub type ClResult<T> = Result<T, ClError>;
+
+pub(crate) fn api<T>(what: &str, r: Result<T, opencl3::error_codes::ClError>) -> ClResult<T> {
+    r.map_err(|e| ClError::Api {
+        what: what.into(),
+        code: e.0,
+    })
+}
+
+/// Where the micro gather runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceChoice {
+    /// GPU if any, else an OpenCL CPU device, else pure Rust.
+    Auto,
+    Gpu,
+    OpenClCpu,
+    Cpu,
+}
+
+impl std::str::FromStr for DeviceChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(DeviceChoice::Auto),
+            "gpu" => Ok(DeviceChoice::Gpu),
+            "opencl-cpu" => Ok(DeviceChoice::OpenClCpu),
+            "cpu" => Ok(DeviceChoice::Cpu),
+            _ => Err(format!("unknown device '{s}' (auto, gpu, opencl-cpu, cpu)")),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    /// Position in the global list (`--cl-device INDEX`).
+    pub index: usize,
+    pub platform: String,
+    pub name: String,
+    pub is_gpu: bool,
+    pub compute_units: u32,
+    pub global_mem: u64,
+    pub max_alloc: u64,
+    pub local_mem: u64,
+    pub version: String,
+    pub driver: String,
+    pub id: opencl3::types::cl_device_id,
+}
+
+// Device ids are plain handles, valid for the process lifetime.
+unsafe impl Send for DeviceInfo {}
+unsafe impl Sync for DeviceInfo {}
+
+/// Some OpenCL implementations (PoCL 3 among them) crash when programs are built or contexts
+/// created from several threads at once: the library serialises those calls.
+pub static BUILD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub fn runtime_available() -> bool {
+    cl3::is_opencl_runtime_available()
+}
+
+/// Every OpenCL device of every platform, GPUs and CPUs.
+pub fn list_devices() -> ClResult<Vec<DeviceInfo>> {
+    let _guard = BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    if !runtime_available() {
+        return Err(ClError::NoRuntime);
+    }
+    let mut out = vec![];
+    for p in api("clGetPlatformIDs", get_platforms())? {
+        let pname = p.name().unwrap_or_default();
+        let Ok(ids) = p.get_devices(CL_DEVICE_TYPE_ALL) else {
+            continue;
+        };
+        for id in ids {
+            let d = Device::new(id);
+            let ty = d.dev_type().unwrap_or(0);
+            out.push(DeviceInfo {
+                index: out.len(),
+                platform: pname.clone(),
+                name: d.name().unwrap_or_default().trim().to_string(),
+                is_gpu: ty & CL_DEVICE_TYPE_GPU != 0,
+                compute_units: d.max_compute_units().unwrap_or(0),
+                global_mem: d.global_mem_size().unwrap_or(0),
+                max_alloc: d.max_mem_alloc_size().unwrap_or(0),
+                local_mem: d.local_mem_size().unwrap_or(0),
+                version: d.version().unwrap_or_default(),
+                driver: d.driver_version().unwrap_or_default(),
+                id,
+            });
+            let _ = CL_DEVICE_TYPE_CPU;
+        }
+    }
+    Ok(out)
+}
+
+/// The devices a choice selects: `Gpu` = every GPU; `OpenClCpu` = the first CPU device; `Auto` =
+/// the GPUs, else the first CPU device; an explicit `index` picks exactly that device.
+pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<DeviceInfo>> {
+    let all = list_devices()?;
+    if let Some(i) = index {
+        return all
+            .into_iter()
+            .nth(i)
+            .map(|d| vec![d])
+            .ok_or_else(|| ClError::NoDevice(format!("--cl-device {i}: no such device")));
+    }
+    let gpus: Vec<_> = all.iter().filter(|d| d.is_gpu).cloned().collect();
+    let cpu: Vec<_> = all.iter().filter(|d| !d.is_gpu).take(1).cloned().collect();
+    let pick = match choice {
+        DeviceChoice::Gpu => gpus,
+        DeviceChoice::OpenClCpu => cpu,
+        DeviceChoice::Auto => {
+            if gpus.is_empty() {
+                cpu
+            } else {
+                gpus
+            }
+        }
+        DeviceChoice::Cpu => vec![],
+    };
+    if pick.is_empty() {
+        return Err(ClError::NoDevice(format!("{choice:?}")));
+    }
+    Ok(pick)
+}
+
+/// A context with one device, for building and running on it.
+pub struct ClDevice {
+    pub info: DeviceInfo,
+    pub context: Context,
+}
+
+impl ClDevice {
+    pub fn open(info: DeviceInfo) -> ClResult<Self> {
+        let _guard = BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        let context = api(
+            "clCreateContext",
+            Context::from_device(&Device::new(info.id)),
+        )?;
+        Ok(ClDevice { info, context })
+    }
+}
+
+/// Text of `--list-devices`.
+pub fn describe_devices() -> String {
+    match list_devices() {
+        Err(e) => format!("OpenCL: {e}\n"),
+        Ok(v) if v.is_empty() => "OpenCL: runtime loaded, but no platform offers a device\n".into(),
+        Ok(v) => {
+            let mut s = String::new();
+            for d in v {
+                s.push_str(&format!(
+                    "[{}] {} — {} ({}), {} compute units, {:.1} GiB global (max alloc {:.1} GiB), {} KiB local, {}, driver {}\n",
+                    d.index,
+                    d.name,
+                    d.platform,
+                    if d.is_gpu { "GPU" } else { "CPU" },
+                    d.compute_units,
+                    d.global_mem as f64 / (1u64 << 30) as f64,
+                    d.max_alloc as f64 / (1u64 << 30) as f64,
+                    d.local_mem / 1024,
+                    d.version.trim(),
+                    d.driver.trim()
+                ));
+            }
+            s
+        }
+    }
+}

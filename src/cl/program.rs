@@ -1,0 +1,240 @@
+//! Program assembly (struct typedefs generated from the Rust layouts, warps, the snippets of the
+//! materials present with a switch on their tags, the micro kernel), the build with a per-device
+//! binary cache, and build logs whose line numbers are mapped back to the snippet files.
+
+use super::layout::{ClLayout, cl_typedef};
+use super::{ClDevice, ClError, ClResult, api};
+use crate::material::Material;
+use crate::material::gpu::{ClSnippet, GpuMaterial};
+use crate::micro::buffer::{MAX_POST, MAX_STACK, NO_NODE};
+use crate::micro::hierarchy::{FLAT_CONE_COS, NODE_TWO_SIDED, Node};
+use crate::micro::task::LobeTask;
+use opencl3::program::Program;
+use std::path::PathBuf;
+
+/// Assembled source with a map from its line ranges to the files they came from.
+#[derive(Clone, Debug)]
+pub struct ProgramSource {
+    pub text: String,
+    /// (first line of the part in `text`, 1-based; file name)
+    parts: Vec<(usize, String)>,
+}
+
+impl ProgramSource {
+    fn new() -> Self {
+        ProgramSource {
+            text: String::new(),
+            parts: vec![],
+        }
+    }
+    fn push(&mut self, file: &str, src: &str) {
+        let line = self.text.lines().count() + 1;
+        self.parts.push((line, file.to_string()));
+        self.text.push_str(src);
+        if !src.ends_with('\n') {
+            self.text.push('\n');
+        }
+    }
+    /// `file:line` of line `line` (1-based) of the assembled text.
+    pub fn locate(&self, line: usize) -> String {
+        match self.parts.iter().rev().find(|(start, _)| *start <= line) {
+            Some((start, f)) => format!("{f}:{}", line - start + 1),
+            None => format!("<program>:{line}"),
+        }
+    }
+    /// Rewrites the `<source>:LINE:COL:` location of each build-log line (PoCL and NVIDIA both
+    /// use that shape, with different source names) into `file:line:COL:`.
+    pub fn map_log(&self, log: &str) -> String {
+        log.lines()
+            .map(|l| self.map_line(l))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn map_line(&self, l: &str) -> String {
+        let b = l.as_bytes();
+        let mut i = 0;
+        while i < b.len() {
+            if b[i] == b':' {
+                let digits = |mut j: usize| {
+                    let s = j;
+                    while j < b.len() && b[j].is_ascii_digit() {
+                        j += 1;
+                    }
+                    (j > s).then_some(j)
+                };
+                if let Some(j) = digits(i + 1).filter(|&j| j < b.len() && b[j] == b':') {
+                    if let Some(k) = digits(j + 1).filter(|&k| k < b.len() && b[k] == b':') {
+                        let line: usize = l[i + 1..j].parse().unwrap_or(0);
+                        // Start of the source name: after the last space before it.
+                        let name_start = l[..i].rfind(' ').map(|p| p + 1).unwrap_or(0);
+                        return format!("{}{}{}", &l[..name_start], self.locate(line), &l[j..]);
+                    }
+                }
+            }
+            i += 1;
+        }
+        l.to_string()
+    }
+}
+
+/// The micro-gather program for `materials` at buffer resolution `res`; `inject` appends extra
+/// source (tests use it to force a build failure).
+pub fn micro_program(
+    materials: &[Material],
+    res: u32,
+    inject: Option<&str>,
+) -> ClResult<ProgramSource> {
+    let mut snippets: Vec<ClSnippet> = vec![];
+    for m in materials {
+        let s = m
+            .opencl_source()
+            .ok_or_else(|| ClError::Unsupported(m.name.clone()))?;
+        if !snippets.iter().any(|x| x.tag == s.tag) {
+            snippets.push(s);
+        }
+    }
+    let mut p = ProgramSource::new();
+    p.push(
+        "<defines>",
+        &format!(
+            "#define RES {res}\n#define MAX_POST {MAX_POST}\n#define MAX_STACK {MAX_STACK}\n#define FLAT_CONE_COS {FLAT_CONE_COS:.7}f\n#define NODE_TWO_SIDED {NODE_TWO_SIDED}u\n#define NO_NODE {NO_NODE}u\n"
+        ),
+    );
+    let mut typedefs = String::new();
+    typedefs.push_str(&cl_typedef::<Node>());
+    typedefs.push_str(&cl_typedef::<GpuMaterial>());
+    typedefs.push_str(&cl_typedef::<LobeTask>());
+    p.push("<generated structs>", &typedefs);
+    p.push("src/sampling/warp.cl", include_str!("../sampling/warp.cl"));
+    for s in &snippets {
+        p.push(
+            s.file,
+            &format!(
+                "#define MAT_{} {}u\n{}",
+                s.prefix.to_uppercase(),
+                s.tag,
+                s.source
+            ),
+        );
+    }
+    p.push("<material dispatch>", &dispatch(&snippets));
+    p.push("src/micro/micro.cl", include_str!("../micro/micro.cl"));
+    if let Some(extra) = inject {
+        p.push("<injected>", extra);
+    }
+    Ok(p)
+}
+
+/// `mat_lobe_{sample,pdf,inverse}`: two-sided orientation, then a switch on the material tag.
+fn dispatch(snippets: &[ClSnippet]) -> String {
+    let cases = |call: &str| {
+        snippets
+            .iter()
+            .map(|s| {
+                format!(
+                    "        case {}u: {};\n",
+                    s.tag,
+                    call.replace("PFX", s.prefix)
+                )
+            })
+            .collect::<String>()
+    };
+    format!(
+        r#"inline int mat_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+                           float3* wi, float3* w, float* pdf) {{
+    int flip = m->two_sided && wo.z < 0.0f;
+    if (flip) wo.z = -wo.z;
+    int ok = 0;
+    switch (m->tag) {{
+{}        default: ok = 0;
+    }}
+    if (ok && flip) (*wi).z = -(*wi).z;
+    return ok;
+}}
+inline float mat_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {{
+    if (m->two_sided && wo.z < 0.0f) {{ wo.z = -wo.z; wi.z = -wi.z; }}
+    switch (m->tag) {{
+{}        default: return 0.0f;
+    }}
+}}
+inline int mat_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {{
+    if (m->two_sided && wo.z < 0.0f) {{ wo.z = -wo.z; wi.z = -wi.z; }}
+    switch (m->tag) {{
+{}        default: return 0;
+    }}
+}}
+"#,
+        cases("ok = PFX_lobe_sample(m, albedo, lobe, wo, u, wi, w, pdf); break"),
+        cases("return PFX_lobe_pdf(m, albedo, lobe, wo, wi)"),
+        cases("return PFX_lobe_inverse(m, albedo, lobe, wo, wi, u)")
+    )
+}
+
+fn cache_dir() -> Option<PathBuf> {
+    if let Ok(d) = std::env::var("MICRORENDER_CL_CACHE") {
+        return (!d.is_empty()).then(|| PathBuf::from(d));
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(base.join("microrender").join("cl"))
+}
+
+fn fnv(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf29ce484222325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x100000001b3)
+    })
+}
+
+const BUILD_OPTIONS: &str = "-cl-std=CL1.2 -cl-mad-enable";
+
+/// Builds `src` for `dev`, reusing a cached binary for the same device, driver and source hash.
+pub fn build(dev: &ClDevice, src: &ProgramSource) -> ClResult<Program> {
+    let _guard = super::BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let key = fnv(format!(
+        "{}|{}|{}|{}|{}",
+        dev.info.name, dev.info.driver, dev.info.version, BUILD_OPTIONS, src.text
+    )
+    .as_bytes());
+    let path = cache_dir().map(|d| d.join(format!("{key:016x}.bin")));
+    if let Some(p) = &path {
+        if let Ok(bin) = std::fs::read(p) {
+            let bins = [bin.as_slice()];
+            if let Ok(prog) =
+                Program::create_and_build_from_binary(&dev.context, &bins, BUILD_OPTIONS)
+            {
+                return Ok(prog);
+            }
+        }
+    }
+    let mut prog = api(
+        "clCreateProgramWithSource",
+        Program::create_from_source(&dev.context, &src.text),
+    )?;
+    if prog.build(&[dev.info.id], BUILD_OPTIONS).is_err() {
+        let log = prog.get_build_log(dev.info.id).unwrap_or_default();
+        return Err(ClError::Build {
+            device: dev.info.name.clone(),
+            log: src.map_log(&log),
+        });
+    }
+    if let (Some(p), Ok(bins)) = (&path, prog.get_binaries()) {
+        if let Some(b) = bins.first().filter(|b| !b.is_empty()) {
+            if let Some(dir) = p.parent() {
+                let _ = std::fs::create_dir_all(dir);
+            }
+            let _ = std::fs::write(p, b);
+        }
+    }
+    Ok(prog)
+}
+
+/// Source of a kernel reporting the device layout of `T` (see [`super::layout`]).
+pub fn layout_probe_source<T: ClLayout>() -> String {
+    format!(
+        "{}{}",
+        cl_typedef::<T>(),
+        super::layout::cl_layout_probe::<T>()
+    )
+}

@@ -1,0 +1,241 @@
+// OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
+// struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the material
+// snippets with their dispatch (mat_lobe_sample / mat_lobe_pdf / mat_lobe_inverse), and defines
+// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE.
+
+#define NPIX (RES * RES)
+
+inline float3 ld3(const float a[3]) { return (float3)(a[0], a[1], a[2]); }
+inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]); }
+
+typedef struct {
+    float3 x, s, t, n, wo, hemi, albedo;
+    float2 jitter;
+    uint lobe;
+    __global const GpuMaterial* m;
+} LobeQuery;
+
+inline float3 to_local(const LobeQuery* q, float3 v) { return (float3)(dot(v, q->s), dot(v, q->t), dot(v, q->n)); }
+inline float3 to_world(const LobeQuery* q, float3 v) { return q->s * v.x + q->t * v.y + q->n * v.z; }
+
+inline float ray_epsilon(float3 p) { return 1e-4f * (1.0f + fmax(fabs(p.x), fmax(fabs(p.y), fabs(p.z)))); }
+
+inline uint square_to_pixel(float2 sq) {
+    int i = clamp((int)(sq.x * (float)RES), 0, RES - 1);
+    int j = clamp((int)(sq.y * (float)RES), 0, RES - 1);
+    return (uint)(j * RES + i);
+}
+
+inline float sphere_solid_angle(float r, float d) {
+    float s = fmin(r / d, 1.0f);
+    return 2.0f * M_PI_F * s * s / (1.0f + sqrt(fmax(1.0f - s * s, 0.0f)));
+}
+
+// Direction and weight of pixel k (what setup_directions stores on the CPU). 0: no sample.
+inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight) {
+    uint i = k % RES, j = k / RES;
+    float2 sq = (float2)(((float)i + q->jitter.x) / (float)RES, ((float)j + q->jitter.y) / (float)RES);
+    float2 u = square_to_polar_params(sq);
+    float3 wi, w;
+    float pdf;
+    if (!mat_lobe_sample(q->m, q->albedo, q->lobe, q->wo, u, &wi, &w, &pdf)) return 0;
+    if (!(isfinite(w.x) && isfinite(w.y) && isfinite(w.z))) return 0;
+    if (w.x == 0.0f && w.y == 0.0f && w.z == 0.0f) return 0;
+    *dir = to_world(q, wi);
+    *weight = w;
+    return 1;
+}
+
+inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
+    float3 c = gld3(node->center);
+    float3 v = c - x;
+    if (dot(v, hemi) < -node->radius) return 1;
+    float3 a = gld3(node->axis);
+    if (node->cone_cos >= FLAT_CONE_COS) {
+        float eps = 1e-3f * node->radius + 2.0f * ray_epsilon(x);
+        if (fabs(dot(x - c, a)) <= node->slab + eps) return 1;
+    }
+    if ((node->flags & NODE_TWO_SIDED) == 0 && d > node->radius) {
+        float cos_to_x = dot(x - c, a) / d;
+        float alpha = acos(clamp(node->cone_cos, -1.0f, 1.0f));
+        float beta = asin(fmin(node->radius / d, 1.0f));
+        float limit = M_PI_F / 2.0f + alpha + beta;
+        if (limit < M_PI_F && cos_to_x < cos(limit)) return 1;
+    }
+    return 0;
+}
+
+inline int covers(__global const Node* node, float3 x, float3 dir) {
+    float3 c = gld3(node->center);
+    float3 v = c - x;
+    if (node->cone_cos >= FLAT_CONE_COS) {
+        float3 a = gld3(node->axis);
+        float denom = dot(dir, a);
+        if (fabs(denom) > 1e-6f) {
+            float t = dot(v, a) / denom;
+            if (t > 0.0f) {
+                float slack = node->slab * sqrt(fmax(1.0f - denom * denom, 0.0f)) / fabs(denom);
+                return length(x + dir * t - c) <= node->radius + slack;
+            }
+        }
+    }
+    float tc = dot(v, dir);
+    return tc > 0.0f && dot(v, v) - tc * tc <= node->radius * node->radius;
+}
+
+inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
+    float3 n = gld3(node->axis);
+    float denom = dot(dir, n);
+    if (fabs(denom) < 1e-8f) return INFINITY;
+    float3 c = gld3(node->center);
+    float t = dot(c - x, n) / denom;
+    if (t <= 0.0f) return INFINITY;
+    float3 p = x + dir * t - c;
+    return dot(p, p) <= node->radius * node->radius ? t : INFINITY;
+}
+
+inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
+    float s = fmin(sin_beta, 1.0f);
+    float c = sqrt(fmax(1.0f - s * s, 0.0f));
+    // Same basis as Frame::from_normal (Duff et al.).
+    float sign = copysign(1.0f, wl.z);
+    float aa = -1.0f / (sign + wl.z);
+    float b = wl.x * wl.y * aa;
+    float3 fs = (float3)(1.0f + sign * wl.x * wl.x * aa, sign * b, -sign * wl.x);
+    float3 ft = (float3)(b, sign + wl.y * wl.y * aa, -wl.y);
+    float m = 0.0f;
+    m = fmax(m, mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl * c + fs * s));
+    m = fmax(m, mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl * c - fs * s));
+    m = fmax(m, mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl * c + ft * s));
+    m = fmax(m, mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl * c - ft * s));
+    return m;
+}
+
+// The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
+// address spaces, since OpenCL C 1.2 has no generic pointers.
+#define DEFINE_GATHER(NAME, AS)                                                                       \
+inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, float threshold,     \
+                   AS float* depth, AS uint* index, uint* visits_out) {                              \
+    for (uint k = 0; k < NPIX; k++) { depth[k] = INFINITY; index[k] = NO_NODE; }                     \
+    uint stack_i[MAX_STACK], stack_n[MAX_STACK];                                                     \
+    uint post[MAX_POST];                                                                             \
+    uint sp = 0, npost = 0, visits = 0;                                                              \
+    stack_i[0] = 0; stack_n[0] = leaves; sp = leaves > 0 ? 1 : 0;                                     \
+    while (sp > 0) {                                                                                 \
+        sp--;                                                                                        \
+        uint i = stack_i[sp], n = stack_n[sp];                                                        \
+        __global const Node* node = nodes + i;                                                        \
+        visits++;                                                                                    \
+        float3 v = gld3(node->center) - q->x;                                                         \
+        float d = length(v);                                                                          \
+        if (culled(node, q->x, q->hemi, d)) continue;                                                 \
+        int refine = 0, have_px = 0;                                                                  \
+        uint px = 0;                                                                                 \
+        if (d <= node->radius) {                                                                      \
+            refine = 1;                                                                               \
+        } else {                                                                                     \
+            float3 wl = to_local(q, v / d);                                                           \
+            float omega = sphere_solid_angle(node->radius, d);                                        \
+            float pdf = mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl);                            \
+            if (omega * (float)NPIX * pdf <= threshold && omega * (float)NPIX * fmax(pdf, M_1_PI_F) > threshold) \
+                pdf = fmax(pdf, rim_pdf_max(q, wl, node->radius / d));                                \
+            float2 u;                                                                                 \
+            if (omega * (float)NPIX * pdf > threshold) {                                              \
+                refine = 1;                                                                           \
+            } else if (mat_lobe_inverse(q->m, q->albedo, q->lobe, q->wo, wl, &u)) {                   \
+                px = square_to_pixel(polar_params_to_square(u)); have_px = 1;                         \
+            } else {                                                                                 \
+                refine = omega * (float)NPIX > threshold;                                             \
+            }                                                                                        \
+        }                                                                                            \
+        if (refine) {                                                                                \
+            if (n == 1) {                                                                            \
+                if (npost < MAX_POST) { post[npost++] = i; continue; }                                \
+                float2 u;                                                                             \
+                float3 wl = to_local(q, v / fmax(d, 1e-20f));                                         \
+                if (mat_lobe_inverse(q->m, q->albedo, q->lobe, q->wo, wl, &u)) {                      \
+                    px = square_to_pixel(polar_params_to_square(u)); have_px = 1;                     \
+                }                                                                                    \
+            } else if (sp + 2 <= MAX_STACK) {                                                         \
+                uint nl = n / 2;                                                                      \
+                stack_i[sp] = i + 2 * nl; stack_n[sp] = n - nl;                                       \
+                stack_i[sp + 1] = i + 1; stack_n[sp + 1] = nl;                                        \
+                sp += 2;                                                                              \
+                continue;                                                                             \
+            }                                                                                        \
+        }                                                                                            \
+        if (have_px) {                                                                               \
+            int pi = (int)(px % RES), pj = (int)(px / RES);                                           \
+            for (int dj = -1; dj <= 1; dj++)                                                          \
+                for (int di = -1; di <= 1; di++) {                                                    \
+                    int a = pi + di, b = pj + dj;                                                     \
+                    if (a < 0 || b < 0 || a >= RES || b >= RES) continue;                             \
+                    uint k = (uint)(b * RES + a);                                                     \
+                    if (!(d < depth[k])) continue;                                                    \
+                    float3 dir, w;                                                                    \
+                    if (pixel_sample(q, k, &dir, &w) && covers(node, q->x, dir)) {                    \
+                        depth[k] = d; index[k] = i;                                                   \
+                    }                                                                                \
+                }                                                                                    \
+        }                                                                                            \
+    }                                                                                                \
+    float3 acc = (float3)(0.0f);                                                                      \
+    for (uint k = 0; k < NPIX; k++) {                                                                 \
+        float3 dir, w;                                                                                \
+        if (!pixel_sample(q, k, &dir, &w)) continue;                                                  \
+        for (uint e = 0; e < npost; e++) {                                                            \
+            float t = ray_disc(nodes + post[e], q->x, dir);                                           \
+            if (t < depth[k]) { depth[k] = t; index[k] = post[e]; }                                   \
+        }                                                                                            \
+        if (index[k] != NO_NODE) {                                                                    \
+            __global const Node* nd = nodes + index[k];                                               \
+            float3 l = dot(q->x - gld3(nd->center), gld3(nd->axis)) >= 0.0f ? gld3(nd->front) : gld3(nd->back); \
+            acc += l * w;                                                                            \
+        }                                                                                            \
+    }                                                                                                \
+    *visits_out = visits;                                                                            \
+    return acc / (float)NPIX;                                                                        \
+}
+
+DEFINE_GATHER(gather_private, __private)
+DEFINE_GATHER(gather_local, __local)
+
+inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMaterial* mats) {
+    LobeQuery q;
+    q.x = gld3(t->x); q.s = gld3(t->s); q.t = gld3(t->t); q.n = gld3(t->n);
+    q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo);
+    q.jitter = (float2)(t->jitter[0], t->jitter[1]);
+    q.lobe = t->lobe;
+    q.m = mats + t->material;
+    return q;
+}
+
+// Mapping A: one work-item per lobe task, buffers in private memory.
+__kernel void micro_gather(__global const Node* nodes, uint leaves, __global const LobeTask* tasks,
+                           __global const GpuMaterial* mats, uint ntasks, float threshold,
+                           __global float* out, __global uint* visits) {
+    uint g = get_global_id(0);
+    if (g >= ntasks) return;
+    LobeQuery q = load_task(tasks + g, mats);
+    float depth[NPIX];
+    uint index[NPIX];
+    uint v = 0;
+    float3 r = gather_private(nodes, leaves, &q, threshold, depth, index, &v);
+    out[3 * g] = r.x; out[3 * g + 1] = r.y; out[3 * g + 2] = r.z;
+    visits[g] = v;
+}
+
+// Mapping B: the work-group's buffers in local memory (one slice per work-item).
+__kernel void micro_gather_local(__global const Node* nodes, uint leaves, __global const LobeTask* tasks,
+                                 __global const GpuMaterial* mats, uint ntasks, float threshold,
+                                 __global float* out, __global uint* visits,
+                                 __local float* ldepth, __local uint* lindex) {
+    uint g = get_global_id(0);
+    uint l = get_local_id(0);
+    if (g >= ntasks) return;
+    LobeQuery q = load_task(tasks + g, mats);
+    uint v = 0;
+    float3 r = gather_local(nodes, leaves, &q, threshold, ldepth + l * NPIX, lindex + l * NPIX, &v);
+    out[3 * g] = r.x; out[3 * g + 1] = r.y; out[3 * g + 2] = r.z;
+    visits[g] = v;
+}

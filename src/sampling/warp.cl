@@ -1,0 +1,52 @@
+// OpenCL twins of sampling/warp.rs (same names, same formulas): the micro-buffer pixel mapping.
+
+inline float2 square_to_concentric_disc(float2 u) {
+    float a = 2.0f * u.x - 1.0f;
+    float b = 2.0f * u.y - 1.0f;
+    if (a == 0.0f && b == 0.0f) return (float2)(0.0f, 0.0f);
+    float r, phi;
+    if (a * a > b * b) { r = a; phi = (M_PI_F / 4.0f) * (b / a); }
+    else { r = b; phi = M_PI_F / 2.0f - (M_PI_F / 4.0f) * (a / b); }
+    return (float2)(r * cos(phi), r * sin(phi));
+}
+
+inline float2 concentric_disc_to_square(float2 p) {
+    float r = length(p);
+    if (r == 0.0f) return (float2)(0.5f, 0.5f);
+    float phi = atan2(p.y, p.x);
+    if (phi < -M_PI_F / 4.0f) phi += 2.0f * M_PI_F;
+    float a, b;
+    if (phi < M_PI_F / 4.0f) { a = r; b = phi * a / (M_PI_F / 4.0f); }
+    else if (phi < 3.0f * M_PI_F / 4.0f) { b = r; a = -(phi - M_PI_F / 2.0f) * b / (M_PI_F / 4.0f); }
+    else if (phi < 5.0f * M_PI_F / 4.0f) { a = -r; b = (phi - M_PI_F) * a / (M_PI_F / 4.0f); }
+    else { b = -r; a = -(phi - 3.0f * M_PI_F / 2.0f) * b / (M_PI_F / 4.0f); }
+    return (float2)((a + 1.0f) * 0.5f, (b + 1.0f) * 0.5f);
+}
+
+inline float2 square_to_polar_params(float2 u) {
+    float2 d = square_to_concentric_disc(u);
+    float rho2 = fmin(dot(d, d), 1.0f);
+    float phi = atan2(d.y, d.x) * (0.5f / M_PI_F);
+    if (phi < 0.0f) phi += 1.0f;
+    return (float2)(rho2, fmin(phi, 1.0f - FLT_EPSILON));
+}
+
+inline float2 polar_params_to_square(float2 p) {
+    float rho = sqrt(clamp(p.x, 0.0f, 1.0f));
+    float phi = p.y * 2.0f * M_PI_F;
+    return concentric_disc_to_square((float2)(rho * cos(phi), rho * sin(phi)));
+}
+
+inline float3 polar_to_cosine_hemisphere(float2 p) {
+    float rho = sqrt(clamp(p.x, 0.0f, 1.0f));
+    float phi = 2.0f * M_PI_F * p.y;
+    float z = sqrt(fmax(1.0f - p.x, 0.0f));
+    return (float3)(rho * cos(phi), rho * sin(phi), z);
+}
+
+inline float2 cosine_hemisphere_to_polar(float3 w) {
+    float rho2 = fmin(w.x * w.x + w.y * w.y, 1.0f);
+    float phi = atan2(w.y, w.x) * (0.5f / M_PI_F);
+    if (phi < 0.0f) phi += 1.0f;
+    return (float2)(rho2, phi);
+}
