@@ -11,10 +11,20 @@
 //! Delta parts (mirror reflection, smooth refraction) are not lobes; the integrators follow them
 //! by recursion.
 
+mod conductor;
+mod dielectric;
+pub mod fresnel;
 mod lambert;
+pub mod microfacet;
+mod mirror;
+pub mod oren_nayar;
+pub mod plastic;
+mod thin_dielectric;
 
-use crate::math::{Rgb, Vec2, Vec3};
+use crate::math::{PI, Rgb, Vec2, Vec3, avg};
+use crate::sampling::polar_to_cosine_hemisphere;
 use crate::texture::{Image, Tex};
+use microfacet::Distribution;
 
 /// Texture lookups need the images and the hit's UV.
 #[derive(Clone, Copy)]
@@ -214,10 +224,27 @@ impl Material {
 }
 
 impl Bsdf {
+    fn distribution(kind: Microfacet, alpha: f32) -> Distribution {
+        Distribution::new(kind, alpha)
+    }
+
+    /// Blend weight `w` of component `b` at the hit.
+    fn blend_weight(ctx: &BsdfCtx, weight: &Tex) -> f32 {
+        avg(weight.eval(ctx.images, ctx.uv)).clamp(0.0, 1.0)
+    }
+
+    /// Mitsuba's specular sampling weight, with the diffuse texture's value at the hit standing
+    /// in for its mean (this only steers sampling; the estimate's expectation is unchanged).
+    fn specular_sampling_weight(rho: Rgb, specular: Rgb) -> f32 {
+        let (d, s) = (avg(rho).max(0.0), avg(specular).max(0.0));
+        if d + s > 0.0 { s / (d + s) } else { 0.5 }
+    }
+
     pub fn eval(&self, ctx: &BsdfCtx, wo: Vec3, wi: Vec3) -> Rgb {
         match self {
-            Bsdf::Diffuse { reflectance } => {
-                lambert::eval(reflectance.eval(ctx.images, ctx.uv), wo, wi)
+            Bsdf::Blend { a, b, weight } => {
+                let w = Self::blend_weight(ctx, weight);
+                a.eval(ctx, wo, wi) * (1.0 - w) + b.eval(ctx, wo, wi) * w
             }
             _ => (0..self.lobe_count())
                 .map(|l| self.lobe_eval(ctx, l, wo, wi))
@@ -225,14 +252,95 @@ impl Bsdf {
         }
     }
 
+    /// Density of [`sample`](Self::sample) producing `wi` through a non-delta component.
     pub fn pdf(&self, ctx: &BsdfCtx, wo: Vec3, wi: Vec3) -> f32 {
         match self {
-            Bsdf::Diffuse { .. } => lambert::pdf(wo, wi),
+            Bsdf::Diffuse { .. } | Bsdf::OrenNayar { .. } => lambert::pdf(wo, wi),
+            &Bsdf::Conductor {
+                alpha,
+                distribution,
+                ..
+            } if alpha > 0.0 => {
+                if wo.z <= 0.0 || wi.z <= 0.0 {
+                    return 0.0;
+                }
+                let d = Self::distribution(distribution, alpha);
+                let h = (wo + wi).normalize();
+                d.pdf_m(wo, h) / (4.0 * wi.dot(h))
+            }
+            Bsdf::Plastic {
+                diffuse,
+                specular,
+                eta,
+                alpha,
+                distribution,
+                ..
+            } => {
+                if wo.z <= 0.0 || wi.z <= 0.0 {
+                    return 0.0;
+                }
+                let rho = diffuse.eval(ctx.images, ctx.uv);
+                let ssw = Self::specular_sampling_weight(rho, *specular);
+                if *alpha > 0.0 {
+                    let t = plastic::tables(*distribution, *alpha, *eta);
+                    let ps = plastic::prob_specular(ssw, 1.0 - t.transmittance(wo.z));
+                    let d = Self::distribution(*distribution, *alpha);
+                    let h = (wo + wi).normalize();
+                    ps * d.pdf_m(wo, h) / (4.0 * wi.dot(h)) + (1.0 - ps) * lambert::pdf(wo, wi)
+                } else {
+                    let ps = plastic::prob_specular(ssw, fresnel::dielectric(wo.z, *eta).0);
+                    (1.0 - ps) * lambert::pdf(wo, wi)
+                }
+            }
+            &Bsdf::Dielectric {
+                eta,
+                alpha,
+                distribution,
+                ..
+            } if alpha > 0.0 => {
+                dielectric::rough_pdf(&Self::distribution(distribution, alpha), eta, wo, wi)
+            }
+            Bsdf::Blend { a, b, weight } => {
+                let w = Self::blend_weight(ctx, weight);
+                a.pdf(ctx, wo, wi) * (1.0 - w) + b.pdf(ctx, wo, wi) * w
+            }
             _ => 0.0,
         }
     }
 
-    pub fn sample(&self, ctx: &BsdfCtx, wo: Vec3, _u_lobe: f32, u: Vec2) -> Option<BsdfSample> {
+    /// A non-delta sample in direction `wi`: weight `eval / pdf` with the whole BSDF's pdf.
+    fn continuous_sample(
+        &self,
+        ctx: &BsdfCtx,
+        wo: Vec3,
+        wi: Vec3,
+        kind: LobeKind,
+    ) -> Option<BsdfSample> {
+        let pdf = self.pdf(ctx, wo, wi);
+        if !(pdf > 0.0) || !wi.is_finite() {
+            return None;
+        }
+        let eta = match self {
+            Bsdf::Dielectric { eta, .. } if wo.z * wi.z < 0.0 => {
+                if wo.z > 0.0 {
+                    *eta
+                } else {
+                    1.0 / *eta
+                }
+            }
+            _ => 1.0,
+        };
+        Some(BsdfSample {
+            wi,
+            weight: self.eval(ctx, wo, wi) / pdf,
+            pdf,
+            kind,
+            delta: false,
+            eta,
+        })
+    }
+
+    pub fn sample(&self, ctx: &BsdfCtx, wo: Vec3, u_lobe: f32, u: Vec2) -> Option<BsdfSample> {
         match self {
             Bsdf::Diffuse { reflectance } => {
                 let (wi, w, pdf) = lambert::sample(reflectance.eval(ctx.images, ctx.uv), wo, u)?;
@@ -245,63 +353,411 @@ impl Bsdf {
                     eta: 1.0,
                 })
             }
-            _ => None,
+            Bsdf::OrenNayar { .. } => {
+                if wo.z <= 0.0 {
+                    return None;
+                }
+                let wi = polar_to_cosine_hemisphere(u);
+                self.continuous_sample(ctx, wo, wi, LobeKind::Diffuse)
+            }
+            &Bsdf::Conductor {
+                eta,
+                k,
+                specular,
+                alpha,
+                distribution,
+            } => {
+                if wo.z <= 0.0 {
+                    return None;
+                }
+                if alpha > 0.0 {
+                    let d = Self::distribution(distribution, alpha);
+                    let h = d.sample_m(wo, u);
+                    let wi = fresnel::reflect(wo, h);
+                    if wi.z <= 0.0 || wo.dot(h) <= 0.0 {
+                        return None;
+                    }
+                    self.continuous_sample(ctx, wo, wi, LobeKind::Glossy)
+                } else {
+                    Some(mirror::delta_reflection(
+                        wo,
+                        conductor::smooth_weight(eta, k, specular, wo),
+                        1.0,
+                    ))
+                }
+            }
+            &Bsdf::Mirror { color } => mirror::sample(color, wo),
+            Bsdf::Plastic {
+                diffuse,
+                specular,
+                eta,
+                alpha,
+                nonlinear: _,
+                distribution,
+            } => {
+                if wo.z <= 0.0 {
+                    return None;
+                }
+                let rho = diffuse.eval(ctx.images, ctx.uv);
+                let ssw = Self::specular_sampling_weight(rho, *specular);
+                if *alpha > 0.0 {
+                    let t = plastic::tables(*distribution, *alpha, *eta);
+                    let ps = plastic::prob_specular(ssw, 1.0 - t.transmittance(wo.z));
+                    let (wi, kind) = if u_lobe < ps {
+                        let d = Self::distribution(*distribution, *alpha);
+                        let h = d.sample_m(wo, u);
+                        if wo.dot(h) <= 0.0 {
+                            return None;
+                        }
+                        (fresnel::reflect(wo, h), LobeKind::Glossy)
+                    } else {
+                        (polar_to_cosine_hemisphere(u), LobeKind::Diffuse)
+                    };
+                    if wi.z <= 0.0 {
+                        return None;
+                    }
+                    self.continuous_sample(ctx, wo, wi, kind)
+                } else {
+                    let f = fresnel::dielectric(wo.z, *eta).0;
+                    let ps = plastic::prob_specular(ssw, f);
+                    if u_lobe < ps {
+                        Some(mirror::delta_reflection(wo, *specular * (f / ps), ps))
+                    } else {
+                        let wi = polar_to_cosine_hemisphere(u);
+                        self.continuous_sample(ctx, wo, wi, LobeKind::Diffuse)
+                    }
+                }
+            }
+            &Bsdf::Dielectric {
+                eta,
+                alpha,
+                reflect,
+                transmit,
+                distribution,
+            } => {
+                if alpha > 0.0 {
+                    let d = Self::distribution(distribution, alpha);
+                    let (wi, _) = dielectric::rough_sample(&d, eta, wo, u_lobe, u)?;
+                    self.continuous_sample(ctx, wo, wi, LobeKind::Glossy)
+                } else {
+                    dielectric::smooth_sample(eta, reflect, transmit, wo, u_lobe)
+                }
+            }
+            &Bsdf::ThinDielectric {
+                eta,
+                reflect,
+                transmit,
+            } => thin_dielectric::sample(eta, reflect, transmit, wo, u_lobe),
+            Bsdf::Null => Some(BsdfSample {
+                wi: -wo,
+                weight: Rgb::ONE,
+                pdf: 1.0,
+                kind: LobeKind::Specular,
+                delta: true,
+                eta: 1.0,
+            }),
+            Bsdf::Blend { a, b, weight } => {
+                let w = Self::blend_weight(ctx, weight);
+                // Pick a component with probability equal to its blend weight, reusing u_lobe.
+                let (child, p, ul) = if u_lobe < w {
+                    (b, w, u_lobe / w)
+                } else {
+                    (a, 1.0 - w, (u_lobe - w) / (1.0 - w))
+                };
+                let s = child.sample(ctx, wo, ul.min(1.0 - f32::EPSILON), u)?;
+                if s.delta {
+                    // weight = (p · f_delta) / (p · pdf_delta): unchanged.
+                    Some(BsdfSample {
+                        pdf: s.pdf * p,
+                        ..s
+                    })
+                } else {
+                    let mut r = self.continuous_sample(ctx, wo, s.wi, s.kind)?;
+                    r.eta = s.eta;
+                    Some(r)
+                }
+            }
         }
     }
 
+    /// Diffuse albedo for photon density estimation: `π · f_diffuse(n, n)` of the diffuse
+    /// lobes (Lambert and Oren–Nayar report `ρ`), 0 for purely glossy / specular models.
     pub fn diffuse_reflectance(&self, ctx: &BsdfCtx) -> Rgb {
         match self {
-            Bsdf::Diffuse { reflectance } => reflectance.eval(ctx.images, ctx.uv),
+            Bsdf::Diffuse { reflectance } | Bsdf::OrenNayar { reflectance, .. } => {
+                reflectance.eval(ctx.images, ctx.uv)
+            }
+            Bsdf::Plastic { .. } => {
+                let l = self.lobe_count() - 1;
+                self.lobe_eval(ctx, l, Vec3::Z, Vec3::Z) * PI
+            }
+            Bsdf::Blend { a, b, weight } => {
+                let w = Self::blend_weight(ctx, weight);
+                a.diffuse_reflectance(ctx) * (1.0 - w) + b.diffuse_reflectance(ctx) * w
+            }
             _ => Rgb::ZERO,
         }
     }
 
     pub fn lobe_count(&self) -> usize {
         match self {
-            Bsdf::Diffuse { .. } => 1,
-            _ => 0,
+            Bsdf::Diffuse { .. } | Bsdf::OrenNayar { .. } => 1,
+            Bsdf::Conductor { alpha, .. } => (*alpha > 0.0) as usize,
+            Bsdf::Plastic { alpha, .. } => 1 + (*alpha > 0.0) as usize,
+            Bsdf::Dielectric { alpha, .. } => 2 * (*alpha > 0.0) as usize,
+            Bsdf::Mirror { .. } | Bsdf::ThinDielectric { .. } | Bsdf::Null => 0,
+            Bsdf::Blend { a, b, .. } => a.lobe_count() + b.lobe_count(),
         }
     }
 
-    pub fn lobe_transmits(&self, _lobe: usize) -> bool {
-        false
+    /// For a blend: the component holding `lobe`, its index there and its blend factor.
+    fn blend_child<'s>(
+        ctx: &BsdfCtx,
+        a: &'s Bsdf,
+        b: &'s Bsdf,
+        weight: &Tex,
+        lobe: usize,
+    ) -> (&'s Bsdf, usize, f32) {
+        let na = a.lobe_count();
+        let w = Self::blend_weight(ctx, weight);
+        if lobe < na {
+            (a, lobe, 1.0 - w)
+        } else {
+            (b, lobe - na, w)
+        }
+    }
+
+    pub fn lobe_transmits(&self, lobe: usize) -> bool {
+        match self {
+            Bsdf::Dielectric { .. } => lobe == 1,
+            Bsdf::Blend { a, b, .. } => {
+                let na = a.lobe_count();
+                if lobe < na {
+                    a.lobe_transmits(lobe)
+                } else {
+                    b.lobe_transmits(lobe - na)
+                }
+            }
+            _ => false,
+        }
+    }
+
+    /// What kind of scattering lobe `lobe` is (diffuse cosine lobe or glossy microfacet lobe).
+    pub fn lobe_kind(&self, lobe: usize) -> LobeKind {
+        match self {
+            Bsdf::Diffuse { .. } | Bsdf::OrenNayar { .. } => LobeKind::Diffuse,
+            Bsdf::Plastic { .. } if lobe + 1 == self.lobe_count() => LobeKind::Diffuse,
+            Bsdf::Blend { a, b, .. } => {
+                let na = a.lobe_count();
+                if lobe < na {
+                    a.lobe_kind(lobe)
+                } else {
+                    b.lobe_kind(lobe - na)
+                }
+            }
+            _ => LobeKind::Glossy,
+        }
+    }
+
+    /// The lobe's sampling map: `(wi, pdf)`.
+    fn lobe_direction(&self, ctx: &BsdfCtx, lobe: usize, wo: Vec3, u: Vec2) -> Option<(Vec3, f32)> {
+        match self {
+            Bsdf::Blend { a, b, weight } => {
+                let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
+                c.lobe_direction(ctx, l, wo, u)
+            }
+            _ => match self.lobe_model(lobe)? {
+                LobeModel::Cosine => {
+                    if wo.z <= 0.0 {
+                        return None;
+                    }
+                    let wi = polar_to_cosine_hemisphere(u);
+                    let p = lambert::pdf(wo, wi);
+                    (p > 0.0).then_some((wi, p))
+                }
+                LobeModel::Reflect(d, one_sided) => {
+                    if one_sided && wo.z <= 0.0 {
+                        return None;
+                    }
+                    dielectric::reflect_lobe_sample(&d, wo, u)
+                }
+                LobeModel::Transmit(d, eta) => dielectric::transmit_lobe_sample(&d, eta, wo, u),
+            },
+        }
+    }
+
+    /// The sampling map behind a (non-blend) lobe.
+    fn lobe_model(&self, lobe: usize) -> Option<LobeModel> {
+        Some(match *self {
+            Bsdf::Diffuse { .. } | Bsdf::OrenNayar { .. } if lobe == 0 => LobeModel::Cosine,
+            Bsdf::Conductor {
+                alpha,
+                distribution,
+                ..
+            } if alpha > 0.0 && lobe == 0 => {
+                LobeModel::Reflect(Self::distribution(distribution, alpha), true)
+            }
+            Bsdf::Plastic {
+                alpha,
+                distribution,
+                ..
+            } => {
+                if alpha > 0.0 && lobe == 0 {
+                    LobeModel::Reflect(Self::distribution(distribution, alpha), true)
+                } else if lobe + 1 == self.lobe_count() {
+                    LobeModel::Cosine
+                } else {
+                    return None;
+                }
+            }
+            Bsdf::Dielectric {
+                eta,
+                alpha,
+                distribution,
+                ..
+            } if alpha > 0.0 && lobe < 2 => {
+                let d = Self::distribution(distribution, alpha);
+                if lobe == 0 {
+                    LobeModel::Reflect(d, false)
+                } else {
+                    LobeModel::Transmit(d, eta)
+                }
+            }
+            _ => return None,
+        })
     }
 
     pub fn lobe_sample(
         &self,
         ctx: &BsdfCtx,
-        _lobe: usize,
+        lobe: usize,
         wo: Vec3,
         u: Vec2,
     ) -> Option<(Vec3, Rgb, f32)> {
-        match self {
-            Bsdf::Diffuse { reflectance } => {
-                lambert::sample(reflectance.eval(ctx.images, ctx.uv), wo, u)
-            }
-            _ => None,
+        if let Bsdf::Diffuse { reflectance } = self {
+            return lambert::sample(reflectance.eval(ctx.images, ctx.uv), wo, u);
         }
+        let (wi, p) = self.lobe_direction(ctx, lobe, wo, u)?;
+        let w = self.lobe_eval(ctx, lobe, wo, wi) / p;
+        (w.is_finite() && wi.is_finite()).then_some((wi, w, p))
     }
 
-    pub fn lobe_eval(&self, ctx: &BsdfCtx, _lobe: usize, wo: Vec3, wi: Vec3) -> Rgb {
+    pub fn lobe_eval(&self, ctx: &BsdfCtx, lobe: usize, wo: Vec3, wi: Vec3) -> Rgb {
         match self {
-            Bsdf::Diffuse { reflectance } => {
+            Bsdf::Diffuse { reflectance } if lobe == 0 => {
                 lambert::eval(reflectance.eval(ctx.images, ctx.uv), wo, wi)
+            }
+            Bsdf::OrenNayar { reflectance, sigma } if lobe == 0 => {
+                oren_nayar::eval(reflectance.eval(ctx.images, ctx.uv), *sigma, wo, wi)
+            }
+            &Bsdf::Conductor {
+                eta,
+                k,
+                specular,
+                alpha,
+                distribution,
+            } if alpha > 0.0 && lobe == 0 => conductor::rough_eval(
+                &Self::distribution(distribution, alpha),
+                eta,
+                k,
+                specular,
+                wo,
+                wi,
+            ),
+            Bsdf::Plastic {
+                diffuse,
+                specular,
+                eta,
+                alpha,
+                nonlinear,
+                distribution,
+            } => {
+                let rough = *alpha > 0.0;
+                if rough && lobe == 0 {
+                    let d = Self::distribution(*distribution, *alpha);
+                    *specular * plastic::coating_eval(&d, *eta, wo, wi)
+                } else if lobe + 1 == self.lobe_count() {
+                    let rho = diffuse.eval(ctx.images, ctx.uv);
+                    if rough {
+                        let t = plastic::tables(*distribution, *alpha, *eta);
+                        plastic::rough_diffuse_eval(&t, rho, *eta, *nonlinear, wo, wi)
+                    } else {
+                        plastic::smooth_diffuse_eval(rho, *eta, *nonlinear, wo, wi)
+                    }
+                } else {
+                    Rgb::ZERO
+                }
+            }
+            &Bsdf::Dielectric {
+                eta,
+                alpha,
+                reflect,
+                transmit,
+                distribution,
+            } if alpha > 0.0 => {
+                let d = Self::distribution(distribution, alpha);
+                match lobe {
+                    0 => reflect * dielectric::rough_eval_r(&d, eta, wo, wi),
+                    1 => transmit * dielectric::rough_eval_t(&d, eta, wo, wi),
+                    _ => Rgb::ZERO,
+                }
+            }
+            Bsdf::Blend { a, b, weight } => {
+                let (c, l, s) = Self::blend_child(ctx, a, b, weight, lobe);
+                c.lobe_eval(ctx, l, wo, wi) * s
             }
             _ => Rgb::ZERO,
         }
     }
 
-    pub fn lobe_pdf(&self, _ctx: &BsdfCtx, _lobe: usize, wo: Vec3, wi: Vec3) -> f32 {
+    pub fn lobe_pdf(&self, ctx: &BsdfCtx, lobe: usize, wo: Vec3, wi: Vec3) -> f32 {
         match self {
-            Bsdf::Diffuse { .. } => lambert::pdf(wo, wi),
-            _ => 0.0,
+            Bsdf::Blend { a, b, weight } => {
+                let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
+                c.lobe_pdf(ctx, l, wo, wi)
+            }
+            _ => match self.lobe_model(lobe) {
+                Some(LobeModel::Cosine) => lambert::pdf(wo, wi),
+                Some(LobeModel::Reflect(d, one_sided)) => {
+                    if one_sided && wo.z <= 0.0 {
+                        0.0
+                    } else {
+                        dielectric::reflect_lobe_pdf(&d, wo, wi)
+                    }
+                }
+                Some(LobeModel::Transmit(d, eta)) => dielectric::transmit_lobe_pdf(&d, eta, wo, wi),
+                None => 0.0,
+            },
         }
     }
 
-    pub fn lobe_inverse(&self, _ctx: &BsdfCtx, _lobe: usize, wo: Vec3, wi: Vec3) -> Option<Vec2> {
+    pub fn lobe_inverse(&self, ctx: &BsdfCtx, lobe: usize, wo: Vec3, wi: Vec3) -> Option<Vec2> {
         match self {
-            Bsdf::Diffuse { .. } => lambert::inverse(wo, wi),
-            _ => None,
+            Bsdf::Blend { a, b, weight } => {
+                let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
+                c.lobe_inverse(ctx, l, wo, wi)
+            }
+            _ => match self.lobe_model(lobe)? {
+                LobeModel::Cosine => lambert::inverse(wo, wi),
+                LobeModel::Reflect(d, one_sided) => {
+                    if one_sided && wo.z <= 0.0 {
+                        None
+                    } else {
+                        dielectric::reflect_lobe_inverse(&d, wo, wi)
+                    }
+                }
+                LobeModel::Transmit(d, eta) => dielectric::transmit_lobe_inverse(&d, eta, wo, wi),
+            },
         }
     }
+}
+
+/// The sampling map of one lobe.
+enum LobeModel {
+    /// Cosine-weighted hemisphere (Nusselt), centred on the normal.
+    Cosine,
+    /// Microfacet reflection by the `D cos` half-vector map; `true`: front side only.
+    Reflect(Distribution, bool),
+    /// Microfacet refraction (rough dielectric) with relative IOR `eta`.
+    Transmit(Distribution, f32),
 }

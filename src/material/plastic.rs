@@ -1,0 +1,141 @@
+//! Plastic: a diffuse base under a dielectric coating (Mitsuba 3 `plastic` / `roughplastic`).
+//!
+//! Smooth: a delta specular reflection `F(θo)·specular` plus the diffuse lobe
+//! `ρ / (1 − Fdr_int [·ρ if nonlinear]) · (1 − F(θo)) (1 − F(θi)) / η² · cos θi / π`.
+//! Rough: a microfacet coating lobe `F D G / (4 cos θo) · specular` plus the same diffuse lobe
+//! with the Fresnel factors replaced by the rough interface's transmittance `t(θ)` and `Fdr` by
+//! its internal reflectance — both precomputed per (distribution, α, η) exactly as Mitsuba
+//! does (64-entry table over cos θ, Gauss–Legendre over the visible normals).
+
+use super::Microfacet;
+use super::fresnel;
+use super::microfacet::{self, Distribution};
+use crate::math::{INV_PI, Rgb, Vec3};
+use std::cell::RefCell;
+use std::sync::{Arc, Mutex, OnceLock};
+
+pub const TABLE_RES: usize = 64;
+
+#[derive(Debug)]
+pub struct CoatingTables {
+    /// `t(μ)`: transmittance through the rough coating from outside at `cos θ = μ`.
+    pub ext_transmittance: [f32; TABLE_RES],
+    /// Hemispherical-average internal reflectance of the coating (the rough `Fdr_int`).
+    pub int_reflectance: f32,
+}
+
+impl CoatingTables {
+    fn compute(kind: Microfacet, alpha: f32, eta: f32) -> Self {
+        let d = Distribution::new(kind, alpha);
+        let mut ext = [0.0f32; TABLE_RES];
+        let mut int_sum = 0.0f64;
+        for (i, e) in ext.iter_mut().enumerate() {
+            let mu = (i as f32 / (TABLE_RES - 1) as f32).max(1e-6);
+            let wi = Vec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
+            *e = microfacet::eval_transmittance(&d, wi, eta);
+            int_sum += (microfacet::eval_reflectance(&d, wi, 1.0 / eta) * mu) as f64;
+        }
+        CoatingTables {
+            ext_transmittance: ext,
+            int_reflectance: (2.0 * int_sum / TABLE_RES as f64) as f32,
+        }
+    }
+
+    /// Linear interpolation in the table at `cos θ = x` (Mitsuba's `lerp_gather`).
+    pub fn transmittance(&self, x: f32) -> f32 {
+        let x = x.clamp(0.0, 1.0) * (TABLE_RES - 1) as f32;
+        let i = (x as usize).min(TABLE_RES - 2);
+        let w1 = x - i as f32;
+        (1.0 - w1) * self.ext_transmittance[i] + w1 * self.ext_transmittance[i + 1]
+    }
+}
+
+type Key = (u8, u32, u32);
+
+/// Tables for one coating, computed once per process and shared; each thread keeps a small
+/// lock-free list of the ones it has used (scenes have a handful of plastics).
+pub fn tables(kind: Microfacet, alpha: f32, eta: f32) -> Arc<CoatingTables> {
+    let key: Key = (kind as u8, alpha.to_bits(), eta.to_bits());
+    thread_local! {
+        static LOCAL: RefCell<Vec<(Key, Arc<CoatingTables>)>> = const { RefCell::new(Vec::new()) };
+    }
+    if let Some(t) = LOCAL.with(|l| {
+        l.borrow()
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, t)| t.clone())
+    }) {
+        return t;
+    }
+    static GLOBAL: OnceLock<Mutex<Vec<(Key, Arc<CoatingTables>)>>> = OnceLock::new();
+    let g = GLOBAL.get_or_init(|| Mutex::new(Vec::new()));
+    let t = {
+        let mut g = g.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, t)) = g.iter().find(|(k, _)| *k == key) {
+            t.clone()
+        } else {
+            let t = Arc::new(CoatingTables::compute(kind, alpha, eta));
+            g.push((key, t.clone()));
+            t
+        }
+    };
+    LOCAL.with(|l| l.borrow_mut().push((key, t.clone())));
+    t
+}
+
+/// The diffuse base's albedo after internal scattering: `ρ / (1 − R_int)` (or `1 − ρ R_int`).
+#[inline]
+fn base(rho: Rgb, r_int: f32, nonlinear: bool) -> Rgb {
+    if nonlinear {
+        rho / (Rgb::ONE - rho * r_int)
+    } else {
+        rho / (1.0 - r_int)
+    }
+}
+
+/// Smooth plastic's diffuse lobe: `f · cos θi`.
+pub fn smooth_diffuse_eval(rho: Rgb, eta: f32, nonlinear: bool, wo: Vec3, wi: Vec3) -> Rgb {
+    if wo.z <= 0.0 || wi.z <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let fi = fresnel::dielectric(wo.z, eta).0;
+    let fo = fresnel::dielectric(wi.z, eta).0;
+    let fdr = fresnel::diffuse_reflectance(1.0 / eta);
+    base(rho, fdr, nonlinear) * ((1.0 - fi) * (1.0 - fo) * INV_PI * wi.z / (eta * eta))
+}
+
+/// Rough plastic's diffuse lobe: `f · cos θi`.
+pub fn rough_diffuse_eval(
+    t: &CoatingTables,
+    rho: Rgb,
+    eta: f32,
+    nonlinear: bool,
+    wo: Vec3,
+    wi: Vec3,
+) -> Rgb {
+    if wo.z <= 0.0 || wi.z <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let ti = t.transmittance(wo.z);
+    let to = t.transmittance(wi.z);
+    base(rho, t.int_reflectance, nonlinear) * (INV_PI * wi.z * ti * to / (eta * eta))
+}
+
+/// Rough coating's specular lobe `F D G / (4 cos θo)` (times `specular` by the caller).
+pub fn coating_eval(d: &Distribution, eta: f32, wo: Vec3, wi: Vec3) -> f32 {
+    if wo.z <= 0.0 || wi.z <= 0.0 {
+        return 0.0;
+    }
+    let h = (wo + wi).normalize();
+    let f = fresnel::dielectric(wo.dot(h), eta).0;
+    f * d.d(h) * d.g(wo, wi, h) / (4.0 * wo.z)
+}
+
+/// Probability that Mitsuba's sampler picks the specular part, from the specular sampling weight
+/// `ssw = mean(specular) / (mean(diffuse) + mean(specular))` and the coating's reflectance
+/// `r` seen from `wo` (F for smooth, 1 − t for rough).
+pub fn prob_specular(ssw: f32, r: f32) -> f32 {
+    let ps = r * ssw;
+    let pd = (1.0 - r) * (1.0 - ssw);
+    if ps + pd > 0.0 { ps / (ps + pd) } else { 0.5 }
+}

@@ -1,0 +1,790 @@
+//! Statistical and analytic tests of every BSDF: chi² goodness of fit of each lobe's sampler and
+//! of the whole-BSDF sampler against their pdfs, inverse-map round trips, weight consistency,
+//! energy bounds, reciprocity and two-sided handling.
+
+use microrender::material::{Bsdf, BsdfCtx, LobeKind, Material, Microfacet};
+use microrender::math::{PI, Rgb, Vec2, Vec3};
+use microrender::sampling::Pcg32;
+use microrender::texture::Tex;
+
+fn ctx() -> BsdfCtx<'static> {
+    BsdfCtx {
+        images: &[],
+        uv: Vec2::ZERO,
+    }
+}
+
+fn mat(bsdf: Bsdf) -> Material {
+    Material {
+        name: "test".into(),
+        bsdf,
+        two_sided: false,
+        opacity: None,
+    }
+}
+
+fn c(v: f32) -> Tex {
+    Tex::Const(Rgb::splat(v))
+}
+
+fn dir(theta_deg: f32, phi_deg: f32) -> Vec3 {
+    let (t, p) = (theta_deg.to_radians(), phi_deg.to_radians());
+    Vec3::new(t.sin() * p.cos(), t.sin() * p.sin(), t.cos())
+}
+
+fn conductor(alpha: f32, d: Microfacet) -> Bsdf {
+    Bsdf::Conductor {
+        eta: Rgb::new(0.2, 0.92, 1.1),
+        k: Rgb::new(3.9, 2.45, 2.14),
+        specular: Rgb::ONE,
+        alpha,
+        distribution: d,
+    }
+}
+
+fn plastic(alpha: f32, d: Microfacet, rho: f32, nonlinear: bool) -> Bsdf {
+    Bsdf::Plastic {
+        diffuse: c(rho),
+        specular: Rgb::ONE,
+        eta: 1.5,
+        alpha,
+        nonlinear,
+        distribution: d,
+    }
+}
+
+fn glass(alpha: f32, d: Microfacet) -> Bsdf {
+    Bsdf::Dielectric {
+        eta: 1.5,
+        alpha,
+        reflect: Rgb::ONE,
+        transmit: Rgb::ONE,
+        distribution: d,
+    }
+}
+
+/// A representative set of non-delta materials (name, material).
+fn rough_materials() -> Vec<(String, Material)> {
+    let mut v = vec![
+        (
+            "diffuse".to_string(),
+            mat(Bsdf::Diffuse {
+                reflectance: c(0.7),
+            }),
+        ),
+        (
+            "oren-nayar 0.3".into(),
+            mat(Bsdf::OrenNayar {
+                reflectance: c(0.8),
+                sigma: 0.3,
+            }),
+        ),
+        (
+            "oren-nayar 1.0".into(),
+            mat(Bsdf::OrenNayar {
+                reflectance: c(0.8),
+                sigma: 1.0,
+            }),
+        ),
+    ];
+    for a in [0.05f32, 0.2, 0.8] {
+        v.push((
+            format!("ggx conductor {a}"),
+            mat(conductor(a, Microfacet::Ggx)),
+        ));
+        v.push((
+            format!("ggx roughplastic {a}"),
+            mat(plastic(a, Microfacet::Ggx, 0.5, a > 0.1)),
+        ));
+        v.push((
+            format!("ggx roughglass {a}"),
+            mat(glass(a, Microfacet::Ggx)),
+        ));
+    }
+    for a in [0.1f32, 0.5] {
+        v.push((
+            format!("beckmann conductor {a}"),
+            mat(conductor(a, Microfacet::Beckmann)),
+        ));
+        v.push((
+            format!("beckmann roughplastic {a}"),
+            mat(plastic(a, Microfacet::Beckmann, 0.3, false)),
+        ));
+        v.push((
+            format!("beckmann roughglass {a}"),
+            mat(glass(a, Microfacet::Beckmann)),
+        ));
+    }
+    v.push((
+        "smooth plastic".into(),
+        mat(plastic(0.0, Microfacet::Ggx, 0.6, false)),
+    ));
+    v.push((
+        "blend diffuse/ggx conductor".into(),
+        mat(Bsdf::Blend {
+            a: Box::new(Bsdf::Diffuse {
+                reflectance: c(0.5),
+            }),
+            b: Box::new(conductor(0.3, Microfacet::Ggx)),
+            weight: c(0.3),
+        }),
+    ));
+    v
+}
+
+fn wos(m: &Material) -> Vec<Vec3> {
+    let mut v = vec![
+        dir(0.0, 0.0),
+        dir(35.0, 20.0),
+        dir(70.0, 200.0),
+        dir(85.0, 90.0),
+    ];
+    if matches!(m.bsdf, Bsdf::Dielectric { .. }) {
+        // From inside the glass, below and beyond the critical angle.
+        v.push(-dir(30.0, 60.0));
+        v.push(-dir(60.0, 300.0));
+    }
+    v
+}
+
+// ---------- chi² machinery ----------
+
+const NT: usize = 20; // cos θ bins over [-1, 1] (equal solid angle)
+const NP: usize = 40; // φ bins
+const SUB: usize = 16; // sub-samples per bin side for integrating the pdf
+
+/// Histogram frame. The surface normal is the pole when the lobe's peak `c` is away from it, so
+/// that the horizon (where pdfs are discontinuous) is a bin boundary; a peak near the normal
+/// gets a pole perpendicular to it instead, so that the peak sits where cells are regular.
+struct Hist {
+    e1: Vec3,
+    e2: Vec3,
+    pole: Vec3,
+}
+
+impl Hist {
+    fn around(c: Vec3) -> Hist {
+        if c.z.abs() < 0.8 {
+            return Hist {
+                e1: Vec3::X,
+                e2: Vec3::Y,
+                pole: Vec3::Z,
+            };
+        }
+        let helper = if c.x.abs() < 0.6 { Vec3::X } else { Vec3::Y };
+        let pole = c.cross(helper).normalize();
+        let e1 = c.normalize();
+        let e2 = pole.cross(e1);
+        Hist { e1, e2, pole }
+    }
+
+    fn bin_of(&self, w: Vec3) -> usize {
+        let (x, y, z) = (w.dot(self.e1), w.dot(self.e2), w.dot(self.pole));
+        let t = (((z.clamp(-1.0, 1.0) + 1.0) * 0.5 * NT as f32) as usize).min(NT - 1);
+        let mut phi = y.atan2(x);
+        if phi < 0.0 {
+            phi += 2.0 * PI;
+        }
+        let p = ((phi / (2.0 * PI) * NP as f32) as usize).min(NP - 1);
+        t * NP + p
+    }
+
+    /// Integral of `pdf` over bin `(t, p)` by the midpoint rule on a `sub`² grid.
+    fn integrate_bin(&self, pdf: &dyn Fn(Vec3) -> f32, t: usize, p: usize, sub: usize) -> f64 {
+        let dz = 2.0 / (NT * sub) as f64;
+        let dp = 2.0 * std::f64::consts::PI / (NP * sub) as f64;
+        let mut s = 0.0;
+        for i in 0..sub {
+            let z = -1.0 + ((t * sub + i) as f64 + 0.5) * dz;
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            for j in 0..sub {
+                let phi = ((p * sub + j) as f64 + 0.5) * dp;
+                let w = self.e1 * (r * phi.cos()) as f32
+                    + self.e2 * (r * phi.sin()) as f32
+                    + self.pole * z as f32;
+                s += pdf(w) as f64;
+            }
+        }
+        s * dz * dp
+    }
+
+    /// Expected probability of each bin under `pdf`; bins holding much mass are re-integrated
+    /// on a finer grid (peaks of narrow lobes).
+    fn integrate(&self, pdf: &dyn Fn(Vec3) -> f32) -> Vec<f64> {
+        let mut out = vec![0.0f64; NT * NP];
+        for t in 0..NT {
+            for p in 0..NP {
+                let mut v = self.integrate_bin(pdf, t, p, SUB);
+                if v > 2e-3 {
+                    v = self.integrate_bin(pdf, t, p, SUB * 4);
+                }
+                out[t * NP + p] = v;
+            }
+        }
+        out
+    }
+}
+
+/// Pearson chi² of observed counts vs expected probabilities, with bins of small expectation
+/// pooled, and one extra "rest" category (failed / delta samples) of probability 1 − Σ p.
+/// Returns the Wilson–Hilferty z-score of the statistic (≈ N(0,1) when the fit holds).
+fn chi2_z(obs: &[u64], rest_obs: u64, exp_p: &[f64], n: u64) -> (f64, f64) {
+    let total_p: f64 = exp_p.iter().sum();
+    let mut cats: Vec<(f64, f64)> = obs
+        .iter()
+        .zip(exp_p)
+        .map(|(&o, &p)| (o as f64, p * n as f64))
+        .collect();
+    cats.push((rest_obs as f64, ((1.0 - total_p).max(0.0)) * n as f64));
+    cats.sort_by(|a, b| a.1.partial_cmp(&b.1).unwrap());
+    let mut stat = 0.0;
+    let mut dof = 0i64;
+    let (mut po, mut pe) = (0.0, 0.0);
+    for (o, e) in cats {
+        if e < 5.0 {
+            po += o;
+            pe += e;
+            continue;
+        }
+        stat += (o - e) * (o - e) / e;
+        dof += 1;
+    }
+    if pe > 0.0 {
+        stat += (po - pe) * (po - pe) / pe.max(1.0);
+        dof += 1;
+    }
+    let k = (dof - 1).max(1) as f64;
+    let z = ((stat / k).powf(1.0 / 3.0) - (1.0 - 2.0 / (9.0 * k))) / (2.0 / (9.0 * k)).sqrt();
+    (z, total_p)
+}
+
+/// The lobe's centre direction (`u = 0`), or the mirror direction when it has none.
+fn lobe_centre(m: &Material, lobe: usize, wo: Vec3) -> Vec3 {
+    m.lobe_sample(&ctx(), lobe, wo, Vec2::ZERO)
+        .map(|s| s.0)
+        .unwrap_or(Vec3::new(-wo.x, -wo.y, wo.z))
+}
+
+const N_SAMPLES: u64 = 200_000;
+/// z = 4.5 is a one-sided p of ~3e-6: with a few hundred tests, a false alarm is unlikely.
+const Z_MAX: f64 = 4.5;
+
+#[test]
+fn chi2_lobes() {
+    let ctx = ctx();
+    let mut failures = vec![];
+    for (name, m) in rough_materials() {
+        for wo in wos(&m) {
+            for lobe in 0..m.lobe_count() {
+                // Refraction from grazing wo through microfacets seen edge-on (wo·h → 0⁺)
+                // concentrates a little probability into a sliver at the critical direction,
+                // thinner than any integration grid; such wo are left to the other tests.
+                if m.lobe_transmits(lobe) && wo.z.abs() < 0.2 {
+                    continue;
+                }
+                let h = Hist::around(lobe_centre(&m, lobe, wo));
+                let mut rng = Pcg32::new(1234, lobe as u64);
+                let mut obs = vec![0u64; NT * NP];
+                let mut rest = 0u64;
+                for _ in 0..N_SAMPLES {
+                    match m.lobe_sample(&ctx, lobe, wo, rng.next_2d()) {
+                        Some((wi, _, _)) => obs[h.bin_of(wi)] += 1,
+                        None => rest += 1,
+                    }
+                }
+                let exp = h.integrate(&|wi| m.lobe_pdf(&ctx, lobe, wo, wi));
+                let (z, tp) = chi2_z(&obs, rest, &exp, N_SAMPLES);
+                if z > Z_MAX || tp > 1.01 {
+                    failures.push(format!(
+                        "{name} lobe {lobe} wo {wo}: z {z:.2}, ∫pdf {tp:.4}"
+                    ));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn chi2_whole_bsdf() {
+    let ctx = ctx();
+    let mut failures = vec![];
+    for (name, m) in rough_materials() {
+        for wo in wos(&m) {
+            // The sharpest part is the first lobe (glossy where there is one).
+            let h = Hist::around(lobe_centre(&m, 0, wo));
+            let mut rng = Pcg32::new(99, 7);
+            let mut obs = vec![0u64; NT * NP];
+            let mut rest = 0u64;
+            for _ in 0..N_SAMPLES {
+                let ul = rng.next_f32();
+                match m.sample(&ctx, wo, ul, rng.next_2d()) {
+                    Some(s) if !s.delta => obs[h.bin_of(s.wi)] += 1,
+                    _ => rest += 1,
+                }
+            }
+            let exp = h.integrate(&|wi| m.pdf(&ctx, wo, wi));
+            let (z, tp) = chi2_z(&obs, rest, &exp, N_SAMPLES);
+            if z > Z_MAX || tp > 1.01 {
+                failures.push(format!("{name} wo {wo}: z {z:.2}, ∫pdf {tp:.4}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The chi² test must be able to fail: a pdf that is off by a mild factor is rejected.
+#[test]
+fn chi2_detects_wrong_pdf() {
+    let ctx = ctx();
+    let m = mat(conductor(0.3, Microfacet::Ggx));
+    let wo = dir(40.0, 0.0);
+    let h = Hist::around(lobe_centre(&m, 0, wo));
+    let mut rng = Pcg32::new(1, 1);
+    let mut obs = vec![0u64; NT * NP];
+    let mut rest = 0;
+    for _ in 0..N_SAMPLES {
+        match m.lobe_sample(&ctx, 0, wo, rng.next_2d()) {
+            Some((wi, _, _)) => obs[h.bin_of(wi)] += 1,
+            None => rest += 1,
+        }
+    }
+    // Same lobe shape, but as if alpha were 10 % larger.
+    let wrong = mat(conductor(0.33, Microfacet::Ggx));
+    let exp = h.integrate(&|wi| wrong.lobe_pdf(&ctx, 0, wo, wi));
+    let (z, _) = chi2_z(&obs, rest, &exp, N_SAMPLES);
+    assert!(z > 10.0, "wrong pdf accepted: z = {z}");
+}
+
+#[test]
+fn lobe_inverse_round_trip() {
+    let ctx = ctx();
+    let mut bad = vec![];
+    let mut total = 0;
+    let mut lobes = 0;
+    for (name, m) in rough_materials() {
+        for wo in wos(&m) {
+            for lobe in 0..m.lobe_count() {
+                lobes += 1;
+                let mut rng = Pcg32::new(77, 3);
+                let mut ok = 0;
+                for _ in 0..5000 {
+                    let u = rng.next_2d();
+                    let Some((wi, _, _)) = m.lobe_sample(&ctx, lobe, wo, u) else {
+                        continue;
+                    };
+                    let Some(b) = m.lobe_inverse(&ctx, lobe, wo, wi) else {
+                        bad.push(format!("{name} lobe {lobe} wo {wo}: no inverse for {wi}"));
+                        break;
+                    };
+                    // Compare as points of the polar disc (φ is meaningless at its centre).
+                    let disc = |p: Vec2| {
+                        let (s, c) = (2.0 * PI * p.y).sin_cos();
+                        Vec2::new(c, s) * p.x.sqrt()
+                    };
+                    // u1 is ill-conditioned where the map compresses (tails); compare there in
+                    // direction space.
+                    let (wi2, _, _) = m.lobe_sample(&ctx, lobe, wo, b).expect("resample");
+                    let dir_ok = (wi2 - wi).length() < 2e-3;
+                    let u_ok = u.x > 0.99 || (disc(b) - disc(u)).length() < 2e-3;
+                    if !(dir_ok && u_ok) {
+                        bad.push(format!("{name} lobe {lobe} wo {wo}: {u} -> {b}"));
+                        break;
+                    }
+                    ok += 1;
+                }
+                // Beyond the critical angle a narrow transmission lobe has almost no samples.
+                total += ok;
+            }
+        }
+    }
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+    assert!(
+        total > lobes * 3000,
+        "only {total} round trips over {lobes} lobes"
+    );
+}
+
+#[test]
+fn sample_weights_match_eval_over_pdf() {
+    let ctx = ctx();
+    for (name, m) in rough_materials() {
+        for wo in wos(&m) {
+            let mut rng = Pcg32::new(5, 11);
+            for _ in 0..3000 {
+                let ul = rng.next_f32();
+                let u = rng.next_2d();
+                if let Some(s) = m.sample(&ctx, wo, ul, u) {
+                    if s.delta {
+                        continue;
+                    }
+                    let p = m.pdf(&ctx, wo, s.wi);
+                    let e = m.eval(&ctx, wo, s.wi);
+                    assert!(
+                        (p - s.pdf).abs() <= 1e-3 * p.max(1e-3),
+                        "{name}: pdf {p} vs {}",
+                        s.pdf
+                    );
+                    let w = e / p;
+                    assert!(
+                        (w - s.weight).abs().max_element() <= 1e-3 * w.max_element().max(1e-3),
+                        "{name}: weight {} vs {w}",
+                        s.weight
+                    );
+                }
+                for lobe in 0..m.lobe_count() {
+                    if let Some((wi, w, p)) = m.lobe_sample(&ctx, lobe, wo, u) {
+                        let p2 = m.lobe_pdf(&ctx, lobe, wo, wi);
+                        let e = m.lobe_eval(&ctx, lobe, wo, wi);
+                        assert!(
+                            (p - p2).abs() <= 2e-3 * p2.max(1e-3),
+                            "{name} {lobe}: {p} {p2}"
+                        );
+                        let w2 = e / p2;
+                        assert!(
+                            (w - w2).abs().max_element() <= 2e-3 * w2.max_element().max(1e-3),
+                            "{name} lobe {lobe}: weight {w} vs {w2}"
+                        );
+                    }
+                }
+            }
+            // The lobes add up to the BSDF.
+            let mut rng = Pcg32::new(8, 1);
+            for _ in 0..200 {
+                let wi = microrender::sampling::square_to_uniform_sphere(rng.next_2d());
+                let sum: Rgb = (0..m.lobe_count())
+                    .map(|l| m.lobe_eval(&ctx, l, wo, wi))
+                    .sum();
+                let e = m.eval(&ctx, wo, wi);
+                assert!((sum - e).abs().max_element() <= 1e-4 * e.max_element().max(1.0));
+            }
+        }
+    }
+}
+
+/// Monte Carlo albedo: E[weight · η²] over the whole-BSDF sampler, delta parts included
+/// (η² undoes the radiance compression of refraction, so that it measures energy).
+fn albedo(m: &Material, wo: Vec3, n: u32, seed: u64) -> Rgb {
+    let ctx = ctx();
+    let mut rng = Pcg32::new(seed, 2);
+    let mut s = Rgb::ZERO;
+    for _ in 0..n {
+        let ul = rng.next_f32();
+        if let Some(b) = m.sample(&ctx, wo, ul, rng.next_2d()) {
+            s += b.weight * (b.eta * b.eta);
+        }
+    }
+    s / n as f32
+}
+
+#[test]
+fn energy_bounds() {
+    let mut all = rough_materials();
+    all.push(("smooth glass".into(), mat(glass(0.0, Microfacet::Ggx))));
+    all.push((
+        "thin".into(),
+        mat(Bsdf::ThinDielectric {
+            eta: 1.5,
+            reflect: Rgb::ONE,
+            transmit: Rgb::ONE,
+        }),
+    ));
+    all.push(("mirror".into(), mat(Bsdf::Mirror { color: Rgb::ONE })));
+    all.push(("null".into(), mat(Bsdf::Null)));
+    for a in [0.0f32, 0.05, 0.3] {
+        all.push((
+            format!("white plastic {a}"),
+            mat(plastic(a, Microfacet::Ggx, 1.0, false)),
+        ));
+        all.push((
+            format!("white conductor none {a}"),
+            mat(Bsdf::Conductor {
+                eta: Rgb::ZERO,
+                k: Rgb::ONE,
+                specular: Rgb::ONE,
+                alpha: a,
+                distribution: Microfacet::Ggx,
+            }),
+        ));
+    }
+    all.push((
+        "white oren-nayar 1.0".into(),
+        mat(Bsdf::OrenNayar {
+            reflectance: c(1.0),
+            sigma: 1.0,
+        }),
+    ));
+    let mut report = vec![];
+    for (name, m) in &all {
+        for wo in wos(m) {
+            let a = albedo(m, wo, 100_000, 3).max_element();
+            report.push(format!(
+                "{name:32} θo {:5.1}: {a:.4}",
+                wo.z.acos().to_degrees()
+            ));
+            assert!(a <= 1.015, "{name} wo {wo}: albedo {a}");
+        }
+    }
+    println!("{}", report.join("\n"));
+}
+
+#[test]
+fn analytic_albedos() {
+    let m = mat(Bsdf::Diffuse {
+        reflectance: Tex::Const(Rgb::new(0.2, 0.5, 0.8)),
+    });
+    let a = albedo(&m, dir(30.0, 0.0), 1000, 1);
+    assert!(
+        (a - Rgb::new(0.2, 0.5, 0.8)).abs().max_element() < 1e-5,
+        "{a}"
+    );
+    // Smooth dielectric: R + T = 1 exactly from either side, and the split matches Fresnel.
+    let g = mat(glass(0.0, Microfacet::Ggx));
+    for wo in [
+        dir(0.0, 0.0),
+        dir(50.0, 10.0),
+        -dir(20.0, 0.0),
+        -dir(60.0, 0.0),
+    ] {
+        let a = albedo(&g, wo, 20_000, 2);
+        assert!((a - Rgb::ONE).abs().max_element() < 1e-4, "{wo}: {a}");
+    }
+    let n = 100_000;
+    let mut rng = Pcg32::new(4, 4);
+    let wo = dir(60.0, 0.0);
+    let mut refl = 0;
+    for _ in 0..n {
+        let s = g.sample(&ctx(), wo, rng.next_f32(), rng.next_2d()).unwrap();
+        if s.wi.z > 0.0 {
+            refl += 1;
+        }
+    }
+    let f = microrender::material::fresnel::dielectric(0.5, 1.5).0;
+    let fr = refl as f32 / n as f32;
+    assert!((fr - f).abs() < 0.005, "{fr} vs {f}");
+    // Thin sheet: reflect + transmit = 1.
+    let t = mat(Bsdf::ThinDielectric {
+        eta: 1.5,
+        reflect: Rgb::ONE,
+        transmit: Rgb::ONE,
+    });
+    assert!(
+        (albedo(&t, dir(40.0, 0.0), 1000, 1) - Rgb::ONE)
+            .abs()
+            .max_element()
+            < 1e-5
+    );
+    // Smooth plastic with a white base loses only what Mitsuba's Fdr fits do not balance.
+    let p = mat(plastic(0.0, Microfacet::Ggx, 1.0, false));
+    let a = albedo(&p, dir(20.0, 0.0), 200_000, 5).x;
+    assert!((a - 1.0).abs() < 0.01, "white smooth plastic albedo {a}");
+}
+
+#[test]
+fn rough_albedo_converges_to_smooth() {
+    // A very smooth microfacet model reflects like its smooth counterpart.
+    let wo = dir(45.0, 0.0);
+    let cs = mat(conductor(0.0, Microfacet::Ggx));
+    let cr = mat(conductor(0.002, Microfacet::Ggx));
+    let (a, b) = (albedo(&cs, wo, 1000, 1), albedo(&cr, wo, 50_000, 1));
+    assert!((a - b).abs().max_element() < 0.01, "{a} vs {b}");
+    let gs = mat(glass(0.0, Microfacet::Ggx));
+    let gr = mat(glass(0.002, Microfacet::Beckmann));
+    for wo in [dir(45.0, 0.0), -dir(30.0, 0.0)] {
+        let (a, b) = (albedo(&gs, wo, 1000, 1), albedo(&gr, wo, 50_000, 1));
+        assert!((a - b).abs().max_element() < 0.01, "{wo}: {a} vs {b}");
+    }
+    let ps = mat(plastic(0.0, Microfacet::Ggx, 0.5, true));
+    let pr = mat(plastic(0.002, Microfacet::Ggx, 0.5, true));
+    let (a, b) = (albedo(&ps, wo, 100_000, 1), albedo(&pr, wo, 100_000, 2));
+    assert!((a - b).abs().max_element() < 0.01, "plastic {a} vs {b}");
+}
+
+#[test]
+fn coating_tables_match_smooth_fresnel_when_nearly_smooth() {
+    use microrender::material::{fresnel, plastic};
+    let t = plastic::tables(Microfacet::Ggx, 0.001, 1.5);
+    for mu in [0.2f32, 0.5, 0.8, 1.0] {
+        let f = fresnel::dielectric(mu, 1.5).0;
+        assert!(
+            (t.transmittance(mu) - (1.0 - f)).abs() < 3e-3,
+            "t({mu}) = {} vs {}",
+            t.transmittance(mu),
+            1.0 - f
+        );
+    }
+    let fdr = fresnel::diffuse_reflectance(1.0 / 1.5);
+    assert!(
+        (t.int_reflectance - fdr).abs() < 0.01,
+        "{} vs {fdr}",
+        t.int_reflectance
+    );
+    // Rough coatings transmit less at grazing angles and reflect more internally.
+    let r = plastic::tables(Microfacet::Ggx, 0.3, 1.5);
+    assert!(r.transmittance(1.0) < t.transmittance(1.0) + 1e-3);
+}
+
+#[test]
+fn reciprocity_of_reflection() {
+    let ctx = ctx();
+    let mut rng = Pcg32::new(3, 3);
+    for (name, m) in rough_materials() {
+        for _ in 0..2000 {
+            let mut a = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+            let mut b = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+            if matches!(m.bsdf, Bsdf::Dielectric { .. }) && rng.next_f32() < 0.5 {
+                a.z = -a.z;
+                b.z = -b.z;
+            }
+            let fab = m.eval(&ctx, a, b) / b.z.abs();
+            let fba = m.eval(&ctx, b, a) / a.z.abs();
+            let tol = 2e-3 * fab.max_element().max(fba.max_element()) + 1e-6;
+            // The plastic's table interpolation is symmetric; the specular sampling weight is
+            // not part of eval.
+            assert!(
+                (fab - fba).abs().max_element() <= tol,
+                "{name}: {a} {b}: {fab} vs {fba}"
+            );
+        }
+    }
+}
+
+#[test]
+fn two_sided_and_back_faces() {
+    let ctx = ctx();
+    let base = Bsdf::Plastic {
+        diffuse: c(0.5),
+        specular: Rgb::ONE,
+        eta: 1.5,
+        alpha: 0.2,
+        nonlinear: false,
+        distribution: Microfacet::Ggx,
+    };
+    let one = mat(base.clone());
+    let two = Material {
+        two_sided: true,
+        ..mat(base)
+    };
+    let wo = dir(40.0, 30.0);
+    let wi = dir(30.0, 200.0);
+    let flip = |v: Vec3| Vec3::new(v.x, v.y, -v.z);
+    // One-sided: black from behind.
+    assert_eq!(one.eval(&ctx, flip(wo), flip(wi)), Rgb::ZERO);
+    assert!(one.sample(&ctx, flip(wo), 0.5, Vec2::splat(0.3)).is_none());
+    // Two-sided: the back mirrors the front.
+    let f = two.eval(&ctx, wo, wi);
+    assert!(f.max_element() > 0.0);
+    assert!((two.eval(&ctx, flip(wo), flip(wi)) - f).abs().max_element() < 1e-6);
+    assert!((two.pdf(&ctx, flip(wo), flip(wi)) - two.pdf(&ctx, wo, wi)).abs() < 1e-5);
+    let mut rng = Pcg32::new(1, 9);
+    for _ in 0..1000 {
+        let (ul, u) = (rng.next_f32(), rng.next_2d());
+        let a = two.sample(&ctx, wo, ul, u);
+        let b = two.sample(&ctx, flip(wo), ul, u);
+        match (a, b) {
+            (Some(a), Some(b)) => {
+                assert!((flip(a.wi) - b.wi).length() < 1e-5 && b.wi.z < 0.0);
+                assert!((a.weight - b.weight).abs().max_element() < 1e-5);
+            }
+            (None, None) => {}
+            _ => panic!("two-sided asymmetry"),
+        }
+        for l in 0..two.lobe_count() {
+            if let Some((wi, _, _)) = two.lobe_sample(&ctx, l, flip(wo), u) {
+                assert!(wi.z < 0.0);
+                let inv = two.lobe_inverse(&ctx, l, flip(wo), wi).unwrap();
+                assert!((inv - u).abs().max_element() < 2e-3 || u.x > 0.99);
+            }
+        }
+    }
+}
+
+#[test]
+fn delta_materials() {
+    let ctx = ctx();
+    let wo = dir(50.0, 70.0);
+    let none = mat(Bsdf::Conductor {
+        eta: Rgb::ZERO,
+        k: Rgb::ONE,
+        specular: Rgb::ONE,
+        alpha: 0.0,
+        distribution: Microfacet::Ggx,
+    });
+    let s = none.sample(&ctx, wo, 0.5, Vec2::splat(0.5)).unwrap();
+    assert!(s.delta && s.kind == LobeKind::Specular);
+    assert!((s.weight - Rgb::ONE).abs().max_element() < 1e-6);
+    assert!((s.wi - Vec3::new(-wo.x, -wo.y, wo.z)).length() < 1e-6);
+    assert_eq!(none.lobe_count(), 0);
+    assert!(none.is_delta());
+    let null = mat(Bsdf::Null);
+    let s = null.sample(&ctx, wo, 0.1, Vec2::splat(0.5)).unwrap();
+    assert!(s.delta && s.wi == -wo && s.weight == Rgb::ONE);
+    assert_eq!(null.lobe_count(), 0);
+    let m = mat(Bsdf::Mirror {
+        color: Rgb::new(0.9, 0.8, 0.7),
+    });
+    let s = m.sample(&ctx, wo, 0.1, Vec2::splat(0.5)).unwrap();
+    assert_eq!(s.weight, Rgb::new(0.9, 0.8, 0.7));
+    // Smooth glass refracts by Snell and reports the IOR crossed.
+    let g = mat(glass(0.0, Microfacet::Ggx));
+    let s = g.sample(&ctx, wo, 0.999, Vec2::ZERO).unwrap();
+    let sin_o = (1.0 - wo.z * wo.z).sqrt();
+    let sin_i = (1.0 - s.wi.z * s.wi.z).sqrt();
+    assert!(s.wi.z < 0.0 && (sin_o - 1.5 * sin_i).abs() < 1e-5 && s.eta == 1.5);
+    assert!((s.weight.x - 1.0 / 2.25).abs() < 1e-5);
+}
+
+#[test]
+fn blend_mixes_components() {
+    let ctx = ctx();
+    let a = Bsdf::Diffuse {
+        reflectance: c(0.5),
+    };
+    let b = conductor(0.3, Microfacet::Ggx);
+    let m = mat(Bsdf::Blend {
+        a: Box::new(a.clone()),
+        b: Box::new(b.clone()),
+        weight: c(0.25),
+    });
+    assert_eq!(m.lobe_count(), 2);
+    let wo = dir(30.0, 0.0);
+    let wi = dir(40.0, 180.0);
+    let e = m.eval(&ctx, wo, wi);
+    let ex = a.eval(&ctx, wo, wi) * 0.75 + b.eval(&ctx, wo, wi) * 0.25;
+    assert!((e - ex).abs().max_element() < 1e-6);
+    assert!(
+        (m.lobe_eval(&ctx, 1, wo, wi) - b.eval(&ctx, wo, wi) * 0.25)
+            .abs()
+            .max_element()
+            < 1e-6
+    );
+    // Mixed with a mirror: delta samples keep their throughput and report the choice probability.
+    let mm = mat(Bsdf::Blend {
+        a: Box::new(a),
+        b: Box::new(Bsdf::Mirror { color: Rgb::ONE }),
+        weight: c(0.4),
+    });
+    let s = mm.sample(&ctx, wo, 0.1, Vec2::splat(0.5)).unwrap();
+    assert!(s.delta && (s.pdf - 0.4).abs() < 1e-6 && s.weight == Rgb::ONE);
+    let alb = albedo(&mm, wo, 100_000, 4).x;
+    assert!((alb - (0.6 * 0.5 + 0.4)).abs() < 0.005, "{alb}");
+}
+
+#[test]
+fn diffuse_reflectance_values() {
+    let ctx = ctx();
+    let d = mat(Bsdf::Diffuse {
+        reflectance: c(0.3),
+    });
+    assert_eq!(d.diffuse_reflectance(&ctx), Rgb::splat(0.3));
+    assert_eq!(
+        mat(glass(0.0, Microfacet::Ggx)).diffuse_reflectance(&ctx),
+        Rgb::ZERO
+    );
+    // Smooth plastic: π f(n, n) = ρ/(1 − Fdr) (1 − F0)² / η².
+    let p = mat(plastic(0.0, Microfacet::Ggx, 0.5, false));
+    let f0 = 0.04f32;
+    let fdr = microrender::material::fresnel::diffuse_reflectance(1.0 / 1.5);
+    let ex = 0.5 / (1.0 - fdr) * (1.0 - f0) * (1.0 - f0) / 2.25;
+    assert!((p.diffuse_reflectance(&ctx).x - ex).abs() < 1e-5);
+}
