@@ -3,6 +3,7 @@
 pub mod gltf;
 pub mod mitsuba;
 pub mod obj;
+pub mod ply;
 pub mod yafaray;
 
 use crate::error::{Error, Result};

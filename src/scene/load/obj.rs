@@ -1,14 +1,451 @@
-//! OBJ/MTL loading via tobj (in progress).
+//! Wavefront OBJ via tobj: the mesh reader behind Mitsuba's `obj` shape ([`load_mesh`]: the whole
+//! file is one mesh, `usemtl` ignored, as Mitsuba does) and the standalone OBJ/MTL scene loader
+//! ([`load_standalone`]: materials from the MTL, a camera from the options or framed on the bounds).
+//!
+//! UVs are kept as the file gives them: the IR's convention is OBJ's (v = 0 at the image bottom).
 
 use super::LoadOptions;
+use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
+use crate::light::Light;
+use crate::material::{Bsdf, Material, Microfacet};
+use crate::math::{Rgb, Vec2, Vec3};
 use crate::scene::Scene;
-use std::path::Path;
+use crate::texture::{ColorSpace, Image, Tex};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
-pub fn load_standalone(path: &Path, _opts: &LoadOptions) -> Result<Scene> {
-    Err(Error::scene(
-        path,
-        None,
-        "standalone OBJ scenes are not supported yet",
-    ))
+/// An indexed triangle mesh in its own space; `normals` / `uvs` are empty or parallel to `positions`.
+#[derive(Clone, Debug, Default)]
+pub struct MeshData {
+    pub positions: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    pub uvs: Vec<Vec2>,
+    pub indices: Vec<[u32; 3]>,
+}
+
+impl MeshData {
+    /// Appends `other`, re-basing its indices. Normals / UVs survive only if both have them.
+    pub fn append(&mut self, other: MeshData) {
+        let base = self.positions.len() as u32;
+        let keep_n = (self.positions.is_empty() || !self.normals.is_empty())
+            && other.normals.len() == other.positions.len()
+            && !other.positions.is_empty();
+        let keep_uv = (self.positions.is_empty() || !self.uvs.is_empty())
+            && other.uvs.len() == other.positions.len()
+            && !other.positions.is_empty();
+        if !keep_n {
+            self.normals.clear();
+        }
+        if !keep_uv {
+            self.uvs.clear();
+        }
+        self.positions.extend_from_slice(&other.positions);
+        if keep_n {
+            self.normals.extend_from_slice(&other.normals);
+        }
+        if keep_uv {
+            self.uvs.extend_from_slice(&other.uvs);
+        }
+        self.indices
+            .extend(other.indices.iter().map(|t| t.map(|i| i + base)));
+    }
+}
+
+/// Angle-weighted vertex normals (what Mitsuba computes for meshes without normals unless
+/// `face_normals` is set): each face adds its normal times the corner angle.
+pub fn compute_vertex_normals(positions: &[Vec3], indices: &[[u32; 3]]) -> Vec<Vec3> {
+    let mut n = vec![Vec3::ZERO; positions.len()];
+    for t in indices {
+        let p = t.map(|i| positions[i as usize]);
+        let fn_ = (p[1] - p[0]).cross(p[2] - p[0]);
+        if !(fn_.length_squared() > 0.0) || !fn_.is_finite() {
+            continue;
+        }
+        let fn_ = fn_.normalize();
+        for k in 0..3 {
+            let d0 = (p[(k + 1) % 3] - p[k]).normalize_or_zero();
+            let d1 = (p[(k + 2) % 3] - p[k]).normalize_or_zero();
+            let angle = d0.dot(d1).clamp(-1.0, 1.0).acos();
+            n[t[k] as usize] += fn_ * angle;
+        }
+    }
+    n.iter().map(|v| v.normalize_or_zero()).collect()
+}
+
+fn tobj_options() -> tobj::LoadOptions {
+    tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ignore_points: true,
+        ignore_lines: true,
+    }
+}
+
+/// Finds the first face line whose index is out of range (tobj only says that one is), so the
+/// error can name the line.
+fn find_bad_face(path: &Path) -> Option<(u32, String)> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let (mut nv, mut nt, mut nn) = (0i64, 0i64, 0i64);
+    for (i, line) in text.lines().enumerate() {
+        let mut w = line.split_whitespace();
+        match w.next() {
+            Some("v") => nv += 1,
+            Some("vt") => nt += 1,
+            Some("vn") => nn += 1,
+            Some("f") => {
+                for corner in w {
+                    for (k, s) in corner.split('/').enumerate() {
+                        if s.is_empty() {
+                            continue;
+                        }
+                        let count = [nv, nt, nn][k.min(2)];
+                        let ok = match s.parse::<i64>() {
+                            Ok(x) if x > 0 => x <= count,
+                            Ok(x) if x < 0 => -x <= count,
+                            _ => false,
+                        };
+                        if !ok {
+                            let what = ["vertex", "texture coordinate", "normal"][k.min(2)];
+                            return Some((
+                                i as u32 + 1,
+                                format!("face refers to {what} {s}, but only {count} are defined"),
+                            ));
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
+    if e == tobj::LoadError::OpenFileFailed {
+        return Error::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open OBJ file"),
+        );
+    }
+    if let Some((line, msg)) = find_bad_face(path) {
+        return Error::scene(path, Some(line), format!("malformed OBJ: {msg}"));
+    }
+    Error::scene(path, None, format!("malformed OBJ: {e}"))
+}
+
+/// Converts one tobj model into a [`MeshData`]; corners with out-of-range indices drop their face.
+fn model_mesh(m: &tobj::Mesh) -> (MeshData, usize) {
+    let nv = m.positions.len() / 3;
+    let positions: Vec<Vec3> = m
+        .positions
+        .chunks_exact(3)
+        .map(|c| Vec3::new(c[0], c[1], c[2]))
+        .collect();
+    let normals: Vec<Vec3> = if m.normals.len() == nv * 3 {
+        m.normals
+            .chunks_exact(3)
+            .map(|c| Vec3::new(c[0], c[1], c[2]))
+            .collect()
+    } else {
+        vec![]
+    };
+    let uvs: Vec<Vec2> = if m.texcoords.len() == nv * 2 {
+        m.texcoords
+            .chunks_exact(2)
+            .map(|c| Vec2::new(c[0], c[1]))
+            .collect()
+    } else {
+        vec![]
+    };
+    let mut dropped = 0;
+    let indices = m
+        .indices
+        .chunks_exact(3)
+        .filter_map(|c| {
+            if c.iter().all(|&i| (i as usize) < nv) {
+                Some([c[0], c[1], c[2]])
+            } else {
+                dropped += 1;
+                None
+            }
+        })
+        .collect();
+    (
+        MeshData {
+            positions,
+            normals,
+            uvs,
+            indices,
+        },
+        dropped,
+    )
+}
+
+/// Reads an OBJ file as one mesh (all groups and objects together), as Mitsuba's `obj` shape does.
+pub fn load_mesh(path: &Path) -> Result<MeshData> {
+    if !path.is_file() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "mesh file not found"),
+        ));
+    }
+    // The MTL is not wanted here: load from a reader with a material loader that finds nothing.
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = std::io::BufReader::new(file);
+    let (models, _) = tobj::load_obj_buf(&mut reader, &tobj_options(), |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| tobj_error(path, e))?;
+    let mut mesh = MeshData::default();
+    let mut dropped = 0;
+    for m in &models {
+        let (md, d) = model_mesh(&m.mesh);
+        dropped += d;
+        mesh.append(md);
+    }
+    if dropped > 0 {
+        return Err(Error::scene(
+            path,
+            find_bad_face(path).map(|(l, _)| l),
+            format!("malformed OBJ: {dropped} faces refer to missing vertices"),
+        ));
+    }
+    Ok(mesh)
+}
+
+/// Mitsuba-ish IOR from MTL `Ni` (1 means "not set" for most exporters).
+fn mtl_ior(ni: Option<f32>) -> f32 {
+    match ni {
+        Some(n) if n > 1.0 && n.is_finite() => n,
+        _ => 1.5,
+    }
+}
+
+/// Phong exponent → microfacet roughness (Beckmann's relation α = √(2 / (n + 2))).
+pub fn alpha_from_ns(ns: f32) -> f32 {
+    (2.0 / (ns.max(0.0) + 2.0)).sqrt().clamp(1e-3, 1.0)
+}
+
+struct MtlOut {
+    material: Material,
+    emission: Option<Rgb>,
+}
+
+fn rgb3(a: Option<[f32; 3]>) -> Option<Rgb> {
+    a.map(|c| Rgb::new(c[0], c[1], c[2]))
+        .filter(|c| c.is_finite())
+}
+
+fn convert_mtl(
+    m: &tobj::Material,
+    dir: &Path,
+    images: &mut Vec<Image>,
+    image_ids: &mut HashMap<PathBuf, u32>,
+    warnings: &mut Vec<String>,
+    mtl_file: &Path,
+) -> Result<MtlOut> {
+    let kd = rgb3(m.diffuse).unwrap_or(Rgb::splat(0.8)).max(Rgb::ZERO);
+    let ks = rgb3(m.specular).unwrap_or(Rgb::ZERO).max(Rgb::ZERO);
+    let ke = rgb3(m.emissive).unwrap_or(Rgb::ZERO).max(Rgb::ZERO);
+    let illum = m.illumination_model.unwrap_or(2);
+    let d = m.dissolve.unwrap_or(1.0);
+    let diffuse = match &m.diffuse_texture {
+        Some(name) => {
+            let p = dir.join(name.replace('\\', "/"));
+            let id = match image_ids.get(&p) {
+                Some(&id) => id,
+                None => {
+                    let img = Image::load(&p, ColorSpace::Srgb).map_err(|e| {
+                        Error::scene(
+                            mtl_file,
+                            None,
+                            format!("material '{}': map_Kd: {e}", m.name),
+                        )
+                    })?;
+                    images.push(img);
+                    let id = images.len() as u32 - 1;
+                    image_ids.insert(p, id);
+                    id
+                }
+            };
+            // MTL multiplies map_Kd by Kd only in some exporters; most (Blender, assimp) write Kd
+            // as a preview colour, so the map alone is the albedo.
+            Tex::Image {
+                id,
+                scale: Rgb::ONE,
+            }
+        }
+        None => Tex::Const(kd),
+    };
+    let glass = matches!(illum, 4 | 6 | 7) || (d < 1.0 && m.optical_density.unwrap_or(1.0) > 1.0);
+    let mut opacity = None;
+    let bsdf = if glass {
+        Bsdf::Dielectric {
+            eta: mtl_ior(m.optical_density),
+            alpha: 0.0,
+            reflect: Rgb::ONE,
+            transmit: Rgb::ONE,
+            distribution: Microfacet::Ggx,
+        }
+    } else {
+        if d < 1.0 {
+            opacity = Some(Tex::Const(Rgb::splat(d.clamp(0.0, 1.0))));
+        }
+        if ks.max_element() > 0.0 && illum >= 2 {
+            Bsdf::Plastic {
+                diffuse,
+                specular: ks,
+                eta: 1.5,
+                alpha: alpha_from_ns(m.shininess.unwrap_or(0.0)),
+                nonlinear: false,
+                distribution: Microfacet::Beckmann,
+            }
+        } else {
+            Bsdf::Diffuse {
+                reflectance: diffuse,
+            }
+        }
+    };
+    if m.normal_texture.is_some() || m.unknown_param.contains_key("map_bump") {
+        warnings.push(format!(
+            "{}: material '{}': bump/normal maps are ignored",
+            mtl_file.display(),
+            m.name
+        ));
+    }
+    Ok(MtlOut {
+        material: Material {
+            name: m.name.clone(),
+            bsdf,
+            two_sided: false,
+            opacity,
+        },
+        emission: (ke.max_element() > 0.0).then_some(ke),
+    })
+}
+
+/// Loads a standalone OBJ (+MTL) scene: MTL materials, emissive (`Ke`) materials become area
+/// lights, camera from `opts` or framed on the bounds, and a white background when nothing emits.
+pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
+    let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let (models, mtl) = tobj::load_obj(path, &tobj_options()).map_err(|e| tobj_error(path, e))?;
+    let mut scene = Scene::empty(path);
+    let mtl_file = path.with_extension("mtl");
+    let materials = match mtl {
+        Ok(m) => m,
+        Err(e) => {
+            scene.warnings.push(format!(
+                "{}: no usable MTL ({e}); all surfaces are grey diffuse",
+                path.display()
+            ));
+            vec![]
+        }
+    };
+    let mut image_ids = HashMap::new();
+    let mut converted: Vec<Option<(u32, Option<Rgb>)>> = vec![None; materials.len()];
+    let mut default_mat: Option<u32> = None;
+    let mut dropped = 0;
+    let mut degenerate = 0;
+    for model in &models {
+        let mat = match model.mesh.material_id.filter(|&i| i < materials.len()) {
+            Some(i) => match converted[i] {
+                Some(c) => c,
+                None => {
+                    let out = convert_mtl(
+                        &materials[i],
+                        &dir,
+                        &mut scene.images,
+                        &mut image_ids,
+                        &mut scene.warnings,
+                        &mtl_file,
+                    )?;
+                    scene.materials.push(out.material);
+                    let c = (scene.materials.len() as u32 - 1, out.emission);
+                    converted[i] = Some(c);
+                    c
+                }
+            },
+            None => {
+                let id = *default_mat.get_or_insert_with(|| {
+                    scene
+                        .materials
+                        .push(Material::diffuse("default", Rgb::splat(0.8)));
+                    scene.materials.len() as u32 - 1
+                });
+                (id, None)
+            }
+        };
+        let (mut mesh, d) = model_mesh(&model.mesh);
+        dropped += d;
+        if mesh.normals.is_empty() {
+            mesh.normals = compute_vertex_normals(&mesh.positions, &mesh.indices);
+        }
+        let first = scene.triangles.len();
+        degenerate += scene.add_mesh(
+            &mesh.positions,
+            &mesh.normals,
+            &mesh.uvs,
+            &mesh.indices,
+            mat.0,
+            false,
+        );
+        if let Some(le) = mat.1 {
+            scene.make_area_lights(first, le, false);
+        }
+    }
+    if dropped > 0 {
+        return Err(Error::scene(
+            path,
+            find_bad_face(path).map(|(l, _)| l),
+            format!("malformed OBJ: {dropped} faces refer to missing vertices"),
+        ));
+    }
+    if degenerate > 0 {
+        scene.warnings.push(format!(
+            "{}: dropped {degenerate} degenerate triangles",
+            path.display()
+        ));
+    }
+    if scene.triangles.is_empty() {
+        return Err(Error::scene(path, None, "OBJ file has no faces"));
+    }
+    if scene.lights.is_empty() {
+        scene.warnings.push(format!(
+            "{}: no emissive material (Ke); lighting with a constant white background",
+            path.display()
+        ));
+        scene.lights.push(Light::Constant { radiance: Rgb::ONE });
+    }
+    scene.camera = frame_camera(&scene, opts);
+    Ok(scene)
+}
+
+/// The camera for formats without one: from `camera_from` / `camera_to` / `fov` where given, else
+/// looking at the bounding box centre from the front-right-above so the bounding sphere fits.
+pub fn frame_camera(scene: &Scene, opts: &LoadOptions) -> Camera {
+    let fov = opts.fov.unwrap_or(45.0).clamp(1.0, 170.0);
+    let (c, r) = scene.bounding_sphere();
+    let target = opts.camera_to.unwrap_or(c);
+    let from = opts.camera_from.unwrap_or_else(|| {
+        let dir = Vec3::new(0.35, 0.3, 1.0).normalize();
+        target + dir * (r / (0.5 * fov.to_radians()).sin())
+    });
+    let up = if (target - from).normalize_or_zero().cross(Vec3::Y).length() < 1e-3 {
+        Vec3::Z
+    } else {
+        Vec3::Y
+    };
+    let dist = (target - from).length().max(1e-4);
+    Camera {
+        to_world: Camera::look_at(from, target, up),
+        projection: Projection::Perspective {
+            fov,
+            fov_axis: FovAxis::Smaller,
+        },
+        near_clip: (dist * 1e-4).max(1e-5),
+        far_clip: (dist + 4.0 * r) * 2.0,
+        aperture_radius: 0.0,
+        focus_distance: dist,
+    }
 }
