@@ -289,7 +289,11 @@ impl State {
                 self.params.push((name, value));
             }
         }
-        for n in doc.descendants().filter(|n| n.is_element()) {
+        // Declarations are object elements with an id (`<ref>` / `<alias>` only use one).
+        for n in doc
+            .descendants()
+            .filter(|n| n.is_element() && !n.has_tag_name("ref") && !n.has_tag_name("alias"))
+        {
             if let Some(id) = self.attr(&d, n, "id")? {
                 if let Some(prev) = d.decls.insert(id.clone(), n.id()) {
                     let prev = doc.get_node(prev).unwrap();
@@ -679,6 +683,19 @@ impl State {
             let t = tokens(&v);
             if t.len() == 1 && !t[0].contains(':') {
                 return Ok(Rgb::splat(parse_finite(d, n, t[0], "spectrum value")?));
+            }
+            if t.len() == 3 && t.iter().all(|s| !s.contains(':')) {
+                // Mitsuba 0.6 RGB builds read three bare values as the colour's bins.
+                d.warn(
+                    self,
+                    n,
+                    "<spectrum> with three bare values read as RGB (Mitsuba 0.6 RGB mode)",
+                );
+                let f: Vec<f32> = t
+                    .iter()
+                    .map(|s| parse_finite(d, n, s, "spectrum value"))
+                    .collect::<Result<_>>()?;
+                return Ok(Rgb::new(f[0], f[1], f[2]));
             }
             for tok in t {
                 let Some((a, b)) = tok.split_once(':') else {

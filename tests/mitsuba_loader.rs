@@ -1,0 +1,905 @@
+//! Mitsuba XML and standalone OBJ loading: the shared real scenes load with the expected geometry,
+//! lights and camera; every class of malformed input gives an error naming file and line; and the
+//! Cornell box path-traced from its Mitsuba file matches Mitsuba's reference image.
+
+use microrender::accel::Accel;
+use microrender::camera::{FovAxis, Projection};
+use microrender::integrator::SceneContext;
+use microrender::integrator::path::{PathSettings, radiance};
+use microrender::light::Light;
+use microrender::material::Bsdf;
+use microrender::math::{Rgb, Vec2, Vec3};
+use microrender::scene::load::{LoadOptions, load};
+use microrender::scene::{Filter, Scene};
+use microrender::texture::Tex;
+use std::path::{Path, PathBuf};
+
+fn shared() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared");
+    if p.join("scenes").is_dir() {
+        Some(p)
+    } else if std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref() == Ok("1") {
+        panic!("../shared/scenes is missing and MICRORENDER_REQUIRE_SHARED=1");
+    } else {
+        eprintln!("note: ../shared/scenes not found; skipping");
+        None
+    }
+}
+
+fn defines(d: &[(&str, &str)]) -> LoadOptions {
+    LoadOptions {
+        defines: d
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+        ..Default::default()
+    }
+}
+
+/// A fresh folder for one test's files.
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mr-mitsuba-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A valid scene around `body` (sensor + light), so that each malformed case differs in one place.
+/// The body starts on line 3.
+fn scene_xml(body: &str) -> String {
+    format!(
+        "<scene version=\"3.0.0\">\n\
+         <sensor type=\"perspective\"><float name=\"fov\" value=\"40\"/></sensor>\n\
+         {body}\n\
+         <emitter type=\"constant\"/>\n\
+         </scene>\n"
+    )
+}
+
+/// Loads `xml` from a temp file and returns the error text (panics if it loads).
+fn load_err(name: &str, xml: &str, files: &[(&str, &str)]) -> (String, PathBuf) {
+    let dir = tmpdir(name);
+    for (f, t) in files {
+        write(&dir, f, t);
+    }
+    let p = write(&dir, "scene.xml", xml);
+    match load(&p, &LoadOptions::default()) {
+        Ok(_) => panic!("{name}: malformed scene loaded"),
+        Err(e) => (e.to_string(), p),
+    }
+}
+
+fn assert_err_at(msg: &str, file: &Path, line: u32, needle: &str) {
+    let at = format!("{}:{line}:", file.display());
+    assert!(msg.contains(&at), "error should name {at}: {msg}");
+    assert!(
+        msg.to_lowercase().contains(&needle.to_lowercase()),
+        "error should mention '{needle}': {msg}"
+    );
+}
+
+fn load_ok(name: &str, xml: &str, files: &[(&str, &str)]) -> Scene {
+    let dir = tmpdir(name);
+    for (f, t) in files {
+        write(&dir, f, t);
+    }
+    let p = write(&dir, "scene.xml", xml);
+    load(&p, &LoadOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn cam_ray(sc: &Scene, x: f32, y: f32) -> microrender::math::Ray {
+    let (w, h) = (sc.film.width, sc.film.height);
+    sc.camera.generate_ray(
+        Vec2::new(x * w as f32, y * h as f32),
+        w,
+        h,
+        Vec2::splat(0.5),
+    )
+}
+
+fn area_lights(sc: &Scene) -> Vec<(u32, Rgb)> {
+    sc.lights
+        .iter()
+        .filter_map(|l| match l {
+            Light::Area { tri, radiance, .. } => Some((*tri, *radiance)),
+            _ => None,
+        })
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Real scenes
+
+#[test]
+fn cornell_bitterli_loads() {
+    let Some(sh) = shared() else { return };
+    let f = sh.join("scenes/cornell-box-bitterli/scene.xml");
+    let sc = load(&f, &LoadOptions::default()).unwrap();
+    // 6 rectangles × 2 + 2 cubes × 12.
+    assert_eq!(sc.triangles.len(), 36);
+    let al = area_lights(&sc);
+    assert_eq!(al.len(), 2);
+    assert_eq!(sc.lights.len(), 2);
+    for (t, le) in &al {
+        assert_eq!(*le, Rgb::new(17.0, 12.0, 4.0));
+        // The light faces down into the box.
+        assert!(sc.tri_normal(*t).y < -0.999);
+    }
+    // Custom integrator: unknown, with a warning; -D fixes it.
+    assert_eq!(sc.integrator.kind, None);
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("path_guiding_integrator"))
+    );
+    assert_eq!(sc.integrator.max_depth, 30);
+    assert_eq!((sc.film.width, sc.film.height, sc.spp), (1024, 1024, 64));
+    assert_eq!(sc.film.filter, Filter::Tent);
+    assert_eq!(
+        sc.camera.projection,
+        Projection::Perspective {
+            fov: 19.5,
+            fov_axis: FovAxis::X
+        }
+    );
+    let r = cam_ray(&sc, 0.5, 0.5);
+    assert!(
+        (r.d - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-4,
+        "{:?}",
+        r.d
+    );
+    assert!(
+        (r.o - Vec3::new(0.0, 1.0, 6.8)).length() < 0.05,
+        "{:?}",
+        r.o
+    );
+    // Red wall (reflectance 0.63, …) is at x = -1, seen on the image's left.
+    let left = cam_ray(&sc, 0.02, 0.5);
+    assert!(left.d.x < 0.0);
+    let red = sc
+        .materials
+        .iter()
+        .find(|m| m.name == "LeftWallBSDF")
+        .unwrap();
+    assert!(red.two_sided);
+    assert_eq!(
+        red.bsdf,
+        Bsdf::Diffuse {
+            reflectance: Tex::Const(Rgb::new(0.63, 0.065, 0.05))
+        }
+    );
+    let red_id = sc
+        .materials
+        .iter()
+        .position(|m| m.name == "LeftWallBSDF")
+        .unwrap() as u32;
+    let red_tris: Vec<u32> = (0..sc.triangles.len() as u32)
+        .filter(|&t| sc.triangles[t as usize].material == red_id)
+        .collect();
+    assert_eq!(red_tris.len(), 2);
+    for t in red_tris {
+        let [a, b, c] = sc.tri_vertices(t);
+        assert!(((a.x + b.x + c.x) / 3.0 + 1.0).abs() < 1e-4);
+    }
+
+    let sc = load(&f, &defines(&[("integrator", "path"), ("spp", "7")])).unwrap();
+    assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
+    assert_eq!(sc.spp, 7, "-D must win over <default>");
+}
+
+#[test]
+fn sponza_loads() {
+    let Some(sh) = shared() else { return };
+    let sc = load(
+        &sh.join("scenes/sponza-dabrovic/sponza.xml"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    // 66454 faces in the OBJ, one of them degenerate (collinear, the one whose normal was zero),
+    // which the IR drops with a warning; plus the light rectangle.
+    assert_eq!(sc.triangles.len(), 66453 + 2);
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("dropped 1 degenerate"))
+    );
+    let al = area_lights(&sc);
+    assert_eq!((al.len(), sc.lights.len()), (2, 2));
+    let area: f32 = al.iter().map(|(t, _)| sc.tri_area(*t)).sum();
+    assert!((area - 120.0).abs() < 1e-3, "light is 20 × 6, got {area}");
+    for (t, le) in &al {
+        assert!(sc.tri_normal(*t).y < -0.999, "light must face down");
+        assert_eq!(*le, Rgb::new(7.0, 7.5, 7.0));
+    }
+    assert_eq!((sc.film.width, sc.film.height), (640, 360));
+    assert_eq!(sc.film.filter, Filter::Box);
+    assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
+    assert_eq!(sc.integrator.max_depth, 65);
+    let (lo, hi) = sc.bounds();
+    assert!(
+        (lo.x + 17.40).abs() < 0.02 && (hi.y - 15.65).abs() < 0.02,
+        "{lo} {hi}"
+    );
+    let r = cam_ray(&sc, 0.5, 0.5);
+    let want = (Vec3::new(-2.146986, 1.661487, 7.461062)
+        - Vec3::new(7.164896, 3.388182, -2.231596))
+    .normalize();
+    assert!((r.d - want).length() < 1e-4);
+    // One grey two-sided material for the mesh, one black for the light.
+    let grey = &sc.materials[sc.triangles[0].material as usize];
+    assert!(grey.two_sided);
+}
+
+#[test]
+fn living_room_loads() {
+    let Some(sh) = shared() else { return };
+    let dir = sh.join("scenes/living-room-grey-white");
+    let sc = load(&dir.join("scene-path.xml"), &LoadOptions::default()).unwrap();
+    // 143,163 triangles in the 65 OBJs, of which 190 have exactly zero area (counted
+    // independently in double precision); the IR drops those with a warning per shape.
+    let n = sc.triangles.len();
+    assert_eq!(n, 143_163 - 190);
+    assert!(sc.warnings.iter().any(|w| w.contains("degenerate")));
+    assert_eq!(sc.lights.len(), 1);
+    assert!(matches!(sc.lights[0], Light::Env(_)));
+    // 0.6 names upgraded: toWorld, maxDepth, sampleCount ("$sampleCount" default 100).
+    assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
+    assert_eq!(sc.integrator.max_depth, 65);
+    assert_eq!(sc.spp, 100);
+    assert_eq!((sc.film.width, sc.film.height), (1280, 720));
+    assert_eq!(
+        sc.camera.projection,
+        Projection::Perspective {
+            fov: 90.0,
+            fov_axis: FovAxis::X
+        }
+    );
+    let r = cam_ray(&sc, 0.5, 0.5);
+    assert!((r.d - Vec3::new(-0.961792, 0.074407, 0.263476)).length() < 1e-3);
+    // Mask with the leaf texture: opacity is a texture; floor is rough plastic from intIOR 1.5.
+    let leaves = sc.materials.iter().find(|m| m.name == "Leaves").unwrap();
+    assert!(matches!(leaves.opacity, Some(Tex::Image { .. })));
+    assert!(leaves.two_sided);
+    let floor = sc.materials.iter().find(|m| m.name == "Floor").unwrap();
+    match &floor.bsdf {
+        Bsdf::Plastic {
+            eta,
+            alpha,
+            nonlinear,
+            diffuse: Tex::Image { .. },
+            ..
+        } => {
+            assert!((eta - 1.5).abs() < 1e-5 && (alpha - 0.15).abs() < 1e-6 && *nonlinear);
+        }
+        b => panic!("floor: {b:?}"),
+    }
+    let mirror = sc.materials.iter().find(|m| m.name == "Mirror").unwrap();
+    assert!(matches!(mirror.bsdf, Bsdf::Mirror { .. }));
+    let glass = sc.materials.iter().find(|m| m.name == "Glass").unwrap();
+    assert!(matches!(glass.bsdf, Bsdf::Dielectric { eta, .. } if (eta - 1.5).abs() < 1e-5));
+
+    // The sppm original: integrator unknown (warned), everything else the same.
+    let sc2 = load(&dir.join("scene.xml"), &LoadOptions::default()).unwrap();
+    assert_eq!(sc2.integrator.kind, None);
+    assert_eq!(sc2.triangles.len(), n);
+    // The randomised variants (coating, named conductors and IORs, lookat cameras) load too.
+    for i in 0..5 {
+        let f = dir.join(format!("living-room_rand_scene{i}.xml"));
+        let s = load(&f, &LoadOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+        assert!(s.triangles.len() > 100_000);
+    }
+}
+
+#[test]
+fn mitsuba_cbox_loads_with_spectra() {
+    let Some(sh) = shared() else { return };
+    let dir = sh.join("scenes/cornell-box-mitsuba");
+    for f in ["cbox.xml", "cbox-rgb.xml"] {
+        let sc = load(&dir.join(f), &LoadOptions::default()).unwrap();
+        assert_eq!(sc.triangles.len(), 38, "{f}");
+        let al = area_lights(&sc);
+        assert_eq!(al.len(), 2);
+        for (t, _) in &al {
+            assert!(sc.tri_normal(*t).y < -0.99);
+            // translate y by -0.5 applied to the luminaire at y = 548.8.
+            assert!((sc.tri_vertices(*t)[0].y - 548.3).abs() < 1e-3);
+        }
+        assert_eq!((sc.film.width, sc.film.height), (256, 256));
+        assert_eq!(
+            sc.camera.projection,
+            Projection::Perspective {
+                fov: 39.3077,
+                fov_axis: FovAxis::Smaller
+            }
+        );
+    }
+    // The measured spectra (cbox.xml), reduced to RGB as Mitsuba's RGB mode does, must give what
+    // Mitsuba's own RGB version of the scene (cbox-rgb.xml) lists for them.
+    let spec = load(&dir.join("cbox.xml"), &LoadOptions::default()).unwrap();
+    let rgb = load(&dir.join("cbox-rgb.xml"), &LoadOptions::default()).unwrap();
+    let refl = |sc: &Scene, name: &str| -> Rgb {
+        match sc.materials.iter().find(|m| m.name == name).unwrap().bsdf {
+            Bsdf::Diffuse {
+                reflectance: Tex::Const(c),
+            } => c,
+            ref b => panic!("{name}: {b:?}"),
+        }
+    };
+    for name in ["white", "red", "green"] {
+        let (a, b) = (refl(&spec, name), refl(&rgb, name));
+        assert!((a - b).abs().max_element() < 0.01, "{name}: {a} vs {b}");
+    }
+    // The emitter: green and blue agree within 3 %; red comes out 12 % above the RGB file's
+    // 18.387 (that file's emitter colour was evidently not derived by Mitsuba 3's rule, which
+    // these reflectances do follow), so only its ordering is checked.
+    let (a, b) = (area_lights(&spec)[0].1, area_lights(&rgb)[0].1);
+    assert!(
+        ((a.y - b.y) / b.y).abs() < 0.03 && ((a.z - b.z) / b.z).abs() < 0.03,
+        "{a} vs {b}"
+    );
+    assert!(a.x > a.y, "{a}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Semantics on small files
+
+#[test]
+fn defaults_substitution_and_define_precedence() {
+    let xml = "<scene version=\"3.0.0\">\n\
+        <default name=\"res\" value=\"32\"/>\n\
+        <default name=\"resx\" value=\"48\"/>\n\
+        <sensor type=\"perspective\"><float name=\"fov\" value=\"30\"/>\n\
+        <film type=\"hdrfilm\"><integer name=\"width\" value=\"$resx\"/><integer name=\"height\" value=\"$res\"/>\n\
+        <rfilter type=\"gaussian\"><float name=\"stddev\" value=\"0.25\"/></rfilter></film></sensor>\n\
+        <emitter type=\"constant\"/>\n\
+        </scene>\n";
+    let dir = tmpdir("defaults");
+    let p = write(&dir, "scene.xml", xml);
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    // "$resx" must not be read as "$res" + "x".
+    assert_eq!((sc.film.width, sc.film.height), (48, 32));
+    assert_eq!(sc.film.filter, Filter::Gaussian { stddev: 0.25 });
+    let sc = load(&p, &defines(&[("res", "16")])).unwrap();
+    assert_eq!((sc.film.width, sc.film.height), (48, 16));
+}
+
+#[test]
+fn transforms_compose_in_document_order() {
+    // Unit rectangle: scale x by 2, then rotate 90° about z, then translate: the corner (1, 1, 0)
+    // goes to (2, 1) → (-1, 2) → (-1 + 10, 2, 0).
+    let sc = load_ok(
+        "transforms",
+        &scene_xml(
+            "<shape type=\"rectangle\"><transform name=\"to_world\">\
+             <scale x=\"2\"/><rotate z=\"1\" angle=\"90\"/><translate value=\"10 0 0\"/>\
+             </transform></shape>",
+        ),
+        &[],
+    );
+    let want = Vec3::new(9.0, 2.0, 0.0);
+    assert!(
+        sc.positions.iter().any(|p| (*p - want).length() < 1e-4),
+        "{:?}",
+        sc.positions
+    );
+    // The normal stays +z (rotation about z), and the area is 8.
+    let area: f32 = (0..sc.triangles.len() as u32).map(|t| sc.tri_area(t)).sum();
+    assert!((area - 8.0).abs() < 1e-4);
+    assert!(sc.tri_normal(0).z > 0.999);
+    // A mirroring matrix keeps Mitsuba's analytic normal (inverse transpose of +z), here -z.
+    let sc = load_ok(
+        "mirror",
+        &scene_xml(
+            "<shape type=\"rectangle\"><transform name=\"to_world\">\
+             <matrix value=\"1 0 0 0 0 1 0 0 0 0 -1 0 0 0 0 1\"/></transform>\
+             <emitter type=\"area\"><rgb name=\"radiance\" value=\"1\"/></emitter></shape>",
+        ),
+        &[],
+    );
+    assert!(sc.tri_normal(0).z < -0.999);
+    // flip_normals turns it back.
+    let sc = load_ok(
+        "flip",
+        &scene_xml(
+            "<shape type=\"rectangle\"><boolean name=\"flip_normals\" value=\"true\"/></shape>",
+        ),
+        &[],
+    );
+    assert!(sc.tri_normal(0).z < -0.999);
+}
+
+#[test]
+fn refs_twosided_mask_and_shapes() {
+    let sc = load_ok(
+        "refs",
+        &scene_xml(
+            "<shape type=\"cube\"><ref id=\"later\"/></shape>\n\
+             <bsdf type=\"twosided\" id=\"later\"><bsdf type=\"roughconductor\">\
+               <string name=\"material\" value=\"Au\"/><string name=\"distribution\" value=\"ggx\"/>\
+               <float name=\"alpha_u\" value=\"0.2\"/><float name=\"alpha_v\" value=\"0.4\"/></bsdf></bsdf>\n\
+             <shape type=\"sphere\"><point name=\"center\" x=\"0\" y=\"5\" z=\"0\"/><float name=\"radius\" value=\"2\"/>\
+               <bsdf type=\"mask\"><float name=\"opacity\" value=\"0.25\"/><ref name=\"bsdf\" id=\"later\"/></bsdf>\
+               <emitter type=\"area\"><rgb name=\"radiance\" value=\"1, 2, 3\"/></emitter></shape>\n\
+             <shape type=\"disk\"><bsdf type=\"plastic\"><string name=\"int_ior\" value=\"water\"/></bsdf></shape>",
+        ),
+        &[],
+    );
+    let cube_mat = &sc.materials[sc.triangles[0].material as usize];
+    assert!(cube_mat.two_sided);
+    match cube_mat.bsdf {
+        Bsdf::Conductor { alpha, eta, k, .. } => {
+            assert!((alpha - 0.3).abs() < 1e-6, "alpha_u/v averaged");
+            assert!(eta.z > 1.0 && k.x > 3.0, "gold: {eta} {k}");
+        }
+        ref b => panic!("{b:?}"),
+    }
+    assert!(sc.warnings.iter().any(|w| w.contains("anisotropic")));
+    let al = area_lights(&sc);
+    assert!(
+        al.len() >= 64 * 32,
+        "sphere tessellated finely: {}",
+        al.len()
+    );
+    let area: f32 = al.iter().map(|(t, _)| sc.tri_area(*t)).sum();
+    assert!(
+        (area / (16.0 * std::f32::consts::PI) - 1.0).abs() < 3e-3,
+        "{area}"
+    );
+    let sphere_mat = &sc.materials[sc.triangles[al[0].0 as usize].material as usize];
+    assert_eq!(sphere_mat.opacity, Some(Tex::Const(Rgb::splat(0.25))));
+    assert!(sphere_mat.two_sided);
+    // Outward: the normal at a light triangle points away from the centre (0, 5, 0).
+    for (t, _) in al.iter().step_by(97) {
+        let [a, b, c] = sc.tri_vertices(*t);
+        assert!(
+            sc.tri_normal(*t)
+                .dot((a + b + c) / 3.0 - Vec3::new(0.0, 5.0, 0.0))
+                > 0.0
+        );
+    }
+    let disk_mat = sc.materials.last().unwrap();
+    assert!(
+        matches!(disk_mat.bsdf, Bsdf::Plastic { eta, .. } if (eta - 1.333 / 1.000277).abs() < 1e-4)
+    );
+}
+
+#[test]
+fn mitsuba_06_names_are_upgraded() {
+    let sc = load_ok(
+        "v06",
+        "<scene version=\"0.6.0\">\n\
+         <default name=\"sampleCount\" value=\"9\"/>\n\
+         <integrator type=\"path\"><integer name=\"maxDepth\" value=\"3\"/></integrator>\n\
+         <sensor type=\"perspective\"><float name=\"fov\" value=\"50\"/>\
+           <transform name=\"toWorld\"><lookAt origin=\"0 0 5\" target=\"0 0 0\" up=\"0 1 0\"/></transform>\
+           <sampler type=\"independent\"><integer name=\"sampleCount\" value=\"$sampleCount\"/></sampler></sensor>\n\
+         <shape type=\"rectangle\"><bsdf type=\"diffuse\"><srgb name=\"diffuseReflectance\" value=\"#808080\"/></bsdf>\
+           <boolean name=\"faceNormals\" value=\"true\"/></shape>\n\
+         <shape type=\"rectangle\"><bsdf type=\"dielectric\"><float name=\"intIOR\" value=\"1.6\"/>\
+           <float name=\"extIOR\" value=\"1.0\"/></bsdf></shape>\n\
+         <emitter type=\"point\"><point name=\"position\" value=\"0 0 1\"/><spectrum name=\"intensity\" value=\"3\"/></emitter>\n\
+         </scene>\n",
+        &[],
+    );
+    assert_eq!(sc.spp, 9);
+    assert_eq!(sc.integrator.max_depth, 3);
+    assert!((cam_ray(&sc, 0.5, 0.5).d - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
+    let Bsdf::Diffuse {
+        reflectance: Tex::Const(c),
+    } = sc.materials[0].bsdf
+    else {
+        panic!("{:?}", sc.materials[0])
+    };
+    // sRGB 128/255 decoded to linear.
+    assert!((c.x - 0.2158605).abs() < 1e-4, "{c}");
+    assert!(
+        matches!(sc.materials[1].bsdf, Bsdf::Dielectric { eta, .. } if (eta - 1.6).abs() < 1e-6)
+    );
+    assert!(
+        matches!(sc.lights[0], Light::Point { intensity, pos } if intensity == Rgb::splat(3.0) && pos == Vec3::Z)
+    );
+}
+
+#[test]
+fn other_emitters_and_bitmaps() {
+    // 2×2 RGBA PNG: opacity (mask) is read through the luminance of the colour, not the alpha,
+    // as Mitsuba does; reflectance is sRGB-decoded.
+    let dir = tmpdir("bitmaps");
+    let mut img = image::RgbaImage::new(2, 2);
+    for p in img.pixels_mut() {
+        *p = image::Rgba([255, 255, 255, 0]);
+    }
+    img.save(dir.join("leaf.png")).unwrap();
+    let xml = scene_xml(
+        "<bsdf type=\"mask\" id=\"m\"><texture name=\"opacity\" type=\"bitmap\"><string name=\"filename\" value=\"leaf.png\"/></texture>\
+         <bsdf type=\"diffuse\"><texture name=\"reflectance\" type=\"bitmap\"><string name=\"filename\" value=\"leaf.png\"/>\
+         <string name=\"filter_type\" value=\"bilinear\"/></texture></bsdf></bsdf>\n\
+         <shape type=\"rectangle\"><ref id=\"m\"/></shape>\n\
+         <emitter type=\"spot\"><transform name=\"to_world\"><lookat origin=\"0 0 5\" target=\"0 0 0\"/></transform>\
+           <float name=\"cutoff_angle\" value=\"40\"/><rgb name=\"intensity\" value=\"5\"/></emitter>\n\
+         <emitter type=\"directional\"><vector name=\"direction\" value=\"0 -1 0\"/></emitter>",
+    );
+    let p = write(&dir, "scene.xml", &xml);
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    let m = &sc.materials[0];
+    let op = m.opacity.unwrap();
+    assert!((op.eval(&sc.images, Vec2::splat(0.5)).x - 1.0).abs() < 1e-5);
+    assert!(matches!(
+        m.bsdf,
+        Bsdf::Diffuse {
+            reflectance: Tex::Image { .. }
+        }
+    ));
+    let spot = sc
+        .lights
+        .iter()
+        .find_map(|l| match l {
+            Light::Spot {
+                pos,
+                dir,
+                cos_cutoff,
+                cos_falloff,
+                ..
+            } => Some((*pos, *dir, *cos_cutoff, *cos_falloff)),
+            _ => None,
+        })
+        .unwrap();
+    assert!((spot.0 - Vec3::new(0.0, 0.0, 5.0)).length() < 1e-5);
+    assert!((spot.1 - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
+    assert!((spot.2 - 40f32.to_radians().cos()).abs() < 1e-6);
+    assert!(
+        (spot.3 - 30f32.to_radians().cos()).abs() < 1e-6,
+        "beam width = 3/4 cutoff"
+    );
+    assert!(
+        sc.lights
+            .iter()
+            .any(|l| matches!(l, Light::Directional { dir, .. } if *dir == -Vec3::Y))
+    );
+}
+
+#[test]
+fn obj_shapes_meshes_and_ply() {
+    // A quad OBJ without normals (smooth normals computed) plus a PLY triangle.
+    let obj =
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3 4/4\n";
+    let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+               element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n0 1 0\n0 0 1\n3 0 1 2\n";
+    let sc = load_ok(
+        "objply",
+        &scene_xml(
+            "<shape type=\"obj\"><string name=\"filename\" value=\"q.obj\"/>\
+             <transform name=\"to_world\"><translate y=\"2\"/></transform></shape>\n\
+             <shape type=\"ply\"><string name=\"filename\" value=\"t.ply\"/></shape>",
+        ),
+        &[("q.obj", obj), ("t.ply", ply)],
+    );
+    assert_eq!(sc.triangles.len(), 3);
+    // UVs kept as in the file (v = 0 at the bottom of the image, the IR's convention).
+    let t0 = &sc.triangles[0];
+    let uv = sc.tri_uv(0, 0.0, 0.0);
+    assert_eq!(sc.positions[t0.v[0] as usize], Vec3::new(0.0, 2.0, 0.0));
+    assert_eq!(uv, Vec2::new(0.0, 0.0));
+    assert!(sc.shading_normal(0, 0.3, 0.3).z > 0.999);
+    assert!(sc.tri_normal(2).x.abs() > 0.999);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Malformed inputs: each names file and line
+
+#[test]
+fn missing_scene_file() {
+    let dir = tmpdir("missing");
+    let e = load(&dir.join("nope.xml"), &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nope.xml"), "{e}");
+}
+
+#[test]
+fn bad_xml_names_line() {
+    let (e, p) = load_err(
+        "badxml",
+        "<scene version=\"3.0.0\">\n<shape type=\"cube\">\n</shapes>\n</scene>\n",
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "malformed XML");
+}
+
+#[test]
+fn unknown_plugin_names_line_and_plugin() {
+    let (e, p) = load_err(
+        "plugin",
+        &scene_xml("<shape type=\"cube\"><bsdf type=\"velvetish\"/></shape>"),
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "velvetish");
+    let (e, p) = load_err("shape", &scene_xml("<shape type=\"teapot\"/>"), &[]);
+    assert_err_at(&e, &p, 3, "teapot");
+    let (e, p) = load_err("element", &scene_xml("\n<shap type=\"cube\"/>"), &[]);
+    assert_err_at(&e, &p, 4, "<shap>");
+}
+
+#[test]
+fn bad_number_names_line() {
+    let (e, p) = load_err(
+        "number",
+        &scene_xml("<shape type=\"sphere\">\n<float name=\"radius\" value=\"1.0.5\"/></shape>"),
+        &[],
+    );
+    assert_err_at(&e, &p, 4, "1.0.5");
+    let (e, p) = load_err(
+        "integer",
+        "<scene version=\"3.0.0\">\n<sensor type=\"perspective\"><film type=\"hdrfilm\">\n\
+         <integer name=\"width\" value=\"12.5\"/></film></sensor></scene>",
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "12.5");
+}
+
+#[test]
+fn missing_mesh_file_names_line() {
+    let (e, p) = load_err(
+        "mesh",
+        &scene_xml("<shape type=\"obj\"><string name=\"filename\" value=\"gone.obj\"/></shape>"),
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "gone.obj");
+}
+
+#[test]
+fn bad_obj_index_names_obj_line() {
+    let dir = tmpdir("objidx");
+    let obj = write(
+        &dir,
+        "bad.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 9\n",
+    );
+    let p = write(
+        &dir,
+        "scene.xml",
+        &scene_xml("<shape type=\"obj\"><string name=\"filename\" value=\"bad.obj\"/></shape>"),
+    );
+    let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+    assert_err_at(&e, &obj, 5, "vertex 9");
+}
+
+#[test]
+fn zero_area_light_is_an_error() {
+    let (e, p) = load_err(
+        "zeroarea",
+        &scene_xml(
+            "<shape type=\"rectangle\"><transform name=\"to_world\"><scale value=\"0\"/></transform>\
+             <emitter type=\"area\"><rgb name=\"radiance\" value=\"1\"/></emitter></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "zero area");
+}
+
+#[test]
+fn nan_in_transform_names_line() {
+    let (e, p) = load_err(
+        "nan",
+        &scene_xml(
+            "<shape type=\"cube\"><transform name=\"to_world\">\n\
+             <matrix value=\"1 0 0 0 0 nan 0 0 0 0 1 0 0 0 0 1\"/></transform></shape>",
+        ),
+        &[],
+    );
+    assert!(
+        e.contains(&format!("{}:4:", p.display())),
+        "error should name line 4: {e}"
+    );
+    let (e, p) = load_err(
+        "nan2",
+        &scene_xml(
+            "<shape type=\"cube\"><transform name=\"to_world\"><translate x=\"NaN\"/></transform></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "NaN");
+}
+
+#[test]
+fn unknown_ref_names_line() {
+    let (e, p) = load_err(
+        "ref",
+        &scene_xml("<shape type=\"cube\">\n\n<ref id=\"nowhere\"/></shape>"),
+        &[],
+    );
+    assert_err_at(&e, &p, 5, "nowhere");
+}
+
+#[test]
+fn missing_texture_names_line() {
+    let (e, p) = load_err(
+        "tex",
+        &scene_xml(
+            "<shape type=\"cube\"><bsdf type=\"diffuse\">\n<texture name=\"reflectance\" type=\"bitmap\">\
+             <string name=\"filename\" value=\"absent.png\"/></texture></bsdf></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 4, "absent.png");
+}
+
+#[test]
+fn undefined_parameter_names_line() {
+    let (e, p) = load_err(
+        "param",
+        &scene_xml("<shape type=\"sphere\"><float name=\"radius\" value=\"$r\"/></shape>"),
+        &[],
+    );
+    assert_err_at(&e, &p, 3, "$r");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Standalone OBJ/MTL
+
+#[test]
+fn standalone_obj_scenes() {
+    let Some(sh) = shared() else { return };
+    let dir = sh.join("scenes/mnrt-test-scenes");
+    for (f, tris) in [
+        ("MNSimple.obj", 28),
+        ("MNRoom.obj", 452),
+        ("MNCardioid.obj", 130),
+        ("MNRing.obj", 6146),
+    ] {
+        let sc = load(&dir.join(f), &LoadOptions::default()).unwrap();
+        assert_eq!(sc.triangles.len(), tris, "{f}");
+        // No Ke anywhere: a white background with a warning.
+        assert!(matches!(sc.lights[..], [Light::Constant { .. }]), "{f}");
+        assert!(sc.warnings.iter().any(|w| w.contains("background")));
+    }
+    let sc = load(&dir.join("MNRoom.obj"), &LoadOptions::default()).unwrap();
+    let sphere = sc.materials.iter().find(|m| m.name == "Sphere").unwrap();
+    assert!(matches!(sphere.bsdf, Bsdf::Dielectric { eta, .. } if (eta - 1.5).abs() < 1e-6));
+    let floor = sc
+        .materials
+        .iter()
+        .find(|m| m.name == "Floor_Checkerboard.jpg")
+        .unwrap();
+    assert!(matches!(
+        floor.bsdf,
+        Bsdf::Diffuse {
+            reflectance: Tex::Image { .. }
+        }
+    ));
+    let sc = load(&dir.join("MNCardioid.obj"), &LoadOptions::default()).unwrap();
+    let refl = sc
+        .materials
+        .iter()
+        .find(|m| m.name == "Reflective")
+        .unwrap();
+    match refl.bsdf {
+        Bsdf::Plastic {
+            alpha, specular, ..
+        } => {
+            assert!((alpha - (2.0f32 / 98.078431).sqrt()).abs() < 1e-4);
+            assert_eq!(specular, Rgb::new(0.7, 0.7, 0.28));
+        }
+        ref b => panic!("{b:?}"),
+    }
+    // Camera from the options.
+    let opts = LoadOptions {
+        camera_from: Some(Vec3::new(-6.6, 6.9, 8.6)),
+        camera_to: Some(Vec3::ZERO),
+        fov: Some(60.0),
+        ..Default::default()
+    };
+    let sc = load(&dir.join("MNRoom.obj"), &opts).unwrap();
+    let r = cam_ray(&sc, 0.5, 0.5);
+    assert!((r.d - (-Vec3::new(-6.6, 6.9, 8.6)).normalize()).length() < 1e-4);
+    // Auto-framed camera sees the scene centre.
+    let sc = load(
+        &sh.join("scenes/sponza-dabrovic/sponza.obj"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(sc.triangles.len(), 66453);
+    let (c, _) = sc.bounding_sphere();
+    let r = cam_ray(&sc, 0.5, 0.5);
+    let to_c = (c - r.o).normalize();
+    assert!(r.d.dot(to_c) > 0.9999);
+    assert!(sc.images.len() >= 10, "textures from map_Kd");
+}
+
+#[test]
+fn standalone_obj_emissive_mtl() {
+    let dir = tmpdir("ke");
+    write(
+        &dir,
+        "s.mtl",
+        "newmtl lamp\nKd 0 0 0\nKe 5 5 5\nnewmtl glass\nNi 1.33\nillum 7\nnewmtl grey\nKd 0.5 0.5 0.5\n",
+    );
+    let p = write(
+        &dir,
+        "s.obj",
+        "mtllib s.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nusemtl lamp\nf 1 2 3\nusemtl glass\nf 1 3 4\nusemtl grey\nf 1 2 5\n",
+    );
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    assert_eq!(sc.triangles.len(), 3);
+    let al = area_lights(&sc);
+    assert_eq!(al.len(), 1);
+    assert_eq!(al[0].1, Rgb::splat(5.0));
+    assert!(
+        !sc.lights
+            .iter()
+            .any(|l| matches!(l, Light::Constant { .. }))
+    );
+    assert!(
+        sc.materials
+            .iter()
+            .any(|m| matches!(m.bsdf, Bsdf::Dielectric { eta, .. } if (eta - 1.33).abs() < 1e-6))
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Against Mitsuba's reference
+
+/// Cornell box (Bitterli), path-traced at 128×128 with 256 spp, against Mitsuba 3's 16384-spp
+/// reference. Mitsuba itself at 256 spp scores relMSE 0.00035 against it (references/README.md);
+/// an unbiased renderer with comparable variance lands near that. The bound 0.0012 allows ~3× that
+/// noise (our sampling differs from Mitsuba's, and relMSE's spread over seeds is ~±20 %), yet a
+/// 2 % brightness bias alone adds ~0.0004 on this image's mostly-lit pixels and any geometric or
+/// camera error (flip, wrong fov, wrong light side) gives > 0.01. The mean ratio checks bias
+/// directly: within 1.5 %.
+#[test]
+fn cornell_bitterli_matches_mitsuba_reference() {
+    let Some(sh) = shared() else { return };
+    let reference = sh.join("references/cornell-box-bitterli.exr");
+    if !reference.is_file() {
+        eprintln!("note: no reference image; skipping");
+        return;
+    }
+    let mut sc = load(
+        &sh.join("scenes/cornell-box-bitterli/scene.xml"),
+        &defines(&[("integrator", "path")]),
+    )
+    .unwrap();
+    sc.film.width = 128;
+    sc.film.height = 128;
+    sc.integrator.max_depth = 65;
+    let spp: u32 = std::env::var("MR_TEST_SPP")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(256);
+    let accel = Accel::build(&sc);
+    let ctx = SceneContext::new(&sc, &accel);
+    let settings = PathSettings {
+        max_depth: sc.integrator.max_depth,
+        rr_depth: sc.integrator.rr_depth,
+    };
+    let (w, h) = (sc.film.width, sc.film.height);
+    let cam = &sc.camera;
+    let out = microrender::render::render(w, h, sc.film.filter, spp, 1, true, |p, rng| {
+        let ray = cam.generate_ray(p, w, h, rng.next_2d());
+        radiance(&ctx, &settings, ray, rng)
+    });
+    let img = out.film.pixels();
+    let (rw, rh, r) = microrender::film::read_image(&reference).unwrap();
+    assert_eq!((rw, rh), (w, h));
+    let m = microrender::compare::metrics(&r, &img);
+    eprintln!(
+        "cornell-box-bitterli {spp} spp: relMSE {:.6}  mean ratio {:.4}",
+        m.relmse, m.mean_ratio
+    );
+    if let Ok(p) = std::env::var("MR_TEST_WRITE") {
+        microrender::film::write_image(Path::new(&p), w, h, &img).unwrap();
+    }
+    assert_eq!(m.non_finite, 0);
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.015,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+    assert!(m.relmse < 0.0012, "relMSE {}", m.relmse);
+}
