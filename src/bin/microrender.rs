@@ -2,8 +2,12 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use microrender::gather::FinalGather;
 use microrender::integrator::SceneContext;
 use microrender::integrator::path::{PathSettings, radiance};
+use microrender::integrator::photon::PhotonIntegrator;
+use microrender::params::Params;
+use microrender::photon::{PhotonMaps, PhotonSettings, cache};
 use microrender::scene::load::LoadOptions;
 use microrender::{accel::Accel, compare, film, render, scene};
 use std::path::{Path, PathBuf};
@@ -32,6 +36,11 @@ enum Cmd {
         #[arg(long)]
         max_relmse: Option<f64>,
     },
+    /// List an integrator's parameters with their defaults (photon, path).
+    Params {
+        #[arg(default_value = "photon")]
+        integrator: String,
+    },
 }
 
 #[derive(clap::Args)]
@@ -39,9 +48,19 @@ struct RenderArgs {
     scene: Option<PathBuf>,
     #[arg(short, long)]
     output: Option<PathBuf>,
-    /// path (default: the scene file's integrator, else path)
+    /// path | photon (default: the scene file's integrator, else photon)
     #[arg(long)]
     integrator: Option<String>,
+    /// Integrator parameter (YafaRay names for photon; see `microrender params`), repeatable.
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
+    /// Final gather strategy of the photon integrator: raytrace | micro
+    /// (shortcut for --param final_gather_method=...).
+    #[arg(long)]
+    gather: Option<String>,
+    /// Photon maps cache: loaded when it matches the scene and photon parameters, else written.
+    #[arg(long, value_name = "FILE")]
+    photon_cache: Option<PathBuf>,
     #[arg(long)]
     spp: Option<u32>,
     #[arg(long)]
@@ -107,7 +126,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .integrator
         .clone()
         .or(sc.integrator.kind.clone())
-        .unwrap_or_else(|| "path".into());
+        .unwrap_or_else(|| "photon".into());
     let out = a
         .output
         .clone()
@@ -118,35 +137,151 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     let t_bvh = t1.elapsed().as_secs_f64();
     let ctx = SceneContext::new(&sc, &accel);
     let (w, h) = (sc.film.width, sc.film.height);
+    let mut cli_params: Vec<(String, String)> = a
+        .params
+        .iter()
+        .map(|d| split_kv(d))
+        .collect::<Result<_>>()?;
+    if let Some(g) = &a.gather {
+        if integrator != "photon" {
+            bail!("--gather applies to the photon integrator, not '{integrator}'");
+        }
+        cli_params.push(("final_gather_method".into(), g.clone()));
+    }
+    let scene_origin = format!("{} (integrator parameters)", sc.source.display());
+    // The file's integrator parameters belong to the integrator it names (or to the default one).
+    // A file that names no integrator gets the default one (photon).
+    let file_kind = sc.integrator.kind.as_deref().unwrap_or("photon");
+    let scene_params: &[(String, String)] = if file_kind == integrator {
+        &sc.integrator.params
+    } else {
+        &[]
+    };
+    let mut summary = vec![format!("load {t_load:.2}s"), format!("bvh {t_bvh:.2}s")];
     let result = match integrator.as_str() {
         "path" => {
+            if a.photon_cache.is_some() {
+                bail!("--photon-cache applies to the photon integrator only");
+            }
+            let mut p = Params::defaults("path")?;
+            p.set("max_depth", &sc.integrator.max_depth.to_string(), "scene")?;
+            p.set("rr_depth", &sc.integrator.rr_depth.to_string(), "scene")?;
+            p.set_all(scene_params, &scene_origin)?;
+            p.set_all(&cli_params, "--param")?;
             let settings = PathSettings {
-                max_depth: sc.integrator.max_depth,
-                rr_depth: sc.integrator.rr_depth,
+                max_depth: p.get_i64("max_depth") as i32,
+                rr_depth: p.get_i64("rr_depth") as i32,
             };
             let cam = &sc.camera;
-            render::render(w, h, sc.film.filter, sc.spp, a.seed, a.quiet, |p, rng| {
+            let r = render::render(w, h, sc.film.filter, sc.spp, a.seed, a.quiet, |p, rng| {
                 let ray = cam.generate_ray(p, w, h, rng.next_2d());
                 radiance(&ctx, &settings, ray, rng)
-            })
+            });
+            summary.push(format!(
+                "render {:.2}s ({:.2} Msamples/s)",
+                r.seconds,
+                r.samples as f64 / r.seconds / 1e6
+            ));
+            r
         }
-        other => bail!("unknown integrator '{other}' (available: path)"),
+        "photon" => {
+            let (settings, warnings) =
+                PhotonSettings::resolve(scene_params, &scene_origin, &cli_params)?;
+            for w in warnings {
+                eprintln!("warning: {w}");
+            }
+            let gather = FinalGather::from_settings(&settings)?;
+            let t2 = Instant::now();
+            let maps = match &a.photon_cache {
+                Some(file) => {
+                    let key = cache::CacheKey::new(&sc, &settings, a.seed);
+                    match cache::load(file, &key, &settings)? {
+                        Some(m) => {
+                            eprintln!("photon cache: loaded {}", file.display());
+                            m
+                        }
+                        None => {
+                            let m = PhotonMaps::build(&ctx, &settings, a.seed, a.quiet);
+                            cache::save(file, &key, &m)?;
+                            eprintln!("photon cache: wrote {}", file.display());
+                            m
+                        }
+                    }
+                }
+                None => PhotonMaps::build(&ctx, &settings, a.seed, a.quiet),
+            };
+            let t_maps = t2.elapsed().as_secs_f64();
+            if render::cancelled() {
+                bail!("interrupted while building the photon maps");
+            }
+            let st = &maps.stats;
+            let pi = PhotonIntegrator {
+                sc: &ctx,
+                maps: &maps,
+                settings: &settings,
+                gather: &gather,
+            };
+            let (r, eye) = pi.render(w, h, sc.film.filter, sc.spp, a.seed, a.quiet);
+            if st.from_cache {
+                summary.push(format!("photon cache load {t_maps:.2}s"));
+            } else {
+                let paths = st.diffuse_paths + st.caustic_paths;
+                summary.push(format!(
+                    "shoot {:.2}s ({} paths, {:.2} Mphotons/s)",
+                    st.shoot_s,
+                    paths,
+                    paths as f64 / st.shoot_s.max(1e-9) / 1e6
+                ));
+                summary.push(format!("kd-trees {:.2}s", st.tree_s));
+                if settings.wants_radiance_map() {
+                    summary.push(format!(
+                        "radiance map {:.2}s (thin {:.2}s, pre-gather {:.2}s)",
+                        st.thin_s + st.pregather_s,
+                        st.thin_s,
+                        st.pregather_s
+                    ));
+                }
+            }
+            summary.push(format!(
+                "maps: diffuse {} photons, caustic {}, radiance {} of {} candidates",
+                maps.diffuse.len(),
+                maps.caustic.len(),
+                maps.radiance.len(),
+                st.candidates
+            ));
+            summary.push(format!(
+                "eye pass {:.2}s ({:.2} Msamples/s)",
+                eye.seconds,
+                eye.camera_samples as f64 / eye.seconds.max(1e-9) / 1e6
+            ));
+            if eye.gather_points > 0 {
+                summary.push(format!(
+                    "final gather [{}] {:.2}s: {} points, {} rays ({:.2} Mrays/s), {} lookups",
+                    gather.name(),
+                    eye.gather_s,
+                    eye.gather_points,
+                    eye.gather_rays,
+                    eye.gather_rays as f64 / eye.gather_s.max(1e-9) / 1e6,
+                    eye.lookups
+                ));
+            }
+            r
+        }
+        other => bail!("unknown integrator '{other}' (available: path, photon)"),
     };
     film::write_image(&out, w, h, &result.film.pixels())?;
-    let msps = result.samples as f64 / result.seconds / 1e6;
     eprintln!(
-        "{}: {}x{} {} spp, {} triangles, {} lights | load {:.2}s, bvh {:.2}s, render {:.2}s ({:.2} Msamples/s)",
+        "{}: {}x{} {} spp, {} triangles, {} lights, {integrator}",
         out.display(),
         w,
         h,
         sc.spp,
         sc.triangles.len(),
         sc.lights.len(),
-        t_load,
-        t_bvh,
-        result.seconds,
-        msps
     );
+    for line in &summary {
+        eprintln!("  {line}");
+    }
     if !result.complete() {
         eprintln!(
             "interrupted: wrote the {} of {} tiles that were finished to {}",
@@ -212,6 +347,18 @@ fn main() {
             test,
             max_relmse,
         } => run_compare(&reference, &test, max_relmse),
+        Cmd::Params { integrator } => match microrender::params::describe(&integrator) {
+            Some(text) => {
+                print!("{text}");
+                Ok(0)
+            }
+            None => {
+                eprintln!(
+                    "error: no parameters listed for '{integrator}' (available: photon, path)"
+                );
+                Ok(2)
+            }
+        },
     };
     match r {
         Ok(code) => std::process::exit(code),

@@ -1,6 +1,7 @@
 //! Integrators: the path tracer (ground truth) and, in later modules, photon mapping.
 
 pub mod path;
+pub mod photon;
 
 use crate::accel::{Accel, SurfaceHit};
 use crate::light::Light;

@@ -349,7 +349,20 @@ impl Light {
         u_dir: Vec2,
         u_side: f32,
     ) -> Option<EmissionSample> {
-        let (centre, radius) = scene.bounding_sphere();
+        self.sample_emission_in(scene, scene.bounding_sphere(), u_pos, u_dir, u_side)
+    }
+
+    /// [`sample_emission`](Self::sample_emission) with the scene's bounding sphere computed once
+    /// by the caller (it walks every vertex; photon shooting calls this per photon).
+    pub fn sample_emission_in(
+        &self,
+        scene: &Scene,
+        sphere: (Vec3, f32),
+        u_pos: Vec2,
+        u_dir: Vec2,
+        u_side: f32,
+    ) -> Option<EmissionSample> {
+        let (centre, radius) = sphere;
         match self {
             Light::Area {
                 tri,

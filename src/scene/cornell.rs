@@ -174,5 +174,18 @@ pub fn cornell_box() -> Scene {
     s.film.filter = Filter::Tent;
     s.spp = 64;
     s.integrator.max_depth = -1;
+    // Photon-mapping parameters in millimetres. YafaRay's defaults (diffuse_radius 0.1,
+    // caustic_radius 0.25, fg_min_pathlen 0.2) assume scenes a few units across; here the box is
+    // 550 mm, so they are set for its scale: with 100k photon paths the box holds about 0.1
+    // photons/mm², so the 50 nearest lie within ~12 mm and a 25 mm search radius rarely binds;
+    // gather paths shorter than 30 mm (corners) continue rather than read the radiance map.
+    s.integrator.params = [
+        ("diffuse_radius", "25"),
+        ("caustic_radius", "10"),
+        ("fg_min_pathlen", "30"),
+    ]
+    .iter()
+    .map(|(k, v)| (k.to_string(), v.to_string()))
+    .collect();
     s
 }

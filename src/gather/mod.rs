@@ -1,0 +1,98 @@
+//! Final-gather strategies. The photon integrator's eye pass records *gather points* (first hits
+//! on surfaces with a diffuse component, and the later ones reached through specular parts), then
+//! asks a strategy for the indirect light at a whole batch of them at once, so that a strategy can
+//! spread the batch over threads or devices.
+//!
+//! Contract of [`FinalGather::gather`]: for each point, the radiance reflected towards `wo` by the
+//! material's non-delta lobes from *indirect* light, `∫ f(wo, wi) · L_ind(wi) · |cos θi| dwi`
+//! (the BSDF already applied). Indirect means: light sources seen straight from the point are left
+//! out (the eye pass's light-sampling estimate covers them, without MIS weighting), and so is light
+//! that reaches the point from a light through specular or glossy bounces only when the caustic
+//! map is on (the eye pass adds the caustic estimate). Results are deterministic functions of the
+//! points (seeded by [`GatherPoint::seed`]), whatever the thread count.
+
+pub mod raytrace;
+
+use crate::error::{Error, Result};
+use crate::integrator::SceneContext;
+use crate::math::{Rgb, Vec2, Vec3};
+use crate::photon::{GatherMethod, PhotonMaps, PhotonSettings};
+pub use raytrace::RayTracedGather;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// A point whose indirect light a strategy computes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GatherPoint {
+    pub p: Vec3,
+    /// Geometric normal (by winding, not flipped towards the viewer).
+    pub ng: Vec3,
+    /// Shading normal, on the side of `ng`; the local frame is `Frame::from_normal(ns)`.
+    pub ns: Vec3,
+    /// Direction towards the viewer in that local frame.
+    pub wo_local: Vec3,
+    pub tri: u32,
+    pub uv: Vec2,
+    /// Film pixel (`y · width + x`) and sample index within it: for debugging views.
+    pub pixel: u32,
+    pub sample: u32,
+    /// Seed of the point's random numbers (from render seed, pixel, sample and path vertex).
+    pub seed: u64,
+}
+
+/// Counters the strategies update (summed over batches).
+#[derive(Debug, Default)]
+pub struct GatherStats {
+    pub points: AtomicU64,
+    /// Rays traced by the ray-traced strategy.
+    pub rays: AtomicU64,
+    /// Radiance-map lookups.
+    pub lookups: AtomicU64,
+}
+
+impl GatherStats {
+    pub fn get(c: &AtomicU64) -> u64 {
+        c.load(Ordering::Relaxed)
+    }
+}
+
+/// What a strategy reads.
+pub struct GatherContext<'a> {
+    pub sc: &'a SceneContext<'a>,
+    pub maps: &'a PhotonMaps,
+    pub settings: &'a PhotonSettings,
+    pub stats: &'a GatherStats,
+}
+
+/// The closed set of strategies (the microrendering ones join this enum).
+pub enum FinalGather {
+    RayTraced(RayTracedGather),
+}
+
+impl FinalGather {
+    /// The strategy `settings.final_gather_method` names.
+    pub fn from_settings(s: &PhotonSettings) -> Result<Self> {
+        match s.final_gather_method {
+            GatherMethod::RayTrace => Ok(FinalGather::RayTraced(RayTracedGather::new(s))),
+            GatherMethod::Micro => Err(Error::Param(
+                "final_gather_method=micro (--gather micro) is not available in this build yet; use raytrace"
+                    .into(),
+            )),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            FinalGather::RayTraced(_) => "raytrace",
+        }
+    }
+
+    /// Indirect radiance towards `wo` for every point (see the module comment), in order.
+    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
+        ctx.stats
+            .points
+            .fetch_add(points.len() as u64, Ordering::Relaxed);
+        match self {
+            FinalGather::RayTraced(g) => g.gather(ctx, points),
+        }
+    }
+}

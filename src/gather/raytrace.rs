@@ -1,0 +1,232 @@
+//! The ray-traced final gather (YafaRay's `finalGathering`): `fg_samples` rays per point, sampled
+//! from the point's non-delta lobes; at each ray's hit the radiance map's nearest point gives the
+//! light leaving there. A gather path continues, for up to `fg_bounces` more bounces, where a
+//! lookup would be wrong or crude: through surfaces without a diffuse part (specular, glossy —
+//! the radiance map only knows diffuse light) and at diffuse hits closer than `fg_min_pathlen`
+//! along the path (the map's blotches would show up in corners), where it adds light-sampled
+//! direct light and the caustic estimate and samples the full BSDF onwards.
+//!
+//! Light sources met along a gather path are added only when nothing else accounts for them: not
+//! after a non-delta bounce at a vertex that sampled the lights itself, and, after specular or
+//! glossy bounces, only when there is no caustic map (which holds exactly that light).
+
+use super::{GatherContext, GatherPoint};
+use crate::accel::SurfaceHit;
+use crate::integrator::photon::{Shadows, face_forward, nee};
+use crate::integrator::{Interaction, passes_through};
+use crate::material::BsdfCtx;
+use crate::math::{Frame, Ray, Rgb, Vec2};
+use crate::photon::PhotonSettings;
+use crate::sampling::{Pcg32, radical_inverse};
+use crate::scene::NO_LIGHT;
+use rayon::prelude::*;
+use std::sync::atomic::Ordering;
+
+#[derive(Clone, Debug)]
+pub struct RayTracedGather {
+    pub samples: u32,
+    pub bounces: u32,
+    pub min_pathlen: f32,
+}
+
+/// Whether light sources hit by the next segment count.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Emit {
+    /// The vertex the segment left sampled the lights (next-event estimation covers them).
+    Skip,
+    /// Nothing else accounts for them.
+    Add,
+    /// Reached through specular/glossy bounces: the caustic map holds this light when it exists.
+    UnlessCaustics,
+}
+
+const MAX_PASS_THROUGH: u32 = 64;
+
+impl RayTracedGather {
+    pub fn new(s: &PhotonSettings) -> Self {
+        RayTracedGather {
+            samples: s.fg_samples.max(1),
+            bounces: s.fg_bounces,
+            min_pathlen: s.fg_min_pathlen,
+        }
+    }
+
+    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
+        points
+            .par_chunks(64)
+            .flat_map_iter(|chunk| {
+                let mut rays = 0u64;
+                let mut lookups = 0u64;
+                let v: Vec<Rgb> = chunk
+                    .iter()
+                    .map(|gp| self.gather_one(ctx, gp, &mut rays, &mut lookups))
+                    .collect();
+                ctx.stats.rays.fetch_add(rays, Ordering::Relaxed);
+                ctx.stats.lookups.fetch_add(lookups, Ordering::Relaxed);
+                v
+            })
+            .collect()
+    }
+
+    /// One gather point: stratified (rotated Hammersley) samples over its non-delta lobes, each
+    /// lobe picked with probability 1/L and weighted by the one-sample mixture pdf.
+    pub fn gather_one(
+        &self,
+        ctx: &GatherContext,
+        gp: &GatherPoint,
+        rays: &mut u64,
+        lookups: &mut u64,
+    ) -> Rgb {
+        let scene = ctx.sc.scene;
+        let mat = &scene.materials[scene.triangles[gp.tri as usize].material as usize];
+        let nl = mat.lobe_count();
+        if nl == 0 {
+            return Rgb::ZERO;
+        }
+        let bctx = BsdfCtx {
+            images: &scene.images,
+            uv: gp.uv,
+        };
+        let frame = Frame::from_normal(gp.ns);
+        let wo = gp.wo_local;
+        let wo_world = frame.to_world(wo);
+        let mut rng = Pcg32::new(gp.seed, 0x6761_7468);
+        let rot = rng.next_2d();
+        let n = self.samples;
+        let mut sum = Rgb::ZERO;
+        for i in 0..n {
+            let mut u = Vec2::new(
+                (i as f32 + 0.5) / n as f32 + rot.x,
+                radical_inverse(0, i as u64) + rot.y,
+            );
+            u.x -= u.x.floor();
+            u.y -= u.y.floor();
+            let u = u.min(Vec2::splat(1.0 - f32::EPSILON));
+            let lobe = if nl == 1 {
+                0
+            } else {
+                ((rng.next_f32() * nl as f32) as usize).min(nl - 1)
+            };
+            let Some((wi, _, _)) = mat.lobe_sample(&bctx, lobe, wo, u) else {
+                continue;
+            };
+            let pdf: f32 = (0..nl).map(|k| mat.lobe_pdf(&bctx, k, wo, wi)).sum::<f32>() / nl as f32;
+            if !(pdf > 0.0) {
+                continue;
+            }
+            let f = mat.eval(&bctx, wo, wi);
+            if f == Rgb::ZERO {
+                continue;
+            }
+            let wi_w = frame.to_world(wi);
+            let transmit = wi.z * wo.z < 0.0;
+            if ((wi_w.dot(gp.ng) * wo_world.dot(gp.ng)) < 0.0) != transmit {
+                continue;
+            }
+            let ray = Ray::spawn(gp.p, gp.ng, wi_w);
+            let l = self.trace(ctx, ray, &mut rng, rays, lookups);
+            sum += f / pdf * l;
+        }
+        sum / n as f32
+    }
+
+    /// Radiance arriving along `ray` from a gather point, by the rules of the module comment.
+    fn trace(
+        &self,
+        ctx: &GatherContext,
+        mut ray: Ray,
+        rng: &mut Pcg32,
+        rays: &mut u64,
+        lookups: &mut u64,
+    ) -> Rgb {
+        let sc = ctx.sc;
+        let scene = sc.scene;
+        let s = ctx.settings;
+        let maps = ctx.maps;
+        let shadows = Shadows::from_settings(s);
+        let caustics = !maps.caustic.is_empty();
+        let counts = |e: Emit| match e {
+            Emit::Skip => false,
+            Emit::Add => true,
+            Emit::UnlessCaustics => !caustics,
+        };
+        let mut emit = Emit::Skip;
+        let mut beta = Rgb::ONE;
+        let mut l = Rgb::ZERO;
+        let mut path_len = 0.0f32;
+        let mut left = self.bounces;
+        let mut hops = 0;
+        loop {
+            *rays += 1;
+            let Some(h) = sc.accel.intersect(&ray) else {
+                if counts(emit) {
+                    l += beta * sc.background(ray.d);
+                }
+                return l;
+            };
+            let hit = SurfaceHit::new(scene, &ray, &h);
+            path_len += h.t;
+            if passes_through(scene, &hit, rng) {
+                hops += 1;
+                if hops > MAX_PASS_THROUGH {
+                    return l;
+                }
+                // Opaque shadow rays stop at masked surfaces, so the lights behind them were not
+                // sampled by the vertex before.
+                if emit == Emit::Skip && !shadows.transparent {
+                    emit = Emit::Add;
+                }
+                ray = Ray::spawn(hit.p, hit.ng, ray.d);
+                continue;
+            }
+            let tri = &scene.triangles[hit.tri as usize];
+            if tri.light != NO_LIGHT && counts(emit) {
+                l += beta * sc.light(tri.light).area_emission(scene, ray.d);
+            }
+            let it = Interaction::new(scene, &ray, hit);
+            let mat = it.material(scene);
+            let rho = mat.diffuse_reflectance(&it.ctx);
+            let diffuse = rho.max_element() > 0.0 && (mat.two_sided || it.wo.z > 0.0);
+            if diffuse && (path_len >= self.min_pathlen || left == 0) {
+                let n = face_forward(hit.ng, hit.ns, -ray.d);
+                *lookups += 1;
+                let lo = maps
+                    .radiance_lookup(hit.p, n)
+                    .unwrap_or_else(|| maps.diffuse_radiance(hit.p, n, rho));
+                return l + beta * lo;
+            }
+            if left == 0 {
+                return l;
+            }
+            left -= 1;
+            if diffuse {
+                // Close hit: light it here, then continue.
+                l += beta * nee(sc, &it, rng, false, &shadows);
+                if caustics {
+                    let n = face_forward(hit.ng, hit.ns, -ray.d);
+                    l += beta * maps.caustic_radiance(hit.p, n, rho);
+                }
+            }
+            let u_lobe = rng.next_f32();
+            let u = rng.next_2d();
+            let Some(bs) = mat.sample(&it.ctx, it.wo, u_lobe, u) else {
+                return l;
+            };
+            let wi = it.frame.to_world(bs.wi);
+            let transmit = bs.wi.z * it.wo.z < 0.0;
+            if ((wi.dot(hit.ng) * (-ray.d).dot(hit.ng)) < 0.0) != transmit {
+                return l;
+            }
+            beta *= bs.weight;
+            if beta == Rgb::ZERO {
+                return l;
+            }
+            emit = if diffuse && !bs.delta {
+                Emit::Skip
+            } else {
+                Emit::UnlessCaustics
+            };
+            ray = Ray::spawn(hit.p, hit.ng, wi);
+        }
+    }
+}

@@ -1,0 +1,476 @@
+//! Photon mapping with final gathering (YafaRay `photonmapping` parity), the baseline that
+//! microrendering accelerates.
+//!
+//! Eye pass, per camera sample (deterministic: the pixel's random stream, as the path tracer):
+//! - Emitters seen by the camera or through specular/glossy recursion, MIS-weighted as in the
+//!   path tracer where the previous vertex sampled the lights with MIS.
+//! - At a surface with a diffuse component (a *gather point*): light-sampled direct light (no MIS:
+//!   the gather strategies never add emitters, so light sampling must be complete on its own),
+//!   the caustic-map estimate, and the indirect light of the non-delta lobes, left to the batch's
+//!   [`FinalGather`] strategy (or, with `final_gather=false`, the diffuse-map estimate without its
+//!   direct photons). Delta parts (a smooth coat, a glass layer) continue the eye path.
+//! - Surfaces without a diffuse part: specular and glossy recursion up to `raydepth`, with NEE+MIS
+//!   at glossy ones.
+//!
+//! The eye pass records the gather points of a batch of tiles, calls the strategy once for the
+//! batch, then completes the samples and splats them; tiles merge in tile order, so the image
+//! does not depend on the thread count.
+
+use super::{Interaction, SceneContext, mis, passes_through};
+use crate::accel::SurfaceHit;
+use crate::film::{Film, FilmTile};
+use crate::gather::{FinalGather, GatherContext, GatherPoint, GatherStats};
+use crate::material::Bsdf;
+use crate::math::{Ray, Rgb, Vec2, Vec3};
+use crate::photon::{PhotonMaps, PhotonSettings};
+use crate::render::{Progress, RenderOutput, TILE, TileRect, cancelled, pixel_rng, tiles};
+use crate::sampling::{Pcg32, hash_u64};
+use crate::scene::{Filter, NO_LIGHT, Scene};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Shadow-ray policy (`transparent_shadows`, `shadow_depth`).
+#[derive(Clone, Copy, Debug)]
+pub struct Shadows {
+    pub transparent: bool,
+    pub depth: u32,
+}
+
+impl Shadows {
+    pub fn from_settings(s: &PhotonSettings) -> Self {
+        Shadows {
+            transparent: s.transparent_shadows,
+            depth: s.shadow_depth,
+        }
+    }
+}
+
+/// `ns` turned to the side of the geometric surface that `w` points to.
+#[inline]
+pub fn face_forward(ng: Vec3, ns: Vec3, w: Vec3) -> Vec3 {
+    if ng.dot(w) >= 0.0 { ns } else { -ns }
+}
+
+/// What a shadow ray keeps of the light when it passes a surface (transparent shadows): null
+/// surfaces and masked-out parts let it through, glass filters it by its transmittance (YafaRay's
+/// "fake shadows"), anything else blocks it.
+fn shadow_filter(scene: &Scene, hit: &SurfaceHit) -> Rgb {
+    let m = &scene.materials[scene.triangles[hit.tri as usize].material as usize];
+    let base = match &m.bsdf {
+        Bsdf::Null => Rgb::ONE,
+        Bsdf::Dielectric { transmit, .. } | Bsdf::ThinDielectric { transmit, .. } => *transmit,
+        _ => Rgb::ZERO,
+    };
+    if m.opacity.is_some() {
+        let a = m.opacity(&scene.images, hit.uv);
+        base * a + Rgb::splat(1.0 - a)
+    } else {
+        base
+    }
+}
+
+/// Transmittance along a shadow ray: 0 or 1 with opaque shadows; with transparent ones the product
+/// of the filters of the surfaces crossed, 0 beyond `depth` of them.
+pub fn shadow_transmittance(sc: &SceneContext, ray: &Ray, shadows: &Shadows) -> Rgb {
+    if !shadows.transparent {
+        return if sc.accel.occluded(ray) {
+            Rgb::ZERO
+        } else {
+            Rgb::ONE
+        };
+    }
+    let mut hits = vec![];
+    sc.accel.for_each_hit(ray, |h| hits.push(h));
+    if hits.len() > shadows.depth as usize {
+        return Rgb::ZERO;
+    }
+    let mut t = Rgb::ONE;
+    for h in &hits {
+        t *= shadow_filter(sc.scene, &SurfaceHit::new(sc.scene, ray, h));
+        if t == Rgb::ZERO {
+            break;
+        }
+    }
+    t
+}
+
+/// Next-event estimation at `it`: one light picked by power, one shadow ray. With `mis`, the
+/// result is weighted against BSDF sampling (the caller adds emitters its BSDF samples hit, with
+/// the complementary weight); without, light sampling stands alone. Same estimator as
+/// [`super::path::direct_light`] plus the MIS switch and transparent shadows.
+pub fn nee(
+    sc: &SceneContext,
+    it: &Interaction,
+    rng: &mut Pcg32,
+    mis_w: bool,
+    shadows: &Shadows,
+) -> Rgb {
+    let scene = sc.scene;
+    let mat = it.material(scene);
+    if mat.is_delta() || scene.lights.is_empty() {
+        return Rgb::ZERO;
+    }
+    let (li, pick, _) = sc.light_dist.sample_discrete(rng.next_f32());
+    let u = rng.next_2d();
+    if pick <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let light = sc.light(li as u32);
+    let Some(ls) = light.sample_li(scene, it.hit.p, u) else {
+        return Rgb::ZERO;
+    };
+    if ls.le == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let wi = it.frame.to_local(ls.wi);
+    let f = mat.eval(&it.ctx, it.wo, wi);
+    if f == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let shadow = if ls.dist.is_finite() {
+        Ray::spawn_to(it.hit.p, it.hit.ng, it.hit.p + ls.wi * ls.dist)
+    } else {
+        Ray::spawn(it.hit.p, it.hit.ng, ls.wi)
+    };
+    let tr = shadow_transmittance(sc, &shadow, shadows);
+    if tr == Rgb::ZERO {
+        return Rgb::ZERO;
+    }
+    let light_pdf = ls.pdf * pick;
+    let w = if ls.delta || !mis_w {
+        1.0
+    } else {
+        mis(light_pdf, mat.pdf(&it.ctx, it.wo, wi))
+    };
+    f * ls.le * tr * (w / light_pdf)
+}
+
+/// Timings and counts of an eye pass.
+#[derive(Clone, Debug, Default)]
+pub struct EyeStats {
+    pub seconds: f64,
+    /// Wall time spent inside the gather strategy.
+    pub gather_s: f64,
+    pub camera_samples: u64,
+    pub gather_points: u64,
+    pub gather_rays: u64,
+    pub lookups: u64,
+    pub batches: usize,
+}
+
+/// The photon integrator's eye pass over prebuilt maps.
+pub struct PhotonIntegrator<'a> {
+    pub sc: &'a SceneContext<'a>,
+    pub maps: &'a PhotonMaps,
+    pub settings: &'a PhotonSettings,
+    pub gather: &'a FinalGather,
+}
+
+/// Camera samples per gather batch (bounds the memory of the recorded points: ~80 bytes each).
+pub const BATCH_SAMPLES: usize = 1 << 18;
+
+struct SampleRec {
+    film: Vec2,
+    l: Rgb,
+    gp_start: u32,
+    gp_count: u32,
+}
+
+struct TileWork {
+    rect: TileRect,
+    samples: Vec<SampleRec>,
+    points: Vec<GatherPoint>,
+    betas: Vec<Rgb>,
+}
+
+impl<'a> PhotonIntegrator<'a> {
+    /// One camera path: returns the radiance it gathered directly and appends its gather points
+    /// (with their throughputs) to `points`/`betas`.
+    pub fn trace_eye(
+        &self,
+        mut ray: Ray,
+        rng: &mut Pcg32,
+        pixel: u32,
+        sample: u32,
+        seed: u64,
+        points: &mut Vec<GatherPoint>,
+        betas: &mut Vec<Rgb>,
+    ) -> Rgb {
+        let sc = self.sc;
+        let scene = sc.scene;
+        let s = self.settings;
+        let maps = self.maps;
+        let shadows = Shadows::from_settings(s);
+        let mut l = Rgb::ZERO;
+        let mut beta = Rgb::ONE;
+        let mut depth = 0u32;
+        let mut prev_p = ray.o;
+        let mut prev_pdf = 0.0f32;
+        let mut prev_delta = true;
+        let mut hops = 0;
+        let mut vertex = 0u64;
+        loop {
+            let Some(h) = sc.accel.intersect(&ray) else {
+                for &i in &sc.infinite {
+                    let le = sc.light(i).background(ray.d);
+                    if le == Rgb::ZERO {
+                        continue;
+                    }
+                    let w = if prev_delta {
+                        1.0
+                    } else {
+                        mis(
+                            prev_pdf,
+                            sc.light(i).pdf_li(scene, prev_p, ray.d, prev_p) * sc.light_pick_pdf(i),
+                        )
+                    };
+                    l += beta * le * w;
+                }
+                break;
+            };
+            let hit = SurfaceHit::new(scene, &ray, &h);
+            if passes_through(scene, &hit, rng) {
+                hops += 1;
+                if hops > 256 {
+                    break;
+                }
+                ray = Ray::spawn(hit.p, hit.ng, ray.d);
+                // Opaque shadow rays do not see the lights behind a masked surface, so emitters
+                // found past it are not covered by the previous vertex's NEE.
+                if !s.transparent_shadows {
+                    prev_delta = true;
+                }
+                continue;
+            }
+            let tri = &scene.triangles[hit.tri as usize];
+            if tri.light != NO_LIGHT {
+                let light = sc.light(tri.light);
+                let le = light.area_emission(scene, ray.d);
+                if le != Rgb::ZERO {
+                    let w = if prev_delta {
+                        1.0
+                    } else {
+                        mis(
+                            prev_pdf,
+                            light.pdf_li(scene, prev_p, ray.d, hit.p)
+                                * sc.light_pick_pdf(tri.light),
+                        )
+                    };
+                    l += beta * le * w;
+                }
+            }
+            let it = Interaction::new(scene, &ray, hit);
+            let mat = it.material(scene);
+            let rho = mat.diffuse_reflectance(&it.ctx);
+            let diffuse = rho.max_element() > 0.0 && (mat.two_sided || it.wo.z > 0.0);
+            if diffuse {
+                let n = face_forward(hit.ng, hit.ns, -ray.d);
+                if s.show_map {
+                    l += beta * maps.radiance_lookup(hit.p, n).unwrap_or(Rgb::ZERO);
+                    break;
+                }
+                l += beta * nee(sc, &it, rng, false, &shadows);
+                if s.caustics {
+                    l += beta * maps.caustic_radiance(hit.p, n, rho);
+                }
+                if s.diffuse {
+                    if s.final_gather {
+                        points.push(GatherPoint {
+                            p: hit.p,
+                            ng: hit.ng,
+                            ns: hit.ns,
+                            wo_local: it.wo,
+                            tri: hit.tri,
+                            uv: hit.uv,
+                            pixel,
+                            sample,
+                            seed: hash_u64(seed ^ hash_u64(vertex)),
+                        });
+                        betas.push(beta);
+                    } else {
+                        l += beta * maps.indirect_radiance(hit.p, n, rho);
+                    }
+                }
+                vertex += 1;
+                depth += 1;
+                if depth >= s.raydepth {
+                    break;
+                }
+                // Only the delta part goes on: the BSDF's own choice between its parts makes this
+                // an unbiased estimate of it (non-delta choices end here; gathering covers them).
+                let u_lobe = rng.next_f32();
+                let u = rng.next_2d();
+                let Some(bs) = mat.sample(&it.ctx, it.wo, u_lobe, u) else {
+                    break;
+                };
+                if !bs.delta {
+                    break;
+                }
+                let wi = it.frame.to_world(bs.wi);
+                if !Self::consistent(&it, bs.wi, wi, ray.d) {
+                    break;
+                }
+                beta *= bs.weight;
+                prev_delta = true;
+                ray = Ray::spawn(hit.p, hit.ng, wi);
+                if beta == Rgb::ZERO {
+                    break;
+                }
+                continue;
+            }
+            // No diffuse part: glossy or specular recursion.
+            if mat.lobe_count() > 0 {
+                l += beta * nee(sc, &it, rng, true, &shadows);
+            }
+            vertex += 1;
+            depth += 1;
+            if depth >= s.raydepth {
+                break;
+            }
+            let u_lobe = rng.next_f32();
+            let u = rng.next_2d();
+            let Some(bs) = mat.sample(&it.ctx, it.wo, u_lobe, u) else {
+                break;
+            };
+            let wi = it.frame.to_world(bs.wi);
+            if !Self::consistent(&it, bs.wi, wi, ray.d) {
+                break;
+            }
+            beta *= bs.weight;
+            prev_p = hit.p;
+            prev_pdf = bs.pdf;
+            prev_delta = bs.delta;
+            ray = Ray::spawn(hit.p, hit.ng, wi);
+            if beta == Rgb::ZERO {
+                break;
+            }
+        }
+        l
+    }
+
+    /// Reflection must stay on the incoming side of the geometric surface, transmission cross it
+    /// (shading normals can disagree).
+    fn consistent(it: &Interaction, wi_local: Vec3, wi: Vec3, d: Vec3) -> bool {
+        let transmit = wi_local.z * it.wo.z < 0.0;
+        ((wi.dot(it.hit.ng) * (-d).dot(it.hit.ng)) < 0.0) == transmit
+    }
+
+    fn trace_tile(&self, r: &TileRect, width: u32, height: u32, spp: u32, seed: u64) -> TileWork {
+        let cam = &self.sc.scene.camera;
+        let mut w = TileWork {
+            rect: *r,
+            samples: Vec::with_capacity((r.w * r.h * spp) as usize),
+            points: vec![],
+            betas: vec![],
+        };
+        for y in r.y0..r.y0 + r.h {
+            for x in r.x0..r.x0 + r.w {
+                let mut rng = pixel_rng(seed, width, x, y);
+                let pixel = y * width + x;
+                for s in 0..spp {
+                    let film = Vec2::new(x as f32, y as f32) + rng.next_2d();
+                    let ray = cam.generate_ray(film, width, height, rng.next_2d());
+                    let start = w.points.len() as u32;
+                    let sseed = hash_u64(seed ^ hash_u64(((pixel as u64) << 24) ^ s as u64));
+                    let l =
+                        self.trace_eye(ray, &mut rng, pixel, s, sseed, &mut w.points, &mut w.betas);
+                    w.samples.push(SampleRec {
+                        film,
+                        l,
+                        gp_start: start,
+                        gp_count: w.points.len() as u32 - start,
+                    });
+                }
+            }
+        }
+        w
+    }
+
+    /// Renders the frame: batches of tiles → gather points → strategy → film.
+    pub fn render(
+        &self,
+        width: u32,
+        height: u32,
+        filter: Filter,
+        spp: u32,
+        seed: u64,
+        quiet: bool,
+    ) -> (RenderOutput, EyeStats) {
+        let start = Instant::now();
+        let rects = tiles(width, height);
+        let per_tile = (TILE * TILE * spp.max(1)) as usize;
+        let tiles_per_batch = (BATCH_SAMPLES / per_tile).max(1);
+        let progress = Progress::new("render", rects.len() as u64, quiet);
+        let stats = GatherStats::default();
+        let gctx = GatherContext {
+            sc: self.sc,
+            maps: self.maps,
+            settings: self.settings,
+            stats: &stats,
+        };
+        let mut eye = EyeStats::default();
+        let mut done: Vec<FilmTile> = Vec::with_capacity(rects.len());
+        for batch in rects.chunks(tiles_per_batch) {
+            if cancelled() {
+                break;
+            }
+            let work: Vec<TileWork> = batch
+                .par_iter()
+                .map(|r| self.trace_tile(r, width, height, spp, seed))
+                .collect();
+            let all: Vec<GatherPoint> =
+                work.iter().flat_map(|w| w.points.iter().copied()).collect();
+            let tg = Instant::now();
+            let ind = if all.is_empty() {
+                vec![]
+            } else {
+                self.gather.gather(&gctx, &all)
+            };
+            eye.gather_s += tg.elapsed().as_secs_f64();
+            eye.batches += 1;
+            let mut offsets = Vec::with_capacity(work.len());
+            let mut o = 0usize;
+            for w in &work {
+                offsets.push(o);
+                o += w.points.len();
+            }
+            let films: Vec<FilmTile> = work
+                .par_iter()
+                .zip(offsets)
+                .map(|(w, off)| {
+                    let r = &w.rect;
+                    let mut tile =
+                        FilmTile::new(r.x0 as i32, r.y0 as i32, r.w as i32, r.h as i32, &filter);
+                    for s in &w.samples {
+                        let mut l = s.l;
+                        for k in s.gp_start..s.gp_start + s.gp_count {
+                            l += w.betas[k as usize] * ind[off + k as usize];
+                        }
+                        tile.add(s.film, l, &filter);
+                    }
+                    progress.inc(1);
+                    tile
+                })
+                .collect();
+            eye.camera_samples += work.iter().map(|w| w.samples.len() as u64).sum::<u64>();
+            done.extend(films);
+        }
+        progress.finish();
+        let mut film = Film::new(width, height, filter);
+        for t in &done {
+            film.merge(t);
+        }
+        eye.seconds = start.elapsed().as_secs_f64();
+        eye.gather_points = GatherStats::get(&stats.points);
+        eye.gather_rays = GatherStats::get(&stats.rays);
+        eye.lookups = GatherStats::get(&stats.lookups);
+        let out = RenderOutput {
+            film,
+            tiles_done: done.len(),
+            tiles_total: rects.len(),
+            seconds: eye.seconds,
+            samples: eye.camera_samples,
+        };
+        (out, eye)
+    }
+}

@@ -1,0 +1,253 @@
+//! The photon cache (`--photon-cache FILE`): the photon maps and the radiance map in a bincode
+//! file, keyed by a hash of everything that shapes them (geometry, materials, textures, lights)
+//! and by the photon parameters. The kd-trees are rebuilt on load (a fraction of a second; kiddo's
+//! trees are not serialisable without an extra feature, and rebuilding keeps the file portable).
+//!
+//! A file whose key does not match is refused with a message that says what differs, not
+//! silently overwritten: a cache is often shared across the frames of an animation, and
+//! re-shooting would hide a scene change the user did not intend.
+
+use super::map::{Photon, PhotonMap};
+use super::radiance_map::{RadianceMap, RadiancePoint};
+use super::{BuildStats, PhotonMaps, PhotonSettings};
+use crate::error::{Error, Result};
+use crate::scene::Scene;
+use std::io::Write;
+use std::path::Path;
+
+const MAGIC: &str = "microrender-photon-cache";
+const VERSION: u32 = 1;
+
+/// The photon parameters that change the maps (not the eye pass), plus the seed.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CacheKey {
+    pub scene_hash: u64,
+    pub seed: u64,
+    pub params: Vec<(String, String)>,
+}
+
+impl CacheKey {
+    pub fn new(scene: &Scene, s: &PhotonSettings, seed: u64) -> Self {
+        let p = |n: &str, v: String| (n.to_string(), v);
+        let rm = s.wants_radiance_map();
+        CacheKey {
+            scene_hash: scene_hash(scene),
+            seed,
+            params: vec![
+                p("diffuse", s.diffuse.to_string()),
+                p("diffuse_photons", s.diffuse_photons.to_string()),
+                p("bounces", s.bounces.to_string()),
+                p("caustics", s.caustics.to_string()),
+                p("caustic_photons", s.caustic_photons.to_string()),
+                p("caustic_depth", s.caustic_depth.to_string()),
+                // The radii and counts enter the pre-gathered radiance map.
+                p("diffuse_radius", format!("{:?}", s.diffuse_radius)),
+                p("diffuse_search", s.diffuse_search.to_string()),
+                p("caustic_radius", format!("{:?}", s.caustic_radius)),
+                p("caustic_mix", s.caustic_mix.to_string()),
+                p("radiance map (final_gather or show_map)", rm.to_string()),
+            ],
+        }
+    }
+
+    /// Human-readable differences from `other` (the current run's key).
+    fn differences(&self, now: &CacheKey) -> Vec<String> {
+        let mut d = vec![];
+        if self.scene_hash != now.scene_hash {
+            d.push(format!(
+                "the scene differs (geometry/materials/textures/lights hash {:016x} in the cache, {:016x} now)",
+                self.scene_hash, now.scene_hash
+            ));
+        }
+        if self.seed != now.seed {
+            d.push(format!("seed {} in the cache, {} now", self.seed, now.seed));
+        }
+        for (a, b) in self.params.iter().zip(&now.params) {
+            if a != b {
+                d.push(format!("{} = {} in the cache, {} now", a.0, a.1, b.1));
+            }
+        }
+        if self.params.len() != now.params.len() {
+            d.push("the cache lists other parameters".into());
+        }
+        d
+    }
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct CacheFile {
+    magic: String,
+    version: u32,
+    key: CacheKey,
+    diffuse: Vec<Photon>,
+    diffuse_paths: u64,
+    caustic: Vec<Photon>,
+    caustic_paths: u64,
+    radiance: Vec<RadiancePoint>,
+    candidates: usize,
+}
+
+/// A fast 64-bit hash over a byte stream (word-wise SplitMix mixing): stable across platforms and
+/// Rust versions, unlike `DefaultHasher`.
+struct Hasher {
+    h: u64,
+    buf: [u8; 8],
+    n: usize,
+    len: u64,
+}
+
+impl Hasher {
+    fn new() -> Self {
+        Hasher {
+            h: 0x243F_6A88_85A3_08D3,
+            buf: [0; 8],
+            n: 0,
+            len: 0,
+        }
+    }
+    fn word(&mut self, w: u64) {
+        self.h = crate::sampling::hash_u64(self.h ^ w).wrapping_add(self.h.rotate_left(23));
+    }
+    fn finish(mut self) -> u64 {
+        if self.n > 0 {
+            let mut b = [0u8; 8];
+            b[..self.n].copy_from_slice(&self.buf[..self.n]);
+            self.word(u64::from_le_bytes(b));
+        }
+        let len = self.len;
+        self.word(len);
+        self.h
+    }
+}
+
+impl Write for Hasher {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.len += data.len() as u64;
+        let mut d = data;
+        if self.n > 0 {
+            let take = (8 - self.n).min(d.len());
+            self.buf[self.n..self.n + take].copy_from_slice(&d[..take]);
+            self.n += take;
+            d = &d[take..];
+            if self.n == 8 {
+                let w = u64::from_le_bytes(self.buf);
+                self.word(w);
+                self.n = 0;
+            }
+        }
+        let mut chunks = d.chunks_exact(8);
+        for c in &mut chunks {
+            self.word(u64::from_le_bytes(c.try_into().unwrap()));
+        }
+        let rest = chunks.remainder();
+        self.buf[..rest.len()].copy_from_slice(rest);
+        self.n = rest.len();
+        Ok(data.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Hash of what photon shooting sees: geometry, materials, textures and lights (not the camera
+/// or film, so camera moves reuse the cache).
+pub fn scene_hash(scene: &Scene) -> u64 {
+    let mut h = Hasher::new();
+    let mut put = |v: &dyn erased::Ser| v.ser(&mut h);
+    put(&scene.positions);
+    put(&scene.normals);
+    put(&scene.uvs);
+    put(&scene.triangles);
+    put(&scene.materials);
+    put(&scene.images);
+    put(&scene.lights);
+    h.finish()
+}
+
+mod erased {
+    /// Lets `scene_hash` feed differently typed arenas through one closure.
+    pub trait Ser {
+        fn ser(&self, w: &mut super::Hasher);
+    }
+    impl<T: serde::Serialize> Ser for T {
+        fn ser(&self, w: &mut super::Hasher) {
+            bincode::serialize_into(w, self).expect("hashing cannot fail");
+        }
+    }
+}
+
+/// Writes `maps` to `path` under `key`.
+pub fn save(path: &Path, key: &CacheKey, maps: &PhotonMaps) -> Result<()> {
+    let f = CacheFile {
+        magic: MAGIC.into(),
+        version: VERSION,
+        key: key.clone(),
+        diffuse: maps.diffuse.photons.clone(),
+        diffuse_paths: maps.diffuse.paths,
+        caustic: maps.caustic.photons.clone(),
+        caustic_paths: maps.caustic.paths,
+        radiance: maps.radiance.points.clone(),
+        candidates: maps.stats.candidates,
+    };
+    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut w = std::io::BufWriter::new(file);
+    bincode::serialize_into(&mut w, &f).map_err(|e| {
+        Error::Other(format!(
+            "{}: cannot write photon cache: {e}",
+            path.display()
+        ))
+    })?;
+    w.flush().map_err(|e| Error::io(path, e))
+}
+
+/// Loads `path` when it exists: `Ok(None)` when there is no such file, an error when the file is
+/// not a photon cache or was made for another scene or other photon parameters.
+pub fn load(path: &Path, key: &CacheKey, s: &PhotonSettings) -> Result<Option<PhotonMaps>> {
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
+    let f: CacheFile = bincode::deserialize_from(std::io::BufReader::new(file)).map_err(|e| {
+        bad(format!(
+            "not a readable photon cache ({e}); delete it or choose another file"
+        ))
+    })?;
+    if f.magic != MAGIC || f.version != VERSION {
+        return Err(bad(format!(
+            "not a photon cache of this version (found '{}' v{}, expected '{MAGIC}' v{VERSION}); delete it or choose another file",
+            f.magic, f.version
+        )));
+    }
+    let diff = f.key.differences(key);
+    if !diff.is_empty() {
+        return Err(bad(format!(
+            "photon cache does not match this render: {}. Delete the file to re-shoot, or use another --photon-cache file",
+            diff.join("; ")
+        )));
+    }
+    let t = std::time::Instant::now();
+    let (diffuse, caustic) = rayon::join(
+        || PhotonMap::new(f.diffuse, f.diffuse_paths),
+        || PhotonMap::new(f.caustic, f.caustic_paths),
+    );
+    let radiance = RadianceMap::from_points(f.radiance, 2.0 * s.diffuse_radius);
+    Ok(Some(PhotonMaps {
+        diffuse,
+        caustic,
+        radiance,
+        diffuse_radius: s.diffuse_radius,
+        diffuse_search: s.diffuse_search,
+        caustic_radius: s.caustic_radius,
+        caustic_mix: s.caustic_mix,
+        stats: BuildStats {
+            tree_s: t.elapsed().as_secs_f64(),
+            diffuse_paths: f.diffuse_paths,
+            caustic_paths: f.caustic_paths,
+            candidates: f.candidates,
+            from_cache: true,
+            ..Default::default()
+        },
+    }))
+}
