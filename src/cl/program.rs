@@ -64,7 +64,7 @@ impl ProgramSource {
                     (j > s).then_some(j)
                 };
                 if let Some(j) = digits(i + 1).filter(|&j| j < b.len() && b[j] == b':') {
-                    if let Some(k) = digits(j + 1).filter(|&k| k < b.len() && b[k] == b':') {
+                    if digits(j + 1).is_some_and(|k| k < b.len() && b[k] == b':') {
                         let line: usize = l[i + 1..j].parse().unwrap_or(0);
                         // Start of the source name: after the last space before it.
                         let name_start = l[..i].rfind(' ').map(|p| p + 1).unwrap_or(0);
