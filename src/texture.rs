@@ -46,12 +46,20 @@ impl Image {
     /// Loads PNG, JPEG, TGA, TIFF, HDR, EXR. Float formats are linear whatever `cs` says.
     pub fn load(path: &Path, cs: ColorSpace) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
-            .with_guessed_format()
-            .map_err(|e| Error::Image {
-                path: path.into(),
-                msg: e.to_string(),
-            })?;
+        Self::decode(&bytes, path, cs)
+    }
+
+    /// Decodes an image held in memory. `path` names it in errors and, by its extension, gives the
+    /// format where the content has no signature (TGA).
+    pub fn decode(bytes: &[u8], path: &Path, cs: ColorSpace) -> Result<Self> {
+        let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
+        if let Ok(f) = image::ImageFormat::from_path(path) {
+            reader.set_format(f);
+        }
+        let reader = reader.with_guessed_format().map_err(|e| Error::Image {
+            path: path.into(),
+            msg: e.to_string(),
+        })?;
         let img = reader.decode().map_err(|e| Error::Image {
             path: path.into(),
             msg: e.to_string(),

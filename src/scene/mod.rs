@@ -101,6 +101,10 @@ pub struct Scene {
     pub spp: u32,
     pub integrator: IntegratorSettings,
     pub warnings: Vec<String>,
+    /// A background that camera rays (and specular chains from the camera) see where they escape,
+    /// but that lights nothing: YafaRay backgrounds without `ibl`. A `Constant` or `Env` light
+    /// evaluated with [`Light::background`]; `None`: black.
+    pub backdrop: Option<Light>,
 }
 
 impl Scene {
@@ -128,6 +132,7 @@ impl Scene {
                 params: vec![],
             },
             warnings: vec![],
+            backdrop: None,
         }
     }
 

@@ -1,0 +1,454 @@
+//! YafaRay loader: the real v3 and v4 test scenes, unit conversions checked against hand-derived
+//! values, and one test per class of malformed input.
+
+use microrender::accel::Accel;
+use microrender::camera::{FovAxis, Projection};
+use microrender::integrator::SceneContext;
+use microrender::integrator::path::{PathSettings, radiance};
+use microrender::light::Light;
+use microrender::material::Bsdf;
+use microrender::math::{PI, Rgb, Vec3};
+use microrender::scene::Scene;
+use microrender::scene::load::{LoadOptions, load, yafaray};
+use microrender::{Error, compare, film, render};
+use std::path::{Path, PathBuf};
+
+fn shared(rel: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared")
+        .join(rel);
+    if p.exists() {
+        Some(p)
+    } else if std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref() == Ok("1") {
+        panic!("shared data {} is missing", p.display());
+    } else {
+        eprintln!("note: {} not found; test skipped", p.display());
+        None
+    }
+}
+
+fn load_str(text: &str) -> microrender::Result<Scene> {
+    let s = yafaray::load_str(Path::new("/nonexistent/inline.xml"), text)?;
+    s.validate()?;
+    Ok(s)
+}
+
+/// Message and line of a scene error (panics on other errors).
+fn scene_err(r: microrender::Result<Scene>) -> (String, Option<u32>) {
+    match r {
+        Err(Error::Scene { msg, line, .. }) => (msg, line),
+        Err(e) => panic!("expected a scene error, got {e}"),
+        Ok(_) => panic!("expected an error, the scene loaded"),
+    }
+}
+
+fn render_path(sc: &Scene, spp: u32, max_depth: i32) -> Vec<Rgb> {
+    let accel = Accel::build(sc);
+    let ctx = SceneContext::new(sc, &accel);
+    let settings = PathSettings {
+        max_depth,
+        rr_depth: 5,
+    };
+    let (w, h) = (sc.film.width, sc.film.height);
+    let r = render::render(w, h, sc.film.filter, spp, 7, true, |p, rng| {
+        let ray = sc.camera.generate_ray(p, w, h, rng.next_2d());
+        radiance(&ctx, &settings, ray, rng)
+    });
+    r.film.pixels()
+}
+
+const V3_HEAD: &str = r#"<scene type="triangle">
+<material name="m"><type sval="shinydiffusemat"/><color r="0.5" g="0.5" b="0.5"/></material>
+<camera name="cam"><type sval="perspective"/><from x="0" y="-5" z="1"/><to x="0" y="0" z="0"/>
+  <up x="0" y="-5" z="2"/><focal fval="1"/><resx ival="32"/><resy ival="24"/></camera>
+"#;
+const V3_QUAD: &str = r#"<mesh id="1" vertices="4" faces="2" has_orco="false" has_uv="false" type="0">
+<p x="-1" y="-1" z="0"/><p x="1" y="-1" z="0"/><p x="1" y="1" z="0"/><p x="-1" y="1" z="0"/>
+<set_material sval="m"/><f a="0" b="1" c="2"/><f a="0" b="2" c="3"/></mesh>
+"#;
+const V3_LIGHT: &str = r#"<light name="l"><type sval="pointlight"/><from x="0" y="0" z="3"/>
+  <color r="1" g="1" b="1"/><power fval="2"/></light>
+"#;
+
+fn v3(body: &str) -> String {
+    format!("{V3_HEAD}{body}</scene>")
+}
+
+#[test]
+fn test01_v3_loads_with_its_camera_textures_and_light() {
+    let Some(p) = shared("scenes/yafaray-test01-v3/test01.xml") else {
+        return;
+    };
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    // 6 cubes of 12 triangles and a plane of 2.
+    assert_eq!(sc.triangles.len(), 6 * 12 + 2);
+    assert_eq!(sc.lights.len(), 1);
+    match sc.lights[0] {
+        Light::Point { pos, intensity } => {
+            assert!((pos - Vec3::new(5.27648, -4.88993, 8.89514)).length() < 1e-4);
+            // π · colour · power
+            assert!((intensity - Rgb::splat(PI * 72.0)).length() < 1e-3);
+        }
+        ref l => panic!("expected a point light, got {l:?}"),
+    }
+    assert_eq!((sc.film.width, sc.film.height), (480, 270));
+    match sc.camera.projection {
+        Projection::Perspective { fov, fov_axis } => {
+            assert_eq!(fov_axis, FovAxis::X);
+            let expect = 2.0 * (0.5f32 / 1.09375).atan().to_degrees();
+            assert!((fov - expect).abs() < 1e-3, "fov {fov}");
+        }
+        p => panic!("unexpected projection {p:?}"),
+    }
+    let o = sc.camera.to_world.w_axis.truncate();
+    assert!((o - Vec3::new(8.64791, -7.22615, 8.1295)).length() < 1e-4);
+    // Six image textures, one per file format; re-baked by their layer node: the three with an
+    // alpha channel (PNG, TGA, TIFF: alpha is the layer's stencil) and the two with colfac 0.95.
+    assert_eq!(sc.images.len(), 6 + 5);
+    let textured = sc
+        .materials
+        .iter()
+        .filter(|m| {
+            matches!(
+                m.bsdf,
+                Bsdf::Diffuse {
+                    reflectance: microrender::texture::Tex::Image { .. }
+                }
+            )
+        })
+        .count();
+    assert_eq!(textured, 6);
+    // Constant background without ibl: seen, not lighting.
+    assert!(matches!(sc.backdrop, Some(Light::Constant { .. })));
+    assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
+    assert_eq!(sc.integrator.max_depth, 2);
+    assert_eq!(sc.spp, 1);
+}
+
+#[test]
+fn test02_v4_loads_instances_and_photon_settings() {
+    let Some(p) = shared("scenes/yafaray-test02-v4/test02.xml") else {
+        return;
+    };
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    // Sphere light mesh 2208 triangles, plane 2; the sphere (448 quads + 64 triangles = 960
+    // triangles) is drawn itself and by 405 instances, the base-object cube (12) by 405 instances.
+    let expect = 2208 + 2 + 960 * 406 + 12 * 405;
+    assert_eq!(sc.triangles.len(), expect);
+    // The sphere light's mesh is the emitter; the darksky background lights too.
+    let area = sc
+        .lights
+        .iter()
+        .filter(|l| matches!(l, Light::Area { .. }))
+        .count();
+    assert!(area > 2000 && area <= 2208, "{area} area lights");
+    assert!(sc.lights.iter().any(|l| matches!(l, Light::Env(_))));
+    assert_eq!((sc.film.width, sc.film.height), (250, 250));
+    assert_eq!(sc.integrator.kind.as_deref(), Some("photon"));
+    let param = |n: &str| {
+        sc.integrator
+            .params
+            .iter()
+            .find(|(k, _)| k == n)
+            .map(|(_, v)| v.as_str())
+    };
+    assert_eq!(param("caustic_radius"), Some("1"));
+    assert_eq!(param("diffuse"), Some("false"));
+    assert_eq!(param("fg_samples"), Some("16"));
+    assert_eq!(param("type"), Some("photonmapping"));
+    assert!(
+        sc.materials
+            .iter()
+            .any(|m| matches!(m.bsdf, Bsdf::Dielectric { .. }))
+    );
+    assert!(
+        sc.materials
+            .iter()
+            .any(|m| matches!(m.bsdf, Bsdf::Plastic { .. }))
+    );
+}
+
+#[test]
+fn test01_render_resembles_yafaray() {
+    let Some(p) = shared("scenes/yafaray-test01-v3/test01.xml") else {
+        return;
+    };
+    let reference = p.with_file_name("test01 - expected render result.png");
+    let mut sc = load(&p, &LoadOptions::default()).unwrap();
+    let (w, h) = (sc.film.width, sc.film.height);
+    let (rw, rh, rpx) = film::read_image(&reference).unwrap();
+    assert_eq!(rw, w);
+    // YafaRay's image carries a 70-pixel banner above the render.
+    let top = (rh - h) as usize;
+    let rpx = &rpx[top * w as usize..];
+    sc.spp = 16;
+    let px = render_path(&sc, sc.spp, sc.integrator.max_depth);
+    let m = compare::metrics(rpx, &px);
+    eprintln!(
+        "test01 vs YafaRay: relMSE {:.4}, mean ratio {:.3}",
+        m.relmse, m.mean_ratio
+    );
+    assert!(m.relmse < 0.1, "relMSE {}", m.relmse);
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.15,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+}
+
+/// Irradiance check of the unit conversion: a point light of colour·power P at height 3 above a
+/// Lambert quad of albedo 0.5 gives radiance ρ/π · πP/9 = ρP/9 straight below it, as YafaRay's
+/// estimator `ρ · P / d²` does.
+#[test]
+fn pointlight_radiance_matches_yafaray_estimator() {
+    let text = v3(&format!(
+        "{V3_QUAD}{V3_LIGHT}<camera name=\"top\"><type sval=\"orthographic\"/><from x=\"0\" y=\"0\" z=\"2\"/>\
+         <to x=\"0\" y=\"0\" z=\"0\"/><up x=\"0\" y=\"1\" z=\"2\"/><scale fval=\"0.02\"/><resx ival=\"4\"/><resy ival=\"4\"/></camera>\
+         <render><camera_name sval=\"top\"/><width ival=\"4\"/><height ival=\"4\"/></render>"
+    ));
+    let sc = load_str(&text).unwrap();
+    let px = render_path(&sc, 64, 2);
+    let mean = px.iter().copied().sum::<Rgb>() / px.len() as f32;
+    let expect = 0.5 * 2.0 / 9.0;
+    assert!(
+        (mean.x - expect).abs() < 0.01 * expect,
+        "{} vs {expect}",
+        mean.x
+    );
+}
+
+#[test]
+fn arealight_is_a_one_sided_quad_of_pi_color_power() {
+    let text = v3(&format!(
+        "{V3_QUAD}<light name=\"a\"><type sval=\"arealight\"/><corner x=\"0\" y=\"0\" z=\"2\"/>\
+         <point1 x=\"0\" y=\"1\" z=\"2\"/><point2 x=\"1\" y=\"0\" z=\"2\"/><color r=\"1\" g=\"0.5\" b=\"0.25\"/>\
+         <power fval=\"3\"/></light>"
+    ));
+    let sc = load_str(&text).unwrap();
+    let areas: Vec<_> = sc
+        .lights
+        .iter()
+        .filter_map(|l| match l {
+            Light::Area {
+                tri,
+                radiance,
+                two_sided,
+            } => Some((*tri, *radiance, *two_sided)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(areas.len(), 2);
+    for (t, rad, two) in areas {
+        assert!(!two);
+        assert!((rad - Rgb::new(1.0, 0.5, 0.25) * 3.0 * PI).length() < 1e-4);
+        // (point1 − corner) × (point2 − corner) = (0,1,0) × (1,0,0) = −z: it shines down.
+        assert!((sc.tri_normal(t) - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
+    }
+}
+
+#[test]
+fn v4_quads_instances_and_film_camera() {
+    let text = r#"<yafaray_container format_version="4.0.0"><scene>
+      <material name="m"><type sval="shinydiffusemat"/></material>
+      <material name="lamp"><type sval="light_mat"/><power fval="5"/><double_sided bval="true"/></material>
+      <object><parameters name="Q"><type sval="mesh"/><is_base_object bval="true"/></parameters>
+        <p x="0" y="0" z="0"/><p x="1" y="0" z="0"/><p x="1" y="1" z="0"/><p x="0" y="1" z="0"/>
+        <material_ref sval="m"/><f a="0" b="1" c="2" d="3"/></object>
+      <object><parameters name="L"><type sval="mesh"/></parameters>
+        <p x="0" y="0" z="3"/><p x="1" y="0" z="3"/><p x="0" y="1" z="3"/>
+        <material_ref sval="lamp"/><f a="0" b="1" c="2"/></object>
+      <instance><object_ref name="Q"/><matrix m00="1" m01="0" m02="0" m03="5" m10="0" m11="1" m12="0" m13="0" m20="0" m21="0" m22="1" m23="0" m30="0" m31="0" m32="0" m33="1"/></instance>
+      <instance><instance_ref id="0"/><matrix m00="2" m01="0" m02="0" m03="0" m10="0" m11="2" m12="0" m13="0" m20="0" m21="0" m22="2" m23="0" m30="0" m31="0" m32="0" m33="1"/></instance>
+    </scene>
+    <surface_integrator><parameters name="si"><type sval="pathtracing"/><bounces ival="4"/></parameters></surface_integrator>
+    <film><parameters name="f"><width ival="40"/><height ival="20"/><AA_minsamples ival="4"/><AA_passes ival="3"/><AA_inc_samples ival="2"/><filter_type sval="box"/></parameters>
+      <camera><type sval="orthographic"/><from x="0" y="0" z="10"/><to x="0" y="0" z="0"/><up x="0" y="1" z="10"/><scale fval="8"/></camera>
+      <output name="o"><image_path sval="x.tga"/></output></film>
+    </yafaray_container>"#;
+    let sc = load_str(text).unwrap();
+    // Base object hidden; two instances of its quad (one direct, one via instance_ref) + light.
+    assert_eq!(sc.triangles.len(), 2 + 2 + 1);
+    let xs: Vec<f32> = sc.positions.iter().map(|p| p.x).collect();
+    assert!(xs.iter().any(|&x| (x - 6.0).abs() < 1e-5)); // 1 + 5
+    assert!(xs.iter().any(|&x| (x - 12.0).abs() < 1e-5)); // 2 · (1 + 5)
+    assert_eq!(sc.lights.len(), 1);
+    assert!(
+        matches!(sc.lights[0], Light::Area { two_sided: true, radiance, .. } if (radiance - Rgb::splat(5.0)).length() < 1e-5)
+    );
+    assert_eq!((sc.film.width, sc.film.height), (40, 20));
+    assert_eq!(sc.spp, 4 + 2 * 2);
+    assert_eq!(sc.film.filter, microrender::scene::Filter::Box);
+    assert_eq!(sc.integrator.max_depth, 6);
+    assert!(
+        matches!(sc.camera.projection, Projection::Orthographic { half_height } if (half_height - 2.0).abs() < 1e-5)
+    );
+}
+
+#[test]
+fn smoothing_and_materials_map_as_documented() {
+    let text = v3(&format!(
+        "{V3_LIGHT}<material name=\"g\"><type sval=\"glossy\"/><exponent fval=\"98\"/><diffuse_reflect fval=\"0.5\"/>\
+           <diffuse_color r=\"1\" g=\"0\" b=\"0\"/></material>\
+         <material name=\"glass\"><type sval=\"rough_glass\"/><IOR fval=\"1.5\"/><alpha fval=\"0.2\"/></material>\
+         <material name=\"b\"><type sval=\"blend_mat\"/><material1 sval=\"g\"/><material2 sval=\"glass\"/><blend_value fval=\"0.25\"/></material>\
+         <mesh id=\"7\"><p x=\"0\" y=\"0\" z=\"0\"/><p x=\"1\" y=\"0\" z=\"0\"/><p x=\"0\" y=\"1\" z=\"0\"/><p x=\"0\" y=\"0\" z=\"1\"/>\
+           <set_material sval=\"b\"/><f a=\"0\" b=\"2\" c=\"1\"/><f a=\"0\" b=\"1\" c=\"3\"/><f a=\"0\" b=\"3\" c=\"2\"/><f a=\"1\" b=\"2\" c=\"3\"/></mesh>\
+         <smooth ID=\"7\" angle=\"30\"/>"
+    ));
+    let sc = load_str(&text).unwrap();
+    let m = &sc.materials[0];
+    match &m.bsdf {
+        Bsdf::Blend { a, b, weight } => {
+            assert_eq!(*weight, microrender::texture::Tex::Const(Rgb::splat(0.25)));
+            match **a {
+                Bsdf::Plastic {
+                    alpha, ref diffuse, ..
+                } => {
+                    // sqrt(2 / (98 + 2))
+                    assert!((alpha - 0.02f32.sqrt()).abs() < 1e-5, "alpha {alpha}");
+                    assert_eq!(
+                        *diffuse,
+                        microrender::texture::Tex::Const(Rgb::new(0.5, 0.0, 0.0))
+                    );
+                }
+                ref o => panic!("glossy mapped to {o:?}"),
+            }
+            assert!(
+                matches!(**b, Bsdf::Dielectric { eta, alpha, .. } if eta == 1.5 && alpha == 0.2)
+            );
+        }
+        o => panic!("blend mapped to {o:?}"),
+    }
+    // Angle 30° < every dihedral angle of the tetrahedron: corners keep their face's normal, so
+    // all 12 corners are distinct vertices, all smooth.
+    assert_eq!(sc.triangles.len(), 4);
+    assert_eq!(sc.positions.len(), 12);
+    for t in &sc.triangles {
+        assert!(t.flags & microrender::scene::TRI_SMOOTH != 0);
+        let n = sc.tri_normal(sc.triangles.iter().position(|x| x.v == t.v).unwrap() as u32);
+        for &v in &t.v {
+            assert!((sc.normals[v as usize] - n).length() < 1e-4);
+        }
+    }
+}
+
+// ---- malformed input: each class gives a scene error naming the problem and its line ----
+
+#[test]
+fn truncated_file_is_an_error_with_line() {
+    let text = v3(V3_QUAD);
+    let cut = &text[..text.len() / 2];
+    let (msg, line) = scene_err(load_str(cut));
+    assert!(msg.contains("malformed XML"), "{msg}");
+    assert!(line.is_some());
+}
+
+#[test]
+fn wrong_parameter_type_names_parameter_and_line() {
+    let text = v3(&format!(
+        "{V3_QUAD}<light name=\"l\"><type sval=\"pointlight\"/>\n<power sval=\"bright\"/></light>"
+    ));
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(msg.contains("<power>") && msg.contains("number"), "{msg}");
+    let expect = text.lines().position(|l| l.contains("bright")).unwrap() as u32 + 1;
+    assert_eq!(line, Some(expect));
+    let bad_num = v3(&format!(
+        "{V3_LIGHT}<mesh id=\"1\"><p x=\"1e\" y=\"0\" z=\"0\"/></mesh>"
+    ));
+    let (msg, _) = scene_err(load_str(&bad_num));
+    assert!(msg.contains("not a number"), "{msg}");
+    let nan = v3(&format!(
+        "{V3_LIGHT}<mesh id=\"1\"><p x=\"NaN\" y=\"0\" z=\"0\"/></mesh>"
+    ));
+    let (msg, _) = scene_err(load_str(&nan));
+    assert!(msg.contains("finite"), "{msg}");
+}
+
+#[test]
+fn index_out_of_range_names_face_line() {
+    let text = v3(&format!(
+        "{V3_LIGHT}<mesh id=\"1\"><p x=\"0\" y=\"0\" z=\"0\"/><p x=\"1\" y=\"0\" z=\"0\"/><p x=\"0\" y=\"1\" z=\"0\"/>\n\
+         <set_material sval=\"m\"/><f a=\"0\" b=\"1\" c=\"3\"/></mesh>"
+    ));
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(msg.contains("out of range") && msg.contains("3"), "{msg}");
+    let expect = text.lines().position(|l| l.contains("c=\"3\"")).unwrap() as u32 + 1;
+    assert_eq!(line, Some(expect));
+    let neg = v3(&format!(
+        "{V3_LIGHT}<mesh id=\"1\"><f a=\"-1\" b=\"1\" c=\"2\"/></mesh>"
+    ));
+    assert!(scene_err(load_str(&neg)).0.contains("non-negative index"));
+}
+
+#[test]
+fn missing_texture_file_is_named() {
+    let text = v3(&format!(
+        "{V3_QUAD}{V3_LIGHT}<texture name=\"t\"><type sval=\"image\"/><filename sval=\"nope.png\"/></texture>\
+         <material name=\"tm\"><type sval=\"shinydiffusemat\"/><diffuse_shader sval=\"n\"/>\
+         <list_element><element sval=\"shader_node\"/><name sval=\"n\"/><type sval=\"texture_mapper\"/><texture sval=\"t\"/></list_element></material>\
+         <mesh id=\"2\"><p x=\"0\" y=\"0\" z=\"1\"/><p x=\"1\" y=\"0\" z=\"1\"/><p x=\"0\" y=\"1\" z=\"1\"/><set_material sval=\"tm\"/><f a=\"0\" b=\"1\" c=\"2\"/></mesh>"
+    ));
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(
+        msg.contains("nope.png") && msg.contains("not found"),
+        "{msg}"
+    );
+    assert!(line.is_some());
+}
+
+#[test]
+fn unknown_element_and_unknown_type_are_errors() {
+    let (msg, line) = scene_err(load_str(&v3("<teapot/>")));
+    assert!(msg.contains("unknown element <teapot>"), "{msg}");
+    assert_eq!(line, Some(5));
+    let (msg, _) = scene_err(load_str(&v3(&format!(
+        "{V3_QUAD}{V3_LIGHT}<mesh id=\"3\"><q x=\"1\"/></mesh>"
+    ))));
+    assert!(msg.contains("unknown element <q>"), "{msg}");
+    let (msg, _) = scene_err(load_str(&v3(&format!(
+        "{V3_QUAD}<light name=\"x\"><type sval=\"laser\"/></light>"
+    ))));
+    assert!(msg.contains("unknown type 'laser'"), "{msg}");
+    let (msg, _) = scene_err(load_str(&v3(&format!(
+        "{V3_QUAD}{V3_LIGHT}<mesh id=\"3\"><p x=\"0\" y=\"0\" z=\"0\"/><set_material sval=\"missing\"/><f a=\"0\" b=\"0\" c=\"0\"/></mesh>"
+    ))));
+    assert!(msg.contains("unknown material 'missing'"), "{msg}");
+}
+
+#[test]
+fn huge_declared_counts_allocate_nothing() {
+    // The declared counts are far beyond memory; only what is written is read.
+    let text = v3(&format!(
+        "{V3_LIGHT}<mesh id=\"1\" vertices=\"4000000000\" faces=\"4000000000\"><p x=\"0\" y=\"0\" z=\"0\"/>\
+         <p x=\"1\" y=\"0\" z=\"0\"/><p x=\"0\" y=\"1\" z=\"0\"/><set_material sval=\"m\"/><f a=\"0\" b=\"1\" c=\"2\"/></mesh>"
+    ));
+    let sc = load_str(&text).unwrap();
+    assert_eq!(sc.triangles.len(), 1);
+    let v4 = r#"<yafaray_container format_version="4.0.0"><scene>
+      <object><parameters name="o"><num_vertices ival="99999999999"/><num_faces ival="99999999999"/><type sval="mesh"/></parameters>
+      <p x="0" y="0" z="0"/></object></scene></yafaray_container>"#;
+    // No camera: an error, but no allocation from the counts.
+    let (msg, _) = scene_err(load_str(v4));
+    assert!(msg.contains("camera"), "{msg}");
+}
+
+#[test]
+fn instance_cycles_and_dangling_refs_are_errors() {
+    let base = r#"<yafaray_container format_version="4.0.0"><scene>
+      <object><parameters name="o"><type sval="mesh"/></parameters><p x="0" y="0" z="0"/><p x="1" y="0" z="0"/><p x="0" y="1" z="0"/><f a="0" b="1" c="2"/></object>
+      <instance><instance_ref id="1"/><matrix m00="1" m01="0" m02="0" m03="0" m10="0" m11="1" m12="0" m13="0" m20="0" m21="0" m22="1" m23="0" m30="0" m31="0" m32="0" m33="1"/></instance>
+      <instance><instance_ref id="0"/><matrix m00="1" m01="0" m02="0" m03="0" m10="0" m11="1" m12="0" m13="0" m20="0" m21="0" m22="1" m23="0" m30="0" m31="0" m32="0" m33="1"/></instance>
+      </scene><film><camera><from x="0" y="0" z="5"/><to x="0" y="0" z="0"/><up x="0" y="1" z="5"/></camera></film></yafaray_container>"#;
+    let (msg, _) = scene_err(load_str(base));
+    assert!(msg.contains("nest too deeply"), "{msg}");
+    let dangling = base.replace("<instance_ref id=\"0\"/>", "<object_ref name=\"ghost\"/>");
+    let (msg, _) = scene_err(load_str(&dangling));
+    assert!(
+        msg.contains("unknown object 'ghost'") || msg.contains("nest too deeply"),
+        "{msg}"
+    );
+    let singular = base
+        .replace("m00=\"1\"", "m00=\"0\"")
+        .replace("m11=\"1\"", "m11=\"0\"");
+    assert!(scene_err(load_str(&singular)).0.contains("singular"));
+}
