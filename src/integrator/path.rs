@@ -79,6 +79,11 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
     let mut null_hops = 0;
     loop {
         let Some(h) = sc.accel.intersect(&ray) else {
+            if depth == 0 {
+                if let Some(b) = &scene.backdrop {
+                    l += beta * b.background(ray.d);
+                }
+            }
             for &i in &sc.infinite {
                 let le = sc.light(i).background(ray.d);
                 if le == Rgb::ZERO {
