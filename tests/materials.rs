@@ -788,3 +788,120 @@ fn diffuse_reflectance_values() {
     let ex = 0.5 / (1.0 - fdr) * (1.0 - f0) * (1.0 - f0) / 2.25;
     assert!((p.diffuse_reflectance(&ctx).x - ex).abs() < 1e-5);
 }
+
+// ---------- agreement with Mitsuba 3 ----------
+
+fn v3(j: &serde_json::Value) -> Vec3 {
+    Vec3::new(
+        j[0].as_f64().unwrap() as f32,
+        j[1].as_f64().unwrap() as f32,
+        j[2].as_f64().unwrap() as f32,
+    )
+}
+
+fn mitsuba_case(p: &serde_json::Value) -> Bsdf {
+    let f = |k: &str| p[k].as_f64().unwrap() as f32;
+    let dist = || match p["distribution"].as_str() {
+        Some("beckmann") => Microfacet::Beckmann,
+        _ => Microfacet::Ggx,
+    };
+    match p["kind"].as_str().unwrap() {
+        "diffuse" => Bsdf::Diffuse {
+            reflectance: Tex::Const(v3(&p["rho"])),
+        },
+        "conductor" => Bsdf::Conductor {
+            eta: v3(&p["eta"]),
+            k: v3(&p["k"]),
+            specular: v3(&p["specular"]),
+            alpha: f("alpha"),
+            distribution: dist(),
+        },
+        "plastic" => Bsdf::Plastic {
+            diffuse: Tex::Const(v3(&p["rho"])),
+            specular: v3(&p["specular"]),
+            eta: f("eta"),
+            alpha: f("alpha"),
+            nonlinear: p["nonlinear"].as_bool().unwrap(),
+            distribution: dist(),
+        },
+        "dielectric" => Bsdf::Dielectric {
+            eta: f("eta"),
+            alpha: f("alpha"),
+            reflect: v3(&p["reflect"]),
+            transmit: v3(&p["transmit"]),
+            distribution: dist(),
+        },
+        "thindielectric" => Bsdf::ThinDielectric {
+            eta: f("eta"),
+            reflect: v3(&p["reflect"]),
+            transmit: v3(&p["transmit"]),
+        },
+        k => panic!("unknown case {k}"),
+    }
+}
+
+/// eval (f·cos), pdf (same visible-normal sampling as Mitsuba), delta sample weights, pdfs and
+/// IOR ratios agree with Mitsuba 3.9.1 for every model it has.
+#[test]
+fn agrees_with_mitsuba3() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mitsuba_bsdf.json");
+    let data: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let ctx = ctx();
+    let mut bad = vec![];
+    let mut n = 0;
+    for case in data["cases"].as_array().unwrap() {
+        let p = &case["params"];
+        let m = mat(mitsuba_case(p));
+        for pair in case["pairs"].as_array().unwrap() {
+            let (wo, wi) = (v3(&pair["wo"]), v3(&pair["wi"]));
+            let e_ref = v3(&pair["eval"]);
+            let e = m.eval(&ctx, wo, wi);
+            // Plastic tables are computed by the same quadrature as Mitsuba.
+            let tol = 5e-4 * e_ref.max_element().max(1e-2) + 1e-6;
+            if (e - e_ref).abs().max_element() > tol {
+                bad.push(format!("{p}: eval {wo} {wi}: {e} vs mitsuba {e_ref}"));
+            }
+            let pdf_ref = pair["pdf"].as_f64().unwrap() as f32;
+            let pdf = m.pdf(&ctx, wo, wi);
+            // Beckmann: our pdf normalises by the exact Smith G1 (see `pdf_m`), Mitsuba's by
+            // its rational fit, 0.35 % at most apart.
+            let beckmann = p["distribution"].as_str() == Some("beckmann");
+            let ptol = if beckmann { 4e-3 } else { 5e-4 };
+            if (pdf - pdf_ref).abs() > ptol * pdf_ref.max(1e-2) + 1e-6 {
+                bad.push(format!("{p}: pdf {wo} {wi}: {pdf} vs mitsuba {pdf_ref}"));
+            }
+            n += 1;
+        }
+        for s in case["delta_samples"].as_array().unwrap() {
+            let wo = v3(&s["wo"]);
+            let u_lobe = s["u_lobe"].as_f64().unwrap() as f32;
+            let Some(b) = m.sample(&ctx, wo, u_lobe, Vec2::new(0.3, 0.6)) else {
+                bad.push(format!("{p}: no sample for {wo} {u_lobe}"));
+                continue;
+            };
+            let (wi_ref, w_ref) = (v3(&s["wi"]), v3(&s["weight"]));
+            let pdf_ref = s["pdf"].as_f64().unwrap() as f32;
+            let eta_ref = s["eta"].as_f64().unwrap() as f32;
+            if !b.delta
+                || (b.wi - wi_ref).length() > 1e-4
+                || (b.weight - w_ref).abs().max_element() > 1e-4 * w_ref.max_element().max(1.0)
+                || (b.pdf - pdf_ref).abs() > 1e-4
+                || (b.eta - eta_ref).abs() > 1e-5
+            {
+                bad.push(format!(
+                    "{p}: delta sample {wo} {u_lobe}: {b:?} vs mitsuba wi {wi_ref} w {w_ref} pdf {pdf_ref} eta {eta_ref}"
+                ));
+            }
+            n += 1;
+        }
+    }
+    assert!(n > 500);
+    assert!(
+        bad.is_empty(),
+        "{} mismatches:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+}

@@ -4,8 +4,9 @@
 //!
 //! * *Lobe* sampling draws the half vector from `D(m) cos θm` — `θm` from `u1`, `φm = 2π u2` — so
 //!   that it has an analytic inverse (`u1 = 0` is the normal, i.e. the specular direction).
-//! * *Whole-BSDF* sampling uses the distribution of visible normals for GGX (Heitz 2018), which
-//!   has lower variance at grazing angles; Beckmann falls back to the lobe map there.
+//! * *Whole-BSDF* sampling uses the distribution of visible normals (Heitz & d'Eon 2014, in
+//!   Mitsuba's slope-space form, with Jakob's numerical inversion for Beckmann), which has lower
+//!   variance at grazing angles and makes the pdfs identical to Mitsuba's.
 
 use super::Microfacet;
 use super::fresnel;
@@ -115,47 +116,182 @@ impl Distribution {
         Vec2::new(u1.clamp(0.0, 1.0), u2.min(1.0 - f32::EPSILON))
     }
 
-    /// Half vector for whole-BSDF sampling, seen from `v` (upper hemisphere): GGX samples the
-    /// visible normals, Beckmann the `D cos` map.
+    /// Half vector for whole-BSDF sampling from the visible normals seen from `v` (upper
+    /// hemisphere), by Mitsuba's slope-space construction: stretch, sample the `α = 1` slope
+    /// distribution, rotate and unstretch.
     pub fn sample_m(&self, v: Vec3, u: Vec2) -> Vec3 {
-        match self.kind {
-            Microfacet::Ggx => self.sample_vndf_ggx(v, u),
-            Microfacet::Beckmann => self.sample_ndf(u),
-        }
-    }
-
-    /// Density of [`sample_m`](Self::sample_m) (half-vector solid angle).
-    pub fn pdf_m(&self, v: Vec3, m: Vec3) -> f32 {
-        match self.kind {
-            Microfacet::Ggx => {
-                if v.z <= 0.0 {
-                    return 0.0;
-                }
-                self.d(m) * self.g1(v, m) * v.dot(m).max(0.0) / v.z
-            }
-            Microfacet::Beckmann => self.ndf_pdf(m),
-        }
-    }
-
-    /// Heitz 2018, "Sampling the GGX distribution of visible normals".
-    fn sample_vndf_ggx(&self, v: Vec3, u: Vec2) -> Vec3 {
         let a = self.alpha;
-        let vh = Vec3::new(a * v.x, a * v.y, v.z).normalize();
-        let len2 = vh.x * vh.x + vh.y * vh.y;
-        let t1 = if len2 > 0.0 {
-            Vec3::new(-vh.y, vh.x, 0.0) / len2.sqrt()
+        let vs = Vec3::new(a * v.x, a * v.y, v.z).normalize();
+        let sin_t = (vs.x * vs.x + vs.y * vs.y).sqrt();
+        let (sin_p, cos_p) = if sin_t > 0.0 {
+            (vs.y / sin_t, vs.x / sin_t)
         } else {
-            Vec3::X
+            (0.0, 1.0)
         };
-        let t2 = vh.cross(t1);
-        let r = u.x.sqrt();
-        let phi = 2.0 * PI * u.y;
-        let p1 = r * phi.cos();
-        let s = 0.5 * (1.0 + vh.z);
-        let p2 = (1.0 - s) * (1.0 - p1 * p1).max(0.0).sqrt() + s * r * phi.sin();
-        let nh = p1 * t1 + p2 * t2 + (1.0 - p1 * p1 - p2 * p2).max(0.0).sqrt() * vh;
-        Vec3::new(a * nh.x, a * nh.y, nh.z.max(1e-7)).normalize()
+        let slope = match self.kind {
+            Microfacet::Ggx => visible_slope_ggx(vs.z, u),
+            Microfacet::Beckmann => visible_slope_beckmann(vs.z, u),
+        };
+        let sx = (cos_p * slope.x - sin_p * slope.y) * a;
+        let sy = (sin_p * slope.x + cos_p * slope.y) * a;
+        Vec3::new(-sx, -sy, 1.0).normalize()
     }
+
+    /// Density of [`sample_m`](Self::sample_m) (half-vector solid angle): `D G1 (v·m) / cos θv`.
+    ///
+    /// The sampler draws the exact visible-normal distribution, whose normalisation is the exact
+    /// Smith `G1`; for Beckmann that is not quite Mitsuba's rational fit (< 0.35 % apart, at
+    /// grazing angles), so the exact one is used here to keep sample weights unbiased.
+    pub fn pdf_m(&self, v: Vec3, m: Vec3) -> f32 {
+        if v.z <= 0.0 || v.dot(m) <= 0.0 {
+            return 0.0;
+        }
+        let g1 = match self.kind {
+            Microfacet::Ggx => self.g1(v, m),
+            Microfacet::Beckmann => self.g1_exact_beckmann(v),
+        };
+        self.d(m) * g1 * v.dot(m) / v.z
+    }
+
+    /// Exact Smith masking of the Beckmann distribution, `1 / (1 + Λ(a))`, `a = 1/(α tan θ)`.
+    fn g1_exact_beckmann(&self, v: Vec3) -> f32 {
+        let xy = (v.x * v.x + v.y * v.y) as f64;
+        if xy == 0.0 {
+            return 1.0;
+        }
+        let a = v.z as f64 / (self.alpha as f64 * xy.sqrt());
+        let lambda =
+            0.5 * (erf(a) - 1.0) + (-a * a).exp() / (2.0 * a * std::f64::consts::PI.sqrt());
+        (1.0 / (1.0 + lambda)) as f32
+    }
+}
+
+/// GGX visible slopes for `α = 1` (Heitz 2017's projected-disc construction).
+fn visible_slope_ggx(cos_i: f32, u: Vec2) -> Vec2 {
+    let p = crate::sampling::square_to_concentric_disc(u);
+    let s = 0.5 * (1.0 + cos_i);
+    let py = (1.0 - p.x * p.x).max(0.0).sqrt() * (1.0 - s) + p.y * s;
+    let (x, y) = (p.x, py);
+    let z = (1.0 - x * x - y * y).max(0.0).sqrt();
+    let sin_i = (1.0 - cos_i * cos_i).max(0.0).sqrt();
+    let norm = 1.0 / (sin_i * y + cos_i * z);
+    Vec2::new(cos_i * y - sin_i * z, x) * norm
+}
+
+/// Beckmann visible slopes for `α = 1`: the CDF of the x slope inverted by Newton's method in
+/// the erf domain (Jakob 2014), computed in double precision.
+fn visible_slope_beckmann(cos_i: f32, u: Vec2) -> Vec2 {
+    let cos_i = cos_i as f64;
+    let tan_i = (1.0 - cos_i * cos_i).max(0.0).sqrt() / cos_i;
+    let cot_i = 1.0 / tan_i;
+    let maxval = erf(cot_i);
+    let ux = (u.x as f64).clamp(1e-6, 1.0 - 1e-6);
+    let uy = (u.y as f64).clamp(1e-6, 1.0 - 1e-6);
+    let mut x = maxval - (maxval + 1.0) * erf((-ux.ln()).sqrt());
+    let inv_sqrt_pi = 1.0 / std::f64::consts::PI.sqrt();
+    let gauss = if tan_i > 0.0 {
+        inv_sqrt_pi * tan_i * (-cot_i * cot_i).exp()
+    } else {
+        0.0
+    };
+    let target = ux * (1.0 + maxval + gauss);
+    // Mitsuba stops after 3 steps, which is not converged at grazing stretched angles; iterate
+    // to convergence so that samples follow the pdf exactly.
+    for _ in 0..20 {
+        let slope = erfinv(x);
+        let value = 1.0 + x + inv_sqrt_pi * tan_i * (-slope * slope).exp() - target;
+        let derivative = 1.0 - slope * tan_i;
+        let step = value / derivative;
+        x = (x - step).clamp(-1.0 + 1e-12, maxval);
+        if step.abs() < 1e-12 {
+            break;
+        }
+    }
+    Vec2::new(erfinv(x) as f32, erfinv(2.0 * uy - 1.0) as f32)
+}
+
+/// Error function (series below 2.5, continued fraction for erfc above), ~1e-15 accurate.
+pub fn erf(x: f64) -> f64 {
+    if x.is_nan() {
+        return x;
+    }
+    let a = x.abs();
+    let r = if a < 2.5 {
+        let (mut term, mut sum) = (a, a);
+        let x2 = a * a;
+        for n in 1..80 {
+            term *= -x2 / n as f64;
+            let t = term / (2 * n + 1) as f64;
+            sum += t;
+            if t.abs() < 1e-17 * sum.abs() {
+                break;
+            }
+        }
+        sum * 2.0 / std::f64::consts::PI.sqrt()
+    } else if a.is_infinite() {
+        1.0
+    } else {
+        // erfc(a) = e^{-a²}/√π · 1/(a + (1/2)/(a + 1/(a + (3/2)/(a + ...)))).
+        let mut f = a;
+        for n in (1..60).rev() {
+            f = a + (n as f64 * 0.5) / f;
+        }
+        1.0 - (-a * a).exp() / (std::f64::consts::PI.sqrt() * f)
+    };
+    r.copysign(x)
+}
+
+/// Inverse error function on (-1, 1): Giles' approximation refined by Newton steps on [`erf`].
+pub fn erfinv(x: f64) -> f64 {
+    if x <= -1.0 {
+        return f64::NEG_INFINITY;
+    }
+    if x >= 1.0 {
+        return f64::INFINITY;
+    }
+    let mut w = -((1.0 - x) * (1.0 + x)).ln();
+    let mut p;
+    if w < 5.0 {
+        w -= 2.5;
+        p = 2.81022636e-08;
+        for c in [
+            3.43273939e-07,
+            -3.5233877e-06,
+            -4.39150654e-06,
+            0.00021858087,
+            -0.00125372503,
+            -0.00417768164,
+            0.246640727,
+            1.50140941,
+        ] {
+            p = c + p * w;
+        }
+    } else {
+        w = w.sqrt() - 3.0;
+        p = -0.000200214257;
+        for c in [
+            0.000100950558,
+            0.00134934322,
+            -0.00367342844,
+            0.00573950773,
+            -0.0076224613,
+            0.00943887047,
+            1.00167406,
+            2.83297682,
+        ] {
+            p = c + p * w;
+        }
+    }
+    let mut y = p * x;
+    let k = 2.0 / std::f64::consts::PI.sqrt();
+    for _ in 0..2 {
+        let d = k * (-y * y).exp();
+        if d == 0.0 {
+            break;
+        }
+        y -= (erf(y) - x) / d;
+    }
+    y
 }
 
 /// Gauss–Legendre nodes and weights on [-1, 1] (Newton iteration on Legendre polynomials).
@@ -185,45 +321,28 @@ pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
 }
 
 /// Integrates `g(m)` against the visible-normal density seen from `wi` with a tensor Gauss–Legendre
-/// rule on the sampling square (`n`² nodes). GGX warps the square exactly as Mitsuba's
-/// precomputation does; Beckmann warps by the `D cos` map and carries the visible-normal weight.
+/// rule on the sampling square (`n`² nodes), warped by [`Distribution::sample_m`] exactly as
+/// Mitsuba's precomputation does (so that the quadrature error is the same as well).
 fn integrate_visible(d: &Distribution, wi: Vec3, n: usize, g: impl Fn(Vec3) -> f64) -> f64 {
     let gl = gauss_legendre(n);
     let mut acc = 0.0f64;
     for &(x, wx) in &gl {
         for &(y, wy) in &gl {
             let u = Vec2::new((0.5 * x + 0.5) as f32, (0.5 * y + 0.5) as f32);
-            let (m, w) = match d.kind {
-                Microfacet::Ggx => (d.sample_vndf_ggx(wi, u), 1.0f64),
-                Microfacet::Beckmann => {
-                    let m = d.sample_ndf(u);
-                    let w =
-                        d.g1(wi, m) as f64 * wi.dot(m).max(0.0) as f64 / (wi.z as f64 * m.z as f64);
-                    (m, w)
-                }
-            };
-            if w > 0.0 {
-                acc += wx * wy * w * g(m);
-            }
+            acc += wx * wy * g(d.sample_m(wi, u));
         }
     }
     acc * 0.25
 }
 
-fn quad_res(d: &Distribution, eta: f32) -> usize {
-    let base = if eta > 1.0 { 32 } else { 128 };
-    // The Beckmann integrand (D cos map) has a kink where microfacets turn away from wi.
-    if d.kind == Microfacet::Beckmann {
-        base * 2
-    } else {
-        base
-    }
+fn quad_res(eta: f32) -> usize {
+    if eta > 1.0 { 32 } else { 128 }
 }
 
 /// Directional albedo of the rough dielectric interface's specular reflection for direction
 /// `wi` (upper hemisphere) and relative IOR `eta`: `∫ F D G / (4 cos θi) dω`.
 pub fn eval_reflectance(d: &Distribution, wi: Vec3, eta: f32) -> f32 {
-    integrate_visible(d, wi, quad_res(d, eta), |m| {
+    integrate_visible(d, wi, quad_res(eta), |m| {
         let wo = fresnel::reflect(wi, m);
         if wo.z <= 0.0 || wi.z <= 0.0 {
             return 0.0;
@@ -236,7 +355,7 @@ pub fn eval_reflectance(d: &Distribution, wi: Vec3, eta: f32) -> f32 {
 /// Fraction of light from `wi` refracted through the rough interface (without the radiance
 /// compression factor): `∫ (1 − F) G1(wt) dD_wi`.
 pub fn eval_transmittance(d: &Distribution, wi: Vec3, eta: f32) -> f32 {
-    integrate_visible(d, wi, quad_res(d, eta), |m| {
+    integrate_visible(d, wi, quad_res(eta), |m| {
         let (f, cos_t, _, eta_ti) = fresnel::dielectric(wi.dot(m), eta);
         let wt = fresnel::refract(wi, m, cos_t, eta_ti);
         if wt.z * wi.z >= 0.0 {
@@ -290,6 +409,60 @@ mod tests {
                     "{kind:?} {alpha}: ∫ D G1 v·m = {s2}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn erf_and_erfinv() {
+        assert!((erf(0.5) - 0.520_499_877_813_046_5).abs() < 1e-13);
+        assert!((erf(3.0) - 0.999_977_909_503_001_4).abs() < 1e-13);
+        assert!((erf(-1.2) + 0.910_313_978_229_635_4).abs() < 1e-13);
+        for x in [-0.999_999, -0.9, -0.3, 0.0, 0.2, 0.5, 0.95, 0.999_99] {
+            assert!((erf(erfinv(x)) - x).abs() < 1e-12, "{x}");
+        }
+        assert!((erfinv(0.5) - 0.476_936_276_204_469_9).abs() < 1e-12);
+    }
+
+    /// The visible-normal sampler's histogram of cos θm matches its pdf `D G1 (v·m)/cos θv`.
+    #[test]
+    fn visible_normal_sampling_matches_pdf() {
+        for kind in [Microfacet::Ggx, Microfacet::Beckmann] {
+            let d = Distribution::new(kind, 0.4);
+            let v = Vec3::new(0.8, 0.0, 0.6);
+            let mut rng = Pcg32::new(2, 2);
+            let n = 200_000;
+            // Mean of m.x and m.z under sampling vs by quadrature of the pdf.
+            let (mut sx, mut sz) = (0.0f64, 0.0f64);
+            for _ in 0..n {
+                let m = d.sample_m(v, rng.next_2d());
+                sx += m.x as f64;
+                sz += m.z as f64;
+            }
+            let (mut qx, mut qz, mut q1) = (0.0f64, 0.0f64, 0.0f64);
+            let k = 400;
+            for i in 0..k {
+                for j in 0..2 * k {
+                    let z = (i as f64 + 0.5) / k as f64;
+                    let phi = (j as f64 + 0.5) / (2 * k) as f64 * 2.0 * PI as f64;
+                    let r = (1.0 - z * z).sqrt();
+                    let m = Vec3::new((r * phi.cos()) as f32, (r * phi.sin()) as f32, z as f32);
+                    let p = d.pdf_m(v, m) as f64 / k as f64 * (PI as f64 / k as f64);
+                    q1 += p;
+                    qx += p * m.x as f64;
+                    qz += p * m.z as f64;
+                }
+            }
+            assert!((q1 - 1.0).abs() < 5e-3, "{kind:?}: ∫pdf = {q1}");
+            assert!(
+                (sx / n as f64 - qx).abs() < 4e-3,
+                "{kind:?}: {} vs {qx}",
+                sx / n as f64
+            );
+            assert!(
+                (sz / n as f64 - qz).abs() < 4e-3,
+                "{kind:?}: {} vs {qz}",
+                sz / n as f64
+            );
         }
     }
 
