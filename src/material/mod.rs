@@ -680,7 +680,7 @@ impl Bsdf {
                     let rho = diffuse.eval(ctx.images, ctx.uv);
                     if rough {
                         let t = plastic::tables(*distribution, *alpha, *eta);
-                        plastic::rough_diffuse_eval(&t, rho, *eta, *nonlinear, wo, wi)
+                        plastic::rough_diffuse_eval(t, rho, *eta, *nonlinear, wo, wi)
                     } else {
                         plastic::smooth_diffuse_eval(rho, *eta, *nonlinear, wo, wi)
                     }

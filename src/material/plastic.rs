@@ -12,7 +12,7 @@ use super::fresnel;
 use super::microfacet::{self, Distribution};
 use crate::math::{INV_PI, Rgb, Vec3};
 use std::cell::RefCell;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Mutex, OnceLock};
 
 pub const TABLE_RES: usize = 64;
 
@@ -52,34 +52,31 @@ impl CoatingTables {
 
 type Key = (u8, u32, u32);
 
-/// Tables for one coating, computed once per process and shared; each thread keeps a small
-/// lock-free list of the ones it has used (scenes have a handful of plastics).
-pub fn tables(kind: Microfacet, alpha: f32, eta: f32) -> Arc<CoatingTables> {
+/// Tables for one coating, computed once per process and kept for its lifetime (a scene has a
+/// handful of plastics; leaking them avoids reference counting on the hot path). Each thread
+/// keeps a small lock-free list of the ones it has used.
+pub fn tables(kind: Microfacet, alpha: f32, eta: f32) -> &'static CoatingTables {
     let key: Key = (kind as u8, alpha.to_bits(), eta.to_bits());
     thread_local! {
-        static LOCAL: RefCell<Vec<(Key, Arc<CoatingTables>)>> = const { RefCell::new(Vec::new()) };
+        static LOCAL: RefCell<Vec<(Key, &'static CoatingTables)>> = const { RefCell::new(Vec::new()) };
     }
-    if let Some(t) = LOCAL.with(|l| {
-        l.borrow()
-            .iter()
-            .find(|(k, _)| *k == key)
-            .map(|(_, t)| t.clone())
-    }) {
+    if let Some(t) = LOCAL.with(|l| l.borrow().iter().find(|(k, _)| *k == key).map(|e| e.1)) {
         return t;
     }
-    static GLOBAL: OnceLock<Mutex<Vec<(Key, Arc<CoatingTables>)>>> = OnceLock::new();
+    static GLOBAL: OnceLock<Mutex<Vec<(Key, &'static CoatingTables)>>> = OnceLock::new();
     let g = GLOBAL.get_or_init(|| Mutex::new(Vec::new()));
     let t = {
         let mut g = g.lock().unwrap_or_else(|e| e.into_inner());
         if let Some((_, t)) = g.iter().find(|(k, _)| *k == key) {
-            t.clone()
+            *t
         } else {
-            let t = Arc::new(CoatingTables::compute(kind, alpha, eta));
-            g.push((key, t.clone()));
+            let t: &'static CoatingTables =
+                Box::leak(Box::new(CoatingTables::compute(kind, alpha, eta)));
+            g.push((key, t));
             t
         }
     };
-    LOCAL.with(|l| l.borrow_mut().push((key, t.clone())));
+    LOCAL.with(|l| l.borrow_mut().push((key, t)));
     t
 }
 
