@@ -168,6 +168,70 @@ pub const PHOTON: &[ParamDef] = &[
         kind: Kind::Bool,
         help: "shadow rays pass null, masked and glass surfaces, filtered by their transmittance",
     },
+    // Microrendering final gather (final_gather_method = micro).
+    ParamDef {
+        name: "micro_points",
+        aliases: &[],
+        default: "1000000",
+        kind: int(1, 1 << 31),
+        help: "microrendering: surface points (discs) in the hierarchy, spread in proportion to area",
+    },
+    ParamDef {
+        name: "micro_density",
+        aliases: &[],
+        default: "0",
+        kind: float(0.0, 1e30),
+        help: "microrendering: points per unit area; > 0 overrides micro_points",
+    },
+    ParamDef {
+        name: "micro_resolution",
+        aliases: &[],
+        default: "16",
+        kind: int(4, 32),
+        help: "microrendering: micro-buffer resolution R (R×R pixels per lobe; 8…24 usual)",
+    },
+    ParamDef {
+        name: "micro_threshold",
+        aliases: &[],
+        default: "1.0",
+        kind: float(0.01, 1000.0),
+        help: "microrendering: refine a node when it covers more than this many pixels",
+    },
+    ParamDef {
+        name: "micro_radius_factor",
+        aliases: &[],
+        default: "1.5",
+        kind: float(0.5, 4.0),
+        help: "microrendering: disc radius = factor · sqrt(area per point / π); > 1 overlaps discs",
+    },
+    ParamDef {
+        name: "micro_candidates",
+        aliases: &[],
+        default: "8",
+        kind: int(1, 64),
+        help: "microrendering: best-candidate candidates per point (1 = plain uniform sampling)",
+    },
+    ParamDef {
+        name: "device",
+        aliases: &[],
+        default: "auto",
+        kind: Kind::Choice(&["auto", "gpu", "opencl-cpu", "cpu"]),
+        help: "microrendering: where it runs (auto: GPU, else OpenCL CPU device, else pure Rust)",
+    },
+    ParamDef {
+        name: "cl_device",
+        aliases: &[],
+        default: "-1",
+        kind: int(-1, 1024),
+        help: "microrendering: OpenCL device index from --list-devices (-1: by `device`)",
+    },
+    ParamDef {
+        name: "cl_mapping",
+        aliases: &[],
+        default: "workitem",
+        kind: Kind::Choice(&["workitem", "local"]),
+        help: "microrendering: OpenCL work mapping (one work-item per buffer; buffers in local memory)",
+    },
 ];
 
 /// YafaRay photon-mapping parameters that exporters write but that have no effect here: accepted
@@ -395,7 +459,12 @@ impl Params {
 
 /// The listing `microrender params <integrator>` prints.
 pub fn describe(integrator: &str) -> Option<String> {
-    let defs = table(integrator)?;
+    // `micro` lists the photon integrator's microrendering parameters.
+    let (defs, only_micro) = match integrator {
+        "micro" => (PHOTON, true),
+        _ => (table(integrator)?, false),
+    };
+    let defs: Vec<&ParamDef> = defs.iter().filter(|d| !only_micro || d.help.starts_with("microrendering:")).collect();
     let mut s = format!("{integrator} integrator parameters (--param name=value):\n");
     let w = defs.iter().map(|d| d.name.len()).max().unwrap_or(0);
     for d in defs {
@@ -420,7 +489,7 @@ pub fn describe(integrator: &str) -> Option<String> {
             w = w
         );
     }
-    let ign = ignored(integrator);
+    let ign = if only_micro { &[][..] } else { ignored(integrator) };
     if !ign.is_empty() {
         s += &format!("  accepted and ignored (YafaRay): {}\n", ign.join(", "));
     }

@@ -190,7 +190,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             for w in warnings {
                 eprintln!("warning: {w}");
             }
-            let gather = FinalGather::from_settings(&settings)?;
             let t2 = Instant::now();
             let maps = match &a.photon_cache {
                 Some(file) => {
@@ -215,6 +214,19 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 bail!("interrupted while building the photon maps");
             }
             let st = &maps.stats;
+            let mut notes = vec![];
+            let gather = FinalGather::new(&settings, &sc, &maps, &mut notes)?;
+            for n in notes {
+                eprintln!("warning: {n}");
+            }
+            if let FinalGather::Micro(m) = &gather {
+                summary.push(format!(
+                    "point hierarchy {:.2}s ({} points, {:.1} MiB)",
+                    m.build_seconds,
+                    m.hierarchy.leaves,
+                    m.hierarchy.bytes() as f64 / 1048576.0
+                ));
+            }
             let pi = PhotonIntegrator {
                 sc: &ctx,
                 maps: &maps,

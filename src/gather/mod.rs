@@ -11,9 +11,10 @@
 //! map is on (the eye pass adds the caustic estimate). Results are deterministic functions of the
 //! points (seeded by [`GatherPoint::seed`]), whatever the thread count.
 
+pub mod micro;
 pub mod raytrace;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::integrator::SceneContext;
 use crate::math::{Rgb, Vec2, Vec3};
 use crate::photon::{GatherMethod, PhotonMaps, PhotonSettings};
@@ -63,26 +64,27 @@ pub struct GatherContext<'a> {
     pub stats: &'a GatherStats,
 }
 
-/// The closed set of strategies (the microrendering ones join this enum).
+/// The closed set of strategies.
 pub enum FinalGather {
     RayTraced(RayTracedGather),
+    /// Microrendering, on the CPU or in OpenCL (see [`micro::Backend`]).
+    Micro(Box<micro::MicroGather>),
 }
 
 impl FinalGather {
-    /// The strategy `settings.final_gather_method` names.
-    pub fn from_settings(s: &PhotonSettings) -> Result<Self> {
+    /// The strategy `settings.final_gather_method` names, built for `scene` lit by `maps`
+    /// (microrendering builds its point hierarchy here). Fallback notes go to `warnings`.
+    pub fn new(s: &PhotonSettings, scene: &crate::scene::Scene, maps: &PhotonMaps, warnings: &mut Vec<String>) -> Result<Self> {
         match s.final_gather_method {
             GatherMethod::RayTrace => Ok(FinalGather::RayTraced(RayTracedGather::new(s))),
-            GatherMethod::Micro => Err(Error::Param(
-                "final_gather_method=micro (--gather micro) is not available in this build yet; use raytrace"
-                    .into(),
-            )),
+            GatherMethod::Micro => Ok(FinalGather::Micro(Box::new(micro::MicroGather::new(scene, maps, &s.micro, None, warnings)?))),
         }
     }
 
-    pub fn name(&self) -> &'static str {
+    pub fn name(&self) -> String {
         match self {
-            FinalGather::RayTraced(_) => "raytrace",
+            FinalGather::RayTraced(_) => "raytrace".into(),
+            FinalGather::Micro(m) => m.name(),
         }
     }
 
@@ -93,6 +95,7 @@ impl FinalGather {
             .fetch_add(points.len() as u64, Ordering::Relaxed);
         match self {
             FinalGather::RayTraced(g) => g.gather(ctx, points),
+            FinalGather::Micro(g) => g.gather(ctx, points),
         }
     }
 }

@@ -16,7 +16,7 @@ use points::{PointParams, SurfacePoint};
 use rayon::prelude::*;
 use task::LobeTask;
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MicroParams {
     pub points: PointParams,
     /// Micro-buffer resolution R (R×R pixels per lobe), 8…24.

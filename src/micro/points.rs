@@ -21,7 +21,7 @@ pub struct SurfacePoint {
     pub uv: Vec2,
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PointParams {
     /// Target total number of points (ignored when `density` is set).
     pub points: usize,

@@ -46,6 +46,8 @@ pub struct PhotonSettings {
     pub raydepth: u32,
     pub shadow_depth: u32,
     pub transparent_shadows: bool,
+    /// Microrendering parameters (used when `final_gather_method = micro`).
+    pub micro: crate::gather::micro::MicroSettings,
 }
 
 impl Default for PhotonSettings {
@@ -86,6 +88,7 @@ impl PhotonSettings {
             raydepth: p.get_i64("raydepth") as u32,
             shadow_depth: p.get_i64("shadow_depth") as u32,
             transparent_shadows: p.get_bool("transparent_shadows"),
+            micro: crate::gather::micro::MicroSettings::from_params(p)?,
         })
     }
 
