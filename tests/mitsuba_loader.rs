@@ -847,11 +847,10 @@ fn standalone_obj_emissive_mtl() {
 
 /// Cornell box (Bitterli), path-traced at 128×128 with 256 spp, against Mitsuba 3's 16384-spp
 /// reference. Mitsuba itself at 256 spp scores relMSE 0.00035 against it (references/README.md);
-/// an unbiased renderer with comparable variance lands near that. The bound 0.0012 allows ~3× that
-/// noise (our sampling differs from Mitsuba's, and relMSE's spread over seeds is ~±20 %), yet a
-/// 2 % brightness bias alone adds ~0.0004 on this image's mostly-lit pixels and any geometric or
-/// camera error (flip, wrong fov, wrong light side) gives > 0.01. The mean ratio checks bias
-/// directly: within 1.5 %.
+/// ours measured 0.000352–0.000366 over seeds 1–4 (mean ratio 0.9999–1.0007), i.e. the same noise.
+/// The bound 0.0006 (1.7× Mitsuba's own figure) leaves room for seed spread while a uniform 2 %
+/// brightness bias (≈ +0.0003 on this mostly lit image) or any geometric / camera / filter error
+/// (≫ 0.001) fails; the mean ratio bounds bias directly at 1 %.
 #[test]
 fn cornell_bitterli_matches_mitsuba_reference() {
     let Some(sh) = shared() else { return };
@@ -880,7 +879,11 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     };
     let (w, h) = (sc.film.width, sc.film.height);
     let cam = &sc.camera;
-    let out = microrender::render::render(w, h, sc.film.filter, spp, 1, true, |p, rng| {
+    let seed: u64 = std::env::var("MR_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    let out = microrender::render::render(w, h, sc.film.filter, spp, seed, true, |p, rng| {
         let ray = cam.generate_ray(p, w, h, rng.next_2d());
         radiance(&ctx, &settings, ray, rng)
     });
