@@ -900,9 +900,9 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     }
     assert_eq!(m.non_finite, 0);
     assert!(
-        (m.mean_ratio - 1.0).abs() < 0.015,
+        (m.mean_ratio - 1.0).abs() < 0.01,
         "mean ratio {}",
         m.mean_ratio
     );
-    assert!(m.relmse < 0.0012, "relMSE {}", m.relmse);
+    assert!(m.relmse < 0.0006, "relMSE {}", m.relmse);
 }
