@@ -470,6 +470,47 @@ fn refs_twosided_mask_and_shapes() {
 }
 
 #[test]
+fn include_and_bsdf_zoo() {
+    let inc = "<scene version=\"3.0.0\">\n<bsdf type=\"roughdiffuse\" id=\"inc\">\
+               <float name=\"alpha\" value=\"0.3\"/></bsdf>\n</scene>\n";
+    let sc = load_ok(
+        "zoo",
+        &scene_xml(
+            "<include filename=\"mats.xml\"/>\n\
+             <shape type=\"cube\"><ref id=\"inc\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"thindielectric\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"conductor\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"roughdielectric\"><float name=\"alpha\" value=\"0.2\"/>\
+               <string name=\"distribution\" value=\"ggx\"/></bsdf></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"normalmap\"><texture name=\"normalmap\" type=\"bitmap\">\
+               <string name=\"filename\" value=\"n.png\"/><boolean name=\"raw\" value=\"true\"/></texture>\
+               <bsdf type=\"null\"/></bsdf></shape>\n\
+             <shape type=\"cube\"/>",
+        ),
+        &[("mats.xml", inc), ("n.png", "")],
+    );
+    let mat = |i: usize| &sc.materials[sc.triangles[12 * i].material as usize];
+    assert!(matches!(mat(0).bsdf, Bsdf::OrenNayar { sigma, .. } if (sigma - 0.3).abs() < 1e-6));
+    assert!(
+        matches!(mat(1).bsdf, Bsdf::ThinDielectric { eta, .. } if (eta - 1.5046 / 1.000277).abs() < 1e-4)
+    );
+    // Mitsuba 3's conductor defaults to material "none": a perfect mirror.
+    assert!(matches!(mat(2).bsdf, Bsdf::Mirror { color } if color == Rgb::ONE));
+    assert!(
+        matches!(mat(3).bsdf, Bsdf::Dielectric { alpha, distribution: microrender::material::Microfacet::Ggx, .. } if (alpha - 0.2).abs() < 1e-6)
+    );
+    assert!(matches!(mat(4).bsdf, Bsdf::Null));
+    assert!(sc.warnings.iter().any(|w| w.contains("normalmap")));
+    // No bsdf: Mitsuba's default, diffuse 0.5.
+    assert_eq!(
+        mat(5).bsdf,
+        Bsdf::Diffuse {
+            reflectance: Tex::Const(Rgb::splat(0.5))
+        }
+    );
+}
+
+#[test]
 fn mitsuba_06_names_are_upgraded() {
     let sc = load_ok(
         "v06",

@@ -52,6 +52,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
         sensor_seen: false,
         search_dirs: vec![],
         include_depth: 0,
+        degenerate: None,
     };
     st.load_file(path, None)?;
     st.finish(opts)
@@ -104,6 +105,8 @@ struct State {
     /// `<path>` folders, searched after the file's own directory.
     search_dirs: Vec<PathBuf>,
     include_depth: usize,
+    /// Zero-area triangles dropped: (count, shapes, first shape's place), reported once.
+    degenerate: Option<(usize, usize, String)>,
 }
 
 struct Doc<'a, 'i> {
@@ -458,6 +461,11 @@ impl State {
             ));
             self.scene.camera = frame_camera(&self.scene, opts);
         }
+        if let Some((count, shapes, at)) = &self.degenerate {
+            self.scene.warnings.push(format!(
+                "{at}: dropped {count} degenerate (zero-area) triangles in {shapes} shape(s)"
+            ));
+        }
         for (k, _) in &opts.defines {
             if !self.used_params.contains(k) {
                 self.scene.warnings.push(format!(
@@ -510,15 +518,21 @@ impl Props {
         self.list.iter().any(|p| p.name == name)
     }
     /// Unnamed (or any-named) nested objects and references with the given tag.
-    fn objects<'s>(&'s self, d: &Doc, tag: &str) -> Vec<&'s Prop> {
+    /// References are classified by their declaration in this document, or by what an id named
+    /// in another (included) document resolved to.
+    fn objects<'s>(&'s self, d: &Doc, named: &HashMap<String, Named>, tag: &str) -> Vec<&'s Prop> {
         self.list
             .iter()
             .filter(|p| match &p.val {
                 PVal::Object(id) => d.doc.get_node(*id).unwrap().has_tag_name(tag),
-                PVal::Ref(rid) => d
-                    .decls
-                    .get(rid)
-                    .is_some_and(|n| d.doc.get_node(*n).unwrap().has_tag_name(tag)),
+                PVal::Ref(rid) => match d.decls.get(rid) {
+                    Some(n) => d.doc.get_node(*n).unwrap().has_tag_name(tag),
+                    None => match named.get(rid) {
+                        Some(Named::Bsdf { .. }) => tag == "bsdf",
+                        Some(Named::Texture(_)) => tag == "texture",
+                        None => false,
+                    },
+                },
                 _ => false,
             })
             .inspect(|p| p.used.set(true))
@@ -1137,7 +1151,7 @@ impl State {
     /// Nested bsdfs (elements and references) of `p`.
     fn nested_bsdfs(&mut self, d: &Doc, p: &Props) -> Result<Vec<MatDesc>> {
         let mut out = vec![];
-        for x in p.objects(d, "bsdf") {
+        for x in p.objects(d, &self.named, "bsdf") {
             out.push(match &x.val {
                 PVal::Object(id) => {
                     let n = d.doc.get_node(*id).unwrap();
@@ -1371,7 +1385,7 @@ impl State {
 
     fn shape_material(&mut self, d: &Doc, p: &Props) -> Result<u32> {
         let mut found = None;
-        for x in p.objects(d, "bsdf") {
+        for x in p.objects(d, &self.named, "bsdf") {
             let idx = match &x.val {
                 PVal::Object(id) => {
                     let n = d.doc.get_node(*id).unwrap();
@@ -1422,7 +1436,7 @@ impl State {
         let flip = self.get_bool(d, &p, "flip_normals", false)?;
         let material = self.shape_material(d, &p)?;
         let mut emitters = vec![];
-        for x in p.objects(d, "emitter") {
+        for x in p.objects(d, &self.named, "emitter") {
             let en = p.node(d, x);
             if let Some(le) = self.emitter(d, en, Some(n))? {
                 emitters.push(le);
@@ -1513,14 +1527,10 @@ impl State {
         );
         let added = self.scene.triangles.len() - first;
         if dropped > 0 && added > 0 {
-            d.warn(
-                self,
-                n,
-                format!(
-                    "dropped {dropped} degenerate triangles of the {} shape",
-                    p.kind
-                ),
-            );
+            let first_at = format!("{}:{}", d.file.display(), d.line(n));
+            let e = self.degenerate.get_or_insert((0, 0, first_at));
+            e.0 += dropped;
+            e.1 += 1;
         }
         if added == 0 {
             if !emitters.is_empty() {
@@ -1751,11 +1761,11 @@ impl State {
             }
             other => return Err(d.err(n, format!("unknown sensor plugin \"{other}\""))),
         }
-        for x in p.objects(d, "film") {
+        for x in p.objects(d, &self.named, "film") {
             let fnode = p.node(d, x);
             self.film(d, fnode)?;
         }
-        for x in p.objects(d, "sampler") {
+        for x in p.objects(d, &self.named, "sampler") {
             let snode = p.node(d, x);
             self.sampler(d, snode)?;
         }
@@ -1784,7 +1794,7 @@ impl State {
         self.scene.film.width = w as u32;
         self.scene.film.height = h as u32;
         self.scene.film.filter = Filter::Gaussian { stddev: 0.5 };
-        for x in p.objects(d, "rfilter") {
+        for x in p.objects(d, &self.named, "rfilter") {
             let rn = p.node(d, x);
             let rp = self.props(d, rn)?;
             self.scene.film.filter = match rp.kind.as_str() {
