@@ -470,6 +470,47 @@ fn refs_twosided_mask_and_shapes() {
 }
 
 #[test]
+fn include_and_bsdf_zoo() {
+    let inc = "<scene version=\"3.0.0\">\n<bsdf type=\"roughdiffuse\" id=\"inc\">\
+               <float name=\"alpha\" value=\"0.3\"/></bsdf>\n</scene>\n";
+    let sc = load_ok(
+        "zoo",
+        &scene_xml(
+            "<include filename=\"mats.xml\"/>\n\
+             <shape type=\"cube\"><ref id=\"inc\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"thindielectric\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"conductor\"/></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"roughdielectric\"><float name=\"alpha\" value=\"0.2\"/>\
+               <string name=\"distribution\" value=\"ggx\"/></bsdf></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"normalmap\"><texture name=\"normalmap\" type=\"bitmap\">\
+               <string name=\"filename\" value=\"n.png\"/><boolean name=\"raw\" value=\"true\"/></texture>\
+               <bsdf type=\"null\"/></bsdf></shape>\n\
+             <shape type=\"cube\"/>",
+        ),
+        &[("mats.xml", inc), ("n.png", "")],
+    );
+    let mat = |i: usize| &sc.materials[sc.triangles[12 * i].material as usize];
+    assert!(matches!(mat(0).bsdf, Bsdf::OrenNayar { sigma, .. } if (sigma - 0.3).abs() < 1e-6));
+    assert!(
+        matches!(mat(1).bsdf, Bsdf::ThinDielectric { eta, .. } if (eta - 1.5046 / 1.000277).abs() < 1e-4)
+    );
+    // Mitsuba 3's conductor defaults to material "none": a perfect mirror.
+    assert!(matches!(mat(2).bsdf, Bsdf::Mirror { color } if color == Rgb::ONE));
+    assert!(
+        matches!(mat(3).bsdf, Bsdf::Dielectric { alpha, distribution: microrender::material::Microfacet::Ggx, .. } if (alpha - 0.2).abs() < 1e-6)
+    );
+    assert!(matches!(mat(4).bsdf, Bsdf::Null));
+    assert!(sc.warnings.iter().any(|w| w.contains("normalmap")));
+    // No bsdf: Mitsuba's default, diffuse 0.5.
+    assert_eq!(
+        mat(5).bsdf,
+        Bsdf::Diffuse {
+            reflectance: Tex::Const(Rgb::splat(0.5))
+        }
+    );
+}
+
+#[test]
 fn mitsuba_06_names_are_upgraded() {
     let sc = load_ok(
         "v06",
@@ -847,11 +888,10 @@ fn standalone_obj_emissive_mtl() {
 
 /// Cornell box (Bitterli), path-traced at 128×128 with 256 spp, against Mitsuba 3's 16384-spp
 /// reference. Mitsuba itself at 256 spp scores relMSE 0.00035 against it (references/README.md);
-/// an unbiased renderer with comparable variance lands near that. The bound 0.0012 allows ~3× that
-/// noise (our sampling differs from Mitsuba's, and relMSE's spread over seeds is ~±20 %), yet a
-/// 2 % brightness bias alone adds ~0.0004 on this image's mostly-lit pixels and any geometric or
-/// camera error (flip, wrong fov, wrong light side) gives > 0.01. The mean ratio checks bias
-/// directly: within 1.5 %.
+/// ours measured 0.000352–0.000366 over seeds 1–4 (mean ratio 0.9999–1.0007), i.e. the same noise.
+/// The bound 0.0006 (1.7× Mitsuba's own figure) leaves room for seed spread while a uniform 2 %
+/// brightness bias (≈ +0.0003 on this mostly lit image) or any geometric / camera / filter error
+/// (≫ 0.001) fails; the mean ratio bounds bias directly at 1 %.
 #[test]
 fn cornell_bitterli_matches_mitsuba_reference() {
     let Some(sh) = shared() else { return };
@@ -880,7 +920,11 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     };
     let (w, h) = (sc.film.width, sc.film.height);
     let cam = &sc.camera;
-    let out = microrender::render::render(w, h, sc.film.filter, spp, 1, true, |p, rng| {
+    let seed: u64 = std::env::var("MR_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    let out = microrender::render::render(w, h, sc.film.filter, spp, seed, true, |p, rng| {
         let ray = cam.generate_ray(p, w, h, rng.next_2d());
         radiance(&ctx, &settings, ray, rng)
     });
@@ -897,9 +941,9 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     }
     assert_eq!(m.non_finite, 0);
     assert!(
-        (m.mean_ratio - 1.0).abs() < 0.015,
+        (m.mean_ratio - 1.0).abs() < 0.01,
         "mean ratio {}",
         m.mean_ratio
     );
-    assert!(m.relmse < 0.0012, "relMSE {}", m.relmse);
+    assert!(m.relmse < 0.0006, "relMSE {}", m.relmse);
 }
