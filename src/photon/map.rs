@@ -94,9 +94,13 @@ impl PhotonMap {
         self.photons.is_empty()
     }
 
-    /// Total flux stored (for bookkeeping tests and statistics).
+    /// Total flux stored (summed in f64: 10⁵ equal f32 terms would lose 0.1%).
     pub fn total_flux(&self) -> Rgb {
-        self.photons.iter().map(|p| p.flux).sum()
+        let s = self
+            .photons
+            .iter()
+            .fold(glam::DVec3::ZERO, |a, p| a + p.flux.as_dvec3());
+        s.as_vec3()
     }
 
     /// Irradiance at `p` on a surface with face-forward normal `n`, from the `k` nearest photons

@@ -1,0 +1,654 @@
+//! Photon mapping: density estimation against analytic irradiance, flux bookkeeping, convergence
+//! to the path tracer on the Cornell box, caustics, the photon cache, and thread-count
+//! independence. Run with `cargo test --release --test photon`.
+
+use microrender::accel::Accel;
+use microrender::compare;
+use microrender::gather::FinalGather;
+use microrender::integrator::SceneContext;
+use microrender::integrator::path::{PathSettings, radiance};
+use microrender::integrator::photon::{EyeStats, PhotonIntegrator};
+use microrender::light::Light;
+use microrender::material::{Bsdf, BsdfCtx, Material};
+use microrender::math::{PI, Rgb, Vec2, Vec3};
+use microrender::photon::{PhotonMaps, PhotonSettings, cache};
+use microrender::render;
+use microrender::scene::{Scene, cornell::cornell_box};
+
+fn kv(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect()
+}
+
+/// Scene params, then `over`.
+fn settings(scene: &Scene, over: &[(&str, &str)]) -> PhotonSettings {
+    PhotonSettings::resolve(&scene.integrator.params, "scene", &kv(over))
+        .expect("valid parameters")
+        .0
+}
+
+/// Adds a quad (corners in order) whose front faces `towards`.
+fn quad(s: &mut Scene, c: [Vec3; 4], material: u32, towards: Vec3) -> usize {
+    let mut p = c.to_vec();
+    let centre = (c[0] + c[1] + c[2] + c[3]) * 0.25;
+    if (p[1] - p[0]).cross(p[2] - p[0]).dot(towards - centre) < 0.0 {
+        p.reverse();
+    }
+    let first = s.triangles.len();
+    s.add_mesh(&p, &[], &[], &[[0, 1, 2], [0, 2, 3]], material, true);
+    first
+}
+
+/// A horizontal square `[-h, h]²` at height `y`, facing `towards`.
+fn square(s: &mut Scene, h: f32, y: f32, material: u32, towards: Vec3) -> usize {
+    quad(
+        s,
+        [
+            Vec3::new(-h, y, -h),
+            Vec3::new(h, y, -h),
+            Vec3::new(h, y, h),
+            Vec3::new(-h, y, h),
+        ],
+        material,
+        towards,
+    )
+}
+
+fn build_maps(scene: &Scene, s: &PhotonSettings, seed: u64) -> PhotonMaps {
+    let accel = Accel::build(scene);
+    let sc = SceneContext::new(scene, &accel);
+    PhotonMaps::build(&sc, s, seed, true)
+}
+
+fn render_photon(
+    scene: &Scene,
+    s: &PhotonSettings,
+    maps: &PhotonMaps,
+    seed: u64,
+) -> (Vec<Rgb>, EyeStats) {
+    let accel = Accel::build(scene);
+    let sc = SceneContext::new(scene, &accel);
+    let gather = FinalGather::from_settings(s).unwrap();
+    let pi = PhotonIntegrator {
+        sc: &sc,
+        maps,
+        settings: s,
+        gather: &gather,
+    };
+    let (out, eye) = pi.render(
+        scene.film.width,
+        scene.film.height,
+        scene.film.filter,
+        scene.spp,
+        seed,
+        true,
+    );
+    (out.film.pixels(), eye)
+}
+
+fn render_path(scene: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
+    let accel = Accel::build(scene);
+    let sc = SceneContext::new(scene, &accel);
+    let settings = PathSettings {
+        max_depth: -1,
+        rr_depth: 5,
+    };
+    let (w, h) = (scene.film.width, scene.film.height);
+    let cam = &scene.camera;
+    render::render(w, h, scene.film.filter, spp, seed, true, |p, rng| {
+        let ray = cam.generate_ray(p, w, h, rng.next_2d());
+        radiance(&sc, &settings, ray, rng)
+    })
+    .film
+    .pixels()
+}
+
+/// Pixels away from the light source (whose edge coverage at a few samples per pixel would
+/// dominate the image means): neither the pixel nor a neighbour exceeds 1 in the reference (only
+/// the light does in the Cornell box). `reference` is square.
+fn off_light(reference: &[Rgb]) -> Vec<bool> {
+    let w = (reference.len() as f64).sqrt() as i32;
+    let bright = |x: i32, y: i32| {
+        x >= 0 && y >= 0 && x < w && y < w && reference[(y * w + x) as usize].max_element() > 1.0
+    };
+    (0..w * w)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            !(-1..=1).any(|dy| (-1..=1).any(|dx| bright(x + dx, y + dy)))
+        })
+        .collect()
+}
+
+/// (relMSE, mean ratio) over the pixels of `mask`.
+fn masked(reference: &[Rgb], img: &[Rgb], mask: &[bool]) -> (f64, f64) {
+    let rel = compare::relmse_masked(reference, img, mask);
+    let (mut a, mut b) = (0.0f64, 0.0f64);
+    for ((r, t), &m) in reference.iter().zip(img).zip(mask) {
+        if m {
+            a += (t.x + t.y + t.z) as f64;
+            b += (r.x + r.y + r.z) as f64;
+        }
+    }
+    (rel, a / b)
+}
+
+/// A 10×10 diffuse plane at y = 0 (albedo 0.5), nothing else.
+fn plane_scene() -> Scene {
+    let mut s = Scene::empty("<test plane>");
+    s.materials.push(Material::diffuse("grey", Rgb::splat(0.5)));
+    square(&mut s, 5.0, 0.0, 0, Vec3::Y * 10.0);
+    s
+}
+
+/// Density estimation under a directional light (uniform irradiance `E·cos θ`): the mean over the
+/// interior matches within 2%; the per-point scatter is bounded too.
+#[test]
+fn density_estimate_matches_uniform_irradiance() {
+    for (dir, expect) in [
+        (Vec3::new(0.0, -1.0, 0.0), 1.0f32),
+        (Vec3::new(0.8660254, -0.5, 0.0), 0.5),
+    ] {
+        let mut scene = plane_scene();
+        scene.lights.push(Light::Directional {
+            dir,
+            irradiance: Rgb::splat(1.0),
+        });
+        let s = settings(
+            &scene,
+            &[
+                ("diffuse_photons", "200000"),
+                ("bounces", "0"),
+                ("diffuse_radius", "0.5"),
+                ("final_gather", "false"),
+            ],
+        );
+        let maps = build_maps(&scene, &s, 1);
+        let mut sum = 0.0f64;
+        let mut n = 0;
+        let mut worst = 0.0f32;
+        let mut sq = 0.0f64;
+        for i in 0..20 {
+            for j in 0..20 {
+                let p = Vec3::new(
+                    -3.5 + 7.0 * i as f32 / 19.0,
+                    0.0,
+                    -3.5 + 7.0 * j as f32 / 19.0,
+                );
+                let e = maps.diffuse_irradiance(p, Vec3::Y);
+                worst = worst.max((e.x / expect - 1.0).abs());
+                sq += ((e.x / expect - 1.0) as f64).powi(2);
+                assert!((e.x - e.y).abs() < 1e-5);
+                sum += e.x as f64;
+                n += 1;
+            }
+        }
+        let mean = sum / n as f64;
+        let rms = (sq / n as f64).sqrt();
+        eprintln!("light along {dir}: mean {mean:.4}, rms deviation {rms:.4}, worst {worst:.4}");
+        // Per point, the k = 50 estimate is noisy (Poisson photons would give ~14%; these are
+        // quasi-random); the mean is what the 2% bound is about.
+        assert!(rms < 0.08 && worst < 0.25, "rms {rms}, worst {worst}");
+        assert!(
+            (mean / expect as f64 - 1.0).abs() < 0.02,
+            "mean irradiance {mean}, expected {expect} (light along {dir})"
+        );
+        // The back of the plane receives nothing (normal test).
+        assert_eq!(maps.diffuse_irradiance(Vec3::ZERO, -Vec3::Y), Rgb::ZERO);
+    }
+}
+
+/// A point light at height h: `E(r) = I·h / (h² + r²)^{3/2}`, matched within 3% along a radius
+/// (the kernel's footprint, ~0.1, is small against the profile's scale, h = 2).
+#[test]
+fn density_estimate_matches_point_light_profile() {
+    let mut scene = plane_scene();
+    let h = 2.0f32;
+    let i0 = 10.0f32;
+    scene.lights.push(Light::Point {
+        pos: Vec3::new(0.0, h, 0.0),
+        intensity: Rgb::splat(i0),
+    });
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "400000"),
+            ("bounces", "0"),
+            ("diffuse_radius", "0.5"),
+            ("diffuse_search", "100"),
+            ("final_gather", "false"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 2);
+    for k in 0..8 {
+        let r = 0.5 * k as f32;
+        let mut e = 0.0;
+        // Average four points on the circle of radius r.
+        for a in 0..4 {
+            let phi = a as f32 * PI / 2.0 + 0.3;
+            let p = Vec3::new(r * phi.cos(), 0.0, r * phi.sin());
+            e += maps.diffuse_irradiance(p, Vec3::Y).x / 4.0;
+        }
+        let expect = i0 * h / (h * h + r * r).powf(1.5);
+        assert!(
+            (e / expect - 1.0).abs() < 0.03,
+            "r = {r}: E = {e}, expected {expect}"
+        );
+    }
+}
+
+/// A closed box (inward-facing, albedo ρ) with a point light inside: every photon hits, so the
+/// first-hit flux is the light's power exactly; with `B` bounces and Russian roulette on the
+/// albedo, the total stored is `Φ·Σ_{k≤B} ρ^k` (statistically, within 1%).
+#[test]
+fn photon_flux_bookkeeping_in_closed_box() {
+    let rho = 0.6f32;
+    let mut scene = Scene::empty("<test box>");
+    scene
+        .materials
+        .push(Material::diffuse("grey", Rgb::splat(rho)));
+    let c = Vec3::new(0.2, 0.1, -0.1);
+    let v = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
+    let faces = [
+        [
+            v(-1., -1., -1.),
+            v(1., -1., -1.),
+            v(1., -1., 1.),
+            v(-1., -1., 1.),
+        ],
+        [
+            v(-1., 1., -1.),
+            v(1., 1., -1.),
+            v(1., 1., 1.),
+            v(-1., 1., 1.),
+        ],
+        [
+            v(-1., -1., -1.),
+            v(-1., 1., -1.),
+            v(-1., 1., 1.),
+            v(-1., -1., 1.),
+        ],
+        [
+            v(1., -1., -1.),
+            v(1., 1., -1.),
+            v(1., 1., 1.),
+            v(1., -1., 1.),
+        ],
+        [
+            v(-1., -1., -1.),
+            v(1., -1., -1.),
+            v(1., 1., -1.),
+            v(-1., 1., -1.),
+        ],
+        [
+            v(-1., -1., 1.),
+            v(1., -1., 1.),
+            v(1., 1., 1.),
+            v(-1., 1., 1.),
+        ],
+    ];
+    for f in faces {
+        quad(&mut scene, f, 0, Vec3::ZERO);
+    }
+    let intensity = Rgb::new(1.0, 2.0, 3.0);
+    scene.lights.push(Light::Point { pos: c, intensity });
+    let power = intensity * (4.0 * PI);
+    // Direct only: exact.
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "50000"),
+            ("bounces", "0"),
+            ("final_gather", "false"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 3);
+    assert_eq!(maps.diffuse.len(), 50000, "every photon must land");
+    let total = maps.diffuse.total_flux();
+    assert!(
+        ((total - power) / power).abs().max_element() < 1e-3,
+        "stored {total}, emitted {power}"
+    );
+    // With bounces: Σ ρ^k.
+    let b = 4;
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "200000"),
+            ("bounces", "4"),
+            ("final_gather", "false"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 4);
+    let series: f32 = (0..=b).map(|k| rho.powi(k)).sum();
+    let expect = power * series;
+    let total = maps.diffuse.total_flux();
+    let rel = ((total - expect) / expect).abs().max_element();
+    assert!(rel < 0.01, "stored {total}, expected {expect} (rel {rel})");
+    // The direct photons alone are still the emitted power.
+    let direct = maps
+        .diffuse
+        .photons
+        .iter()
+        .filter(|p| p.flags & microrender::photon::map::PHOTON_DIRECT != 0)
+        .fold(glam::DVec3::ZERO, |a, p| a + p.flux.as_dvec3())
+        .as_vec3();
+    assert!(((direct - power) / power).abs().max_element() < 1e-3);
+}
+
+fn small_cornell(size: u32, spp: u32) -> Scene {
+    let mut s = cornell_box();
+    s.film.width = size;
+    s.film.height = size;
+    s.spp = spp;
+    s
+}
+
+/// Photon mapping converges to the path tracer on the Cornell box: relMSE falls as photons and
+/// gather rays grow, the mean brightness matches within 2%, and at generous settings the relMSE is
+/// within a stated bound (see the tolerance note in the body). Pixels that see the light are left
+/// out: their edge coverage at a few samples per pixel is noise of the camera, not of the method.
+#[test]
+fn cornell_converges_to_path_tracer() {
+    let size = 48;
+    let reference = render_path(&small_cornell(size, 1), 1024, 99);
+    let mask = off_light(&reference);
+    // A second, independent path-traced image measures the reference's own noise.
+    let reference2 = render_path(&small_cornell(size, 1), 1024, 100);
+    let (noise, _) = masked(&reference, &reference2, &mask);
+    let mut last = f64::INFINITY;
+    let mut best = (0.0, 0.0);
+    for (photons, fg, spp) in [("5000", "4", 2u32), ("40000", "16", 4), ("300000", "64", 8)] {
+        let scene = small_cornell(size, spp);
+        let s = settings(
+            &scene,
+            &[
+                ("diffuse_photons", photons),
+                ("fg_samples", fg),
+                ("bounces", "16"),
+            ],
+        );
+        let maps = build_maps(&scene, &s, 5);
+        let (img, _) = render_photon(&scene, &s, &maps, 6);
+        assert!(img.iter().all(|c| c.is_finite()));
+        let (rel, ratio) = masked(&reference, &img, &mask);
+        eprintln!(
+            "photons {photons:>6} fg {fg:>2} spp {spp}: relMSE {rel:.5} mean ratio {ratio:.4} (reference noise {noise:.5})"
+        );
+        assert!(rel < last, "relMSE must fall: {last} then {rel}");
+        last = rel;
+        best = (rel, ratio);
+    }
+    // Energy: no light path counted twice or lost (a doubled direct term would be +50%, a missing
+    // indirect bounce −10%).
+    assert!((best.1 - 1.0).abs() < 0.02, "mean ratio {}", best.1);
+    // Tolerance: the relMSE holds the reference's own noise (`noise` is that of a pair of
+    // references, about twice one reference's), the photon image's noise and the density
+    // estimate's bias (indirect light blurred over ~12 mm, corners darkened). Measured at these
+    // settings: about 0.001 (the cheapest setting: about 0.01). 0.003 + noise leaves a factor 3
+    // for other seeds and machines while still failing on any systematic error of a few percent
+    // in the indirect light.
+    assert!(best.0 < 0.003 + noise, "relMSE {} (noise {noise})", best.0);
+}
+
+/// A mirror under a small light throws a caustic onto a ceiling: the caustic map matches the
+/// analytic irradiance of the light's mirror image, and the rendered caustic matches the path
+/// tracer. Needs `Bsdf::Mirror` sampling from the materials branch: skipped (with a note) while
+/// the material cannot be sampled, unless MICRORENDER_REQUIRE_MATERIALS=1.
+#[test]
+fn mirror_caustic_matches_analytic_and_path_tracer() {
+    let mirror = Material {
+        name: "mirror".into(),
+        bsdf: Bsdf::Mirror {
+            color: Rgb::splat(0.9),
+        },
+        two_sided: false,
+        opacity: None,
+    };
+    let probe = mirror.sample(
+        &BsdfCtx {
+            images: &[],
+            uv: Vec2::ZERO,
+        },
+        Vec3::new(0.3, 0.0, 0.95).normalize(),
+        0.5,
+        Vec2::new(0.3, 0.7),
+    );
+    if probe.is_none() {
+        if std::env::var("MICRORENDER_REQUIRE_MATERIALS").as_deref() == Ok("1") {
+            panic!("Bsdf::Mirror cannot be sampled in this build");
+        }
+        eprintln!(
+            "SKIPPED mirror caustic test: Bsdf::Mirror sampling is not in this build (materials branch)"
+        );
+        return;
+    }
+    // Point light at y = 1 above a mirror [-0.5,0.5]² at y = 0; ceiling at y = 2. The mirror image
+    // of the light sits at y = −1, so the ceiling point above the centre receives R·I/3² from it.
+    let mut scene = Scene::empty("<test caustic>");
+    scene
+        .materials
+        .push(Material::diffuse("ceiling", Rgb::splat(0.8)));
+    scene.materials.push(mirror);
+    square(&mut scene, 4.0, 2.0, 0, Vec3::ZERO);
+    square(&mut scene, 0.5, 0.0, 1, Vec3::Y * 5.0);
+    let i0 = 5.0;
+    scene.lights.push(Light::Point {
+        pos: Vec3::Y,
+        intensity: Rgb::splat(i0),
+    });
+    let s = settings(
+        &scene,
+        &[
+            ("caustics", "true"),
+            ("caustic_photons", "300000"),
+            ("caustic_radius", "0.3"),
+            ("caustic_mix", "100"),
+            ("diffuse_photons", "1000"),
+            ("final_gather", "false"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 7);
+    assert!(!maps.caustic.is_empty());
+    for x in [0.0f32, 0.4, 0.8] {
+        let p = Vec3::new(x, 2.0, 0.0);
+        let d = p - Vec3::new(0.0, -1.0, 0.0);
+        let expect = 0.9 * i0 * (d.y / d.length()) / d.length_squared();
+        let e = maps.caustic_irradiance(p, -Vec3::Y).x;
+        assert!(
+            (e / expect - 1.0).abs() < 0.05,
+            "x = {x}: E = {e}, expected {expect}"
+        );
+    }
+    // Outside the reflected footprint (|x| > 1.5) there is no caustic.
+    assert_eq!(
+        maps.caustic_irradiance(Vec3::new(3.0, 2.0, 0.0), -Vec3::Y),
+        Rgb::ZERO
+    );
+
+    // Rendered with a small area light (the path tracer cannot reach a point light via a mirror):
+    // camera under the ceiling looking up at the caustic.
+    let mut scene = Scene::empty("<test caustic render>");
+    scene
+        .materials
+        .push(Material::diffuse("ceiling", Rgb::splat(0.8)));
+    scene.materials.push(scene_mirror());
+    scene.materials.push(Material::diffuse("lamp", Rgb::ZERO));
+    square(&mut scene, 4.0, 2.0, 0, Vec3::ZERO);
+    square(&mut scene, 0.5, 0.0, 1, Vec3::Y * 5.0);
+    let first = square(&mut scene, 0.1, 1.0, 2, Vec3::ZERO - Vec3::Y * 5.0);
+    scene.make_area_lights(first, Rgb::splat(50.0), false);
+    scene.camera.to_world = microrender::camera::Camera::look_at(
+        Vec3::new(0.0, 1.5, 0.0),
+        Vec3::new(0.0, 2.0, 0.0),
+        Vec3::Z,
+    );
+    scene.camera.near_clip = 1e-3;
+    scene.film.width = 16;
+    scene.film.height = 16;
+    scene.spp = 16;
+    let s = settings(
+        &scene,
+        &[
+            ("caustics", "true"),
+            ("caustic_photons", "400000"),
+            ("caustic_radius", "0.3"),
+            ("caustic_mix", "100"),
+            ("diffuse_photons", "20000"),
+            ("diffuse_radius", "0.5"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 8);
+    let (pm, _) = render_photon(&scene, &s, &maps, 9);
+    let pt = render_path(&scene, 8192, 10);
+    let mean = |v: &[Rgb]| v.iter().map(|c| c.x as f64).sum::<f64>() / v.len() as f64;
+    let (a, b) = (mean(&pm), mean(&pt));
+    assert!(b > 0.0);
+    assert!(
+        (a / b - 1.0).abs() < 0.05,
+        "photon caustic {a}, path tracer {b}"
+    );
+}
+
+fn scene_mirror() -> Material {
+    Material {
+        name: "mirror".into(),
+        bsdf: Bsdf::Mirror {
+            color: Rgb::splat(0.9),
+        },
+        two_sided: false,
+        opacity: None,
+    }
+}
+
+/// Saving and reloading the maps gives a bit-identical image; a changed photon parameter or scene
+/// is refused with a message naming the difference.
+#[test]
+fn photon_cache_round_trip_and_invalidation() {
+    let scene = small_cornell(24, 2);
+    let s = settings(&scene, &[("diffuse_photons", "20000"), ("fg_samples", "8")]);
+    let maps = build_maps(&scene, &s, 11);
+    let dir = std::env::temp_dir().join(format!("microrender-cache-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("maps.bin");
+    let _ = std::fs::remove_file(&file);
+    let key = cache::CacheKey::new(&scene, &s, 11);
+    assert!(
+        cache::load(&file, &key, &s).unwrap().is_none(),
+        "no file yet"
+    );
+    cache::save(&file, &key, &maps).unwrap();
+    let loaded = cache::load(&file, &key, &s).unwrap().expect("cache hit");
+    assert_eq!(loaded.diffuse.photons, maps.diffuse.photons);
+    assert_eq!(loaded.radiance.points, maps.radiance.points);
+    let (a, _) = render_photon(&scene, &s, &maps, 12);
+    let (b, _) = render_photon(&scene, &s, &loaded, 12);
+    assert!(
+        a.iter()
+            .zip(&b)
+            .all(|(x, y)| x.to_array().map(f32::to_bits) == y.to_array().map(f32::to_bits)),
+        "cached maps must render the identical image"
+    );
+    // A changed parameter.
+    let s2 = settings(&scene, &[("diffuse_photons", "20001"), ("fg_samples", "8")]);
+    let key2 = cache::CacheKey::new(&scene, &s2, 11);
+    let err = cache::load(&file, &key2, &s2)
+        .err()
+        .expect("mismatch refused")
+        .to_string();
+    assert!(
+        err.contains("diffuse_photons") && err.contains("20000"),
+        "{err}"
+    );
+    // An eye-pass parameter does not invalidate it.
+    let s3 = settings(
+        &scene,
+        &[("diffuse_photons", "20000"), ("fg_samples", "64")],
+    );
+    assert!(
+        cache::load(&file, &cache::CacheKey::new(&scene, &s3, 11), &s3)
+            .unwrap()
+            .is_some()
+    );
+    // A changed scene.
+    let mut scene2 = scene.clone();
+    scene2.materials[0] = Material::diffuse("white", Rgb::splat(0.5));
+    let key4 = cache::CacheKey::new(&scene2, &s, 11);
+    let err = cache::load(&file, &key4, &s)
+        .err()
+        .expect("scene change refused")
+        .to_string();
+    assert!(err.contains("scene differs"), "{err}");
+    // A file that is not a cache.
+    std::fs::write(&file, b"not a cache").unwrap();
+    assert!(cache::load(&file, &key, &s).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Maps and image are bit-identical with 1 and 2 threads.
+#[test]
+fn deterministic_across_thread_counts() {
+    let scene = small_cornell(24, 2);
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "20000"),
+            ("fg_samples", "8"),
+            ("caustics", "true"),
+            ("caustic_photons", "5000"),
+        ],
+    );
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| {
+                let maps = build_maps(&scene, &s, 13);
+                let (img, _) = render_photon(&scene, &s, &maps, 14);
+                (
+                    maps.diffuse.photons.clone(),
+                    maps.radiance.points.clone(),
+                    img,
+                )
+            })
+    };
+    let (p1, r1, i1) = run(1);
+    let (p2, r2, i2) = run(2);
+    assert_eq!(p1, p2);
+    assert_eq!(r1, r2);
+    assert!(
+        i1.iter()
+            .zip(&i2)
+            .all(|(x, y)| x.to_array().map(f32::to_bits) == y.to_array().map(f32::to_bits))
+    );
+}
+
+/// `final_gather=false` (diffuse-map estimate) and `show_map` render finite images of the right
+/// brightness class, and micro gathering is refused until it exists.
+#[test]
+fn no_final_gather_and_show_map_modes() {
+    let size = 24;
+    let reference = render_path(&small_cornell(size, 1), 512, 20);
+    let scene = small_cornell(size, 4);
+    for (mode, tol) in [("final_gather", 0.03), ("show_map", 0.1)] {
+        let s = settings(
+            &scene,
+            &[
+                ("diffuse_photons", "100000"),
+                ("bounces", "16"),
+                (mode, if mode == "show_map" { "true" } else { "false" }),
+            ],
+        );
+        let maps = build_maps(&scene, &s, 21);
+        let (img, eye) = render_photon(&scene, &s, &maps, 22);
+        assert_eq!(eye.gather_points, 0);
+        assert!(img.iter().all(|c| c.is_finite()));
+        let (rel, ratio) = masked(&reference, &img, &off_light(&reference));
+        eprintln!("{mode}: relMSE {rel:.4} mean ratio {ratio:.4}");
+        assert!((ratio - 1.0).abs() < tol, "{mode}: mean ratio {ratio}");
+    }
+    let s = settings(&scene, &[("final_gather_method", "micro")]);
+    assert!(FinalGather::from_settings(&s).is_err());
+}
