@@ -382,6 +382,21 @@ impl Params {
         self.raw(name)
     }
 
+    /// `name=value (origin)` for the parameters not at their default, in table order.
+    pub fn changed(&self) -> String {
+        self.defs
+            .iter()
+            .zip(&self.values)
+            .zip(&self.origin)
+            .filter(|(_, o)| o.as_str() != "default")
+            .map(|((d, v), o)| {
+                let o = if o == "--param" { "cli" } else { "scene" };
+                format!("{}={v} ({o})", d.name)
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
     /// `name=value` for every parameter, in table order (for logs and cache keys).
     pub fn summary(&self) -> String {
         self.defs

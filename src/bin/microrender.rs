@@ -1,6 +1,6 @@
 //! The `microrender` command line: a thin layer over the library.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Parser, Subcommand};
 use microrender::gather::FinalGather;
 use microrender::integrator::SceneContext;
@@ -79,10 +79,22 @@ struct RenderArgs {
     quiet: bool,
 }
 
+/// A command-line mistake: reported like any error, but exits with status 2.
+#[derive(Debug)]
+struct Usage(String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
 fn split_kv(s: &str) -> Result<(String, String)> {
     let (k, v) = s
         .split_once('=')
-        .with_context(|| format!("expected NAME=VALUE, got '{s}'"))?;
+        .ok_or_else(|| Usage(format!("expected NAME=VALUE, got '{s}'")))?;
     Ok((k.trim().to_string(), v.trim().to_string()))
 }
 
@@ -144,7 +156,10 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .collect::<Result<_>>()?;
     if let Some(g) = &a.gather {
         if integrator != "photon" {
-            bail!("--gather applies to the photon integrator, not '{integrator}'");
+            return Err(Usage(format!(
+                "--gather applies to the photon integrator, not '{integrator}'"
+            ))
+            .into());
         }
         cli_params.push(("final_gather_method".into(), g.clone()));
     }
@@ -161,13 +176,16 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     let result = match integrator.as_str() {
         "path" => {
             if a.photon_cache.is_some() {
-                bail!("--photon-cache applies to the photon integrator only");
+                return Err(
+                    Usage("--photon-cache applies to the photon integrator only".into()).into(),
+                );
             }
             let mut p = Params::defaults("path")?;
             p.set("max_depth", &sc.integrator.max_depth.to_string(), "scene")?;
             p.set("rr_depth", &sc.integrator.rr_depth.to_string(), "scene")?;
             p.set_all(scene_params, &scene_origin)?;
-            p.set_all(&cli_params, "--param")?;
+            p.set_all(&cli_params, "--param")
+                .map_err(|e| Usage(e.to_string()))?;
             let settings = PathSettings {
                 max_depth: p.get_i64("max_depth") as i32,
                 rr_depth: p.get_i64("rr_depth") as i32,
@@ -185,12 +203,21 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             r
         }
         "photon" => {
-            let (settings, warnings) =
+            // Command-line mistakes are usage errors (exit 2), checked before any work.
+            let mut check = Params::defaults("photon")?;
+            check
+                .set_all(&cli_params, "--param")
+                .map_err(|e| Usage(e.to_string()))?;
+            let (settings, params) =
                 PhotonSettings::resolve(scene_params, &scene_origin, &cli_params)?;
-            for w in warnings {
+            for w in &params.warnings {
                 eprintln!("warning: {w}");
             }
-            let gather = FinalGather::from_settings(&settings)?;
+            let gather = FinalGather::from_settings(&settings).map_err(|e| Usage(e.to_string()))?;
+            let changed = params.changed();
+            if !changed.is_empty() {
+                summary.push(format!("photon parameters: {changed}"));
+            }
             let t2 = Instant::now();
             let maps = match &a.photon_cache {
                 Some(file) => {
@@ -267,7 +294,12 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             }
             r
         }
-        other => bail!("unknown integrator '{other}' (available: path, photon)"),
+        other => {
+            return Err(Usage(format!(
+                "unknown integrator '{other}' (available: path, photon)"
+            ))
+            .into());
+        }
     };
     film::write_image(&out, w, h, &result.film.pixels())?;
     eprintln!(
@@ -364,7 +396,11 @@ fn main() {
         Ok(code) => std::process::exit(code),
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::exit(1);
+            std::process::exit(if e.downcast_ref::<Usage>().is_some() {
+                2
+            } else {
+                1
+            });
         }
     }
 }

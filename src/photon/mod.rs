@@ -94,11 +94,11 @@ impl PhotonSettings {
         scene: &[(String, String)],
         scene_origin: &str,
         cli: &[(String, String)],
-    ) -> Result<(Self, Vec<String>)> {
+    ) -> Result<(Self, Params)> {
         let mut p = Params::defaults("photon")?;
         p.set_all(scene, scene_origin)?;
         p.set_all(cli, "--param")?;
-        Ok((Self::from_params(&p)?, p.warnings))
+        Ok((Self::from_params(&p)?, p))
     }
 
     /// Whether the radiance map is needed.
