@@ -442,9 +442,9 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
         &scene,
         &[
             ("caustics", "true"),
-            ("caustic_photons", "300000"),
+            ("caustic_photons", "1000000"),
             ("caustic_radius", "0.3"),
-            ("caustic_mix", "100"),
+            ("caustic_mix", "200"),
             ("diffuse_photons", "1000"),
             ("final_gather", "false"),
         ],
@@ -455,9 +455,19 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
         let p = Vec3::new(x, 2.0, 0.0);
         let d = p - Vec3::new(0.0, -1.0, 0.0);
         let expect = 0.9 * i0 * (d.y / d.length()) / d.length_squared();
-        let e = maps.caustic_irradiance(p, -Vec3::Y).x;
+        // Averaged over a small ring (radius 0.05: E changes by < 0.1% across it) to tame the
+        // per-estimate noise (~2% at k = 200).
+        let e = (0..8)
+            .map(|a| {
+                let phi = a as f32 * PI / 4.0;
+                let q = p + Vec3::new(phi.cos(), 0.0, phi.sin()) * 0.05;
+                maps.caustic_irradiance(q, -Vec3::Y).x
+            })
+            .sum::<f32>()
+            / 8.0;
+        eprintln!("caustic map at x = {x}: E = {e:.5}, analytic {expect:.5}");
         assert!(
-            (e / expect - 1.0).abs() < 0.05,
+            (e / expect - 1.0).abs() < 0.04,
             "x = {x}: E = {e}, expected {expect}"
         );
     }
@@ -492,9 +502,9 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
         &scene,
         &[
             ("caustics", "true"),
-            ("caustic_photons", "400000"),
+            ("caustic_photons", "1000000"),
             ("caustic_radius", "0.3"),
-            ("caustic_mix", "100"),
+            ("caustic_mix", "200"),
             ("diffuse_photons", "20000"),
             ("diffuse_radius", "0.5"),
         ],
@@ -504,7 +514,11 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
     let pt = render_path(&scene, 8192, 10);
     let mean = |v: &[Rgb]| v.iter().map(|c| c.x as f64).sum::<f64>() / v.len() as f64;
     let (a, b) = (mean(&pm), mean(&pt));
+    eprintln!("rendered caustic: photon mapping {a:.5}, path tracer {b:.5}");
     assert!(b > 0.0);
+    // 5%: the path tracer's own noise here is ~1.5% (a BSDF sample reaches the lamp through the
+    // mirror with probability ~0.3%), and a k-nearest estimate leaks light into the lamp's shadow
+    // on the ceiling (+2% measured).
     assert!(
         (a / b - 1.0).abs() < 0.05,
         "photon caustic {a}, path tracer {b}"

@@ -1,5 +1,5 @@
 //! Photon shooting. Photon path `i` of a pass takes its light, origin and direction from a
-//! Cranley–Patterson-rotated Halton point (dimensions 0–5) of index `i`, and its scattering
+//! digit-scrambled Halton point (dimensions 0–5) of index `i`, and its scattering
 //! decisions from a PCG stream seeded by `i`, so every photon is the same whatever the thread
 //! count; chunks of paths run in parallel and are concatenated in order.
 //!
@@ -22,7 +22,7 @@ use crate::integrator::{Interaction, SceneContext, passes_through};
 use crate::material::LobeKind;
 use crate::math::{Ray, Rgb, Vec2};
 use crate::render::{Progress, cancelled};
-use crate::sampling::{Pcg32, hash_u64, radical_inverse, sample_seed};
+use crate::sampling::{Pcg32, hash_u64, sample_seed};
 use rayon::prelude::*;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -57,12 +57,55 @@ const CHUNK: u64 = 4096;
 /// Null/masked surfaces a photon may pass before it is dropped.
 const MAX_PASS_THROUGH: u32 = 256;
 
-/// The QMC sample of dimension `dim` for photon `i`, rotated by a per-pass offset.
-#[inline]
-fn qmc(i: u64, dim: usize, rot: &[f32; 6]) -> f32 {
-    let x = radical_inverse(dim, i) + rot[dim];
-    let x = if x >= 1.0 { x - 1.0 } else { x };
-    x.min(1.0 - f32::EPSILON)
+const PRIMES: [u64; DIMS] = [2, 3, 5, 7, 11, 13];
+const DIMS: usize = 6;
+
+/// Halton points with random digit permutations (one permutation per base and digit position, as
+/// YafaRay's `scrHalton` and pbrt's permuted radical inverse): plain Halton's higher bases (7, 11,
+/// 13) are correlated in pairs and leave stripes in the photon distribution; the permutations
+/// remove them while keeping each dimension stratified.
+pub struct ScrambledHalton {
+    /// `perms[d][j]`: the permutation of base `PRIMES[d]`'s digits at position `j`.
+    perms: Vec<Vec<Vec<u8>>>,
+}
+
+impl ScrambledHalton {
+    pub fn new(seed: u64) -> Self {
+        let mut rng = Pcg32::new(seed, 0x5348);
+        let perms = PRIMES
+            .iter()
+            .map(|&b| {
+                // Enough digits to resolve 2⁻²⁴ (a float's mantissa).
+                let n = (24.0 / (b as f64).log2()).ceil() as usize;
+                (0..n)
+                    .map(|_| {
+                        let mut p: Vec<u8> = (0..b as u8).collect();
+                        for k in (1..p.len()).rev() {
+                            let j = (rng.next_u32() as usize) % (k + 1);
+                            p.swap(k, j);
+                        }
+                        p
+                    })
+                    .collect()
+            })
+            .collect();
+        ScrambledHalton { perms }
+    }
+
+    /// Dimension `dim` of point `i`, in [0, 1).
+    #[inline]
+    pub fn sample(&self, dim: usize, mut i: u64) -> f32 {
+        let b = PRIMES[dim];
+        let inv = 1.0 / b as f64;
+        let mut f = inv;
+        let mut x = 0.0f64;
+        for perm in &self.perms[dim] {
+            x += perm[(i % b) as usize] as f64 * f;
+            i /= b;
+            f *= inv;
+        }
+        (x as f32).min(1.0 - f32::EPSILON)
+    }
 }
 
 pub fn shoot(sc: &SceneContext, s: &ShootSettings, progress: &Progress) -> ShootResult {
@@ -71,11 +114,7 @@ pub fn shoot(sc: &SceneContext, s: &ShootSettings, progress: &Progress) -> Shoot
         Pass::Caustic => 0x6361_7573u64,
     };
     let base = hash_u64(s.seed ^ pass_tag);
-    let mut rot = [0.0f32; 6];
-    let mut r = Pcg32::new(base, 7);
-    for x in rot.iter_mut() {
-        *x = r.next_f32();
-    }
+    let qmc = ScrambledHalton::new(base);
     let sphere = sc.scene.bounding_sphere();
     let n_chunks = s.paths.div_ceil(CHUNK);
     let parts: Vec<(Vec<Photon>, Vec<Candidate>)> = (0..n_chunks)
@@ -88,7 +127,7 @@ pub fn shoot(sc: &SceneContext, s: &ShootSettings, progress: &Progress) -> Shoot
             }
             let end = ((c + 1) * CHUNK).min(s.paths);
             for i in c * CHUNK..end {
-                trace_photon(sc, s, sphere, base, &rot, i, &mut ph, &mut cand);
+                trace_photon(sc, s, sphere, base, &qmc, i, &mut ph, &mut cand);
             }
             progress.inc(end - c * CHUNK);
             (ph, cand)
@@ -110,7 +149,7 @@ fn trace_photon(
     s: &ShootSettings,
     sphere: (crate::math::Vec3, f32),
     base: u64,
-    rot: &[f32; 6],
+    qmc: &ScrambledHalton,
     i: u64,
     photons: &mut Vec<Photon>,
     cands: &mut Vec<Candidate>,
@@ -119,13 +158,14 @@ fn trace_photon(
     if scene.lights.is_empty() || sc.light_dist.integral <= 0.0 {
         return;
     }
-    let (li, pick, _) = sc.light_dist.sample_discrete(qmc(i, 0, rot));
+    let (li, pick, _) = sc.light_dist.sample_discrete(qmc.sample(0, i));
     if pick <= 0.0 {
         return;
     }
-    let u_pos = Vec2::new(qmc(i, 1, rot), qmc(i, 2, rot));
-    let u_dir = Vec2::new(qmc(i, 3, rot), qmc(i, 4, rot));
-    let Some(es) = scene.lights[li].sample_emission_in(scene, sphere, u_pos, u_dir, qmc(i, 5, rot))
+    let u_pos = Vec2::new(qmc.sample(1, i), qmc.sample(2, i));
+    let u_dir = Vec2::new(qmc.sample(3, i), qmc.sample(4, i));
+    let Some(es) =
+        scene.lights[li].sample_emission_in(scene, sphere, u_pos, u_dir, qmc.sample(5, i))
     else {
         return;
     };
@@ -218,5 +258,28 @@ fn trace_photon(
         flux = next / q;
         bounce += 1;
         ray = Ray::spawn(hit.p, hit.ng, wi);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    /// Each dimension stays a (0, 1)-sequence in its base: the first b^2 points fall one per
+    /// interval of width 1/b^2.
+    #[test]
+    fn scrambled_halton_is_stratified() {
+        let h = ScrambledHalton::new(42);
+        for (d, &b) in PRIMES.iter().enumerate() {
+            let n = (b * b) as usize;
+            let mut seen = vec![false; n];
+            for i in 0..n as u64 {
+                let x = h.sample(d, i);
+                assert!((0.0..1.0).contains(&x));
+                let k = (x * n as f32) as usize;
+                assert!(!seen[k], "dim {d}: two points in cell {k}");
+                seen[k] = true;
+            }
+        }
+        assert_ne!(h.sample(3, 5), ScrambledHalton::new(43).sample(3, 5));
     }
 }
