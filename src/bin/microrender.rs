@@ -229,8 +229,11 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                         }
                         None => {
                             let m = PhotonMaps::build(&ctx, &settings, a.seed, a.quiet);
-                            cache::save(file, &key, &m)?;
-                            eprintln!("photon cache: wrote {}", file.display());
+                            // Incomplete maps (interrupted) must not be cached.
+                            if !render::cancelled() {
+                                cache::save(file, &key, &m)?;
+                                eprintln!("photon cache: wrote {}", file.display());
+                            }
                             m
                         }
                     }
@@ -239,7 +242,8 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             };
             let t_maps = t2.elapsed().as_secs_f64();
             if render::cancelled() {
-                bail!("interrupted while building the photon maps");
+                eprintln!("interrupted while building the photon maps: no image written");
+                return Ok(130);
             }
             let st = &maps.stats;
             let pi = PhotonIntegrator {

@@ -111,7 +111,7 @@ impl RayTracedGather {
                 continue;
             };
             let pdf: f32 = (0..nl).map(|k| mat.lobe_pdf(&bctx, k, wo, wi)).sum::<f32>() / nl as f32;
-            if !(pdf > 0.0) {
+            if pdf.is_nan() || pdf <= 0.0 {
                 continue;
             }
             let f = mat.eval(&bctx, wo, wi);

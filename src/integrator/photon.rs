@@ -186,6 +186,7 @@ struct TileWork {
 impl<'a> PhotonIntegrator<'a> {
     /// One camera path: returns the radiance it gathered directly and appends its gather points
     /// (with their throughputs) to `points`/`betas`.
+    #[allow(clippy::too_many_arguments)]
     pub fn trace_eye(
         &self,
         mut ray: Ray,

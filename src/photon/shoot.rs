@@ -144,6 +144,7 @@ pub fn shoot(sc: &SceneContext, s: &ShootSettings, progress: &Progress) -> Shoot
     out
 }
 
+#[allow(clippy::too_many_arguments)]
 fn trace_photon(
     sc: &SceneContext,
     s: &ShootSettings,
@@ -252,7 +253,7 @@ fn trace_photon(
         }
         let next: Rgb = flux * bs.weight;
         let q = (next.max_element() / flux.max_element()).min(1.0);
-        if !(q > 0.0) || rng.next_f32() >= q {
+        if q.is_nan() || q <= 0.0 || rng.next_f32() >= q {
             return;
         }
         flux = next / q;
