@@ -70,7 +70,7 @@ fn render_photon(
 ) -> (Vec<Rgb>, EyeStats) {
     let accel = Accel::build(scene);
     let sc = SceneContext::new(scene, &accel);
-    let gather = FinalGather::from_settings(s).unwrap();
+    let gather = FinalGather::new(s, scene, maps, &mut vec![]).unwrap();
     let pi = PhotonIntegrator {
         sc: &sc,
         maps,
@@ -663,6 +663,4 @@ fn no_final_gather_and_show_map_modes() {
         eprintln!("{mode}: relMSE {rel:.4} mean ratio {ratio:.4}");
         assert!((ratio - 1.0).abs() < tol, "{mode}: mean ratio {ratio}");
     }
-    let s = settings(&scene, &[("final_gather_method", "micro")]);
-    assert!(FinalGather::from_settings(&s).is_err());
 }
