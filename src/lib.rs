@@ -4,6 +4,7 @@
 //! Modules follow one concept each; see `../shared/design/ARCHITECTURE.md` for the data flow.
 
 pub mod accel;
+pub mod bench;
 pub mod camera;
 pub mod cl;
 pub mod compare;

@@ -479,7 +479,10 @@ pub fn describe(integrator: &str) -> Option<String> {
         "micro" => (PHOTON, true),
         _ => (table(integrator)?, false),
     };
-    let defs: Vec<&ParamDef> = defs.iter().filter(|d| !only_micro || d.help.starts_with("microrendering:")).collect();
+    let defs: Vec<&ParamDef> = defs
+        .iter()
+        .filter(|d| !only_micro || d.help.starts_with("microrendering:"))
+        .collect();
     let mut s = format!("{integrator} integrator parameters (--param name=value):\n");
     let w = defs.iter().map(|d| d.name.len()).max().unwrap_or(0);
     for d in defs {
@@ -504,7 +507,11 @@ pub fn describe(integrator: &str) -> Option<String> {
             w = w
         );
     }
-    let ign = if only_micro { &[][..] } else { ignored(integrator) };
+    let ign = if only_micro {
+        &[][..]
+    } else {
+        ignored(integrator)
+    };
     if !ign.is_empty() {
         s += &format!("  accepted and ignored (YafaRay): {}\n", ign.join(", "));
     }

@@ -1,6 +1,6 @@
 //! The `microrender` command line: a thin layer over the library.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use microrender::gather::FinalGather;
 use microrender::integrator::SceneContext;
@@ -21,7 +21,10 @@ use std::time::Instant;
 )]
 struct Cli {
     #[command(subcommand)]
-    cmd: Cmd,
+    cmd: Option<Cmd>,
+    /// List OpenCL platforms and devices (memory, compute units) and exit.
+    #[arg(long)]
+    list_devices: bool,
 }
 
 #[derive(Subcommand)]
@@ -36,7 +39,9 @@ enum Cmd {
         #[arg(long)]
         max_relmse: Option<f64>,
     },
-    /// List an integrator's parameters with their defaults (photon, path).
+    /// Benchmark matrix: scenes × gather strategy × device × buffer resolution × point count.
+    Bench(BenchArgs),
+    /// List an integrator's parameters with their defaults (photon, path, micro).
     Params {
         #[arg(default_value = "photon")]
         integrator: String,
@@ -58,6 +63,12 @@ struct RenderArgs {
     /// (shortcut for --param final_gather_method=...).
     #[arg(long)]
     gather: Option<String>,
+    /// Where the micro gather runs: auto | gpu | opencl-cpu | cpu (shortcut for --param device=...).
+    #[arg(long)]
+    device: Option<String>,
+    /// OpenCL device index from --list-devices (shortcut for --param cl_device=...).
+    #[arg(long)]
+    cl_device: Option<usize>,
     /// Photon maps cache: loaded when it matches the scene and photon parameters, else written.
     #[arg(long, value_name = "FILE")]
     photon_cache: Option<PathBuf>,
@@ -77,6 +88,124 @@ struct RenderArgs {
     /// No progress output.
     #[arg(short, long)]
     quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Scene files (none: the built-in Cornell box).
+    scenes: Vec<PathBuf>,
+    /// JSON output.
+    #[arg(long, default_value = "bench.json")]
+    out: PathBuf,
+    /// Markdown table output.
+    #[arg(long, default_value = "bench.md")]
+    markdown: PathBuf,
+    /// Gather points: one per pixel of a WxH camera grid.
+    #[arg(long, default_value = "256x256")]
+    gather: String,
+    /// Hierarchy point counts, comma separated.
+    #[arg(long, default_value = "100000")]
+    points: String,
+    /// Micro-buffer resolutions, comma separated.
+    #[arg(long, default_value = "8,16")]
+    res: String,
+    /// Ray-traced gathers to time, by rays per point, comma separated.
+    #[arg(long, default_value = "32,128")]
+    fg_samples: String,
+    /// Where the OpenCL micro gather runs (cpu: skip OpenCL).
+    #[arg(long, default_value = "auto")]
+    device: String,
+    #[arg(long)]
+    cl_device: Option<usize>,
+    /// OpenCL work mappings, comma separated (workitem, local).
+    #[arg(long, default_value = "workitem,local")]
+    mappings: String,
+    /// Skip the CPU micro gather.
+    #[arg(long)]
+    no_cpu_micro: bool,
+    /// Gather points of the batch the CPU strategies are timed on.
+    #[arg(long, default_value_t = 4096)]
+    cpu_points: usize,
+    /// Points checked for agreement and error against the converged reference gather.
+    #[arg(long, default_value_t = 1024)]
+    check_points: usize,
+    /// Rays per point of the reference gather.
+    #[arg(long, default_value_t = 2048)]
+    reference_samples: u32,
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
+    #[arg(short = 'D', value_name = "NAME=VALUE")]
+    define: Vec<String>,
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn list<T: std::str::FromStr>(s: &str, what: &str) -> Result<Vec<T>> {
+    s.split(',')
+        .filter(|x| !x.is_empty())
+        .map(|x| {
+            x.trim()
+                .parse::<T>()
+                .map_err(|_| Usage(format!("--{what}: bad value '{x}'")).into())
+        })
+        .collect()
+}
+
+fn run_bench(a: BenchArgs) -> Result<i32> {
+    if let Some(n) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .ok();
+    }
+    let (w, h) = a
+        .gather
+        .split_once('x')
+        .ok_or_else(|| Usage("--gather expects WxH".into()))?;
+    let cfg = microrender::bench::BenchConfig {
+        scenes: if a.scenes.is_empty() {
+            vec![None]
+        } else {
+            a.scenes.iter().cloned().map(Some).collect()
+        },
+        defines: a
+            .define
+            .iter()
+            .map(|d| split_kv(d))
+            .collect::<Result<_>>()?,
+        params: a
+            .params
+            .iter()
+            .map(|d| split_kv(d))
+            .collect::<Result<_>>()?,
+        width: w.parse().map_err(|_| Usage("--gather: bad width".into()))?,
+        height: h
+            .parse()
+            .map_err(|_| Usage("--gather: bad height".into()))?,
+        points: list(&a.points, "points")?,
+        resolutions: list(&a.res, "res")?,
+        fg_samples: list(&a.fg_samples, "fg-samples")?,
+        cpu_micro: !a.no_cpu_micro,
+        device: a.device.parse().map_err(Usage)?,
+        cl_device: a.cl_device,
+        mappings: a
+            .mappings
+            .split(',')
+            .map(|m| m.parse().map_err(Usage))
+            .collect::<std::result::Result<_, _>>()?,
+        check_points: a.check_points,
+        reference_samples: a.reference_samples,
+        cpu_points: a.cpu_points,
+        seed: 1,
+    };
+    let report = microrender::bench::run(&cfg, &|l| eprintln!("{l}"))?;
+    std::fs::write(&a.out, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    let md = report.markdown();
+    std::fs::write(&a.markdown, &md)
+        .with_context(|| format!("writing {}", a.markdown.display()))?;
+    println!("{md}");
+    Ok(0)
 }
 
 /// A command-line mistake: reported like any error, but exits with status 2.
@@ -162,6 +291,12 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .into());
         }
         cli_params.push(("final_gather_method".into(), g.clone()));
+    }
+    if let Some(d) = &a.device {
+        cli_params.push(("device".into(), d.clone()));
+    }
+    if let Some(i) = a.cl_device {
+        cli_params.push(("cl_device".into(), i.to_string()));
     }
     let scene_origin = format!("{} (integrator parameters)", sc.source.display());
     // The file's integrator parameters belong to the integrator it names (or to the default one).
@@ -388,8 +523,19 @@ fn main() {
         render::CANCEL.store(true, std::sync::atomic::Ordering::SeqCst);
     })
     .ok();
-    let r = match cli.cmd {
+    if cli.list_devices {
+        print!("{}", microrender::cl::describe_devices());
+        std::process::exit(0);
+    }
+    let Some(cmd) = cli.cmd else {
+        eprintln!(
+            "error: a subcommand is needed (render, compare, bench, params; --help lists them)"
+        );
+        std::process::exit(2);
+    };
+    let r = match cmd {
         Cmd::Render(a) => run_render(a),
+        Cmd::Bench(a) => run_bench(a),
         Cmd::Compare {
             reference,
             test,

@@ -29,7 +29,12 @@ pub struct MicroSettings {
 
 impl Default for MicroSettings {
     fn default() -> Self {
-        MicroSettings { params: MicroParams::default(), device: DeviceChoice::Auto, cl_device: None, mapping: Mapping::WorkItem }
+        MicroSettings {
+            params: MicroParams::default(),
+            device: DeviceChoice::Auto,
+            cl_device: None,
+            mapping: Mapping::WorkItem,
+        }
     }
 }
 
@@ -45,7 +50,11 @@ impl MicroSettings {
         };
         let cl = p.get_i64("cl_device");
         Ok(MicroSettings {
-            params: MicroParams { points, resolution: p.get_i64("micro_resolution") as u32, threshold: p.get_f32("micro_threshold") },
+            params: MicroParams {
+                points,
+                resolution: p.get_i64("micro_resolution") as u32,
+                threshold: p.get_f32("micro_threshold"),
+            },
             device: p.get_str("device").parse().map_err(Error::Param)?,
             cl_device: (cl >= 0).then_some(cl as usize),
             mapping: p.get_str("cl_mapping").parse().map_err(Error::Param)?,
@@ -57,10 +66,21 @@ impl MicroSettings {
 /// shows (the back of a one-sided surface is black, as the BSDF is there).
 pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) -> LeafShade {
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
-    let rho = m.diffuse_reflectance(&BsdfCtx { images: &scene.images, uv: p.uv });
+    let rho = m.diffuse_reflectance(&BsdfCtx {
+        images: &scene.images,
+        uv: p.uv,
+    });
     let front = maps.diffuse_radiance(p.p, p.n, rho);
-    let back = if m.two_sided { maps.diffuse_radiance(p.p, -p.n, rho) } else { Rgb::ZERO };
-    LeafShade { front, back, two_sided: m.two_sided }
+    let back = if m.two_sided {
+        maps.diffuse_radiance(p.p, -p.n, rho)
+    } else {
+        Rgb::ZERO
+    };
+    LeafShade {
+        front,
+        back,
+        two_sided: m.two_sided,
+    }
 }
 
 pub enum Backend {
@@ -80,11 +100,19 @@ impl MicroGather {
     /// Builds the hierarchy and opens the device the settings ask for. With `device = auto`, an
     /// OpenCL failure (no runtime, no device, a material without snippet, a failed build, too
     /// little memory) falls back to the CPU strategy with a warning; an explicit device errors.
-    pub fn new(scene: &Scene, maps: &PhotonMaps, settings: &MicroSettings, hierarchy: Option<Hierarchy>, warnings: &mut Vec<String>) -> Result<Self> {
+    pub fn new(
+        scene: &Scene,
+        maps: &PhotonMaps,
+        settings: &MicroSettings,
+        hierarchy: Option<Hierarchy>,
+        warnings: &mut Vec<String>,
+    ) -> Result<Self> {
         let t0 = std::time::Instant::now();
         let hierarchy = match hierarchy {
             Some(h) => h,
-            None => crate::micro::build_hierarchy(scene, &settings.params.points, |p| shade_from_photons(scene, maps, p)),
+            None => crate::micro::build_hierarchy(scene, &settings.params.points, |p| {
+                shade_from_photons(scene, maps, p)
+            }),
         };
         let build_seconds = t0.elapsed().as_secs_f64();
         let backend = match settings.device {
@@ -92,16 +120,34 @@ impl MicroGather {
             choice => match Self::open_cl(scene, &hierarchy, settings, choice) {
                 Ok(g) => Backend::OpenCl(Mutex::new(g)),
                 Err(e) if choice == DeviceChoice::Auto && settings.cl_device.is_none() => {
-                    warnings.push(format!("OpenCL micro gather unavailable ({e}); using the CPU micro gather"));
+                    warnings.push(format!(
+                        "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
+                    ));
                     Backend::Cpu
                 }
-                Err(e) => return Err(Error::Other(format!("OpenCL micro gather ({:?}): {e}", choice))),
+                Err(e) => {
+                    return Err(Error::Other(format!(
+                        "OpenCL micro gather ({:?}): {e}",
+                        choice
+                    )));
+                }
             },
         };
-        Ok(MicroGather { hierarchy, settings: settings.clone(), backend, build_seconds, stats: Mutex::new(TraversalStats::default()) })
+        Ok(MicroGather {
+            hierarchy,
+            settings: settings.clone(),
+            backend,
+            build_seconds,
+            stats: Mutex::new(TraversalStats::default()),
+        })
     }
 
-    fn open_cl(scene: &Scene, h: &Hierarchy, s: &MicroSettings, choice: DeviceChoice) -> std::result::Result<MicroGatherCl, ClError> {
+    fn open_cl(
+        scene: &Scene,
+        h: &Hierarchy,
+        s: &MicroSettings,
+        choice: DeviceChoice,
+    ) -> std::result::Result<MicroGatherCl, ClError> {
         let devices = crate::cl::select(choice, s.cl_device)?;
         MicroGatherCl::new(devices, &scene.materials, h, &s.params, s.mapping, None)
     }
@@ -109,14 +155,27 @@ impl MicroGather {
     pub fn name(&self) -> String {
         match &self.backend {
             Backend::Cpu => "micro (CPU)".into(),
-            Backend::OpenCl(g) => format!("micro (OpenCL: {})", g.lock().map(|g| g.device_names().join(", ")).unwrap_or_default()),
+            Backend::OpenCl(g) => format!(
+                "micro (OpenCL: {})",
+                g.lock()
+                    .map(|g| g.device_names().join(", "))
+                    .unwrap_or_default()
+            ),
         }
     }
 
     pub fn queries(scene: &Scene, points: &[GatherPoint]) -> Vec<MicroQuery> {
         points
             .iter()
-            .map(|g| MicroQuery { p: g.p, ng: g.ng, ns: g.ns, wo: g.wo_local, material: scene.triangles[g.tri as usize].material, uv: g.uv, seed: g.seed })
+            .map(|g| MicroQuery {
+                p: g.p,
+                ng: g.ng,
+                ns: g.ns,
+                wo: g.wo_local,
+                material: scene.triangles[g.tri as usize].material,
+                uv: g.uv,
+                seed: g.seed,
+            })
             .collect()
     }
 
@@ -129,7 +188,13 @@ impl MicroGather {
         let background = |_: Vec3| Rgb::ZERO;
         let sums = match &self.backend {
             Backend::Cpu => {
-                let (sums, st) = gather_tasks(&self.hierarchy, scene, &tasks, &self.settings.params, &background);
+                let (sums, st) = gather_tasks(
+                    &self.hierarchy,
+                    scene,
+                    &tasks,
+                    &self.settings.params,
+                    &background,
+                );
                 if let Ok(mut s) = self.stats.lock() {
                     s.add(&st);
                 }
@@ -141,8 +206,17 @@ impl MicroGather {
                     Ok(s) => s,
                     Err(e) => {
                         // A device failure mid-render must not lose the frame: finish on the CPU.
-                        eprintln!("warning: OpenCL gather failed ({e}); this batch runs on the CPU");
-                        gather_tasks(&self.hierarchy, scene, &tasks, &self.settings.params, &background).0
+                        eprintln!(
+                            "warning: OpenCL gather failed ({e}); this batch runs on the CPU"
+                        );
+                        gather_tasks(
+                            &self.hierarchy,
+                            scene,
+                            &tasks,
+                            &self.settings.params,
+                            &background,
+                        )
+                        .0
                     }
                 }
             }

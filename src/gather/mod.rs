@@ -74,10 +74,17 @@ pub enum FinalGather {
 impl FinalGather {
     /// The strategy `settings.final_gather_method` names, built for `scene` lit by `maps`
     /// (microrendering builds its point hierarchy here). Fallback notes go to `warnings`.
-    pub fn new(s: &PhotonSettings, scene: &crate::scene::Scene, maps: &PhotonMaps, warnings: &mut Vec<String>) -> Result<Self> {
+    pub fn new(
+        s: &PhotonSettings,
+        scene: &crate::scene::Scene,
+        maps: &PhotonMaps,
+        warnings: &mut Vec<String>,
+    ) -> Result<Self> {
         match s.final_gather_method {
             GatherMethod::RayTrace => Ok(FinalGather::RayTraced(RayTracedGather::new(s))),
-            GatherMethod::Micro => Ok(FinalGather::Micro(Box::new(micro::MicroGather::new(scene, maps, &s.micro, None, warnings)?))),
+            GatherMethod::Micro => Ok(FinalGather::Micro(Box::new(micro::MicroGather::new(
+                scene, maps, &s.micro, None, warnings,
+            )?))),
         }
     }
 

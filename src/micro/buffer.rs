@@ -111,12 +111,17 @@ pub fn culled(node: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
     }
     if node.flags & NODE_TWO_SIDED == 0 && d > node.radius {
         // Back-facing when the angle between the axis and the direction to x exceeds
-        // 90° + cone half-angle + the sphere's angular radius.
+        // 90° + α + β (α: cone half-angle, β: the sphere's angular radius), i.e. when
+        // cos(angle) < −sin(α + β) while α + β < 90°. Written without inverse trigonometry.
         let cos_to_x = (x - c).dot(a) / d;
-        let alpha = node.cone_cos.clamp(-1.0, 1.0).acos();
-        let beta = (node.radius / d).min(1.0).asin();
-        let limit = std::f32::consts::FRAC_PI_2 + alpha + beta;
-        if limit < PI && cos_to_x < limit.cos() {
+        let (ca, sb) = (node.cone_cos, (node.radius / d).min(1.0));
+        let (sa, cb) = (
+            (1.0 - ca * ca).max(0.0).sqrt(),
+            (1.0 - sb * sb).max(0.0).sqrt(),
+        );
+        let cos_sum = ca * cb - sa * sb;
+        let sin_sum = sa * cb + ca * sb;
+        if cos_sum > 0.0 && cos_to_x < -sin_sum {
             return true;
         }
     }

@@ -57,10 +57,11 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
     }
     if ((node->flags & NODE_TWO_SIDED) == 0 && d > node->radius) {
         float cos_to_x = dot(x - c, a) / d;
-        float alpha = acos(clamp(node->cone_cos, -1.0f, 1.0f));
-        float beta = asin(fmin(node->radius / d, 1.0f));
-        float limit = M_PI_F / 2.0f + alpha + beta;
-        if (limit < M_PI_F && cos_to_x < cos(limit)) return 1;
+        float ca = node->cone_cos, sb = fmin(node->radius / d, 1.0f);
+        float sa = sqrt(fmax(1.0f - ca * ca, 0.0f)), cb = sqrt(fmax(1.0f - sb * sb, 0.0f));
+        float cos_sum = ca * cb - sa * sb;
+        float sin_sum = sa * cb + ca * sb;
+        if (cos_sum > 0.0f && cos_to_x < -sin_sum) return 1;
     }
     return 0;
 }

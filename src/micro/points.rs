@@ -5,8 +5,6 @@
 use crate::math::{Vec2, Vec3};
 use crate::sampling::{Pcg32, hash_u64, square_to_triangle};
 use crate::scene::Scene;
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
 
 /// One surface sample: a disc of the scene's surface.
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
@@ -46,56 +44,80 @@ impl Default for PointParams {
     }
 }
 
-/// Multiplicative hash of packed cell coordinates: collisions only cost extra distance tests.
-#[derive(Default)]
-struct CellHasher(u64);
-impl Hasher for CellHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, _: &[u8]) {
-        unreachable!("cells are hashed as u64")
-    }
-    fn write_u64(&mut self, k: u64) {
-        self.0 = k.wrapping_mul(0x9E3779B97F4A7C15);
-    }
+/// Incremental uniform grid of placed points for nearest-distance queries: a dense array of
+/// per-cell list heads with a `next` link per point (array indexing, no hashing).
+struct Grid {
+    lo: Vec3,
+    cell: f32,
+    dims: [i64; 3],
+    head: Vec<u32>,
+    next: Vec<u32>,
 }
 
-/// Incremental uniform grid of placed points for nearest-distance queries.
-struct Grid {
-    cell: f32,
-    cells: HashMap<u64, Vec<u32>, BuildHasherDefault<CellHasher>>,
-}
+const EMPTY: u32 = u32::MAX;
+/// Upper bound on grid cells (64 MiB of list heads): sparse scenes get coarser cells.
+const MAX_CELLS: f64 = 16.0 * 1024.0 * 1024.0;
 
 impl Grid {
-    fn key(c: [i32; 3]) -> u64 {
-        ((c[0] as u64 & 0x1F_FFFF) << 42)
-            | ((c[1] as u64 & 0x1F_FFFF) << 21)
-            | (c[2] as u64 & 0x1F_FFFF)
+    fn new(lo: Vec3, hi: Vec3, min_cell: f32) -> Self {
+        let ext = (hi - lo).max(Vec3::splat(1e-6));
+        let vol = ext.x as f64 * ext.y as f64 * ext.z as f64;
+        let mut cell = min_cell.max(1e-9);
+        let cells = |c: f32| {
+            ((ext / c).ceil() + Vec3::ONE)
+                .to_array()
+                .iter()
+                .map(|&v| v as f64)
+                .product::<f64>()
+        };
+        if cells(cell) > MAX_CELLS {
+            cell = cell.max((vol / MAX_CELLS).cbrt() as f32 * 1.01);
+            while cells(cell) > MAX_CELLS {
+                cell *= 1.1;
+            }
+        }
+        let d = ((ext / cell).ceil() + Vec3::ONE)
+            .to_array()
+            .map(|v| v as i64);
+        let n = (d[0] * d[1] * d[2]) as usize;
+        Grid {
+            lo,
+            cell,
+            dims: d,
+            head: vec![EMPTY; n],
+            next: vec![],
+        }
     }
-    fn coord(&self, p: Vec3) -> [i32; 3] {
-        let q = (p / self.cell).floor();
-        [q.x as i32, q.y as i32, q.z as i32]
+    fn coord(&self, p: Vec3) -> [i64; 3] {
+        let q = ((p - self.lo) / self.cell).floor();
+        [
+            (q.x as i64).clamp(0, self.dims[0] - 1),
+            (q.y as i64).clamp(0, self.dims[1] - 1),
+            (q.z as i64).clamp(0, self.dims[2] - 1),
+        ]
+    }
+    fn index(&self, c: [i64; 3]) -> usize {
+        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
     }
     fn insert(&mut self, p: Vec3, id: u32) {
-        self.cells
-            .entry(Self::key(self.coord(p)))
-            .or_default()
-            .push(id);
+        let k = self.index(self.coord(p));
+        debug_assert_eq!(id as usize, self.next.len());
+        self.next.push(self.head[k]);
+        self.head[k] = id;
     }
-    /// Squared distance from `p` to the nearest placed point, capped at `cap²` (points farther than
-    /// one cell are all "far enough").
+    /// Squared distance from `p` to the nearest placed point, capped at `cap²` (points farther
+    /// than the cap are all "far enough").
     fn nearest2(&self, p: Vec3, pts: &[SurfacePoint], cap: f32) -> f32 {
         let mut best = cap * cap;
         let lo = self.coord(p - Vec3::splat(cap));
         let hi = self.coord(p + Vec3::splat(cap));
-        for x in lo[0]..=hi[0] {
+        for z in lo[2]..=hi[2] {
             for y in lo[1]..=hi[1] {
-                for z in lo[2]..=hi[2] {
-                    if let Some(v) = self.cells.get(&Self::key([x, y, z])) {
-                        for &i in v {
-                            best = best.min((pts[i as usize].p - p).length_squared());
-                        }
+                for x in lo[0]..=hi[0] {
+                    let mut i = self.head[self.index([x, y, z])];
+                    while i != EMPTY {
+                        best = best.min((pts[i as usize].p - p).length_squared());
+                        i = self.next[i as usize];
                     }
                 }
             }
@@ -124,10 +146,8 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
     let area_per_point = 1.0 / dens;
     let spacing = area_per_point.sqrt();
     let radius = params.radius_factor * (area_per_point / std::f32::consts::PI).sqrt();
-    let mut grid = Grid {
-        cell: spacing,
-        cells: HashMap::default(),
-    };
+    let (lo, hi) = scene.bounds();
+    let mut grid = Grid::new(lo, hi, 2.0 * spacing);
     let mut pts: Vec<SurfacePoint> = Vec::new();
     for t in 0..scene.triangles.len() as u32 {
         let area = scene.tri_area(t);
@@ -205,38 +225,22 @@ mod tests {
         let on_floor = blue.iter().filter(|p| p.tri < 2).count() as f32;
         assert!((on_floor / blue.len() as f32 - floor_area / total).abs() < 0.01);
         // Best-candidate: the mean nearest-neighbour distance grows versus uniform sampling.
+        let (lo, hi) = s.bounds();
         let mean_nn = |pts: &[SurfacePoint]| {
-            let mut g = Grid {
-                cell: 0.5 * (total / 20_000.0).sqrt(),
-                cells: HashMap::default(),
-            };
+            let spacing = (total / 20_000.0).sqrt();
+            let mut g = Grid::new(lo, hi, spacing);
             for (i, p) in pts.iter().enumerate() {
                 g.insert(p.p, i as u32);
             }
-            let cap = 10.0 * g.cell;
+            // Nearest other point: search with the point itself temporarily far away.
+            let mut moved = pts.to_vec();
             pts.iter()
                 .enumerate()
                 .map(|(i, p)| {
-                    let mut best = cap * cap;
-                    let lo = g.coord(p.p - Vec3::splat(cap));
-                    let hi = g.coord(p.p + Vec3::splat(cap));
-                    for x in lo[0]..=hi[0] {
-                        for y in lo[1]..=hi[1] {
-                            for z in lo[2]..=hi[2] {
-                                for &j in g
-                                    .cells
-                                    .get(&Grid::key([x, y, z]))
-                                    .map(|v| v.as_slice())
-                                    .unwrap_or(&[])
-                                {
-                                    if j as usize != i {
-                                        best = best.min((pts[j as usize].p - p.p).length_squared());
-                                    }
-                                }
-                            }
-                        }
-                    }
-                    best.sqrt() as f64
+                    moved[i].p = Vec3::splat(f32::INFINITY);
+                    let d = g.nearest2(p.p, &moved, 5.0 * spacing).sqrt() as f64;
+                    moved[i].p = p.p;
+                    d
                 })
                 .sum::<f64>()
                 / pts.len() as f64

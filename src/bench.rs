@@ -1,0 +1,458 @@
+//! `microrender bench`: a matrix of scenes × gather strategy × device × buffer resolution × point
+//! count on one batch of gather points per scene, with stage times, throughput, node visits per
+//! gather, CPU-vs-OpenCL agreement, and the error of every strategy against a converged ray-traced
+//! gather of the same points. Writes JSON and a Markdown table.
+
+use crate::accel::{Accel, SurfaceHit};
+use crate::cl::DeviceChoice;
+use crate::cl::micro::{Mapping, MicroGatherCl};
+use crate::error::{Error, Result};
+use crate::gather::micro::shade_from_photons;
+use crate::gather::{GatherContext, GatherPoint, GatherStats, RayTracedGather};
+use crate::integrator::{SceneContext, passes_through};
+use crate::math::{Frame, Rgb, Vec2};
+use crate::micro::hierarchy::Hierarchy;
+use crate::micro::points::PointParams;
+use crate::micro::task::make_tasks;
+use crate::micro::{MicroParams, MicroQuery, accumulate, build_hierarchy, gather_tasks};
+use crate::photon::{PhotonMaps, PhotonSettings};
+use crate::sampling::Pcg32;
+use crate::scene::Scene;
+use crate::scene::load::{LoadOptions, load};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    /// Scene files; `None` is the built-in Cornell box.
+    pub scenes: Vec<Option<PathBuf>>,
+    pub defines: Vec<(String, String)>,
+    /// Photon-integrator parameters applied to every scene (after the file's).
+    pub params: Vec<(String, String)>,
+    /// Gather points: one camera ray per pixel of a `width`×`height` grid.
+    pub width: u32,
+    pub height: u32,
+    pub points: Vec<usize>,
+    pub resolutions: Vec<u32>,
+    /// Ray-traced gathers to run, by their ray counts.
+    pub fg_samples: Vec<u32>,
+    pub cpu_micro: bool,
+    pub device: DeviceChoice,
+    pub cl_device: Option<usize>,
+    pub mappings: Vec<Mapping>,
+    /// Points of the batch used for agreement and error checks (a deterministic subset).
+    pub check_points: usize,
+    /// Rays per point of the converged reference gather.
+    pub reference_samples: u32,
+    /// CPU micro runs only on this many points (it is the slow one); throughput is per point.
+    pub cpu_points: usize,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StageTimes {
+    pub scene: String,
+    pub triangles: usize,
+    pub load_s: f64,
+    pub bvh_s: f64,
+    pub photons_s: f64,
+    pub eye_s: f64,
+    pub gather_points: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub scene: String,
+    pub strategy: String,
+    pub device: String,
+    pub resolution: u32,
+    pub points: usize,
+    pub hierarchy_s: f64,
+    pub hierarchy_mib: f64,
+    /// Gather points timed (the batch, or a subset for the slow CPU strategies).
+    pub timed_points: usize,
+    pub gather_s: f64,
+    /// Kernel time from profiling events (OpenCL only).
+    pub kernel_s: f64,
+    pub points_per_s: f64,
+    pub visits_per_gather: f64,
+    /// relMSE of the gathered radiance against the converged ray-traced gather (check subset).
+    pub relmse: f64,
+    /// Max relative difference to the CPU micro gather on the check subset (OpenCL only).
+    pub cpu_agreement: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub date: String,
+    pub machine: String,
+    pub stages: Vec<StageTimes>,
+    pub rows: Vec<Row>,
+}
+
+/// Gather points: the first non-delta hit of one camera ray through each pixel centre.
+pub fn camera_gather_points(sc: &SceneContext, w: u32, h: u32, seed: u64) -> Vec<GatherPoint> {
+    use rayon::prelude::*;
+    let scene = sc.scene;
+    (0..h)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            let mut out = vec![];
+            for x in 0..w {
+                let pixel = y * w + x;
+                let mut rng = Pcg32::new(seed ^ pixel as u64, 11);
+                let mut ray = scene.camera.generate_ray(
+                    Vec2::new(x as f32 + 0.5, y as f32 + 0.5),
+                    w,
+                    h,
+                    Vec2::splat(0.5),
+                );
+                for _ in 0..16 {
+                    let Some(hh) = sc.accel.intersect(&ray) else {
+                        break;
+                    };
+                    let hit = SurfaceHit::new(scene, &ray, &hh);
+                    if passes_through(scene, &hit, &mut rng) {
+                        ray = crate::math::Ray::spawn(hit.p, hit.ng, ray.d);
+                        continue;
+                    }
+                    let m = &scene.materials[scene.triangles[hit.tri as usize].material as usize];
+                    if m.lobe_count() > 0 {
+                        let wo = Frame::from_normal(hit.ns).to_local(-ray.d);
+                        out.push(GatherPoint {
+                            p: hit.p,
+                            ng: hit.ng,
+                            ns: hit.ns,
+                            wo_local: wo,
+                            tri: hit.tri,
+                            uv: hit.uv,
+                            pixel,
+                            sample: 0,
+                            seed: pixel as u64,
+                        });
+                    }
+                    break;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+fn relmse(reference: &[Rgb], test: &[Rgb]) -> f64 {
+    crate::compare::metrics(reference, test).relmse
+}
+
+fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| ((*x - *y).abs().max_element() / x.max_element().max(1e-3)) as f64)
+        .fold(0.0, f64::max)
+}
+
+fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
+    if points.len() <= n {
+        return points.to_vec();
+    }
+    let step = points.len() as f64 / n as f64;
+    (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
+}
+
+pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
+    let mut stages = vec![];
+    let mut rows = vec![];
+    for scene_path in &cfg.scenes {
+        let t0 = Instant::now();
+        let scene: Scene = match scene_path {
+            Some(p) => load(
+                p,
+                &LoadOptions {
+                    defines: cfg.defines.clone(),
+                    ..Default::default()
+                },
+            )?,
+            None => crate::scene::cornell::cornell_box(),
+        };
+        let name = scene_path
+            .as_ref()
+            .map(|p| {
+                p.file_stem()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .unwrap_or_else(|| "cornell (built-in)".into());
+        let load_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let accel = Accel::build(&scene);
+        let bvh_s = t1.elapsed().as_secs_f64();
+        let sc = SceneContext::new(&scene, &accel);
+        let file_params = if scene.integrator.kind.as_deref().unwrap_or("photon") == "photon" {
+            scene.integrator.params.clone()
+        } else {
+            vec![]
+        };
+        let (settings, _) = PhotonSettings::resolve(&file_params, "scene", &cfg.params)?;
+        let t2 = Instant::now();
+        let maps = PhotonMaps::build(&sc, &settings, cfg.seed, true);
+        let photons_s = t2.elapsed().as_secs_f64();
+        let t3 = Instant::now();
+        let points = camera_gather_points(&sc, cfg.width, cfg.height, cfg.seed);
+        let eye_s = t3.elapsed().as_secs_f64();
+        log(&format!(
+            "{name}: {} triangles, {} gather points; load {load_s:.2}s bvh {bvh_s:.2}s photons {photons_s:.2}s eye {eye_s:.2}s",
+            scene.triangles.len(),
+            points.len()
+        ));
+        stages.push(StageTimes {
+            scene: name.clone(),
+            triangles: scene.triangles.len(),
+            load_s,
+            bvh_s,
+            photons_s,
+            eye_s,
+            gather_points: points.len(),
+        });
+        if points.is_empty() {
+            continue;
+        }
+        let stats = GatherStats::default();
+        let gctx = GatherContext {
+            sc: &sc,
+            maps: &maps,
+            settings: &settings,
+            stats: &stats,
+        };
+        let check = subset(&points, cfg.check_points);
+        let reference = RayTracedGather {
+            samples: cfg.reference_samples,
+            ..RayTracedGather::new(&settings)
+        }
+        .gather(&gctx, &check);
+        for &fg in &cfg.fg_samples {
+            let g = RayTracedGather {
+                samples: fg,
+                ..RayTracedGather::new(&settings)
+            };
+            let timed = subset(&points, cfg.cpu_points);
+            let t = Instant::now();
+            let _ = g.gather(&gctx, &timed);
+            let secs = t.elapsed().as_secs_f64();
+            let err = relmse(&reference, &g.gather(&gctx, &check));
+            log(&format!(
+                "  raytrace fg_samples={fg}: {:.0} points/s, relMSE {err:.5}",
+                timed.len() as f64 / secs
+            ));
+            rows.push(Row {
+                scene: name.clone(),
+                strategy: format!("raytrace ({fg} rays)"),
+                device: format!("CPU ({} threads)", rayon::current_num_threads()),
+                resolution: 0,
+                points: 0,
+                hierarchy_s: 0.0,
+                hierarchy_mib: 0.0,
+                timed_points: timed.len(),
+                gather_s: secs,
+                kernel_s: 0.0,
+                points_per_s: timed.len() as f64 / secs,
+                visits_per_gather: 0.0,
+                relmse: err,
+                cpu_agreement: None,
+            });
+        }
+        for &npoints in &cfg.points {
+            let pp = PointParams {
+                points: npoints,
+                ..settings.micro.params.points
+            };
+            let th = Instant::now();
+            let h: Hierarchy =
+                build_hierarchy(&scene, &pp, |p| shade_from_photons(&scene, &maps, p));
+            let hierarchy_s = th.elapsed().as_secs_f64();
+            let mib = h.bytes() as f64 / 1048576.0;
+            log(&format!(
+                "  hierarchy {npoints} points: {hierarchy_s:.2}s, {mib:.1} MiB"
+            ));
+            for &res in &cfg.resolutions {
+                let params = MicroParams {
+                    points: pp,
+                    resolution: res,
+                    threshold: settings.micro.params.threshold,
+                };
+                let bg = |_: crate::math::Vec3| Rgb::ZERO;
+                let q_check: Vec<MicroQuery> =
+                    crate::gather::micro::MicroGather::queries(&scene, &check);
+                let t_check = make_tasks(&scene, &q_check);
+                let (cpu_sums, _) = gather_tasks(&h, &scene, &t_check, &params, &bg);
+                let cpu_check = accumulate(check.len(), &t_check, &cpu_sums);
+                if cfg.cpu_micro {
+                    let timed = subset(&points, cfg.cpu_points);
+                    let q = crate::gather::micro::MicroGather::queries(&scene, &timed);
+                    let tasks = make_tasks(&scene, &q);
+                    let t = Instant::now();
+                    let (_, st) = gather_tasks(&h, &scene, &tasks, &params, &bg);
+                    let secs = t.elapsed().as_secs_f64();
+                    let err = relmse(&reference, &cpu_check);
+                    log(&format!(
+                        "  micro CPU R={res}: {:.0} points/s, {:.0} visits/gather, relMSE {err:.5}",
+                        timed.len() as f64 / secs,
+                        st.visits as f64 / timed.len() as f64
+                    ));
+                    rows.push(Row {
+                        scene: name.clone(),
+                        strategy: "micro".into(),
+                        device: format!("CPU ({} threads)", rayon::current_num_threads()),
+                        resolution: res,
+                        points: h.leaves as usize,
+                        hierarchy_s,
+                        hierarchy_mib: mib,
+                        timed_points: timed.len(),
+                        gather_s: secs,
+                        kernel_s: 0.0,
+                        points_per_s: timed.len() as f64 / secs,
+                        visits_per_gather: st.visits as f64 / timed.len() as f64,
+                        relmse: err,
+                        cpu_agreement: None,
+                    });
+                }
+                if cfg.device == DeviceChoice::Cpu {
+                    continue;
+                }
+                let devices = match crate::cl::select(cfg.device, cfg.cl_device) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        log(&format!("  OpenCL: {e}"));
+                        continue;
+                    }
+                };
+                for &mapping in &cfg.mappings {
+                    let mut cl = MicroGatherCl::new(
+                        devices.clone(),
+                        &scene.materials,
+                        &h,
+                        &params,
+                        mapping,
+                        None,
+                    )
+                    .map_err(|e| Error::Other(e.to_string()))?;
+                    let gpu_check = accumulate(
+                        check.len(),
+                        &t_check,
+                        &cl.gather_tasks(&t_check)
+                            .map_err(|e| Error::Other(e.to_string()))?,
+                    );
+                    let q = crate::gather::micro::MicroGather::queries(&scene, &points);
+                    let tasks = make_tasks(&scene, &q);
+                    // Warm-up (program build happened in `new`; this pays first-launch costs).
+                    cl.gather_tasks(&tasks[..tasks.len().min(4096)])
+                        .map_err(|e| Error::Other(e.to_string()))?;
+                    cl.stats = Default::default();
+                    let t = Instant::now();
+                    cl.gather_tasks(&tasks)
+                        .map_err(|e| Error::Other(e.to_string()))?;
+                    let secs = t.elapsed().as_secs_f64();
+                    let st = cl.stats.clone();
+                    let agreement = max_rel(&cpu_check, &gpu_check);
+                    let err = relmse(&reference, &gpu_check);
+                    let dev = cl.device_names().join(" + ");
+                    log(&format!(
+                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5}, CPU agreement {agreement:.1e}",
+                        points.len() as f64 / secs,
+                        st.kernel_seconds,
+                        st.visits as f64 / points.len() as f64
+                    ));
+                    rows.push(Row {
+                        scene: name.clone(),
+                        strategy: format!(
+                            "micro OpenCL ({})",
+                            if mapping == Mapping::WorkItem {
+                                "work-item"
+                            } else {
+                                "local mem"
+                            }
+                        ),
+                        device: dev,
+                        resolution: res,
+                        points: h.leaves as usize,
+                        hierarchy_s,
+                        hierarchy_mib: mib,
+                        timed_points: points.len(),
+                        gather_s: secs,
+                        kernel_s: st.kernel_seconds,
+                        points_per_s: points.len() as f64 / secs,
+                        visits_per_gather: st.visits as f64 / points.len() as f64,
+                        relmse: err,
+                        cpu_agreement: Some(agreement),
+                    });
+                }
+            }
+        }
+    }
+    let date = std::process::Command::new("date")
+        .arg("-u")
+        .arg("+%Y-%m-%d %H:%M UTC")
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let machine = format!("{} CPU threads", rayon::current_num_threads());
+    Ok(BenchReport {
+        date,
+        machine,
+        stages,
+        rows,
+    })
+}
+
+impl BenchReport {
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "Benchmark {} ({})\n\n| scene | triangles | gather points | load s | BVH s | photons s | eye s |\n|---|---|---|---|---|---|---|\n",
+            self.date, self.machine
+        );
+        for st in &self.stages {
+            s += &format!(
+                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
+                st.scene,
+                st.triangles,
+                st.gather_points,
+                st.load_s,
+                st.bvh_s,
+                st.photons_s,
+                st.eye_s
+            );
+        }
+        s += "\n| scene | strategy | device | R | points | hierarchy s | MiB | timed points | gather s | kernel s | gather points/s | visits/gather | relMSE vs ref | CPU agreement |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        for r in &self.rows {
+            s += &format!(
+                "| {} | {} | {} | {} | {} | {:.2} | {:.1} | {} | {:.3} | {:.3} | {:.0} | {:.0} | {:.5} | {} |\n",
+                r.scene,
+                r.strategy,
+                r.device,
+                if r.resolution > 0 {
+                    r.resolution.to_string()
+                } else {
+                    "-".into()
+                },
+                if r.points > 0 {
+                    r.points.to_string()
+                } else {
+                    "-".into()
+                },
+                r.hierarchy_s,
+                r.hierarchy_mib,
+                r.timed_points,
+                r.gather_s,
+                r.kernel_s,
+                r.points_per_s,
+                r.visits_per_gather,
+                r.relmse,
+                r.cpu_agreement
+                    .map(|a| format!("{a:.1e}"))
+                    .unwrap_or_else(|| "-".into())
+            );
+        }
+        s
+    }
+}
