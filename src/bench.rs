@@ -79,6 +79,8 @@ pub struct Row {
     pub visits_per_gather: f64,
     /// relMSE of the gathered radiance against the converged ray-traced gather (check subset).
     pub relmse: f64,
+    /// Mean gathered radiance over the reference's (check subset): 1 = unbiased on average.
+    pub mean_ratio: f64,
     /// Max relative difference to the CPU micro gather on the check subset (OpenCL only).
     pub cpu_agreement: Option<f64>,
 }
@@ -142,6 +144,10 @@ pub fn camera_gather_points(sc: &SceneContext, w: u32, h: u32, seed: u64) -> Vec
 
 fn relmse(reference: &[Rgb], test: &[Rgb]) -> f64 {
     crate::compare::metrics(reference, test).relmse
+}
+
+fn mean_ratio(reference: &[Rgb], test: &[Rgb]) -> f64 {
+    crate::compare::metrics(reference, test).mean_ratio
 }
 
 fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
@@ -239,9 +245,10 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             let t = Instant::now();
             let _ = g.gather(&gctx, &timed);
             let secs = t.elapsed().as_secs_f64();
-            let err = relmse(&reference, &g.gather(&gctx, &check));
+            let got = g.gather(&gctx, &check);
+            let (err, ratio) = (relmse(&reference, &got), mean_ratio(&reference, &got));
             log(&format!(
-                "  raytrace fg_samples={fg}: {:.0} points/s, relMSE {err:.5}",
+                "  raytrace fg_samples={fg}: {:.0} points/s, relMSE {err:.5} mean ratio {ratio:.3}",
                 timed.len() as f64 / secs
             ));
             rows.push(Row {
@@ -258,6 +265,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 points_per_s: timed.len() as f64 / secs,
                 visits_per_gather: 0.0,
                 relmse: err,
+                mean_ratio: ratio,
                 cpu_agreement: None,
             });
         }
@@ -293,9 +301,12 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                     let t = Instant::now();
                     let (_, st) = gather_tasks(&h, &scene, &tasks, &params, &bg);
                     let secs = t.elapsed().as_secs_f64();
-                    let err = relmse(&reference, &cpu_check);
+                    let (err, ratio) = (
+                        relmse(&reference, &cpu_check),
+                        mean_ratio(&reference, &cpu_check),
+                    );
                     log(&format!(
-                        "  micro CPU R={res}: {:.0} points/s, {:.0} visits/gather, relMSE {err:.5}",
+                        "  micro CPU R={res}: {:.0} points/s, {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}",
                         timed.len() as f64 / secs,
                         st.visits as f64 / timed.len() as f64
                     ));
@@ -313,6 +324,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         points_per_s: timed.len() as f64 / secs,
                         visits_per_gather: st.visits as f64 / timed.len() as f64,
                         relmse: err,
+                        mean_ratio: ratio,
                         cpu_agreement: None,
                     });
                 }
@@ -327,15 +339,20 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                     }
                 };
                 for &mapping in &cfg.mappings {
-                    let mut cl = MicroGatherCl::new(
+                    let mut cl = match MicroGatherCl::new(
                         devices.clone(),
                         &scene.materials,
                         &h,
                         &params,
                         mapping,
                         None,
-                    )
-                    .map_err(|e| Error::Other(e.to_string()))?;
+                    ) {
+                        Ok(c) => c,
+                        Err(e) => {
+                            log(&format!("  micro OpenCL {mapping:?} R={res}: {e}"));
+                            continue;
+                        }
+                    };
                     let gpu_check = accumulate(
                         check.len(),
                         &t_check,
@@ -354,10 +371,13 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                     let secs = t.elapsed().as_secs_f64();
                     let st = cl.stats.clone();
                     let agreement = max_rel(&cpu_check, &gpu_check);
-                    let err = relmse(&reference, &gpu_check);
+                    let (err, ratio) = (
+                        relmse(&reference, &gpu_check),
+                        mean_ratio(&reference, &gpu_check),
+                    );
                     let dev = cl.device_names().join(" + ");
                     log(&format!(
-                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5}, CPU agreement {agreement:.1e}",
+                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}, CPU agreement {agreement:.1e}",
                         points.len() as f64 / secs,
                         st.kernel_seconds,
                         st.visits as f64 / points.len() as f64
@@ -383,6 +403,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         points_per_s: points.len() as f64 / secs,
                         visits_per_gather: st.visits as f64 / points.len() as f64,
                         relmse: err,
+                        mean_ratio: ratio,
                         cpu_agreement: Some(agreement),
                     });
                 }
@@ -423,10 +444,10 @@ impl BenchReport {
                 st.eye_s
             );
         }
-        s += "\n| scene | strategy | device | R | points | hierarchy s | MiB | timed points | gather s | kernel s | gather points/s | visits/gather | relMSE vs ref | CPU agreement |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "\n| scene | strategy | device | R | points | hierarchy s | MiB | timed points | gather s | kernel s | gather points/s | visits/gather | relMSE vs ref | mean ratio | CPU agreement |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
             s += &format!(
-                "| {} | {} | {} | {} | {} | {:.2} | {:.1} | {} | {:.3} | {:.3} | {:.0} | {:.0} | {:.5} | {} |\n",
+                "| {} | {} | {} | {} | {} | {:.2} | {:.1} | {} | {:.3} | {:.3} | {:.0} | {:.0} | {:.5} | {:.3} | {} |\n",
                 r.scene,
                 r.strategy,
                 r.device,
@@ -448,6 +469,7 @@ impl BenchReport {
                 r.points_per_s,
                 r.visits_per_gather,
                 r.relmse,
+                r.mean_ratio,
                 r.cpu_agreement
                     .map(|a| format!("{a:.1e}"))
                     .unwrap_or_else(|| "-".into())

@@ -11,13 +11,26 @@ use microrender::micro::{MicroParams, MicroQuery, build_hierarchy, gather_batch}
 use microrender::sampling::Pcg32;
 use microrender::scene::Scene;
 
-/// A smooth radiance field over the Cornell box (millimetres), different per side.
-fn field(p: Vec3) -> Rgb {
-    Rgb::new(
-        0.2 + p.x / 556.0,
-        0.2 + p.y / 548.8,
-        0.2 + (p.z / 559.2) * (p.x / 556.0),
-    )
+/// A smooth radiance field over the scene's bounding box; the back side of a surface shows half.
+#[derive(Clone, Copy)]
+struct Field {
+    lo: Vec3,
+    ext: Vec3,
+}
+
+impl Field {
+    fn new(scene: &Scene) -> Self {
+        let (lo, hi) = scene.bounds();
+        Field {
+            lo,
+            ext: (hi - lo).max(Vec3::splat(1e-6)),
+        }
+    }
+    fn at(&self, p: Vec3, front: bool) -> Rgb {
+        let q = (p - self.lo) / self.ext;
+        let c = Rgb::new(0.2 + q.x, 0.2 + q.y, 0.2 + q.z * q.x);
+        if front { c } else { c * 0.5 }
+    }
 }
 
 /// Gather points: first hits of camera rays through random pixels.
@@ -49,13 +62,44 @@ fn gather_points(scene: &Scene, accel: &Accel, n: usize, seed: u64) -> Vec<Micro
     out
 }
 
-fn traced(scene: &Scene, accel: &Accel, x: Vec3, ng: Vec3, d: Vec3) -> Option<(f32, Rgb)> {
+fn traced(
+    scene: &Scene,
+    accel: &Accel,
+    f: &Field,
+    x: Vec3,
+    ng: Vec3,
+    d: Vec3,
+) -> Option<(f32, Rgb)> {
     let ray = Ray::spawn(x, ng, d);
     let h = accel.intersect(&ray)?;
     let hit = SurfaceHit::new(scene, &ray, &h);
+    let front = hit.ns.dot(-d) > 0.0;
     // One-sided materials: seen from behind they are black, as the discs' back sides are.
-    let front = hit.ng.dot(-d) > 0.0;
-    Some((h.t, if front { field(hit.p) } else { Rgb::ZERO }))
+    let two = microrender::micro::two_sided(scene, hit.tri);
+    Some((
+        h.t,
+        if front || two {
+            f.at(hit.p, front)
+        } else {
+            Rgb::ZERO
+        },
+    ))
+}
+
+fn shade(scene: &Scene, f: &Field, p: &microrender::micro::points::SurfacePoint) -> LeafShade {
+    let two = microrender::micro::two_sided(scene, p.tri);
+    LeafShade {
+        front: f.at(p.p, true),
+        back: if two { f.at(p.p, false) } else { Rgb::ZERO },
+        two_sided: two,
+    }
+}
+
+struct Agreement {
+    hole_fraction: f64,
+    mean_bias: f64,
+    median: f64,
+    p90: f64,
 }
 
 fn hit_normal_cos(scene: &Scene, accel: &Accel, x: Vec3, ng: Vec3, d: Vec3) -> f32 {
@@ -66,24 +110,20 @@ fn hit_normal_cos(scene: &Scene, accel: &Accel, x: Vec3, ng: Vec3, d: Vec3) -> f
         .unwrap_or(1.0)
 }
 
-#[test]
-fn micro_buffers_agree_with_ray_traced_directions() {
-    let scene = microrender::scene::cornell::cornell_box();
-    let accel = Accel::build(&scene);
+/// Micro-buffers against ray tracing of the same pixel directions, with the analytic field.
+fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreement {
+    let accel = Accel::build(scene);
+    let f = Field::new(scene);
     let pp = PointParams {
-        points: 200_000,
+        points,
         candidates: 8,
         radius_factor: 1.5,
         seed: 1,
         density: None,
     };
-    let h = build_hierarchy(&scene, &pp, |p| LeafShade {
-        front: field(p.p),
-        back: Rgb::ZERO,
-        two_sided: false,
-    });
-    let queries = gather_points(&scene, &accel, 300, 11);
-    let res = 16;
+    let h = build_hierarchy(scene, &pp, |p| shade(scene, &f, p));
+    let queries = gather_points(scene, &accel, nqueries, 11);
+    let scene = scene;
     let mut buf = MicroBuffer::new(res);
     let mut stats = TraversalStats::default();
     let (mut disagree, mut total_px) = (0usize, 0usize);
@@ -91,6 +131,8 @@ fn micro_buffers_agree_with_ray_traced_directions() {
     let mut worst_rel = 0.0f64;
     let mut rels = vec![];
     let mut kinds = [0usize; 3];
+    let (mut err_ok, mut err_bad) = (0.0f64, 0.0f64);
+    let (mut side_half, mut side_double, mut other_off) = (0usize, 0usize, 0usize);
     for q in &queries {
         let m = &scene.materials[q.material as usize];
         let ctx = BsdfCtx {
@@ -117,7 +159,7 @@ fn micro_buffers_agree_with_ray_traced_directions() {
                 continue;
             }
             total_px += 1;
-            let hit = traced(&scene, &accel, q.p, q.ng, buf.dir[k]);
+            let hit = traced(scene, &accel, &f, q.p, q.ng, buf.dir[k]);
             if let Some((t, l)) = hit {
                 rt += l * buf.weight[k];
                 // A hole or a wrong surface: nothing splatted, or a node farther from the true hit
@@ -129,11 +171,32 @@ fn micro_buffers_agree_with_ray_traced_directions() {
                     let pdf = m.lobe_pdf(&ctx, 0, q.wo, wl).max(1e-4);
                     let pixel_radius =
                         (1.0 / ((res * res) as f32 * pdf) / std::f32::consts::PI).sqrt();
-                    let cos_in = hit_normal_cos(&scene, &accel, q.p, q.ng, buf.dir[k]).max(0.2);
+                    let cos_in = hit_normal_cos(scene, &accel, q.p, q.ng, buf.dir[k]).max(0.2);
                     let true_hit = x + buf.dir[k] * t;
                     (node.center() - true_hit).length()
                         <= 2.0 * node.radius + 2.0 * t * pixel_radius / cos_in
                 };
+                let mv = if buf.index[k] == NO_NODE {
+                    Rgb::ZERO
+                } else {
+                    h.nodes[buf.index[k] as usize].radiance_towards(x)
+                };
+                let dv = ((mv - l) * buf.weight[k]).element_sum() as f64;
+                if ok {
+                    err_ok += dv
+                } else {
+                    err_bad += dv
+                }
+                if ok && l.element_sum() > 0.0 {
+                    let r = mv.element_sum() / l.element_sum();
+                    if (r - 0.5).abs() < 0.1 {
+                        side_half += 1
+                    } else if (r - 2.0).abs() < 0.3 {
+                        side_double += 1
+                    } else if (r - 1.0).abs() > 0.1 {
+                        other_off += 1
+                    }
+                }
                 if !ok {
                     disagree += 1;
                     if buf.index[k] == NO_NODE {
@@ -159,35 +222,95 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         rels.push(rel);
     }
     rels.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let hole_fraction = disagree as f64 / total_px as f64;
-    let mean_bias = sum_micro / sum_rt - 1.0;
-    let median = rels[rels.len() / 2];
-    let p90 = rels[rels.len() * 9 / 10];
+    let npx = (res * res) as f64;
     eprintln!(
-        "holes/disagreement {:.4}, mean bias {:+.4}, per-point rel. error median {:.4} p90 {:.4} worst {:.4}, visits/buffer {:.0}, post leaves/buffer {:.2}",
-        hole_fraction,
-        mean_bias,
-        median,
-        p90,
+        "well-placed pixels at half {side_half}, double {side_double}, otherwise off {other_off}"
+    );
+    eprintln!(
+        "bias split: well-placed pixels {:+.4}, misplaced pixels {:+.4} (of the traced total)",
+        err_ok / npx / sum_rt,
+        err_bad / npx / sum_rt
+    );
+    let a = Agreement {
+        hole_fraction: disagree as f64 / total_px as f64,
+        mean_bias: sum_micro / sum_rt - 1.0,
+        median: rels[rels.len() / 2],
+        p90: rels[rels.len() * 9 / 10],
+    };
+    eprintln!(
+        "{}: holes/disagreement {:.4} (empty {} nearer {} farther {}), mean bias {:+.4}, per-point rel. error median {:.4} p90 {:.4} worst {:.4}, visits/buffer {:.0}, post leaves/buffer {:.2}",
+        scene.source.display(),
+        a.hole_fraction,
+        kinds[0],
+        kinds[1],
+        kinds[2],
+        a.mean_bias,
+        a.median,
+        a.p90,
         worst_rel,
         stats.visits as f64 / stats.buffers as f64,
         stats.post_leaves as f64 / stats.buffers as f64
     );
-    eprintln!(
-        "disagreeing pixels: empty {} nearer {} farther {}",
-        kinds[0], kinds[1], kinds[2]
+    a
+}
+
+#[test]
+fn micro_buffers_agree_with_ray_traced_directions() {
+    let a = agreement(
+        &microrender::scene::cornell::cornell_box(),
+        200_000,
+        300,
+        16,
     );
     // Measured on this setup (200k points, R = 16): holes 0.025, bias +0.005, median 0.022,
     // p90 0.062. The bounds leave room for seed changes, not for a regression.
     assert!(
-        hole_fraction < 0.04,
-        "hole/disagreement fraction {hole_fraction}"
+        a.hole_fraction < 0.04,
+        "hole/disagreement fraction {}",
+        a.hole_fraction
     );
-    assert!(mean_bias.abs() < 0.015, "mean bias {mean_bias}");
+    assert!(a.mean_bias.abs() < 0.015, "mean bias {}", a.mean_bias);
     assert!(
-        median < 0.035 && p90 < 0.09,
-        "per-point errors median {median} p90 {p90}"
+        a.median < 0.035 && a.p90 < 0.09,
+        "per-point errors median {} p90 {}",
+        a.median,
+        a.p90
     );
+}
+
+fn shared_scene(rel: &str) -> Option<Scene> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/scenes")
+        .join(rel);
+    if !p.exists() {
+        assert!(
+            std::env::var("MICRORENDER_REQUIRE_SHARED").is_err(),
+            "{} missing",
+            p.display()
+        );
+        eprintln!("skipping: {} not found", p.display());
+        return None;
+    }
+    Some(microrender::scene::load::load(&p, &Default::default()).expect("scene loads"))
+}
+
+#[test]
+fn micro_buffers_agree_on_sponza() {
+    let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
+        return;
+    };
+    let a = agreement(&scene, 300_000, 200, 16);
+    // Measured (300k points, R = 16): disagreement 0.09, bias −0.06, median per-point error
+    // 0.065. Nearly all of the bias is at convex edges, where the discs of one face overhang the
+    // edge and are seen from behind (a disc representation's limit; larger discs trade it for
+    // over-occlusion). The bounds hold that level, not a regression.
+    assert!(
+        a.hole_fraction < 0.11,
+        "hole/disagreement fraction {}",
+        a.hole_fraction
+    );
+    assert!(a.mean_bias.abs() < 0.08, "mean bias {}", a.mean_bias);
+    assert!(a.median < 0.09, "per-point median error {}", a.median);
 }
 
 #[test]
@@ -202,11 +325,8 @@ fn gather_batch_is_deterministic_and_matches_single_points() {
         resolution: 8,
         threshold: 1.0,
     };
-    let h = build_hierarchy(&scene, &params.points, |p| LeafShade {
-        front: field(p.p),
-        back: Rgb::ZERO,
-        two_sided: false,
-    });
+    let f = Field::new(&scene);
+    let h = build_hierarchy(&scene, &params.points, |p| shade(&scene, &f, p));
     let q = gather_points(&scene, &accel, 600, 5);
     let bg = |_: Vec3| Rgb::ZERO;
     let one = rayon::ThreadPoolBuilder::new()

@@ -17,6 +17,8 @@ pub const NO_NODE: u32 = u32::MAX;
 pub const MAX_POST: usize = 32;
 /// Deepest traversal stack: the tree is balanced, so 2·log2(leaves) + slack is plenty.
 pub const MAX_STACK: usize = 96;
+/// A splat replaces a pixel's node only when nearer by more than this relative margin.
+pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct TraversalStats {
@@ -162,10 +164,13 @@ pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
     }
 }
 
-/// Whether the ray `x + t·dir` passes through the node: through its disc of radius `radius` in
-/// its plane when the node is flat, else through its bounding sphere.
+/// Where the ray `x + t·dir` meets the node, or infinity when it misses: a flat node is a disc
+/// of its radius in its plane (plus its slab's slack); any other node a sphere of its coverage
+/// radius, met at the ray's closest approach to the centre. Depths are distances along the
+/// pixel's ray, so a large node whose centre lies off to the side still wins against a small one
+/// behind it.
 #[inline]
-pub fn covers(node: &Node, x: Vec3, dir: Vec3) -> bool {
+pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
     let v = node.center() - x;
     if node.cone_cos >= FLAT_CONE_COS {
         let denom = dir.dot(node.axis());
@@ -173,18 +178,32 @@ pub fn covers(node: &Node, x: Vec3, dir: Vec3) -> bool {
             let t = v.dot(node.axis()) / denom;
             if t > 0.0 {
                 let slack = node.slab * (1.0 - denom * denom).max(0.0).sqrt() / denom.abs();
-                return (x + dir * t - node.center()).length() <= node.radius + slack;
+                return if (x + dir * t - node.center()).length() <= node.radius + slack {
+                    t
+                } else {
+                    f32::INFINITY
+                };
             }
         }
     }
     let tc = v.dot(dir);
-    tc > 0.0 && v.length_squared() - tc * tc <= node.radius * node.radius
+    let r = if node.cone_cos >= FLAT_CONE_COS {
+        node.radius
+    } else {
+        node.slab
+    };
+    if tc > 0.0 && v.length_squared() - tc * tc <= r * r {
+        tc
+    } else {
+        f32::INFINITY
+    }
 }
 
-/// Splats node `i` (at distance `d`) into the pixels around `px` whose rays it actually covers, so
-/// that a node claims neither pixels beside a silhouette nor only one of two pixels it straddles.
+/// Splats node `i` into the pixels around `px` whose rays it actually covers (with the depth at
+/// which each ray meets it), so that a node claims neither pixels beside a silhouette nor only one
+/// of two pixels it straddles.
 #[inline]
-pub fn splat(node: &Node, i: u32, x: Vec3, d: f32, px: u32, buf: &mut MicroBuffer) {
+pub fn splat(node: &Node, i: u32, x: Vec3, px: u32, buf: &mut MicroBuffer) {
     let res = buf.res as i32;
     let (pi, pj) = ((px % buf.res) as i32, (px / buf.res) as i32);
     for dj in -1..=1 {
@@ -194,8 +213,15 @@ pub fn splat(node: &Node, i: u32, x: Vec3, d: f32, px: u32, buf: &mut MicroBuffe
                 continue;
             }
             let k = (b * res + a) as usize;
-            if d < buf.depth[k] && buf.weight[k] != Rgb::ZERO && covers(node, x, buf.dir[k]) {
-                buf.depth[k] = d;
+            if buf.weight[k] == Rgb::ZERO {
+                continue;
+            }
+            let t = coverage_depth(node, x, buf.dir[k]);
+            // Coplanar nodes of one surface meet the ray at the same depth up to rounding: the
+            // first keeps the pixel unless the newcomer is clearly nearer, so that rounding
+            // (host vs device) cannot flip the choice.
+            if t < buf.depth[k] * DEPTH_TIE {
+                buf.depth[k] = t;
                 buf.index[k] = i;
             }
         }
@@ -275,7 +301,8 @@ pub fn traverse(
                 // glossy peak) may still reach where it is high: bound it by its rim too.
                 pdf = pdf.max(rim_pdf_max(q, wl, node.radius / d));
             }
-            if omega * npix * pdf > threshold {
+            let cover = omega * npix * pdf;
+            if cover > threshold {
                 refine = true;
             } else if let Some(u) = q.material.lobe_inverse(&q.ctx, q.lobe, q.wo, wl) {
                 refine = false;
@@ -309,7 +336,7 @@ pub fn traverse(
         }
         if let Some(px) = splat_px {
             stats.splats += 1;
-            splat(node, i, q.x, d, px, buf);
+            splat(node, i, q.x, px, buf);
         }
     }
     // Post-traversal list: leaves larger than a pixel, resolved exactly per pixel.

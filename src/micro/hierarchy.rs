@@ -38,7 +38,9 @@ pub struct Node {
     pub cone_cos: f32,
     /// Outgoing radiance seen from the `+axis` side (area-weighted mean over the leaves).
     pub front: [f32; 3],
-    /// Half-thickness of the leaf centres along `axis` (0 for a leaf): a flat node has ~0.
+    /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
+    /// (0 for a leaf). Other nodes: the radius of a disc of the node's surface area, which
+    /// splatting uses as the node's coverage.
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],
@@ -259,33 +261,89 @@ impl Hierarchy {
         h
     }
 
-    /// Flatness of nearly-parallel nodes: half the spread of their leaf planes along the axis.
-    /// Nodes whose normals spread (cone wider than ~0.8°) are never treated as flat: slab = radius.
+    /// Flatness of nearly-parallel nodes: half the spread of their leaf planes along the axis;
+    /// for the others, the coverage radius (see [`Node::slab`]).
     fn compute_slabs(&mut self) {
         let mut spans = Vec::with_capacity(self.nodes.len());
         self.visit(|i, n, first| spans.push((i, n, first)));
-        let slabs: Vec<(u32, f32)> = spans
+        let mut leaf_node = vec![0u32; self.leaves as usize];
+        for &(i, n, first) in &spans {
+            if n == 1 {
+                leaf_node[first as usize] = i;
+            }
+        }
+        // (node, slab, layered radiance of a flat node: +axis side, −axis side)
+        type Update = (u32, f32, Option<(Rgb, Rgb)>);
+        let updates: Vec<Update> = spans
             .par_iter()
             .map(|&(i, n, first)| {
                 let node = &self.nodes[i as usize];
                 if n == 1 {
-                    return (i, 0.0);
+                    return (i, 0.0, None);
                 }
                 if node.cone_cos < FLAT_CONE_COS {
-                    return (i, node.radius);
+                    // Not flat: the slot holds the coverage radius instead, that of a disc with
+                    // the node's surface area (a curved or thin cluster covers far less of the
+                    // view than its bounding sphere), never more than the sphere.
+                    return (
+                        i,
+                        (self.area[i as usize] / std::f32::consts::PI)
+                            .sqrt()
+                            .min(node.radius),
+                        None,
+                    );
                 }
                 let a = node.axis();
+                let range = first as usize..(first + n) as usize;
                 let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-                for p in &self.points[first as usize..(first + n) as usize] {
+                for p in &self.points[range.clone()] {
                     let h = p.p.dot(a);
                     lo = lo.min(h);
                     hi = hi.max(h);
                 }
-                (i, 0.5 * (hi - lo))
+                // Parallel layers (the two faces of a wall, a floor under a table top): a viewer
+                // on the +axis side sees the top layer, one on the −axis side the bottom layer, so
+                // each side's radiance comes from its own layer, not from a mix of both.
+                // Within about two disc radii it is one surface: every leaf counts on both sides.
+                let disc = self.points[first as usize].radius;
+                let delta = if hi - lo < 2.0 * disc {
+                    hi - lo
+                } else {
+                    0.25 * (hi - lo)
+                };
+                let (mut top, mut wt, mut bottom, mut wb) = (Rgb::ZERO, 0.0f32, Rgb::ZERO, 0.0f32);
+                for k in range {
+                    let p = &self.points[k];
+                    let leaf = &self.nodes[leaf_node[k] as usize];
+                    let (plus, minus) = if p.n.dot(a) >= 0.0 {
+                        (leaf.front, leaf.back)
+                    } else {
+                        (leaf.back, leaf.front)
+                    };
+                    let h = p.p.dot(a);
+                    if h >= hi - delta {
+                        top += Rgb::from_array(plus) * p.area;
+                        wt += p.area;
+                    }
+                    if h <= lo + delta {
+                        bottom += Rgb::from_array(minus) * p.area;
+                        wb += p.area;
+                    }
+                }
+                (
+                    i,
+                    0.5 * (hi - lo),
+                    Some((top / wt.max(1e-30), bottom / wb.max(1e-30))),
+                )
             })
             .collect();
-        for (i, s) in slabs {
-            self.nodes[i as usize].slab = s;
+        for (i, s, layered) in updates {
+            let node = &mut self.nodes[i as usize];
+            node.slab = s;
+            if let Some((front, back)) = layered {
+                node.front = front.to_array();
+                node.back = back.to_array();
+            }
         }
     }
 
@@ -319,6 +377,7 @@ impl Hierarchy {
         }
         if self.leaves > 0 {
             rec(self, 0, self.leaves, 0, shade_in_leaf_order);
+            self.compute_slabs();
         }
     }
 
@@ -440,7 +499,10 @@ mod tests {
         // Check on one-sided subtrees (no flipping): front = Σ a_k L_k / Σ a_k.
         h.visit(|i, n, first| {
             let node = h.nodes[i as usize];
-            if n < 2 || node.flags & NODE_TWO_SIDED != 0 {
+            // One-sided subtrees (no flipping); flat ones only when they are a single layer.
+            let flat_layers = node.cone_cos >= FLAT_CONE_COS
+                && 2.0 * node.slab >= 2.0 * h.points[first as usize].radius;
+            if n < 2 || node.flags & NODE_TWO_SIDED != 0 || flat_layers {
                 return;
             }
             let (mut s, mut a) = (Rgb::ZERO, 0.0f32);

@@ -66,7 +66,7 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
     return 0;
 }
 
-inline int covers(__global const Node* node, float3 x, float3 dir) {
+inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     float3 c = gld3(node->center);
     float3 v = c - x;
     if (node->cone_cos >= FLAT_CONE_COS) {
@@ -76,12 +76,13 @@ inline int covers(__global const Node* node, float3 x, float3 dir) {
             float t = dot(v, a) / denom;
             if (t > 0.0f) {
                 float slack = node->slab * sqrt(fmax(1.0f - denom * denom, 0.0f)) / fabs(denom);
-                return length(x + dir * t - c) <= node->radius + slack;
+                return length(x + dir * t - c) <= node->radius + slack ? t : INFINITY;
             }
         }
     }
     float tc = dot(v, dir);
-    return tc > 0.0f && dot(v, v) - tc * tc <= node->radius * node->radius;
+    float r = node->cone_cos >= FLAT_CONE_COS ? node->radius : node->slab;
+    return (tc > 0.0f && dot(v, v) - tc * tc <= r * r) ? tc : INFINITY;
 }
 
 inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
@@ -141,7 +142,8 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
             if (omega * (float)NPIX * pdf <= threshold && omega * (float)NPIX * fmax(pdf, M_1_PI_F) > threshold) \
                 pdf = fmax(pdf, rim_pdf_max(q, wl, node->radius / d));                                \
             float2 u;                                                                                 \
-            if (omega * (float)NPIX * pdf > threshold) {                                              \
+            float cover = omega * (float)NPIX * pdf;                                                  \
+            if (cover > threshold) {                                                                  \
                 refine = 1;                                                                           \
             } else if (mat_lobe_inverse(q->m, q->albedo, q->lobe, q->wo, wl, &u)) {                   \
                 px = square_to_pixel(polar_params_to_square(u)); have_px = 1;                         \
@@ -172,11 +174,10 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
                     int a = pi + di, b = pj + dj;                                                     \
                     if (a < 0 || b < 0 || a >= RES || b >= RES) continue;                             \
                     uint k = (uint)(b * RES + a);                                                     \
-                    if (!(d < depth[k])) continue;                                                    \
                     float3 dir, w;                                                                    \
-                    if (pixel_sample(q, k, &dir, &w) && covers(node, q->x, dir)) {                    \
-                        depth[k] = d; index[k] = i;                                                   \
-                    }                                                                                \
+                    if (!pixel_sample(q, k, &dir, &w)) continue;                                      \
+                    float t = coverage_depth(node, q->x, dir);                                        \
+                    if (t < depth[k] * DEPTH_TIE) { depth[k] = t; index[k] = i; }                     \
                 }                                                                                    \
         }                                                                                            \
     }                                                                                                \
