@@ -6,14 +6,16 @@ use microrender::accel::{Accel, SurfaceHit};
 use microrender::cl::layout::{ClLayout, host_layout};
 use microrender::cl::micro::{Mapping, MicroGatherCl};
 use microrender::cl::{ClDevice, ClError, DeviceChoice, DeviceInfo, program, select};
-use microrender::material::gpu::GpuMaterial;
+use microrender::material::gpu::{GpuMaterial, gpu_materials};
+use microrender::material::{Bsdf, BsdfCtx, Material, Microfacet};
 use microrender::math::{Frame, Rgb, Vec2, Vec3};
 use microrender::micro::hierarchy::{LeafShade, Node};
 use microrender::micro::points::PointParams;
 use microrender::micro::task::{LobeTask, make_tasks};
 use microrender::micro::{MicroParams, MicroQuery, build_hierarchy, gather_tasks};
-use microrender::sampling::Pcg32;
+use microrender::sampling::{Pcg32, square_to_uniform_sphere};
 use microrender::scene::Scene;
+use microrender::texture::Tex;
 
 fn device() -> Option<DeviceInfo> {
     match select(DeviceChoice::Auto, None) {
@@ -110,15 +112,11 @@ fn queries(scene: &Scene, n: usize) -> Vec<MicroQuery> {
     out
 }
 
-#[test]
-fn opencl_gather_matches_cpu_gather_on_the_same_tasks() {
-    let Some(dev) = device() else { return };
-    let scene = microrender::scene::cornell::cornell_box();
-    for (res, mapping) in [
-        (8u32, Mapping::WorkItem),
-        (16, Mapping::WorkItem),
-        (16, Mapping::LocalMemory),
-    ] {
+/// CPU and OpenCL gathers of the same lobe tasks of `scene`: at most 1 % of the tasks may differ
+/// by more than 1e-3 (relative to the task's largest channel, floored at 1e-3), and the totals
+/// agree to 1e-3. Returns (worst relative difference, tasks above 1e-3, tasks).
+fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping)]) {
+    for &(res, mapping) in runs {
         let params = MicroParams {
             points: PointParams {
                 points: 40_000,
@@ -127,13 +125,13 @@ fn opencl_gather_matches_cpu_gather_on_the_same_tasks() {
             resolution: res,
             threshold: 1.0,
         };
-        let h = build_hierarchy(&scene, &params.points, |p| LeafShade {
+        let h = build_hierarchy(scene, &params.points, |p| LeafShade {
             front: field(p.p),
             back: Rgb::splat(0.05),
             two_sided: false,
         });
-        let tasks: Vec<LobeTask> = make_tasks(&scene, &queries(&scene, 400));
-        let (cpu, _) = gather_tasks(&h, &scene, &tasks, &params, &|_| Rgb::ZERO);
+        let tasks: Vec<LobeTask> = make_tasks(scene, &queries(scene, 400));
+        let (cpu, _) = gather_tasks(&h, scene, &tasks, &params, &|_| Rgb::ZERO);
         let mut cl = MicroGatherCl::new(
             vec![dev.clone()],
             &scene.materials,
@@ -153,22 +151,391 @@ fn opencl_gather_matches_cpu_gather_on_the_same_tasks() {
                 off += 1;
             }
         }
+        let nonzero = cpu.iter().filter(|c| c.max_element() > 0.0).count();
         eprintln!(
-            "R={res} {mapping:?}: worst relative difference {worst:.2e}, {off} of {} tasks above 1e-3",
+            "{label} R={res} {mapping:?}: worst relative difference {worst:.2e}, {off} of {} tasks above 1e-3 ({nonzero} nonzero)",
             tasks.len()
+        );
+        // A test that compares zeros proves nothing.
+        assert!(
+            nonzero * 2 > tasks.len(),
+            "{label}: most tasks gather nothing"
         );
         // Float rounding (acos/atan2 on the device) can flip a refine/splat decision for a
         // node exactly at the threshold; such tasks must stay rare and the totals agree.
         assert!(
             off * 100 <= tasks.len(),
-            "{off} tasks differ by more than 1e-3"
+            "{label}: {off} tasks differ by more than 1e-3"
         );
         let (sa, sb): (f32, f32) = (
             cpu.iter().map(|c| c.element_sum()).sum(),
             gpu.iter().map(|c| c.element_sum()).sum(),
         );
-        assert!((sa / sb - 1.0).abs() < 1e-3, "totals {sa} vs {sb}");
+        assert!((sa / sb - 1.0).abs() < 1e-3, "{label}: totals {sa} vs {sb}");
     }
+}
+
+#[test]
+fn opencl_gather_matches_cpu_gather_on_the_same_tasks() {
+    let Some(dev) = device() else { return };
+    let scene = microrender::scene::cornell::cornell_box();
+    differential(
+        &dev,
+        &scene,
+        "diffuse",
+        &[
+            (8u32, Mapping::WorkItem),
+            (16, Mapping::WorkItem),
+            (16, Mapping::LocalMemory),
+        ],
+    );
+}
+
+fn conductor(alpha: f32, distribution: Microfacet) -> Bsdf {
+    Bsdf::Conductor {
+        eta: Rgb::new(0.2, 0.92, 1.1),
+        k: Rgb::new(3.9, 2.45, 2.14),
+        specular: Rgb::new(1.0, 0.9, 0.8),
+        alpha,
+        distribution,
+    }
+}
+
+fn plastic(alpha: f32, distribution: Microfacet, nonlinear: bool) -> Bsdf {
+    Bsdf::Plastic {
+        diffuse: Tex::Const(Rgb::new(0.6, 0.3, 0.2)),
+        specular: Rgb::splat(0.9),
+        eta: 1.49,
+        alpha,
+        nonlinear,
+        distribution,
+    }
+}
+
+fn dielectric(eta: f32, alpha: f32, distribution: Microfacet) -> Bsdf {
+    Bsdf::Dielectric {
+        eta,
+        alpha,
+        reflect: Rgb::splat(0.95),
+        transmit: Rgb::new(0.9, 0.95, 1.0),
+        distribution,
+    }
+}
+
+fn oren_nayar() -> Bsdf {
+    Bsdf::OrenNayar {
+        reflectance: Tex::Const(Rgb::new(0.7, 0.5, 0.3)),
+        sigma: 0.4,
+    }
+}
+
+fn blend(a: Bsdf, b: Bsdf, w: f32) -> Bsdf {
+    Bsdf::Blend {
+        a: Box::new(a),
+        b: Box::new(b),
+        weight: Tex::Const(Rgb::splat(w)),
+    }
+}
+
+fn material(name: &str, bsdf: Bsdf, two_sided: bool) -> Material {
+    Material {
+        name: name.into(),
+        bsdf,
+        two_sided,
+        opacity: None,
+    }
+}
+
+#[test]
+fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
+    let Some(dev) = device() else { return };
+    let mut scene = microrender::scene::cornell::cornell_box();
+    scene.materials[0].bsdf = conductor(0.2, Microfacet::Ggx);
+    scene.materials[1].bsdf = plastic(0.2, Microfacet::Ggx, true);
+    scene.materials[2].bsdf = conductor(0.3, Microfacet::Beckmann);
+    differential(
+        &dev,
+        &scene,
+        "conductor GGX / rough plastic / conductor Beckmann",
+        &[(8, Mapping::WorkItem), (16, Mapping::LocalMemory)],
+    );
+    scene.materials[0].bsdf = plastic(0.3, Microfacet::Beckmann, false);
+    scene.materials[1].bsdf = blend(conductor(0.15, Microfacet::Ggx), oren_nayar(), 0.4);
+    scene.materials[2].bsdf = plastic(0.0, Microfacet::Ggx, false);
+    differential(
+        &dev,
+        &scene,
+        "rough plastic Beckmann / blend / smooth plastic",
+        &[(16, Mapping::WorkItem)],
+    );
+}
+
+#[test]
+fn opencl_gather_matches_cpu_gather_on_a_transmissive_material() {
+    let Some(dev) = device() else { return };
+    let mut scene = microrender::scene::cornell::cornell_box();
+    // The blocks and walls in glass: the transmission lobe gathers the lower hemisphere (the
+    // blocks' inner faces, seen from behind).
+    scene.materials[0].bsdf = dielectric(1.5, 0.3, Microfacet::Ggx);
+    scene.materials[1].bsdf = dielectric(1.33, 0.2, Microfacet::Beckmann);
+    scene.materials[2].bsdf = Bsdf::Mirror {
+        color: Rgb::splat(0.9),
+    };
+    let tasks = make_tasks(&scene, &queries(&scene, 400));
+    assert!(
+        tasks.iter().any(|t| t.lobe == 1),
+        "no transmission lobe task"
+    );
+    differential(
+        &dev,
+        &scene,
+        "rough dielectric",
+        &[(8, Mapping::WorkItem), (16, Mapping::WorkItem)],
+    );
+}
+
+/// The probe kernel: for each case (material block, lobe, wo, u, albedo, probe direction), the
+/// dispatch's sample, and its pdf and inverse at the sampled and at the probe direction.
+const PROBE: &str = r#"
+__kernel void lobe_probe(__global const GpuMaterial* mats, __global const float* in, uint n, __global float* out) {
+    uint g = get_global_id(0);
+    if (g >= n) return;
+    __global const float* c = in + 16 * g;
+    __global const GpuMaterial* m = mats + as_uint(c[0]);
+    uint lobe = as_uint(c[1]);
+    float3 wo = (float3)(c[2], c[3], c[4]);
+    float2 u = (float2)(c[5], c[6]);
+    float3 albedo = (float3)(c[7], c[8], c[9]);
+    float3 probe = (float3)(c[10], c[11], c[12]);
+    __global float* o = out + 16 * g;
+    for (int k = 0; k < 16; k++) o[k] = 0.0f;
+    float3 wi, w;
+    float pdf;
+    int ok = mat_lobe_sample(m, albedo, lobe, wo, u, &wi, &w, &pdf);
+    o[0] = ok;
+    if (ok) {
+        o[1] = wi.x; o[2] = wi.y; o[3] = wi.z;
+        o[4] = w.x; o[5] = w.y; o[6] = w.z;
+        o[7] = pdf;
+    }
+    o[8] = mat_lobe_pdf(m, albedo, lobe, wo, probe);
+    float2 v;
+    o[9] = mat_lobe_inverse(m, albedo, lobe, wo, probe, &v);
+    if (o[9] != 0.0f) { o[10] = v.x; o[11] = v.y; }
+}
+"#;
+
+fn run_probe(dev: &DeviceInfo, materials: &[Material], input: &[f32]) -> Vec<f32> {
+    use opencl3::command_queue::CommandQueue;
+    use opencl3::kernel::{ExecuteKernel, Kernel};
+    use opencl3::memory::{Buffer, CL_MEM_READ_ONLY, CL_MEM_WRITE_ONLY};
+    use opencl3::types::CL_BLOCKING;
+    let d = ClDevice::open(dev.clone()).unwrap();
+    let src = program::micro_program(materials, 8, Some(PROBE)).expect("snippets for all");
+    let prog = program::build(&d, &src).unwrap_or_else(|e| panic!("{e}"));
+    let k = Kernel::create(&prog, "lobe_probe").unwrap();
+    #[allow(deprecated)]
+    let q = CommandQueue::create_default(&d.context, 0).unwrap();
+    let mats = gpu_materials(materials);
+    let n = input.len() / 16;
+    unsafe {
+        let mut mb = Buffer::<GpuMaterial>::create(
+            &d.context,
+            CL_MEM_READ_ONLY,
+            mats.len(),
+            std::ptr::null_mut(),
+        )
+        .unwrap();
+        let mut ib = Buffer::<f32>::create(
+            &d.context,
+            CL_MEM_READ_ONLY,
+            input.len(),
+            std::ptr::null_mut(),
+        )
+        .unwrap();
+        let ob = Buffer::<f32>::create(
+            &d.context,
+            CL_MEM_WRITE_ONLY,
+            input.len(),
+            std::ptr::null_mut(),
+        )
+        .unwrap();
+        q.enqueue_write_buffer(&mut mb, CL_BLOCKING, 0, &mats, &[])
+            .unwrap();
+        q.enqueue_write_buffer(&mut ib, CL_BLOCKING, 0, input, &[])
+            .unwrap();
+        let nn = n as u32;
+        let ev = ExecuteKernel::new(&k)
+            .set_arg(&mb)
+            .set_arg(&ib)
+            .set_arg(&nn)
+            .set_arg(&ob)
+            .set_global_work_size(n)
+            .enqueue_nd_range(&q)
+            .unwrap();
+        ev.wait().unwrap();
+        let mut out = vec![0.0f32; input.len()];
+        q.enqueue_read_buffer(&ob, CL_BLOCKING, 0, &mut out, &[])
+            .unwrap();
+        out
+    }
+}
+
+fn rel(a: f32, b: f32) -> f32 {
+    (a - b).abs() / a.abs().max(b.abs()).max(1e-6)
+}
+
+/// Every snippet against its Rust model, lobe by lobe, on many (wo, u) over the whole sphere of
+/// `wo` (both sides: two-sided orientation, the dielectric's inside) — this catches formula drift
+/// directly, without the gather's refine decisions in between.
+#[test]
+fn opencl_lobes_match_the_rust_lobes() {
+    let Some(dev) = device() else { return };
+    let materials = vec![
+        Material::diffuse("lambert", Rgb::new(0.5, 0.6, 0.7)),
+        material("oren-nayar", oren_nayar(), false),
+        material("conductor ggx", conductor(0.2, Microfacet::Ggx), false),
+        material(
+            "conductor beckmann 2-sided",
+            conductor(0.35, Microfacet::Beckmann),
+            true,
+        ),
+        material(
+            "plastic smooth",
+            plastic(0.0, Microfacet::Ggx, false),
+            false,
+        ),
+        material(
+            "plastic rough ggx nonlinear",
+            plastic(0.15, Microfacet::Ggx, true),
+            false,
+        ),
+        material(
+            "plastic rough beckmann",
+            plastic(0.4, Microfacet::Beckmann, false),
+            true,
+        ),
+        material("glass ggx", dielectric(1.5, 0.3, Microfacet::Ggx), false),
+        material(
+            "glass beckmann",
+            dielectric(1.0 / 1.33, 0.12, Microfacet::Beckmann),
+            false,
+        ),
+        material(
+            "blend conductor+diffuse",
+            blend(
+                conductor(0.25, Microfacet::Ggx),
+                Bsdf::Diffuse {
+                    reflectance: Tex::Const(Rgb::new(0.2, 0.8, 0.4)),
+                },
+                0.3,
+            ),
+            false,
+        ),
+        material(
+            "blend plastic+glass",
+            blend(
+                plastic(0.2, Microfacet::Beckmann, true),
+                dielectric(1.5, 0.25, Microfacet::Ggx),
+                0.6,
+            ),
+            false,
+        ),
+        material("mirror", Bsdf::Mirror { color: Rgb::ONE }, false),
+        material("smooth conductor", conductor(0.0, Microfacet::Ggx), false),
+        material("null", Bsdf::Null, false),
+    ];
+    let ctx = BsdfCtx {
+        images: &[],
+        uv: Vec2::ZERO,
+    };
+    let mut rng = Pcg32::new(99, 7);
+    let mut input = vec![];
+    let mut cases = vec![];
+    for (mi, m) in materials.iter().enumerate() {
+        for lobe in 0..m.lobe_count().max(1) {
+            for _ in 0..4000 {
+                let wo = square_to_uniform_sphere(rng.next_2d());
+                let u = rng.next_2d();
+                // Probe at the host's sample (a round trip) or at a random direction.
+                let probe = match m.lobe_sample(&ctx, lobe, wo, u) {
+                    Some((wi, _, _)) if rng.next_f32() < 0.7 => wi,
+                    _ => square_to_uniform_sphere(rng.next_2d()),
+                };
+                let albedo = m.lobe_albedo(&ctx, lobe);
+                let mut c = [0.0f32; 16];
+                c[0] = f32::from_bits(mi as u32);
+                c[1] = f32::from_bits(lobe as u32);
+                c[2..5].copy_from_slice(&wo.to_array());
+                c[5..7].copy_from_slice(&u.to_array());
+                c[7..10].copy_from_slice(&albedo.to_array());
+                c[10..13].copy_from_slice(&probe.to_array());
+                input.extend_from_slice(&c);
+                cases.push((mi, lobe, wo, u, probe));
+            }
+        }
+    }
+    let out = run_probe(&dev, &materials, &input);
+    let mut report = vec![];
+    for (mi, m) in materials.iter().enumerate() {
+        let (mut n, mut flips, mut off) = (0usize, 0usize, 0usize);
+        let (mut dw, mut dwt, mut dp, mut dpp, mut du) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for (k, &(cm, lobe, wo, u, probe)) in cases.iter().enumerate() {
+            if cm != mi {
+                continue;
+            }
+            n += 1;
+            let o = &out[16 * k..16 * k + 16];
+            let host = m.lobe_sample(&ctx, lobe, wo, u);
+            let mut bad = false;
+            match (host, o[0] != 0.0) {
+                (Some((wi, w, p)), true) => {
+                    let dwi = (wi - Vec3::new(o[1], o[2], o[3])).abs().max_element();
+                    let dwe = (0..3).map(|c| rel(w[c], o[4 + c])).fold(0.0f32, f32::max);
+                    let dpd = rel(p, o[7]);
+                    bad |= dwi > 1e-4 || dwe > 1e-3 || dpd > 1e-3;
+                    dw = dw.max(dwi);
+                    dwt = dwt.max(dwe);
+                    dp = dp.max(dpd);
+                }
+                (None, false) => {}
+                _ => {
+                    flips += 1;
+                    continue;
+                }
+            }
+            let hp = m.lobe_pdf(&ctx, lobe, wo, probe);
+            let dpr = rel(hp, o[8]);
+            dpp = dpp.max(dpr);
+            bad |= dpr > 1e-3;
+            match (m.lobe_inverse(&ctx, lobe, wo, probe), o[9] != 0.0) {
+                (Some(hu), true) => {
+                    let d1 = (hu.x - o[10]).abs();
+                    let d2 = (hu.y - o[11]).abs();
+                    // u2 is an angle: 0 and 1 - ε are neighbours.
+                    let d = d1.max(d2.min(1.0 - d2));
+                    du = du.max(d);
+                    bad |= d > 1e-4;
+                }
+                (None, false) => {}
+                _ => flips += 1,
+            }
+            off += bad as usize;
+        }
+        report.push(format!(
+            "{:28} n {n:5}: flips {flips}, off {off}, max |Δwi| {dw:.1e}, weight {dwt:.1e}, pdf {dp:.1e}, probe pdf {dpp:.1e}, |Δu| {du:.1e}",
+            m.name
+        ));
+        // Accept/reject may flip only where a test sits on its boundary (float rounding), and
+        // a value may exceed the tolerance only there (e.g. pdfs near grazing half vectors).
+        assert!(
+            flips * 1000 <= n && off * 1000 <= n,
+            "{}: {flips} flips, {off} out of tolerance in {n}\n{}",
+            m.name,
+            report.join("\n")
+        );
+    }
+    eprintln!("{}", report.join("\n"));
 }
 
 #[test]
@@ -209,10 +576,31 @@ fn unavailable_device_and_unsupported_material_are_refused() {
         Err(ClError::NoDevice(_))
     ));
     let mut scene = microrender::scene::cornell::cornell_box();
-    scene.materials[0].bsdf = microrender::material::Bsdf::Null;
-    scene.materials[0].name = "ghost".into();
-    match program::micro_program(&scene.materials, 8, None) {
-        Err(ClError::Unsupported(name)) => assert_eq!(name, "ghost"),
-        other => panic!("expected Unsupported, got {:?}", other.map(|_| ())),
+    // Lobe-less materials build (they make no tasks).
+    scene.materials[1].bsdf = Bsdf::Null;
+    scene.materials[2].bsdf = Bsdf::ThinDielectric {
+        eta: 1.5,
+        reflect: Rgb::ONE,
+        transmit: Rgb::ONE,
+    };
+    assert!(program::micro_program(&scene.materials, 8, None).is_ok());
+    // A blend with a textured weight (the factor would have to travel with each task) and a
+    // nested blend (no recursion in OpenCL C) are refused, naming the material.
+    let textured = Bsdf::Blend {
+        a: Box::new(Bsdf::Null),
+        b: Box::new(oren_nayar()),
+        weight: Tex::Image {
+            id: 0,
+            scale: Rgb::ONE,
+        },
+    };
+    let nested = blend(blend(oren_nayar(), Bsdf::Null, 0.5), oren_nayar(), 0.5);
+    for bsdf in [textured, nested] {
+        scene.materials[0].bsdf = bsdf;
+        scene.materials[0].name = "ghost".into();
+        match program::micro_program(&scene.materials, 8, None) {
+            Err(ClError::Unsupported(name)) => assert_eq!(name, "ghost"),
+            other => panic!("expected Unsupported, got {:?}", other.map(|_| ())),
+        }
     }
 }

@@ -4,7 +4,7 @@
 use super::program::{build, micro_program};
 use super::{ClDevice, ClError, ClResult, DeviceChoice, DeviceInfo, api, select};
 use crate::material::Material;
-use crate::material::gpu::GpuMaterial;
+use crate::material::gpu::{GpuMaterial, gpu_materials};
 use crate::math::Rgb;
 use crate::micro::MicroParams;
 use crate::micro::hierarchy::{Hierarchy, Node};
@@ -91,7 +91,7 @@ impl MicroGatherCl {
     ) -> ClResult<Self> {
         let res = params.resolution.clamp(4, 32);
         let src = micro_program(materials, res, inject)?;
-        let gpu_mats: Vec<GpuMaterial> = materials.iter().map(|m| m.gpu()).collect();
+        let gpu_mats: Vec<GpuMaterial> = gpu_materials(materials);
         let node_bytes = (h.nodes.len().max(1) * std::mem::size_of::<Node>()) as u64;
         let mut devices = vec![];
         for info in infos {

@@ -85,13 +85,16 @@ pub fn micro_program(
     res: u32,
     inject: Option<&str>,
 ) -> ClResult<ProgramSource> {
+    // The models present (one dispatch case per tag), a blend's children included.
     let mut snippets: Vec<ClSnippet> = vec![];
     for m in materials {
-        let s = m
-            .opencl_source()
+        let ss = m
+            .opencl_snippets()
             .ok_or_else(|| ClError::Unsupported(m.name.clone()))?;
-        if !snippets.iter().any(|x| x.tag == s.tag) {
-            snippets.push(s);
+        for s in ss {
+            if !snippets.iter().any(|x| x.tag == s.tag) {
+                snippets.push(s);
+            }
         }
     }
     let mut p = ProgramSource::new();
@@ -105,20 +108,30 @@ pub fn micro_program(
     typedefs.push_str(&cl_typedef::<Node>());
     typedefs.push_str(&cl_typedef::<GpuMaterial>());
     typedefs.push_str(&cl_typedef::<LobeTask>());
+    typedefs.push_str(
+        "inline float3 mat_param3(__global const GpuMaterial* m, uint i) { return (float3)(m->params[i], m->params[i + 1], m->params[i + 2]); }\n",
+    );
     p.push("<generated structs>", &typedefs);
     p.push("src/sampling/warp.cl", include_str!("../sampling/warp.cl"));
-    for s in &snippets {
-        p.push(
-            s.file,
-            &format!(
-                "#define MAT_{} {}u\n{}",
-                s.prefix.to_uppercase(),
-                s.tag,
-                s.source
-            ),
-        );
+    // Leaf models (with their helpers, each file once), the leaf dispatch, then the composites
+    // that call it, then the top-level dispatch over all of them.
+    let mut files: Vec<&'static str> = vec![];
+    let (leaves, composites): (Vec<ClSnippet>, Vec<ClSnippet>) =
+        snippets.iter().partition(|s| !s.composite);
+    for s in &leaves {
+        include(&mut p, &mut files, s);
     }
-    p.push("<material dispatch>", &dispatch(&snippets));
+    p.push(
+        "<leaf material dispatch>",
+        &dispatch(&leaves, "mat_leaf_lobe", false),
+    );
+    for s in &composites {
+        include(&mut p, &mut files, s);
+    }
+    p.push(
+        "<material dispatch>",
+        &dispatch(&snippets, "mat_lobe", true),
+    );
     p.push("src/micro/micro.cl", include_str!("../micro/micro.cl"));
     if let Some(extra) = inject {
         p.push("<injected>", extra);
@@ -126,8 +139,26 @@ pub fn micro_program(
     Ok(p)
 }
 
-/// `mat_lobe_{sample,pdf,inverse}`: two-sided orientation, then a switch on the material tag.
-fn dispatch(snippets: &[ClSnippet]) -> String {
+/// Includes `s` after its dependencies, each file once; a model gets its `MAT_<PREFIX>` define.
+fn include(p: &mut ProgramSource, files: &mut Vec<&'static str>, s: &ClSnippet) {
+    if files.contains(&s.file) {
+        return;
+    }
+    for d in s.deps {
+        include(p, files, d);
+    }
+    files.push(s.file);
+    let define = if s.tag != 0 {
+        format!("#define MAT_{} {}u\n", s.prefix.to_uppercase(), s.tag)
+    } else {
+        String::new()
+    };
+    p.push(s.file, &format!("{define}{}", s.source));
+}
+
+/// `NAME_{sample,pdf,inverse}`: a switch on the material tag, after the two-sided orientation
+/// when `orient` (the top level; a blend's children share its orientation).
+fn dispatch(snippets: &[ClSnippet], name: &str, orient: bool) -> String {
     let cases = |call: &str| {
         snippets
             .iter()
@@ -140,27 +171,31 @@ fn dispatch(snippets: &[ClSnippet]) -> String {
             })
             .collect::<String>()
     };
+    let (flip_s, unflip_s, flip_pw) = if orient {
+        (
+            "    int flip = m->two_sided && wo.z < 0.0f;\n    if (flip) wo.z = -wo.z;\n",
+            "    if (ok && flip) (*wi).z = -(*wi).z;\n",
+            "    if (m->two_sided && wo.z < 0.0f) { wo.z = -wo.z; wi.z = -wi.z; }\n",
+        )
+    } else {
+        ("", "", "")
+    };
     format!(
-        r#"inline int mat_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+        r#"inline int {name}_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                            float3* wi, float3* w, float* pdf) {{
-    int flip = m->two_sided && wo.z < 0.0f;
-    if (flip) wo.z = -wo.z;
-    int ok = 0;
+{flip_s}    int ok = 0;
     switch (m->tag) {{
 {}        default: ok = 0;
     }}
-    if (ok && flip) (*wi).z = -(*wi).z;
-    return ok;
+{unflip_s}    return ok;
 }}
-inline float mat_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {{
-    if (m->two_sided && wo.z < 0.0f) {{ wo.z = -wo.z; wi.z = -wi.z; }}
-    switch (m->tag) {{
+inline float {name}_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {{
+{flip_pw}    switch (m->tag) {{
 {}        default: return 0.0f;
     }}
 }}
-inline int mat_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {{
-    if (m->two_sided && wo.z < 0.0f) {{ wo.z = -wo.z; wi.z = -wi.z; }}
-    switch (m->tag) {{
+inline int {name}_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {{
+{flip_pw}    switch (m->tag) {{
 {}        default: return 0;
     }}
 }}

@@ -34,3 +34,12 @@ inline float diffuse_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint
 inline int diffuse_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {
     return lambert_inverse(wo, wi, u);
 }
+
+// The cosine lobe model of material/mod.rs (`LobeModel::Cosine` in `lobe_direction`), shared by
+// the diffuse lobes whose weight is not exactly the albedo (Oren–Nayar, plastic's base).
+inline int cosine_lobe_direction(float3 wo, float2 u, float3* wi, float* pdf) {
+    if (wo.z <= 0.0f) return 0;
+    *wi = polar_to_cosine_hemisphere(u);
+    *pdf = lambert_pdf(wo, *wi);
+    return *pdf > 0.0f;
+}

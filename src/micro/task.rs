@@ -63,7 +63,6 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
             images: &scene.images,
             uv: q.uv,
         };
-        let albedo = material.diffuse_reflectance(&ctx);
         let mut rng = Pcg32::new(hash_u64(q.seed), 0x5eed);
         let side = if q.wo.z >= 0.0 { 1.0 } else { -1.0 };
         for lobe in 0..material.lobe_count() {
@@ -85,7 +84,7 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
                 n: frame.n.to_array(),
                 wo: q.wo.to_array(),
                 hemi: hemi.to_array(),
-                albedo: albedo.to_array(),
+                albedo: material.lobe_albedo(&ctx, lobe).to_array(),
                 jitter: j.to_array(),
                 uv: q.uv.to_array(),
                 ..Default::default()

@@ -1,0 +1,43 @@
+// OpenCL twin of material/conductor.rs: the rough conductor's one lobe (front side only),
+// sampled by the microfacet reflection lobe of dielectric.cl.
+//
+// params: [0..3] eta, [3..6] k, [6..9] specular, [9] alpha, [10] distribution.
+
+inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 specular, float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
+    float3 h = normalize(wo + wi);
+    float dg = distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
+    if (dg <= 0.0f) return (float3)(0.0f);
+    return specular * fresnel_conductor(dot(wo, h), eta, k) * dg;
+}
+
+inline Distribution conductor_distribution(__global const GpuMaterial* m) {
+    return distribution_new(m->params[10], m->params[9]);
+}
+
+inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+                                 float3* wi, float3* weight, float* pdf) {
+    if (lobe != 0 || wo.z <= 0.0f) return 0;
+    Distribution d = conductor_distribution(m);
+    float3 w;
+    float p;
+    if (!dielectric_reflect_lobe_sample(d, wo, u, &w, &p)) return 0;
+    float3 f = conductor_rough_eval(d, mat_param3(m, 0), mat_param3(m, 3), mat_param3(m, 6), wo, w);
+    float3 wt = f / p;
+    if (!(finite3(wt) && finite3(w))) return 0;
+    *wi = w;
+    *weight = wt;
+    *pdf = p;
+    return 1;
+}
+
+inline float conductor_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+    if (lobe != 0 || wo.z <= 0.0f) return 0.0f;
+    return dielectric_reflect_lobe_pdf(conductor_distribution(m), wo, wi);
+}
+
+inline int conductor_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+                                  float2* u) {
+    if (lobe != 0 || wo.z <= 0.0f) return 0;
+    return dielectric_reflect_lobe_inverse(conductor_distribution(m), wo, wi, u);
+}

@@ -1,0 +1,95 @@
+// OpenCL twin of material/plastic.rs: the rough coating lobe (microfacet reflection of
+// dielectric.cl, times `specular`) and the diffuse base lobe (cosine-sampled). The rough
+// coating's transmittance table and internal reflectance are computed on the host
+// (`plastic::tables`) and passed in the block, so the device interpolates the very same table.
+// `albedo` is the base's reflectance ρ at the gather point.
+//
+// params: [0..3] specular, [3] eta, [4] alpha (0: smooth), [5] distribution, [6] nonlinear,
+//         [7] internal reflectance; table: t(cos θ) at cos θ = i / 63.
+
+#define PLASTIC_TABLE_RES 64
+
+inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
+    x = clamp(x, 0.0f, 1.0f) * (float)(PLASTIC_TABLE_RES - 1);
+    uint i = min((uint)x, (uint)(PLASTIC_TABLE_RES - 2));
+    float w1 = x - (float)i;
+    __global const float* t = m->table;
+    return (1.0f - w1) * t[i] + w1 * t[i + 1];
+}
+
+inline float3 plastic_base(float3 rho, float r_int, int nonlinear) {
+    return nonlinear ? rho / (1.0f - rho * r_int) : rho / (1.0f - r_int);
+}
+
+inline float3 plastic_smooth_diffuse_eval(float3 rho, float eta, float fdr, int nonlinear, float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
+    float fi = fresnel_dielectric_f(wo.z, eta);
+    float fo = fresnel_dielectric_f(wi.z, eta);
+    return plastic_base(rho, fdr, nonlinear) * ((1.0f - fi) * (1.0f - fo) * M_1_PI_F * wi.z / (eta * eta));
+}
+
+inline float3 plastic_rough_diffuse_eval(__global const GpuMaterial* m, float3 rho, float eta, int nonlinear,
+                                         float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
+    float ti = plastic_transmittance(m, wo.z);
+    float to = plastic_transmittance(m, wi.z);
+    return plastic_base(rho, m->params[7], nonlinear) * (M_1_PI_F * wi.z * ti * to / (eta * eta));
+}
+
+inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return 0.0f;
+    float3 h = normalize(wo + wi);
+    float f = fresnel_dielectric_f(dot(wo, h), eta);
+    return f * distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
+}
+
+// ---- the plastic material (Bsdf::lobe_* for Plastic): rough: lobe 0 coating, lobe 1 base;
+// smooth: lobe 0 base ----
+
+inline Distribution plastic_distribution(__global const GpuMaterial* m) {
+    return distribution_new(m->params[5], m->params[4]);
+}
+inline int plastic_rough(__global const GpuMaterial* m) { return m->params[4] > 0.0f; }
+inline int plastic_is_coating(__global const GpuMaterial* m, uint lobe) { return plastic_rough(m) && lobe == 0; }
+inline int plastic_is_base(__global const GpuMaterial* m, uint lobe) { return lobe + 1 == m->lobes; }
+
+inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho, uint lobe, float3 wo, float3 wi) {
+    float eta = m->params[3];
+    if (plastic_is_coating(m, lobe))
+        return mat_param3(m, 0) * plastic_coating_eval(plastic_distribution(m), eta, wo, wi);
+    if (plastic_is_base(m, lobe)) {
+        int nonlinear = m->params[6] != 0.0f;
+        return plastic_rough(m) ? plastic_rough_diffuse_eval(m, rho, eta, nonlinear, wo, wi)
+                                : plastic_smooth_diffuse_eval(rho, eta, m->params[7], nonlinear, wo, wi);
+    }
+    return (float3)(0.0f);
+}
+
+inline int plastic_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+                               float3* wi, float3* weight, float* pdf) {
+    float3 w;
+    float p;
+    int ok = 0;
+    if (plastic_is_coating(m, lobe)) ok = wo.z > 0.0f && dielectric_reflect_lobe_sample(plastic_distribution(m), wo, u, &w, &p);
+    else if (plastic_is_base(m, lobe)) ok = cosine_lobe_direction(wo, u, &w, &p);
+    if (!ok) return 0;
+    float3 wt = plastic_lobe_eval(m, albedo, lobe, wo, w) / p;
+    if (!(finite3(wt) && finite3(w))) return 0;
+    *wi = w;
+    *weight = wt;
+    *pdf = p;
+    return 1;
+}
+
+inline float plastic_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+    if (plastic_is_coating(m, lobe)) return wo.z <= 0.0f ? 0.0f : dielectric_reflect_lobe_pdf(plastic_distribution(m), wo, wi);
+    if (plastic_is_base(m, lobe)) return lambert_pdf(wo, wi);
+    return 0.0f;
+}
+
+inline int plastic_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+                                float2* u) {
+    if (plastic_is_coating(m, lobe)) return wo.z > 0.0f && dielectric_reflect_lobe_inverse(plastic_distribution(m), wo, wi, u);
+    if (plastic_is_base(m, lobe)) return lambert_inverse(wo, wi, u);
+    return 0;
+}
