@@ -114,7 +114,7 @@ fn queries(scene: &Scene, n: usize) -> Vec<MicroQuery> {
 
 /// CPU and OpenCL gathers of the same lobe tasks of `scene`: at most 1 % of the tasks may differ
 /// by more than 1e-3 (relative to the task's largest channel, floored at 1e-3), and the totals
-/// agree to 1e-3. Returns (worst relative difference, tasks above 1e-3, tasks).
+/// agree to 1e-3; most tasks must gather something.
 fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping)]) {
     for &(res, mapping) in runs {
         let params = MicroParams {
