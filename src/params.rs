@@ -215,7 +215,7 @@ pub const PHOTON: &[ParamDef] = &[
         name: "device",
         aliases: &[],
         default: "auto",
-        kind: Kind::Choice(&["auto", "gpu", "opencl-cpu", "cpu"]),
+        kind: Kind::Choice(&["auto", "gpu", "opencl-cpu", "all", "cpu"]),
         help: "microrendering: where it runs (auto: GPU, else OpenCL CPU device, else pure Rust)",
     },
     ParamDef {

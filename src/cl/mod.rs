@@ -44,6 +44,8 @@ pub enum DeviceChoice {
     Auto,
     Gpu,
     OpenClCpu,
+    /// Every OpenCL device, GPUs and CPUs, sharing the batch by measured speed.
+    All,
     Cpu,
 }
 
@@ -54,8 +56,11 @@ impl std::str::FromStr for DeviceChoice {
             "auto" => Ok(DeviceChoice::Auto),
             "gpu" => Ok(DeviceChoice::Gpu),
             "opencl-cpu" => Ok(DeviceChoice::OpenClCpu),
+            "all" => Ok(DeviceChoice::All),
             "cpu" => Ok(DeviceChoice::Cpu),
-            _ => Err(format!("unknown device '{s}' (auto, gpu, opencl-cpu, cpu)")),
+            _ => Err(format!(
+                "unknown device '{s}' (auto, gpu, opencl-cpu, all, cpu)"
+            )),
         }
     }
 }
@@ -145,6 +150,7 @@ pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<Device
                 gpus
             }
         }
+        DeviceChoice::All => all.clone(),
         DeviceChoice::Cpu => vec![],
     };
     if pick.is_empty() {
