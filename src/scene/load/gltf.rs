@@ -1,14 +1,797 @@
-//! gltf loader (in progress).
+//! glTF 2.0 scenes (`.gltf` with external or embedded buffers, `.glb`) through the `gltf` crate.
+//!
+//! Conventions and unit conversions, stated once:
+//! - glTF is y-up, right-handed, metres; positions are used as they are.
+//! - glTF UV v = 0 is the image's *top* row; our v = 0 is the bottom, so v' = 1 − v.
+//! - Cameras look down their node's −z with +y up and +x right; ours look down +z with +x left, so
+//!   our camera-to-world is the node's world matrix times diag(−1, 1, −1).
+//! - KHR_lights_punctual is photometric. We divide by 683 lm/W (the luminous efficacy that defines
+//!   the candela at 555 nm): point/spot intensity in cd (lm/sr) → W/sr, directional illuminance in
+//!   lux (lm/m²) → W/m². Spot cones: full intensity inside `innerConeAngle`, zero outside
+//!   `outerConeAngle`.
+//! - Emission: `emissiveFactor × KHR_materials_emissive_strength` (× the mean of the emissive
+//!   texture, when there is one) is the radiance of area lights, as written (no photometric unit).
+//! - Metallic–roughness: a diffuse base under a GGX dielectric coat (`Plastic`, IOR from
+//!   KHR_materials_ior, default 1.5, α = roughness²), blended by `metallic` with a GGX conductor of
+//!   η = 1, k = 2·√(F0/(1 − F0)) per channel, whose normal-incidence reflectance is F0 = base colour.
+//!   KHR_materials_specular with `specularFactor = 0` drops the coat (pure Lambert).
+//!   KHR_materials_transmission: a rough dielectric (α = roughness²) tinted by the base colour,
+//!   blended by the transmission factor.
+//! - Opaque materials are two-sided whatever `doubleSided` says (a path tracer has no back-face
+//!   culling to emulate; back faces of single-sided meshes would otherwise render black).
+//! - Missing normals are replaced by flat face normals, as the specification requires.
+//! - A file without any light gets a uniform white background of radiance 1, with a warning.
 
 use super::LoadOptions;
+use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
+use crate::light::Light;
+use crate::material::{Bsdf, Material, Microfacet};
+use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
-use std::path::Path;
+use crate::texture::{ColorSpace, Image, Tex};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
-pub fn load(path: &Path, _opts: &LoadOptions) -> Result<Scene> {
-    Err(Error::scene(
-        path,
-        None,
-        "gltf scenes are not supported yet",
-    ))
+/// Luminous efficacy used to turn lumens into watts.
+pub const LM_PER_W: f32 = 683.0;
+
+/// Node nesting limit (the hierarchy must be a forest; this also stops cycles).
+const MAX_NODE_DEPTH: u32 = 256;
+/// Upper bound on triangles after instancing of meshes by many nodes.
+const MAX_TRIANGLES: usize = 50_000_000;
+
+struct Ctx<'a> {
+    file: &'a Path,
+    dir: PathBuf,
+    doc: &'a gltf::Document,
+    buffers: Vec<Vec<u8>>,
+    scene: Scene,
+    /// glTF material index (or `None`: the default material) → (scene material id, emission).
+    materials: HashMap<Option<usize>, (u32, Option<(Rgb, bool)>)>,
+    /// glTF image index, colour space → scene image id.
+    images: HashMap<(usize, bool), u32>,
+    camera: Option<Camera>,
+    aspect: Option<f32>,
+}
+
+fn err(file: &Path, msg: impl Into<String>) -> Error {
+    Error::scene(file, None, msg)
+}
+
+impl Ctx<'_> {
+    fn err(&self, msg: impl Into<String>) -> Error {
+        err(self.file, msg)
+    }
+
+    fn warn(&mut self, msg: impl AsRef<str>) {
+        let w = format!("{}: {}", self.file.display(), msg.as_ref());
+        if !self.scene.warnings.contains(&w) {
+            self.scene.warnings.push(w);
+        }
+    }
+
+    /// The bytes of a buffer view, bounds-checked against the loaded buffer.
+    fn view_bytes(&self, view: &gltf::buffer::View, what: &str) -> Result<&[u8]> {
+        let b = view.buffer().index();
+        let data = self
+            .buffers
+            .get(b)
+            .ok_or_else(|| self.err(format!("{what}: buffer {b} is missing")))?;
+        let (off, len) = (view.offset(), view.length());
+        match off.checked_add(len) {
+            Some(end) if end <= data.len() => Ok(&data[off..end]),
+            _ => Err(self.err(format!(
+                "{what}: bufferView {} (offset {off}, length {len}) exceeds buffer {b} of {} bytes",
+                view.index(),
+                data.len()
+            ))),
+        }
+    }
+
+    /// Reads an accessor as `n` floats per element (normalized integers mapped to [0, 1] / [−1, 1]).
+    fn read_f32(&self, acc: &gltf::Accessor, n: usize, what: &str) -> Result<Vec<f32>> {
+        use gltf::accessor::{DataType, Dimensions};
+        let what = format!("{what} (accessor {})", acc.index());
+        let dims = match acc.dimensions() {
+            Dimensions::Scalar => 1,
+            Dimensions::Vec2 => 2,
+            Dimensions::Vec3 => 3,
+            Dimensions::Vec4 => 4,
+            _ => 0,
+        };
+        if dims != n {
+            return Err(self.err(format!(
+                "{what}: expected {n} components, found {:?}",
+                acc.dimensions()
+            )));
+        }
+        if acc.sparse().is_some() {
+            return Err(self.err(format!("{what}: sparse accessors are not supported")));
+        }
+        let view = acc
+            .view()
+            .ok_or_else(|| self.err(format!("{what}: accessor has no bufferView")))?;
+        let bytes = self.view_bytes(&view, &what)?;
+        let csize = match acc.data_type() {
+            DataType::I8 | DataType::U8 => 1,
+            DataType::I16 | DataType::U16 => 2,
+            DataType::U32 | DataType::F32 => 4,
+        };
+        let elem = csize * n;
+        let stride = view.stride().unwrap_or(elem);
+        let count = acc.count();
+        if stride < elem {
+            return Err(self.err(format!(
+                "{what}: byteStride {stride} is smaller than an element ({elem} bytes)"
+            )));
+        }
+        let need = if count == 0 {
+            Some(0)
+        } else {
+            (count - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(elem))
+                .and_then(|x| x.checked_add(acc.offset()))
+        };
+        match need {
+            Some(end) if end <= bytes.len() => {}
+            _ => {
+                return Err(self.err(format!(
+                    "{what}: {count} elements do not fit in bufferView {} of {} bytes",
+                    view.index(),
+                    bytes.len()
+                )));
+            }
+        }
+        let norm = acc.normalized();
+        let mut out = Vec::with_capacity(count * n);
+        for i in 0..count {
+            let base = acc.offset() + i * stride;
+            for c in 0..n {
+                let p = &bytes[base + c * csize..base + (c + 1) * csize];
+                let v = match acc.data_type() {
+                    DataType::F32 => f32::from_le_bytes([p[0], p[1], p[2], p[3]]),
+                    DataType::U8 => p[0] as f32 / if norm { 255.0 } else { 1.0 },
+                    DataType::I8 => {
+                        let x = p[0] as i8 as f32;
+                        if norm { (x / 127.0).max(-1.0) } else { x }
+                    }
+                    DataType::U16 => {
+                        u16::from_le_bytes([p[0], p[1]]) as f32 / if norm { 65535.0 } else { 1.0 }
+                    }
+                    DataType::I16 => {
+                        let x = i16::from_le_bytes([p[0], p[1]]) as f32;
+                        if norm { (x / 32767.0).max(-1.0) } else { x }
+                    }
+                    DataType::U32 => u32::from_le_bytes([p[0], p[1], p[2], p[3]]) as f32,
+                };
+                if !v.is_finite() {
+                    return Err(self.err(format!("{what}: element {i} is not finite")));
+                }
+                out.push(v);
+            }
+        }
+        Ok(out)
+    }
+
+    fn read_indices(&self, acc: &gltf::Accessor, nverts: usize, what: &str) -> Result<Vec<u32>> {
+        use gltf::accessor::{DataType, Dimensions};
+        let what = format!("{what} (accessor {})", acc.index());
+        if acc.dimensions() != Dimensions::Scalar || acc.sparse().is_some() {
+            return Err(self.err(format!("{what}: indices must be a dense scalar accessor")));
+        }
+        let csize = match acc.data_type() {
+            DataType::U8 => 1,
+            DataType::U16 => 2,
+            DataType::U32 => 4,
+            t => return Err(self.err(format!("{what}: index type {t:?} is not unsigned"))),
+        };
+        let view = acc
+            .view()
+            .ok_or_else(|| self.err(format!("{what}: accessor has no bufferView")))?;
+        let bytes = self.view_bytes(&view, &what)?;
+        let stride = view.stride().unwrap_or(csize).max(csize);
+        let count = acc.count();
+        let need = if count == 0 {
+            Some(0)
+        } else {
+            (count - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(csize + acc.offset()))
+        };
+        if !need.is_some_and(|e| e <= bytes.len()) {
+            return Err(self.err(format!(
+                "{what}: {count} indices do not fit in bufferView {}",
+                view.index()
+            )));
+        }
+        let mut out = Vec::with_capacity(count);
+        for i in 0..count {
+            let p = &bytes[acc.offset() + i * stride..];
+            let v = match csize {
+                1 => p[0] as u32,
+                2 => u16::from_le_bytes([p[0], p[1]]) as u32,
+                _ => u32::from_le_bytes([p[0], p[1], p[2], p[3]]),
+            };
+            if v as usize >= nverts {
+                return Err(self.err(format!(
+                    "{what}: index {v} at position {i} is out of range ({nverts} vertices)"
+                )));
+            }
+            out.push(v);
+        }
+        Ok(out)
+    }
+
+    /// Loads glTF image `img` once per colour space.
+    fn image(&mut self, img: gltf::Image, cs: ColorSpace) -> Result<u32> {
+        let key = (img.index(), cs == ColorSpace::Srgb);
+        if let Some(&id) = self.images.get(&key) {
+            return Ok(id);
+        }
+        let what = format!("image {}", img.index());
+        let decoded = match img.source() {
+            gltf::image::Source::View { view, mime_type } => {
+                let bytes = self.view_bytes(&view, &what)?;
+                let ext = match mime_type {
+                    "image/jpeg" => "jpg",
+                    "image/png" => "png",
+                    _ => "bin",
+                };
+                Image::decode(
+                    bytes,
+                    &self.file.with_extension(format!("{}.{ext}", img.index())),
+                    cs,
+                )
+            }
+            gltf::image::Source::Uri { uri, .. } => {
+                if uri.starts_with("data:") {
+                    let data =
+                        gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
+                            .map_err(|e| self.err(format!("{what}: bad data URI: {e}")))?;
+                    Image::decode(&data.0, &self.file.with_extension("embedded"), cs)
+                } else {
+                    let path = self.dir.join(percent_decode(uri));
+                    if !path.is_file() {
+                        return Err(
+                            self.err(format!("{what}: file '{}' not found", path.display()))
+                        );
+                    }
+                    Image::load(&path, cs)
+                }
+            }
+        }
+        .map_err(|e| self.err(format!("{what}: {e}")))?;
+        let id = self.scene.images.len() as u32;
+        self.scene.images.push(decoded);
+        self.images.insert(key, id);
+        Ok(id)
+    }
+
+    fn material(&mut self, m: gltf::Material) -> Result<(u32, Option<(Rgb, bool)>)> {
+        let key = m.index();
+        if let Some(&v) = self.materials.get(&key) {
+            return Ok(v);
+        }
+        let name = m
+            .name()
+            .map(String::from)
+            .unwrap_or_else(|| key.map_or("default".into(), |i| format!("material {i}")));
+        let pbr = m.pbr_metallic_roughness();
+        let [r, g, b, a] = pbr.base_color_factor();
+        let base_rgb = Rgb::new(r, g, b);
+        let mut base_mean = base_rgb;
+        let mut base_alpha_tex = None;
+        let base = match pbr.base_color_texture() {
+            Some(info) => {
+                if info.tex_coord() != 0 {
+                    self.warn(format!(
+                        "material '{name}': base colour uses TEXCOORD_{}; TEXCOORD_0 is read",
+                        info.tex_coord()
+                    ));
+                }
+                if info.texture_transform().is_some() {
+                    self.warn(format!(
+                        "material '{name}': KHR_texture_transform is ignored"
+                    ));
+                }
+                let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
+                base_mean = self.scene.images[id as usize].mean() * base_rgb;
+                if self.scene.images[id as usize].alpha.is_some() {
+                    base_alpha_tex = Some(id);
+                }
+                Tex::Image {
+                    id,
+                    scale: base_rgb,
+                }
+            }
+            None => Tex::Const(base_rgb),
+        };
+        let metallic = pbr.metallic_factor().clamp(0.0, 1.0);
+        let rough = pbr.roughness_factor().clamp(0.0, 1.0);
+        if pbr.metallic_roughness_texture().is_some() {
+            self.warn(format!("material '{name}': the metallic-roughness texture is ignored (its factors are used)"));
+        }
+        let alpha = (rough * rough).max(1e-3);
+        let eta = m.ior().unwrap_or(1.5).max(1.0001);
+        let ggx = Microfacet::Ggx;
+        let coat = m
+            .specular()
+            .map_or(1.0, |s| s.specular_factor())
+            .clamp(0.0, 1.0);
+        let dielectric_base = if coat == 0.0 {
+            Bsdf::Diffuse { reflectance: base }
+        } else {
+            Bsdf::Plastic {
+                diffuse: base,
+                specular: Rgb::splat(coat),
+                eta,
+                alpha,
+                nonlinear: false,
+                distribution: ggx,
+            }
+        };
+        let metal = || {
+            let f0 = base_mean.clamp(Rgb::ZERO, Rgb::splat(0.999));
+            let k = (f0 / (Rgb::ONE - f0)).map(f32::sqrt) * 2.0;
+            Bsdf::Conductor {
+                eta: Rgb::ONE,
+                k,
+                specular: Rgb::ONE,
+                alpha,
+                distribution: ggx,
+            }
+        };
+        let mut bsdf = if metallic >= 1.0 {
+            metal()
+        } else if metallic <= 0.0 {
+            dielectric_base
+        } else {
+            Bsdf::Blend {
+                a: Box::new(dielectric_base),
+                b: Box::new(metal()),
+                weight: Tex::Const(Rgb::splat(metallic)),
+            }
+        };
+        if matches!(pbr.base_color_texture(), Some(_)) && metallic > 0.0 {
+            self.warn(format!(
+                "material '{name}': a textured metal uses the texture's mean colour"
+            ));
+        }
+        let mut transmissive = false;
+        if let Some(t) = m.transmission() {
+            let tf = t.transmission_factor().clamp(0.0, 1.0);
+            if t.transmission_texture().is_some() {
+                self.warn(format!(
+                    "material '{name}': the transmission texture is ignored"
+                ));
+            }
+            if tf > 0.0 {
+                transmissive = true;
+                let glass = Bsdf::Dielectric {
+                    eta,
+                    alpha: if rough > 0.0 { alpha } else { 0.0 },
+                    reflect: Rgb::ONE,
+                    transmit: base_mean,
+                    distribution: ggx,
+                };
+                bsdf = if tf >= 1.0 && metallic <= 0.0 {
+                    glass
+                } else {
+                    // Transmission replaces the dielectric base only (metals stay opaque).
+                    Bsdf::Blend {
+                        a: Box::new(bsdf),
+                        b: Box::new(glass),
+                        weight: Tex::Const(Rgb::splat(tf * (1.0 - metallic))),
+                    }
+                };
+            }
+        }
+        let opacity = match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => None,
+            mode => {
+                if mode == gltf::material::AlphaMode::Mask {
+                    self.warn(format!(
+                        "material '{name}': alpha MASK is rendered as stochastic opacity"
+                    ));
+                }
+                match base_alpha_tex {
+                    Some(id) => Some(Tex::Alpha { id }),
+                    None if a < 1.0 => Some(Tex::Const(Rgb::splat(a.clamp(0.0, 1.0)))),
+                    None => None,
+                }
+            }
+        };
+        let strength = m.emissive_strength().unwrap_or(1.0).max(0.0);
+        let mut emission = Rgb::from_array(m.emissive_factor()) * strength;
+        if let Some(info) = m.emissive_texture() {
+            let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
+            emission *= self.scene.images[id as usize].mean();
+            self.warn(format!(
+                "material '{name}': an emissive texture is reduced to its mean colour"
+            ));
+        }
+        let id = self.scene.materials.len() as u32;
+        self.scene.materials.push(Material {
+            name,
+            bsdf,
+            two_sided: !transmissive,
+            opacity,
+        });
+        // Single-sided materials emit from the front only (back faces are culled in glTF).
+        let e = (emission.max_element() > 0.0 && emission.is_finite())
+            .then_some((emission, m.double_sided()));
+        self.materials.insert(key, (id, e));
+        Ok((id, e))
+    }
+
+    fn primitive(&mut self, prim: gltf::Primitive, world: Mat4, mesh: usize) -> Result<()> {
+        use gltf::mesh::{Mode, Semantic};
+        let what = format!("mesh {mesh} primitive {}", prim.index());
+        let mode = prim.mode();
+        if !matches!(
+            mode,
+            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+        ) {
+            self.warn(format!("{what}: mode {mode:?} has no surface; skipped"));
+            return Ok(());
+        }
+        let pos_acc = prim
+            .get(&Semantic::Positions)
+            .ok_or_else(|| self.err(format!("{what}: no POSITION attribute")))?;
+        let pos = self.read_f32(&pos_acc, 3, &format!("{what} POSITION"))?;
+        let nv = pos.len() / 3;
+        let positions: Vec<Vec3> = pos
+            .chunks_exact(3)
+            .map(|c| world.transform_point3(Vec3::new(c[0], c[1], c[2])))
+            .collect();
+        let nxf = world.inverse().transpose();
+        let normals: Vec<Vec3> = match prim.get(&Semantic::Normals) {
+            Some(acc) => {
+                let n = self.read_f32(&acc, 3, &format!("{what} NORMAL"))?;
+                if n.len() != pos.len() {
+                    return Err(self.err(format!(
+                        "{what}: NORMAL has {} elements, POSITION {nv}",
+                        n.len() / 3
+                    )));
+                }
+                n.chunks_exact(3)
+                    .map(|c| {
+                        nxf.transform_vector3(Vec3::new(c[0], c[1], c[2]))
+                            .normalize_or_zero()
+                    })
+                    .collect()
+            }
+            None => vec![],
+        };
+        let uvs: Vec<Vec2> = match prim.get(&Semantic::TexCoords(0)) {
+            Some(acc) => {
+                let t = self.read_f32(&acc, 2, &format!("{what} TEXCOORD_0"))?;
+                if t.len() / 2 != nv {
+                    return Err(self.err(format!(
+                        "{what}: TEXCOORD_0 has {} elements, POSITION {nv}",
+                        t.len() / 2
+                    )));
+                }
+                t.chunks_exact(2)
+                    .map(|c| Vec2::new(c[0], 1.0 - c[1]))
+                    .collect()
+            }
+            None => vec![],
+        };
+        let flat: Vec<u32> = match prim.indices() {
+            Some(acc) => self.read_indices(&acc, nv, &format!("{what} indices"))?,
+            None => (0..nv as u32).collect(),
+        };
+        let mut tris: Vec<[u32; 3]> = match mode {
+            Mode::Triangles => flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            Mode::TriangleStrip => (2..flat.len())
+                .map(|i| {
+                    if i % 2 == 0 {
+                        [flat[i - 2], flat[i - 1], flat[i]]
+                    } else {
+                        [flat[i - 1], flat[i - 2], flat[i]]
+                    }
+                })
+                .collect(),
+            _ => (2..flat.len())
+                .map(|i| [flat[0], flat[i - 1], flat[i]])
+                .collect(),
+        };
+        if world.determinant() < 0.0 {
+            for t in &mut tris {
+                t.swap(1, 2);
+            }
+        }
+        if self.scene.triangles.len() + tris.len() > MAX_TRIANGLES {
+            return Err(self.err(format!(
+                "the scene expands to more than {MAX_TRIANGLES} triangles"
+            )));
+        }
+        let (mat, emission) = self.material(prim.material())?;
+        let first = self.scene.triangles.len();
+        self.scene
+            .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
+        if let Some((e, two)) = emission {
+            self.scene.make_area_lights(first, e, two);
+        }
+        Ok(())
+    }
+
+    fn node(
+        &mut self,
+        node: gltf::Node,
+        parent: Mat4,
+        depth: u32,
+        seen: &mut Vec<bool>,
+    ) -> Result<()> {
+        if depth > MAX_NODE_DEPTH {
+            return Err(self.err(format!("node {} nests too deeply", node.index())));
+        }
+        // Each node has at most one parent: a second visit is a cycle or a shared child.
+        if std::mem::replace(&mut seen[node.index()], true) {
+            return Err(self.err(format!(
+                "node {} is reached twice: the node hierarchy must be a forest (a cycle or a shared child)",
+                node.index()
+            )));
+        }
+        let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+        if !local.is_finite() {
+            return Err(self.err(format!("node {}: transform is not finite", node.index())));
+        }
+        let world = parent * local;
+        if let Some(mesh) = node.mesh() {
+            if world.determinant() == 0.0 {
+                self.warn(format!(
+                    "node {}: singular transform; its mesh is skipped",
+                    node.index()
+                ));
+            } else {
+                for p in mesh.primitives() {
+                    self.primitive(p, world, mesh.index())?;
+                }
+            }
+        }
+        if let Some(cam) = node.camera() {
+            if self.camera.is_none() {
+                self.set_camera(&cam, world)?;
+            }
+        }
+        if let Some(light) = node.light() {
+            self.light(&light, world);
+        }
+        for c in node.children() {
+            self.node(c, world, depth + 1, seen)?;
+        }
+        Ok(())
+    }
+
+    fn set_camera(&mut self, cam: &gltf::Camera, world: Mat4) -> Result<()> {
+        let to_world = world * Mat4::from_scale(Vec3::new(-1.0, 1.0, -1.0));
+        let (projection, near, far) = match cam.projection() {
+            gltf::camera::Projection::Perspective(p) => {
+                self.aspect = p.aspect_ratio().filter(|a| *a > 0.0 && a.is_finite());
+                let fov = p.yfov().to_degrees();
+                if !(fov > 0.0 && fov < 180.0) {
+                    return Err(self.err(format!(
+                        "camera {}: yfov {} is out of (0, π)",
+                        cam.index(),
+                        p.yfov()
+                    )));
+                }
+                (
+                    Projection::Perspective {
+                        fov,
+                        fov_axis: FovAxis::Y,
+                    },
+                    p.znear(),
+                    p.zfar().unwrap_or(1e30),
+                )
+            }
+            gltf::camera::Projection::Orthographic(o) => {
+                if o.ymag() > 0.0 && o.xmag() > 0.0 {
+                    self.aspect = Some(o.xmag() / o.ymag());
+                }
+                (
+                    Projection::Orthographic {
+                        half_height: o.ymag().abs().max(1e-6),
+                    },
+                    o.znear(),
+                    o.zfar(),
+                )
+            }
+        };
+        self.camera = Some(Camera {
+            to_world,
+            projection,
+            near_clip: near.max(1e-5),
+            far_clip: if far > near { far } else { 1e30 },
+            aperture_radius: 0.0,
+            focus_distance: 1.0,
+        });
+        Ok(())
+    }
+
+    fn light(&mut self, l: &gltf::khr_lights_punctual::Light, world: Mat4) {
+        use gltf::khr_lights_punctual::Kind;
+        let c = Rgb::from_array(l.color()) * (l.intensity().max(0.0) / LM_PER_W);
+        let pos = world.transform_point3(Vec3::ZERO);
+        let dir = world.transform_vector3(-Vec3::Z).normalize_or(-Vec3::Z);
+        self.scene.lights.push(match l.kind() {
+            Kind::Point => Light::Point { pos, intensity: c },
+            Kind::Directional => Light::Directional { dir, irradiance: c },
+            Kind::Spot {
+                inner_cone_angle,
+                outer_cone_angle,
+            } => {
+                let outer = outer_cone_angle.clamp(1e-4, std::f32::consts::FRAC_PI_2);
+                let inner = inner_cone_angle.clamp(0.0, outer);
+                Light::Spot {
+                    pos,
+                    dir,
+                    intensity: c,
+                    cos_cutoff: outer.cos(),
+                    cos_falloff: inner.cos(),
+                }
+            }
+        });
+    }
+}
+
+/// URIs are percent-encoded (`my%20texture.png`).
+fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
+                out.push(h * 16 + l);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Loads a glTF scene from bytes (`file` names it in messages and anchors relative URIs).
+pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene> {
+    let g = gltf::Gltf::from_slice(bytes)
+        .map_err(|e| err(file, format!("not a valid glTF file: {e}")))?;
+    let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut blob = g.blob.clone();
+    let mut buffers = vec![];
+    for b in g.document.buffers() {
+        let data = match b.source() {
+            gltf::buffer::Source::Bin => blob.take().ok_or_else(|| {
+                err(
+                    file,
+                    format!(
+                        "buffer {} refers to the GLB binary chunk, which is missing",
+                        b.index()
+                    ),
+                )
+            })?,
+            gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
+                gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
+                    .map_err(|e| err(file, format!("buffer {}: bad data URI: {e}", b.index())))?
+                    .0
+            }
+            gltf::buffer::Source::Uri(uri) => {
+                let p = dir.join(percent_decode(uri));
+                std::fs::read(&p).map_err(|e| {
+                    err(
+                        file,
+                        format!("buffer {}: cannot read '{}': {e}", b.index(), p.display()),
+                    )
+                })?
+            }
+        };
+        if data.len() < b.length() {
+            return Err(err(
+                file,
+                format!(
+                    "buffer {}: {} bytes, but byteLength says {}",
+                    b.index(),
+                    data.len(),
+                    b.length()
+                ),
+            ));
+        }
+        buffers.push(data);
+    }
+    let mut ctx = Ctx {
+        file,
+        dir,
+        doc: &g.document,
+        buffers,
+        scene: Scene::empty(file),
+        materials: HashMap::new(),
+        images: HashMap::new(),
+        camera: None,
+        aspect: None,
+    };
+    let roots: Vec<gltf::Node> = match ctx.doc.default_scene().or_else(|| ctx.doc.scenes().next()) {
+        Some(s) => s.nodes().collect(),
+        None => {
+            // No scene: every node that is nobody's child is a root.
+            let mut child = vec![false; ctx.doc.nodes().len()];
+            for n in ctx.doc.nodes() {
+                for c in n.children() {
+                    child[c.index()] = true;
+                }
+            }
+            ctx.doc.nodes().filter(|n| !child[n.index()]).collect()
+        }
+    };
+    let mut seen = vec![false; ctx.doc.nodes().len()];
+    for n in roots {
+        ctx.node(n, Mat4::IDENTITY, 0, &mut seen)?;
+    }
+    let mut scene = std::mem::replace(&mut ctx.scene, Scene::empty(file));
+    scene.warnings.append(&mut ctx.scene.warnings);
+    let (w, h) = match ctx.aspect {
+        Some(a) if a >= 1.0 => (768, ((768.0 / a).round() as u32).max(1)),
+        Some(a) => (((768.0 * a).round() as u32).max(1), 768),
+        None => (768, 576),
+    };
+    scene.film.width = w;
+    scene.film.height = h;
+    match ctx.camera.take() {
+        Some(c) => scene.camera = c,
+        None => {
+            let (lo, hi) = scene.bounds();
+            let c = (lo + hi) * 0.5;
+            let r = ((hi - lo).length() * 0.5).max(1e-3);
+            let fov = opts.fov.unwrap_or(45.0);
+            let from = opts
+                .camera_from
+                .unwrap_or(c + Vec3::new(0.0, 0.0, r / (fov.to_radians() * 0.5).tan() * 1.1));
+            let to = opts.camera_to.unwrap_or(c);
+            scene.camera = Camera {
+                to_world: Camera::look_at(from, to, Vec3::Y),
+                projection: Projection::Perspective {
+                    fov,
+                    fov_axis: FovAxis::X,
+                },
+                near_clip: r * 1e-4,
+                far_clip: r * 1e4,
+                aperture_radius: 0.0,
+                focus_distance: (to - from).length(),
+            };
+            scene.warnings.push(format!(
+                "{}: no camera in the file; framing the bounding box",
+                file.display()
+            ));
+        }
+    }
+    if scene.lights.is_empty() {
+        scene.warnings.push(format!(
+            "{}: no light in the file; a uniform white background of radiance 1 lights it",
+            file.display()
+        ));
+        scene.lights.push(Light::Constant { radiance: Rgb::ONE });
+    }
+    scene.spp = 64;
+    scene.integrator.kind = None;
+    Ok(scene)
+}
+
+pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // The gltf crate is third-party code; a panic inside it becomes an error, not a crash.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        load_bytes(path, &bytes, opts)
+    })) {
+        Ok(r) => r,
+        Err(_) => Err(err(
+            path,
+            "internal error while reading the glTF file (malformed input)",
+        )),
+    }
 }

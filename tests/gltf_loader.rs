@@ -1,0 +1,507 @@
+//! glTF loader: the built-in Cornell box written out as glTF (external .bin, embedded data URI,
+//! .glb) must load to the same triangles, lights and camera and render like the built-in box;
+//! material, light and camera conversions against hand-derived values; malformed files.
+
+use microrender::accel::Accel;
+use microrender::camera::{FovAxis, Projection};
+use microrender::integrator::SceneContext;
+use microrender::integrator::path::{PathSettings, radiance};
+use microrender::light::Light;
+use microrender::material::Bsdf;
+use microrender::math::{Rgb, Vec3};
+use microrender::scene::load::{LoadOptions, gltf as gl, load};
+use microrender::scene::{Scene, cornell};
+use microrender::texture::Tex;
+use microrender::{Error, compare, render};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("microrender-gltf-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn b64(data: &[u8]) -> String {
+    const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::new();
+    for c in data.chunks(3) {
+        let n = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
+        for i in 0..4 {
+            if i <= c.len() {
+                s.push(A[(n >> (18 - 6 * i) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+/// A glTF document (JSON) and its binary buffer for `scene`: one primitive per material, unshared
+/// vertices, the camera as a node rotated 180° about y (glTF cameras look down −z).
+fn to_gltf(scene: &Scene) -> (Value, Vec<u8>) {
+    let mut bin: Vec<u8> = vec![];
+    let mut views = vec![];
+    let mut accessors = vec![];
+    let mut prims = vec![];
+    let mut add = |bin: &mut Vec<u8>, bytes: &[u8], acc: Value| -> usize {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()}));
+        bin.extend_from_slice(bytes);
+        let mut acc = acc;
+        acc["bufferView"] = json!(views.len() - 1);
+        accessors.push(acc);
+        accessors.len() - 1
+    };
+    let mut materials = vec![];
+    for (mi, m) in scene.materials.iter().enumerate() {
+        let tris: Vec<usize> = (0..scene.triangles.len())
+            .filter(|&t| scene.triangles[t].material == mi as u32)
+            .collect();
+        let c = match m.bsdf {
+            Bsdf::Diffuse {
+                reflectance: Tex::Const(c),
+            } => c,
+            _ => panic!("only constant Lambert materials are written"),
+        };
+        let mut mat = json!({
+            "name": m.name,
+            "pbrMetallicRoughness": {"baseColorFactor": [c.x, c.y, c.z, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0},
+            "extensions": {"KHR_materials_specular": {"specularFactor": 0.0}}
+        });
+        if let Some(&t) = tris.first() {
+            if let Light::Area {
+                radiance,
+                two_sided,
+                ..
+            } = scene
+                .lights
+                .get(scene.triangles[t].light as usize)
+                .cloned()
+                .unwrap_or(Light::Constant {
+                    radiance: Rgb::ZERO,
+                })
+            {
+                let s = radiance.max_element();
+                mat["emissiveFactor"] = json!([radiance.x / s, radiance.y / s, radiance.z / s]);
+                mat["extensions"]["KHR_materials_emissive_strength"] =
+                    json!({"emissiveStrength": s});
+                mat["doubleSided"] = json!(two_sided);
+            }
+        }
+        materials.push(mat);
+        if tris.is_empty() {
+            continue;
+        }
+        let mut pos = vec![];
+        let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+        for &t in &tris {
+            for p in scene.tri_vertices(t as u32) {
+                lo = lo.min(p);
+                hi = hi.max(p);
+                pos.extend(p.to_array().iter().flat_map(|x| x.to_le_bytes()));
+            }
+        }
+        let n = tris.len() * 3;
+        let pa = add(
+            &mut bin,
+            &pos,
+            json!({"componentType": 5126, "count": n, "type": "VEC3", "min": lo.to_array(), "max": hi.to_array()}),
+        );
+        let idx: Vec<u8> = (0..n as u32).flat_map(|i| i.to_le_bytes()).collect();
+        let ia = add(
+            &mut bin,
+            &idx,
+            json!({"componentType": 5125, "count": n, "type": "SCALAR"}),
+        );
+        prims.push(json!({"attributes": {"POSITION": pa}, "indices": ia, "material": mi}));
+    }
+    let cam = &scene.camera;
+    let fov = match cam.projection {
+        Projection::Perspective { fov, .. } => fov,
+        _ => unreachable!(),
+    };
+    let o = cam.to_world.w_axis.truncate();
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["KHR_materials_specular", "KHR_materials_emissive_strength"],
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1]}],
+        "nodes": [
+            {"mesh": 0},
+            {"camera": 0, "translation": o.to_array(), "rotation": [0.0, 1.0, 0.0, 0.0]}
+        ],
+        "cameras": [{"type": "perspective", "perspective": {"yfov": fov.to_radians(), "aspectRatio": 1.0, "znear": cam.near_clip, "zfar": cam.far_clip}}],
+        "meshes": [{"primitives": prims}],
+        "materials": materials,
+        "accessors": accessors,
+        "bufferViews": views,
+        "buffers": [{"byteLength": bin.len()}]
+    });
+    (doc, bin)
+}
+
+fn glb(doc: &Value, bin: &[u8]) -> Vec<u8> {
+    let mut j = serde_json::to_vec(doc).unwrap();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let mut b = bin.to_vec();
+    while b.len() % 4 != 0 {
+        b.push(0);
+    }
+    let total = 12 + 8 + j.len() + 8 + b.len();
+    let mut out = vec![];
+    out.extend(b"glTF");
+    out.extend(2u32.to_le_bytes());
+    out.extend((total as u32).to_le_bytes());
+    out.extend((j.len() as u32).to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(&j);
+    out.extend((b.len() as u32).to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(&b);
+    out
+}
+
+/// Writes the three variants of `scene` and returns their paths.
+fn write_variants(scene: &Scene, dir: &Path) -> Vec<PathBuf> {
+    let (doc, bin) = to_gltf(scene);
+    let mut external = doc.clone();
+    external["buffers"][0]["uri"] = json!("box data.bin");
+    std::fs::write(dir.join("box data.bin"), &bin).unwrap();
+    let p1 = dir.join("box.gltf");
+    std::fs::write(&p1, serde_json::to_vec_pretty(&external).unwrap()).unwrap();
+    let mut embedded = doc.clone();
+    embedded["buffers"][0]["uri"] = json!(format!(
+        "data:application/octet-stream;base64,{}",
+        b64(&bin)
+    ));
+    let p2 = dir.join("embedded.gltf");
+    std::fs::write(&p2, serde_json::to_vec(&embedded).unwrap()).unwrap();
+    let p3 = dir.join("box.glb");
+    std::fs::write(&p3, glb(&doc, &bin)).unwrap();
+    // The external variant names its buffer with a space, percent-encoded as URIs are.
+    let mut fixed = external;
+    fixed["buffers"][0]["uri"] = json!("box%20data.bin");
+    std::fs::write(&p1, serde_json::to_vec_pretty(&fixed).unwrap()).unwrap();
+    vec![p1, p2, p3]
+}
+
+fn render_img(sc: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
+    let accel = Accel::build(sc);
+    let ctx = SceneContext::new(sc, &accel);
+    let st = PathSettings {
+        max_depth: -1,
+        rr_depth: 5,
+    };
+    let (w, h) = (sc.film.width, sc.film.height);
+    render::render(w, h, sc.film.filter, spp, seed, true, |p, rng| {
+        let ray = sc.camera.generate_ray(p, w, h, rng.next_2d());
+        radiance(&ctx, &st, ray, rng)
+    })
+    .film
+    .pixels()
+}
+
+#[test]
+fn cornell_box_round_trips_through_gltf_glb_and_data_uri() {
+    let reference = cornell::cornell_box();
+    let dir = tmpdir("roundtrip");
+    for p in write_variants(&reference, &dir) {
+        let sc =
+            load(&p, &LoadOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert_eq!(
+            sc.triangles.len(),
+            reference.triangles.len(),
+            "{}",
+            p.display()
+        );
+        assert_eq!(sc.lights.len(), 2, "{}", p.display());
+        for l in &sc.lights {
+            match l {
+                Light::Area {
+                    radiance,
+                    two_sided,
+                    ..
+                } => {
+                    assert!((*radiance - cornell::LIGHT_RADIANCE).length() < 1e-4);
+                    assert!(!two_sided);
+                }
+                l => panic!("unexpected light {l:?}"),
+            }
+        }
+        assert!(
+            sc.materials
+                .iter()
+                .all(|m| matches!(m.bsdf, Bsdf::Diffuse { .. }))
+        );
+        match sc.camera.projection {
+            Projection::Perspective { fov, fov_axis } => {
+                assert_eq!(fov_axis, FovAxis::Y);
+                assert!((fov - 39.3077).abs() < 1e-3);
+            }
+            p => panic!("{p:?}"),
+        }
+        // Same camera frame as the built-in box (x left, y up, z forward).
+        let (a, b) = (sc.camera.to_world, reference.camera.to_world);
+        assert!(a.abs_diff_eq(b, 1e-3), "{a:?} vs {b:?}");
+        assert_eq!((sc.film.width, sc.film.height), (768, 768));
+    }
+}
+
+#[test]
+fn cornell_box_from_gltf_renders_like_the_builtin_box() {
+    let mut reference = cornell::cornell_box();
+    reference.film.width = 48;
+    reference.film.height = 48;
+    let dir = tmpdir("render");
+    let p = &write_variants(&reference, &dir)[2];
+    let mut sc = load(p, &LoadOptions::default()).unwrap();
+    sc.film = reference.film.clone();
+    let spp = 64;
+    let a = render_img(&reference, spp, 1);
+    let b = render_img(&reference, spp, 2);
+    let g = render_img(&sc, spp, 3);
+    let noise = compare::metrics(&a, &b).relmse;
+    let rel = compare::metrics(&a, &g).relmse;
+    eprintln!("glTF box vs built-in: relMSE {rel:.5} (built-in vs itself, other seed: {noise:.5})");
+    assert!(rel < 1.5 * noise + 1e-4, "relMSE {rel} vs noise {noise}");
+    // The bound is tight enough to see a 10% brighter light.
+    let mut bright = sc.clone();
+    for l in &mut bright.lights {
+        if let Light::Area { radiance, .. } = l {
+            *radiance *= 1.1;
+        }
+    }
+    let off = compare::metrics(&a, &render_img(&bright, spp, 3)).relmse;
+    assert!(
+        off > 1.5 * noise + 1e-4,
+        "a 10% brighter light went unnoticed: {off} vs {noise}"
+    );
+}
+
+fn minimal(extra_nodes: Value, extra: impl FnOnce(&mut Value)) -> (Value, Vec<u8>) {
+    // One triangle in the z = 0 plane with UVs, facing +z.
+    let pos: Vec<f32> = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let uv: Vec<f32> = vec![0.0, 0.0, 1.0, 0.0, 0.0, 0.25];
+    let idx: Vec<u16> = vec![0, 1, 2, 0];
+    let mut bin: Vec<u8> = pos.iter().flat_map(|x| x.to_le_bytes()).collect();
+    bin.extend(uv.iter().flat_map(|x| x.to_le_bytes()));
+    bin.extend(idx.iter().flat_map(|x| x.to_le_bytes()));
+    let mut nodes = vec![json!({"mesh": 0})];
+    if let Value::Array(a) = extra_nodes {
+        nodes.extend(a);
+    }
+    let n = nodes.len();
+    let mut doc = json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": (0..n).collect::<Vec<_>>()}],
+        "nodes": nodes,
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.4, 0.2, 1.0], "metallicFactor": 0.25, "roughnessFactor": 0.5}}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]},
+            {"bufferView": 1, "componentType": 5126, "count": 3, "type": "VEC2"},
+            {"bufferView": 2, "componentType": 5123, "count": 3, "type": "SCALAR"}
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 36},
+            {"buffer": 0, "byteOffset": 36, "byteLength": 24},
+            {"buffer": 0, "byteOffset": 60, "byteLength": 6}
+        ],
+        "buffers": [{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}]
+    });
+    extra(&mut doc);
+    (doc, bin)
+}
+
+fn load_doc(doc: &Value, name: &str) -> microrender::Result<Scene> {
+    let p = tmpdir("min").join(format!("{name}.gltf"));
+    std::fs::write(&p, serde_json::to_vec(doc).unwrap()).unwrap();
+    load(&p, &LoadOptions::default())
+}
+
+fn err_msg(r: microrender::Result<Scene>) -> String {
+    match r {
+        Err(Error::Scene { msg, .. }) => msg,
+        Err(e) => panic!("expected a scene error, got {e}"),
+        Ok(_) => panic!("expected an error"),
+    }
+}
+
+#[test]
+fn metallic_roughness_uvs_and_punctual_lights_convert_as_documented() {
+    let lights = json!([
+        {"translation": [0, 0, 2], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        // Rotated 90° about x: its −z points along +y.
+        {"rotation": [0.7071068, 0.0, 0.0, 0.7071068], "extensions": {"KHR_lights_punctual": {"light": 1}}},
+        {"translation": [1, 2, 3], "extensions": {"KHR_lights_punctual": {"light": 2}}},
+        {"translation": [0, 0, 5], "children": [5]},
+        {"translation": [1, 0, 0], "camera": 0}
+    ]);
+    let (doc, _) = minimal(lights, |d| {
+        d["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+        d["extensions"] = json!({"KHR_lights_punctual": {"lights": [
+            {"type": "point", "color": [1.0, 0.5, 0.25], "intensity": 683.0},
+            {"type": "directional", "intensity": 1366.0},
+            {"type": "spot", "intensity": 68.3, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}}
+        ]}});
+        d["cameras"] = json!([{"type": "perspective", "perspective": {"yfov": 0.8, "aspectRatio": 2.0, "znear": 0.1}}]);
+        // Node 5 (the camera) is reached through its parent, node 4.
+        d["scenes"][0]["nodes"] = json!([0, 1, 2, 3, 4]);
+    });
+    let sc = load_doc(&doc, "lights").unwrap();
+    assert_eq!(sc.lights.len(), 3);
+    assert!(
+        matches!(sc.lights[0], Light::Point { pos, intensity } if (pos - Vec3::new(0.0, 0.0, 2.0)).length() < 1e-6 && (intensity - Rgb::new(1.0, 0.5, 0.25)).length() < 1e-6)
+    );
+    assert!(
+        matches!(sc.lights[1], Light::Directional { dir, irradiance } if (dir - Vec3::Y).length() < 1e-5 && (irradiance - Rgb::splat(2.0)).length() < 1e-5)
+    );
+    assert!(
+        matches!(sc.lights[2], Light::Spot { intensity, cos_cutoff, cos_falloff, .. } if (intensity - Rgb::splat(0.1)).length() < 1e-6 && (cos_cutoff - 0.5f32.cos()).abs() < 1e-6 && (cos_falloff - 0.2f32.cos()).abs() < 1e-6)
+    );
+    // Camera at (1, 0, 5) (child translation then parent's), looking down −z.
+    let o = sc.camera.to_world.w_axis.truncate();
+    assert!((o - Vec3::new(1.0, 0.0, 5.0)).length() < 1e-5, "{o}");
+    assert!((sc.camera.to_world.z_axis.truncate() - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
+    assert!(
+        matches!(sc.camera.projection, Projection::Perspective { fov, fov_axis: FovAxis::Y } if (fov - 0.8f32.to_degrees()).abs() < 1e-4)
+    );
+    assert_eq!((sc.film.width, sc.film.height), (768, 384));
+    // UV v flipped: (0, 0.25) → (0, 0.75).
+    assert!(sc.uvs.iter().any(|uv| (uv.y - 0.75).abs() < 1e-6));
+    assert!(sc.uvs.iter().any(|uv| (uv.y - 1.0).abs() < 1e-6));
+    // Plastic (α = 0.5²) blended with a conductor whose F0 is the base colour, by metallic.
+    match &sc.materials[0].bsdf {
+        Bsdf::Blend { a, b, weight } => {
+            assert_eq!(*weight, Tex::Const(Rgb::splat(0.25)));
+            assert!(
+                matches!(**a, Bsdf::Plastic { alpha, eta, .. } if (alpha - 0.25).abs() < 1e-6 && eta == 1.5)
+            );
+            match **b {
+                Bsdf::Conductor { eta, k, alpha, .. } => {
+                    assert!((alpha - 0.25).abs() < 1e-6);
+                    let f0 = ((eta - Rgb::ONE) * (eta - Rgb::ONE) + k * k)
+                        / ((eta + Rgb::ONE) * (eta + Rgb::ONE) + k * k);
+                    assert!((f0 - Rgb::new(0.8, 0.4, 0.2)).length() < 1e-4, "{f0}");
+                }
+                ref o => panic!("{o:?}"),
+            }
+        }
+        o => panic!("{o:?}"),
+    }
+}
+
+#[test]
+fn transmission_and_ior_make_a_rough_dielectric() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_transmission", "KHR_materials_ior"]);
+        d["materials"][0] = json!({"pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 0.3},
+            "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1.0}, "KHR_materials_ior": {"ior": 1.33}}});
+    });
+    let sc = load_doc(&doc, "glass").unwrap();
+    assert!(
+        matches!(sc.materials[0].bsdf, Bsdf::Dielectric { eta, alpha, .. } if (eta - 1.33).abs() < 1e-6 && (alpha - 0.09).abs() < 1e-6)
+    );
+    // No light in the file: a white background lights it, with a warning; no camera: framed.
+    assert!(matches!(sc.lights[0], Light::Constant { .. }));
+    assert!(sc.warnings.iter().any(|w| w.contains("no light")));
+    assert!(sc.warnings.iter().any(|w| w.contains("no camera")));
+}
+
+#[test]
+fn malformed_gltf_files_are_errors_naming_the_problem() {
+    let (doc, bin) = minimal(json!([]), |_| {});
+    // Truncated JSON.
+    let p = tmpdir("bad").join("trunc.gltf");
+    let text = serde_json::to_string(&doc).unwrap();
+    std::fs::write(&p, &text[..text.len() / 2]).unwrap();
+    assert!(err_msg(load(&p, &LoadOptions::default())).contains("not a valid glTF"));
+    // Truncated GLB.
+    let g = glb(&doc, &bin);
+    let p = tmpdir("bad").join("trunc.glb");
+    std::fs::write(&p, &g[..g.len() - 10]).unwrap();
+    let _ = err_msg(load(&p, &LoadOptions::default()));
+    // Index out of range.
+    let mut d = doc.clone();
+    let idx: Vec<u8> = [0u16, 1, 7, 0]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let mut b2 = bin.clone();
+    b2[60..68].copy_from_slice(&idx);
+    d["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", b64(&b2)));
+    let m = err_msg(load_doc(&d, "index"));
+    assert!(m.contains("index 7") && m.contains("out of range"), "{m}");
+    // A declared count far beyond the buffer: an error, nothing allocated from the count.
+    let mut d = doc.clone();
+    d["accessors"][0]["count"] = json!(4_000_000_000u64);
+    let m = err_msg(load_doc(&d, "count"));
+    assert!(m.contains("do not fit") || m.contains("not a valid"), "{m}");
+    // Buffer view beyond the buffer.
+    let mut d = doc.clone();
+    d["bufferViews"][2]["byteLength"] = json!(6000);
+    let m = err_msg(load_doc(&d, "view"));
+    assert!(
+        m.contains("exceeds buffer") || m.contains("not a valid"),
+        "{m}"
+    );
+    // Missing external buffer file.
+    let mut d = doc.clone();
+    d["buffers"][0]["uri"] = json!("missing.bin");
+    let m = err_msg(load_doc(&d, "missing"));
+    assert!(m.contains("missing.bin"), "{m}");
+    // Missing image file.
+    let mut d = doc.clone();
+    d["images"] = json!([{"uri": "nope.png"}]);
+    d["textures"] = json!([{"source": 0}]);
+    d["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+    let m = err_msg(load_doc(&d, "image"));
+    assert!(m.contains("nope.png") && m.contains("not found"), "{m}");
+    // Wrong types: a string where a number belongs.
+    let mut d = doc.clone();
+    d["accessors"][0]["count"] = json!("three");
+    assert!(err_msg(load_doc(&d, "type")).contains("not a valid glTF"));
+    // An extension we cannot do without.
+    let mut d = doc.clone();
+    d["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
+    d["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
+    let _ = err_msg(load_doc(&d, "draco"));
+    // A node cycle.
+    let mut d = doc.clone();
+    d["nodes"] = json!([{"mesh": 0, "children": [1]}, {"children": [0]}]);
+    let _ = err_msg(load_doc(&d, "cycle"));
+    // Wrong accessor type for POSITION.
+    let mut d = doc.clone();
+    d["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(1);
+    let _ = err_msg(load_doc(&d, "postype"));
+}
+
+#[test]
+fn gl_load_bytes_rejects_garbage_without_panicking() {
+    for bytes in [
+        &b""[..],
+        b"glTF",
+        b"glTF\x02\0\0\0\xff\xff\xff\xff",
+        b"{\"asset\":{\"version\":\"2.0\"}}",
+        b"\xff\xfe",
+    ] {
+        let r = gl::load_bytes(
+            Path::new("/nonexistent/x.glb"),
+            bytes,
+            &LoadOptions::default(),
+        );
+        if let Ok(sc) = r {
+            // An empty but valid document: no geometry, so validation refuses it.
+            assert!(sc.validate().is_err() || sc.triangles.is_empty());
+        }
+    }
+}
