@@ -452,3 +452,126 @@ fn instance_cycles_and_dangling_refs_are_errors() {
         .replace("m11=\"1\"", "m11=\"0\"");
     assert!(scene_err(load_str(&singular)).0.contains("singular"));
 }
+
+fn env_of(sc: &Scene) -> &microrender::light::EnvMap {
+    sc.lights
+        .iter()
+        .find_map(|l| match l {
+            Light::Env(e) => Some(&**e),
+            _ => None,
+        })
+        .expect("an environment light")
+}
+
+#[test]
+fn gradient_background_is_baked_z_up() {
+    let text = v3(&format!(
+        "{V3_QUAD}<background name=\"bg\"><type sval=\"gradientback\"/><ibl bval=\"true\"/><power fval=\"2\"/>\
+         <zenith_color r=\"0\" g=\"0\" b=\"1\"/><horizon_color r=\"1\" g=\"0\" b=\"0\"/>\
+         <horizon_ground_color r=\"0\" g=\"1\" b=\"0\"/><zenith_ground_color r=\"1\" g=\"1\" b=\"1\"/></background>"
+    ));
+    let sc = load_str(&text).unwrap();
+    assert!(sc.backdrop.is_none());
+    let e = env_of(&sc);
+    let close = |a: Rgb, b: Rgb| (a - b).abs().max_element() < 0.05;
+    // YafaRay's gradient: lerp(horizon, zenith, z) above, lerp(horizon_ground, zenith_ground, −z)
+    // below, times power; checked away from the poles, where the map's rows wrap.
+    for d in [
+        Vec3::new(0.1, 0.0, 1.0),
+        Vec3::new(1.0, 0.3, 0.5),
+        Vec3::new(0.0, 1.0, 0.02),
+        Vec3::new(-0.5, 0.2, -0.3),
+        Vec3::new(0.2, 0.1, -1.0),
+    ] {
+        let d = d.normalize();
+        let expect = if d.z >= 0.0 {
+            (Rgb::new(0.0, 0.0, 1.0) * d.z + Rgb::new(1.0, 0.0, 0.0) * (1.0 - d.z)) * 2.0
+        } else {
+            (Rgb::ONE * -d.z + Rgb::new(0.0, 1.0, 0.0) * (1.0 + d.z)) * 2.0
+        };
+        assert!(close(e.eval(d), expect), "{d}: {} vs {expect}", e.eval(d));
+    }
+}
+
+#[test]
+fn textureback_spherical_mapping_follows_yafaray() {
+    // A ramp image: red = u (column), green = v from the top, at texel centres.
+    let dir = std::env::temp_dir().join(format!("microrender-yaf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w, h) = (64u32, 32u32);
+    let img = image::Rgb32FImage::from_fn(w, h, |x, y| {
+        image::Rgb([
+            (x as f32 + 0.5) / w as f32,
+            (y as f32 + 0.5) / h as f32,
+            0.0,
+        ])
+    });
+    img.save(dir.join("ramp.exr")).unwrap();
+    let text = format!(
+        "<scene type=\"triangle\">{}{V3_QUAD}<texture name=\"t\"><type sval=\"image\"/><filename sval=\"ramp.exr\"/></texture>\
+         <background name=\"bg\"><type sval=\"textureback\"/><texture sval=\"t\"/><ibl bval=\"true\"/><power fval=\"1\"/></background></scene>",
+        &V3_HEAD["<scene type=\"triangle\">".len()..]
+    );
+    let p = dir.join("bg.xml");
+    std::fs::write(&p, text).unwrap();
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    let e = env_of(&sc);
+    // Azimuth φ from +x towards +y gives u = 1 − φ/2π; polar angle θ from +z gives v = θ/π.
+    for (u, v) in [(0.3f32, 0.4f32), (0.7, 0.55), (0.15, 0.2)] {
+        let phi = 2.0 * PI * (1.0 - u);
+        let th = PI * v;
+        let d = Vec3::new(th.sin() * phi.cos(), th.sin() * phi.sin(), th.cos());
+        let c = e.eval(d);
+        assert!(
+            (c.x - u).abs() < 0.03 && (c.y - v).abs() < 0.03,
+            "({u}, {v}) gave {c}"
+        );
+    }
+}
+
+#[test]
+fn sunsky_is_brighter_towards_the_sun_and_fades_below_the_horizon() {
+    let text = v3(&format!(
+        "{V3_QUAD}<background name=\"bg\"><type sval=\"sunsky\"/><from x=\"1\" y=\"0\" z=\"0.5\"/><turbidity fval=\"3\"/><ibl bval=\"true\"/></background>"
+    ));
+    let sc = load_str(&text).unwrap();
+    let e = env_of(&sc);
+    let lum = |d: Vec3| microrender::math::luminance(e.eval(d.normalize()));
+    let towards = lum(Vec3::new(1.0, 0.0, 0.6));
+    let away = lum(Vec3::new(-1.0, 0.0, 0.6));
+    assert!(towards > 1.5 * away, "{towards} vs {away}");
+    assert!(away > 0.0);
+    // Nearly straight down the horizon colour has faded to about 1%.
+    assert!(lum(Vec3::new(-0.1, 0.0, -1.0)) < 0.05 * away);
+}
+
+#[test]
+fn spot_sun_and_directional_lights_convert() {
+    let text = v3(&format!(
+        "{V3_QUAD}<light name=\"s\"><type sval=\"spotlight\"/><from x=\"0\" y=\"0\" z=\"4\"/><to x=\"0\" y=\"0\" z=\"0\"/>\
+           <cone_angle fval=\"30\"/><blend fval=\"0.5\"/><power fval=\"2\"/></light>\
+         <light name=\"u\"><type sval=\"sunlight\"/><direction x=\"0\" y=\"0\" z=\"2\"/><power fval=\"0.5\"/></light>\
+         <light name=\"off\"><type sval=\"pointlight\"/><light_enabled bval=\"false\"/></light>"
+    ));
+    let sc = load_str(&text).unwrap();
+    assert_eq!(sc.lights.len(), 2);
+    match sc.lights[0] {
+        Light::Spot {
+            dir,
+            intensity,
+            cos_cutoff,
+            cos_falloff,
+            ..
+        } => {
+            assert!((dir + Vec3::Z).length() < 1e-6);
+            assert!((intensity - Rgb::splat(2.0 * PI)).length() < 1e-4);
+            assert!((cos_cutoff - 30f32.to_radians().cos()).abs() < 1e-6);
+            assert!((cos_falloff - 15f32.to_radians().cos()).abs() < 1e-6);
+        }
+        ref l => panic!("{l:?}"),
+    }
+    // YafaRay's direction points at the sun; ours is the way the light travels.
+    assert!(
+        matches!(sc.lights[1], Light::Directional { dir, irradiance } if (dir + Vec3::Z).length() < 1e-6 && (irradiance - Rgb::splat(0.5 * PI)).length() < 1e-4)
+    );
+}

@@ -38,8 +38,14 @@ pub const LM_PER_W: f32 = 683.0;
 
 /// Node nesting limit (the hierarchy must be a forest; this also stops cycles).
 const MAX_NODE_DEPTH: u32 = 256;
-/// Upper bound on triangles after instancing of meshes by many nodes.
-const MAX_TRIANGLES: usize = 50_000_000;
+/// Upper bound on triangles after instancing of meshes by many nodes: 1 M plus 100 per byte of
+/// input (JSON and buffers), at most 50 M, so that a small file cannot exhaust memory.
+fn max_triangles(input_bytes: usize) -> usize {
+    input_bytes
+        .saturating_mul(100)
+        .saturating_add(1 << 20)
+        .min(50_000_000)
+}
 
 struct Ctx<'a> {
     file: &'a Path,
@@ -53,6 +59,7 @@ struct Ctx<'a> {
     images: HashMap<(usize, bool), u32>,
     camera: Option<Camera>,
     aspect: Option<f32>,
+    max_triangles: usize,
 }
 
 fn err(file: &Path, msg: impl Into<String>) -> Error {
@@ -504,9 +511,10 @@ impl Ctx<'_> {
                 t.swap(1, 2);
             }
         }
-        if self.scene.triangles.len() + tris.len() > MAX_TRIANGLES {
+        if self.scene.triangles.len() + tris.len() > self.max_triangles {
             return Err(self.err(format!(
-                "the scene expands to more than {MAX_TRIANGLES} triangles"
+                "the scene expands to more than {} triangles (meshes instanced by many nodes); the limit is 1 M + 100 per byte of input",
+                self.max_triangles
             )));
         }
         let (mat, emission) = self.material(prim.material())?;
@@ -705,7 +713,9 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         }
         buffers.push(data);
     }
+    let input_bytes = bytes.len() + buffers.iter().map(Vec::len).sum::<usize>();
     let mut ctx = Ctx {
+        max_triangles: max_triangles(input_bytes),
         file,
         dir,
         doc: &g.document,

@@ -10,8 +10,14 @@ use crate::error::Result;
 use crate::math::{Mat4, PI, Rgb, Vec2, Vec3};
 use std::collections::HashMap;
 
-/// Upper bound on triangles after instancing, so that nested instances cannot exhaust memory.
-pub const MAX_TRIANGLES: usize = 50_000_000;
+/// Upper bound on triangles after instancing, so that nested instances (which can double the
+/// geometry with every level) cannot exhaust memory: 1 M plus 100 per byte of input, at most 50 M.
+pub fn max_triangles(input_bytes: usize) -> usize {
+    input_bytes
+        .saturating_mul(100)
+        .saturating_add(1 << 20)
+        .min(50_000_000)
+}
 
 /// One triangle of a mesh, after quad splitting: corner vertex and UV indices.
 #[derive(Clone, Copy)]
@@ -262,11 +268,14 @@ impl Builder<'_> {
         xf: Mat4,
         light: Option<(Rgb, bool)>,
     ) -> Result<()> {
-        if self.scene.triangles.len() + prep.tris.len() > MAX_TRIANGLES {
+        if self.scene.triangles.len() + prep.tris.len() > self.max_triangles {
             let m = &self.doc.meshes[mi];
             return Err(self.err(
                 m.line,
-                format!("the scene expands to more than {MAX_TRIANGLES} triangles (instancing of mesh '{}')", m.name),
+                format!(
+                    "the scene expands to more than {} triangles (instancing of mesh '{}'); the limit is 1 M + 100 per byte of the file",
+                    self.max_triangles, m.name
+                ),
             ));
         }
         let nxf = xf.inverse().transpose();

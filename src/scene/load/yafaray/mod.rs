@@ -51,6 +51,7 @@ pub(crate) struct Builder<'a> {
     dropped: usize,
     /// `directlighting`'s raydepth, until the materials are known.
     direct_raydepth: Option<i32>,
+    max_triangles: usize,
 }
 
 impl Builder<'_> {
@@ -368,7 +369,7 @@ fn has_delta(b: &crate::material::Bsdf) -> bool {
 }
 
 /// Builds the scene IR from a parsed document.
-fn build(file: &Path, doc: &Doc) -> Result<Scene> {
+fn build(file: &Path, doc: &Doc, input_bytes: usize) -> Result<Scene> {
     let mut b = Builder {
         file,
         dir: file.parent().map(Path::to_path_buf).unwrap_or_default(),
@@ -382,6 +383,7 @@ fn build(file: &Path, doc: &Doc) -> Result<Scene> {
         prepared: vec![],
         dropped: 0,
         direct_raydepth: None,
+        max_triangles: geometry::max_triangles(input_bytes),
     };
     for w in &doc.warnings {
         b.scene.warnings.push(format!("{}:{w}", file.display()));
@@ -405,7 +407,7 @@ fn build(file: &Path, doc: &Doc) -> Result<Scene> {
 /// Loads a YafaRay scene from text (`file` names it in messages and anchors relative paths).
 pub fn load_str(file: &Path, text: &str) -> Result<Scene> {
     let doc = parse::parse(file, text)?;
-    build(file, &doc)
+    build(file, &doc, text.len())
 }
 
 pub fn load(path: &Path, _opts: &LoadOptions) -> Result<Scene> {
