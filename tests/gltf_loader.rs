@@ -487,10 +487,15 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
 
 #[test]
 fn gl_load_bytes_rejects_garbage_without_panicking() {
+    // A GLB header whose declared length (5) is below the header size, found by cargo-fuzz: the
+    // gltf crate's unchecked subtraction overflowed.
+    let fuzz_crash: &[u8] =
+        b"glTF\x02\x00\x60\x00\x05\x00\x00\x00\x00\x05\x00\x00JSON{\"asset\": {}}";
     for bytes in [
         &b""[..],
         b"glTF",
         b"glTF\x02\0\0\0\xff\xff\xff\xff",
+        fuzz_crash,
         b"{\"asset\":{\"version\":\"2.0\"}}",
         b"\xff\xfe",
     ] {
@@ -504,4 +509,77 @@ fn gl_load_bytes_rejects_garbage_without_panicking() {
             assert!(sc.validate().is_err() || sc.triangles.is_empty());
         }
     }
+}
+
+fn png_2x2() -> Vec<u8> {
+    // Top row red, green; bottom row blue, white (8-bit sRGB).
+    let img = image::RgbImage::from_raw(2, 2, vec![255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255])
+        .unwrap();
+    let mut out = std::io::Cursor::new(vec![]);
+    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    out.into_inner()
+}
+
+#[test]
+fn base_colour_textures_from_data_uris_and_glb_views() {
+    let png = png_2x2();
+    // Data URI image.
+    let (doc, bin) = minimal(json!([]), |d| {
+        d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&png))}]);
+        d["textures"] = json!([{"source": 0}]);
+        d["materials"][0] = json!({"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "baseColorFactor": [1, 1, 1, 1], "metallicFactor": 0.0},
+            "extensions": {"KHR_materials_specular": {"specularFactor": 0.0}}});
+        d["extensionsUsed"] = json!(["KHR_materials_specular"]);
+    });
+    let check = |sc: &Scene| {
+        let id = match sc.materials[0].bsdf {
+            Bsdf::Diffuse {
+                reflectance: Tex::Image { id, scale },
+            } => {
+                assert_eq!(scale, Rgb::ONE);
+                id
+            }
+            ref o => panic!("{o:?}"),
+        };
+        let img = &sc.images[id as usize];
+        assert_eq!((img.width, img.height), (2, 2));
+        // Row 0 is the top: red then green; sRGB 255 decodes to linear 1.
+        assert!((img.rgb[0] - Rgb::new(1.0, 0.0, 0.0)).length() < 1e-5);
+        assert!((img.rgb[3] - Rgb::ONE).length() < 1e-5);
+        // Our v = 0 is the bottom row: (0.25, 0.25) is blue, (0.25, 0.75) red.
+        assert!(
+            (img.eval(microrender::math::Vec2::new(0.25, 0.25)) - Rgb::new(0.0, 0.0, 1.0)).length()
+                < 1e-5
+        );
+        assert!(
+            (img.eval(microrender::math::Vec2::new(0.25, 0.75)) - Rgb::new(1.0, 0.0, 0.0)).length()
+                < 1e-5
+        );
+    };
+    check(&load_doc(&doc, "texuri").unwrap());
+    // The same image in a buffer view of a GLB.
+    let mut d = doc.clone();
+    let mut b = bin.clone();
+    while b.len() % 4 != 0 {
+        b.push(0);
+    }
+    let off = b.len();
+    b.extend(&png);
+    d["bufferViews"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"buffer": 0, "byteOffset": off, "byteLength": png.len()}));
+    d["images"] = json!([{"bufferView": 3, "mimeType": "image/png"}]);
+    d["buffers"] = json!([{"byteLength": b.len()}]);
+    let p = tmpdir("tex").join("tex.glb");
+    std::fs::write(&p, glb(&d, &b)).unwrap();
+    check(&load(&p, &LoadOptions::default()).unwrap());
+    // A corrupt embedded image is an error naming the image.
+    let mut bad = b.clone();
+    for x in &mut bad[off + 8..off + 30] {
+        *x = 0;
+    }
+    std::fs::write(&p, glb(&d, &bad)).unwrap();
+    let m = err_msg(load(&p, &LoadOptions::default()));
+    assert!(m.contains("image 0"), "{m}");
 }

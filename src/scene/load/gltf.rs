@@ -669,8 +669,27 @@ fn percent_decode(s: &str) -> String {
 
 /// Loads a glTF scene from bytes (`file` names it in messages and anchors relative URIs).
 pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene> {
-    let g = gltf::Gltf::from_slice(bytes)
-        .map_err(|e| err(file, format!("not a valid glTF file: {e}")))?;
+    // The gltf crate subtracts the header size from the GLB's declared length unchecked (found by
+    // fuzzing); refuse such headers first.
+    if bytes.len() >= 12 && &bytes[..4] == b"glTF" {
+        let declared = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+        if declared < 12 {
+            return Err(err(
+                file,
+                format!(
+                    "GLB header declares a length of {declared} bytes, less than the 12-byte header"
+                ),
+            ));
+        }
+    }
+    let g = gltf::Gltf::from_slice(bytes).map_err(|e| {
+        // JSON errors know their line; validation errors name the JSON path.
+        let line = match &e {
+            gltf::Error::Deserialize(j) if j.line() > 0 => Some(j.line() as u32),
+            _ => None,
+        };
+        Error::scene(file, line, format!("not a valid glTF file: {e}"))
+    })?;
     let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut blob = g.blob.clone();
     let mut buffers = vec![];
