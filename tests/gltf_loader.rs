@@ -479,6 +479,11 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
     let mut d = doc.clone();
     d["nodes"] = json!([{"mesh": 0, "children": [1]}, {"children": [0]}]);
     let _ = err_msg(load_doc(&d, "cycle"));
+    // An attribute naming an accessor that does not exist (found by cargo-fuzz: gltf-json's
+    // validation indexed it unchecked).
+    let mut d = doc.clone();
+    d.as_object_mut().unwrap().remove("accessors");
+    assert!(err_msg(load_doc(&d, "noacc")).contains("accessor"));
     // Wrong accessor type for POSITION.
     let mut d = doc.clone();
     d["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(1);

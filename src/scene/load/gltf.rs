@@ -682,7 +682,7 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             ));
         }
     }
-    let g = gltf::Gltf::from_slice(bytes).map_err(|e| {
+    let g = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| {
         // JSON errors know their line; validation errors name the JSON path.
         let line = match &e {
             gltf::Error::Deserialize(j) if j.line() > 0 => Some(j.line() as u32),
@@ -690,6 +690,29 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         };
         Error::scene(file, line, format!("not a valid glTF file: {e}"))
     })?;
+    // gltf-json's validation indexes the POSITION accessor unchecked (found by fuzzing): check
+    // attribute indices before validating.
+    let root = g.document.as_json();
+    for (mi, m) in root.meshes.iter().enumerate() {
+        for (pi, p) in m.primitives.iter().enumerate() {
+            for a in p.attributes.values() {
+                if a.value() >= root.accessors.len() {
+                    return Err(err(
+                        file,
+                        format!(
+                            "not a valid glTF file: mesh {mi} primitive {pi} refers to accessor {} of {}",
+                            a.value(),
+                            root.accessors.len()
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    let gltf::Gltf { document, blob } = g;
+    let document = gltf::Document::from_json(document.into_json())
+        .map_err(|e| err(file, format!("not a valid glTF file: {e}")))?;
+    let g = gltf::Gltf { document, blob };
     let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut blob = g.blob.clone();
     let mut buffers = vec![];
