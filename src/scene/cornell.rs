@@ -172,7 +172,9 @@ pub fn cornell_box() -> Scene {
     s.film.width = 512;
     s.film.height = 512;
     s.film.filter = Filter::Tent;
-    s.spp = 64;
+    // The built-in scene is what `microrender render` shows first: a few seconds on two cores.
+    // At equal cost more pixel samples with fewer gather rays beat the reverse (BENCHMARKS.md).
+    s.spp = 8;
     s.integrator.max_depth = -1;
     // Photon-mapping parameters in millimetres. YafaRay's defaults (diffuse_radius 0.1,
     // caustic_radius 0.25, fg_min_pathlen 0.2) assume scenes a few units across; here the box is
@@ -183,6 +185,9 @@ pub fn cornell_box() -> Scene {
         ("diffuse_radius", "25"),
         ("caustic_radius", "10"),
         ("fg_min_pathlen", "30"),
+        ("fg_samples", "8"),
+        // Photons bounce until Russian roulette ends them: YafaRay's 3 leaves the box ~3% dark.
+        ("bounces", "16"),
     ]
     .iter()
     .map(|(k, v)| (k.to_string(), v.to_string()))
