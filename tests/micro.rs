@@ -343,3 +343,50 @@ fn gather_batch_is_deterministic_and_matches_single_points() {
     assert!(one.iter().all(|c| c.is_finite() && c.min_element() >= 0.0));
     assert!(one.iter().any(|c| c.max_element() > 0.0));
 }
+
+#[test]
+fn micro_cache_round_trips_and_refuses_other_parameters() {
+    use microrender::micro::cache::{MicroKey, load, save};
+    use microrender::photon::PhotonSettings;
+    use microrender::photon::cache::CacheKey;
+    let scene = microrender::scene::cornell::cornell_box();
+    let f = Field::new(&scene);
+    let pp = PointParams {
+        points: 5_000,
+        ..Default::default()
+    };
+    let h = build_hierarchy(&scene, &pp, |p| shade(&scene, &f, p));
+    let dir = std::env::temp_dir().join(format!("mr-micro-cache-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("h.bin");
+    let s = PhotonSettings::default();
+    let key = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp);
+    assert!(load(&file, &key).unwrap().is_none(), "no file yet");
+    save(&file, &key, &h).unwrap();
+    let back = load(&file, &key).unwrap().expect("cache hit");
+    assert_eq!(back.nodes, h.nodes);
+    let other = MicroKey::new(
+        CacheKey::new(&scene, &s, 0),
+        &PointParams {
+            points: 6_000,
+            ..pp
+        },
+    );
+    let e = load(&file, &other).unwrap_err().to_string();
+    assert!(e.contains("point parameters differ"), "{e}");
+    let reseeded = MicroKey::new(CacheKey::new(&scene, &s, 1), &pp);
+    assert!(
+        load(&file, &reseeded)
+            .unwrap_err()
+            .to_string()
+            .contains("photon maps differ")
+    );
+    std::fs::write(&file, b"not a cache at all").unwrap();
+    assert!(
+        load(&file, &key)
+            .unwrap_err()
+            .to_string()
+            .contains("not a micro cache")
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -69,6 +69,18 @@ struct RenderArgs {
     /// OpenCL device index from --list-devices (shortcut for --param cl_device=...).
     #[arg(long)]
     cl_device: Option<usize>,
+    /// Point hierarchy cache for the micro gather: loaded when it matches, else written.
+    #[arg(long, value_name = "FILE")]
+    micro_cache: Option<PathBuf>,
+    /// Camera position for scenes without a camera (standalone OBJ): X,Y,Z.
+    #[arg(long, value_name = "X,Y,Z")]
+    camera_from: Option<String>,
+    /// Camera target for scenes without a camera: X,Y,Z.
+    #[arg(long, value_name = "X,Y,Z")]
+    camera_to: Option<String>,
+    /// Horizontal field of view in degrees for scenes without a camera.
+    #[arg(long)]
+    fov: Option<f32>,
     /// Photon maps cache: loaded when it matches the scene and photon parameters, else written.
     #[arg(long, value_name = "FILE")]
     photon_cache: Option<PathBuf>,
@@ -220,6 +232,23 @@ impl std::fmt::Display for Usage {
 
 impl std::error::Error for Usage {}
 
+fn parse_vec3(s: &str, flag: &str) -> Result<microrender::math::Vec3> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| Usage(format!("{flag}: expected X,Y,Z, got '{s}'")))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => {
+            Ok(microrender::math::Vec3::new(*x, *y, *z))
+        }
+        _ => Err(Usage(format!(
+            "{flag}: expected three finite numbers X,Y,Z, got '{s}'"
+        ))
+        .into()),
+    }
+}
+
 fn split_kv(s: &str) -> Result<(String, String)> {
     let (k, v) = s
         .split_once('=')
@@ -241,7 +270,17 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .iter()
             .map(|d| split_kv(d))
             .collect::<Result<_>>()?,
-        ..Default::default()
+        camera_from: a
+            .camera_from
+            .as_deref()
+            .map(|v| parse_vec3(v, "--camera-from"))
+            .transpose()?,
+        camera_to: a
+            .camera_to
+            .as_deref()
+            .map(|v| parse_vec3(v, "--camera-to"))
+            .transpose()?,
+        fov: a.fov,
     };
     let mut sc = match &a.scene {
         Some(p) => scene::load::load(p, &opts)?,
@@ -381,7 +420,35 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             }
             let st = &maps.stats;
             let mut notes = vec![];
-            let gather = FinalGather::new(&settings, &sc, &maps, &mut notes)?;
+            let gather = match (&a.micro_cache, settings.final_gather_method) {
+                (Some(file), microrender::photon::GatherMethod::Micro) => {
+                    use microrender::micro::cache;
+                    let key = cache::MicroKey::new(
+                        microrender::photon::cache::CacheKey::new(&sc, &settings, a.seed),
+                        &settings.micro.params.points,
+                    );
+                    let cached = cache::load(file, &key)?;
+                    let loaded = cached.is_some();
+                    let g = microrender::gather::micro::MicroGather::new(
+                        &sc,
+                        &maps,
+                        &settings.micro,
+                        cached,
+                        &mut notes,
+                    )?;
+                    if loaded {
+                        eprintln!("micro cache: loaded {}", file.display());
+                    } else {
+                        cache::save(file, &key, &g.hierarchy)?;
+                        eprintln!("micro cache: wrote {}", file.display());
+                    }
+                    FinalGather::Micro(Box::new(g))
+                }
+                (Some(_), _) => {
+                    bail!("--micro-cache applies to the micro final gather (--gather micro)")
+                }
+                _ => FinalGather::new(&settings, &sc, &maps, &mut notes)?,
+            };
             for n in notes {
                 eprintln!("warning: {n}");
             }

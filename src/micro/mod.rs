@@ -3,6 +3,7 @@
 //! gather point and lobe → the buffer's sum is the reflected indirect radiance.
 
 pub mod buffer;
+pub mod cache;
 pub mod hierarchy;
 pub mod points;
 pub mod task;

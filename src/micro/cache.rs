@@ -1,0 +1,100 @@
+//! `--micro-cache FILE`: the point hierarchy (points, tree, radiance) saved and reloaded when the
+//! scene, the photon maps that lit it and the point parameters are the same (checked by a key);
+//! a mismatch is refused with what differs, like the photon cache.
+
+use super::hierarchy::Hierarchy;
+use super::points::PointParams;
+use crate::error::{Error, Result};
+use crate::photon::cache::CacheKey;
+use bincode::Options;
+use std::io::Write;
+use std::path::Path;
+
+const HEADER: &[u8; 8] = b"MRMICRO1";
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MicroKey {
+    /// Scene, photon parameters and seed: what lit the leaves.
+    pub photons: CacheKey,
+    pub points: usize,
+    pub density: Option<f32>,
+    pub candidates: u32,
+    pub radius_factor: f32,
+}
+
+impl MicroKey {
+    pub fn new(photons: CacheKey, p: &PointParams) -> Self {
+        MicroKey {
+            photons,
+            points: p.points,
+            density: p.density,
+            candidates: p.candidates,
+            radius_factor: p.radius_factor,
+        }
+    }
+}
+
+fn options() -> impl Options {
+    bincode::DefaultOptions::new()
+        .with_fixint_encoding()
+        .allow_trailing_bytes()
+}
+
+pub fn save(path: &Path, key: &MicroKey, h: &Hierarchy) -> Result<()> {
+    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut w = std::io::BufWriter::new(file);
+    w.write_all(HEADER).map_err(|e| Error::io(path, e))?;
+    options()
+        .serialize_into(&mut w, &(key, h))
+        .map_err(|e| Error::Other(format!("{}: cannot write micro cache: {e}", path.display())))?;
+    w.flush().map_err(|e| Error::io(path, e))
+}
+
+/// `Ok(None)` when the file does not exist; an error when it is not a micro cache or was made
+/// for another scene, other photons or other point parameters.
+pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut r = std::io::BufReader::new(file);
+    let mut head = [0u8; 8];
+    if std::io::Read::read_exact(&mut r, &mut head).is_err() || head != *HEADER {
+        return Err(bad(
+            "not a micro cache (wrong header); delete it or choose another file".into(),
+        ));
+    }
+    let (k, h): (MicroKey, Hierarchy) = options()
+        .with_limit(len)
+        .deserialize_from(r)
+        .map_err(|e| bad(format!("damaged micro cache ({e}); delete it")))?;
+    if k != *key {
+        let mut what = vec![];
+        if k.photons != key.photons {
+            what.push("the scene or its photon maps differ".to_string());
+        }
+        if (k.points, k.density, k.candidates) != (key.points, key.density, key.candidates)
+            || k.radius_factor != key.radius_factor
+        {
+            what.push(format!(
+                "point parameters differ (cache: {} points, density {:?}, {} candidates, radius factor {}; now: {} points, density {:?}, {} candidates, radius factor {})",
+                k.points, k.density, k.candidates, k.radius_factor, key.points, key.density, key.candidates, key.radius_factor
+            ));
+        }
+        return Err(bad(format!(
+            "micro cache does not match this render: {}. Delete the file to rebuild, or use another --micro-cache file",
+            what.join("; ")
+        )));
+    }
+    if h.nodes.len() != (2 * h.leaves as usize).saturating_sub(1)
+        || h.points.len() != h.leaves as usize
+    {
+        return Err(bad(
+            "damaged micro cache (inconsistent hierarchy); delete it".into(),
+        ));
+    }
+    Ok(Some(h))
+}
