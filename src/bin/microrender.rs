@@ -10,6 +10,7 @@ use microrender::params::Params;
 use microrender::photon::{PhotonMaps, PhotonSettings, cache};
 use microrender::scene::load::LoadOptions;
 use microrender::{accel::Accel, compare, film, render, scene};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -69,6 +70,14 @@ struct RenderArgs {
     /// OpenCL device index from --list-devices (shortcut for --param cl_device=...).
     #[arg(long)]
     cl_device: Option<usize>,
+    /// Debug view instead of the image: `points` renders the hierarchy's leaf discs coloured by
+    /// their stored radiance (needs --gather micro).
+    #[arg(long, value_name = "points")]
+    debug_view: Option<String>,
+    /// Writes the micro-buffers of the gather point at pixel X,Y beside the same directions ray
+    /// traced, to OUT with `-microbuffer-X-Y` added to its name (needs --gather micro).
+    #[arg(long, value_name = "X,Y")]
+    debug_microbuffer: Option<String>,
     /// Point hierarchy cache for the micro gather: loaded when it matches, else written.
     #[arg(long, value_name = "FILE")]
     micro_cache: Option<PathBuf>,
@@ -231,6 +240,110 @@ impl std::fmt::Display for Usage {
 }
 
 impl std::error::Error for Usage {}
+
+/// `--debug-view points` and `--debug-microbuffer X,Y`.
+fn debug_views(
+    a: &RenderArgs,
+    sc: &microrender::scene::Scene,
+    ctx: &SceneContext,
+    maps: &microrender::photon::PhotonMaps,
+    m: &microrender::gather::micro::MicroGather,
+    out: &Path,
+) -> Result<i32> {
+    use microrender::math::{Frame, Ray, Rgb, Vec2};
+    use microrender::micro::debug;
+    let (w, h) = (sc.film.width, sc.film.height);
+    if let Some(v) = &a.debug_view {
+        if v != "points" {
+            return Err(Usage(format!("--debug-view: unknown view '{v}' (points)")).into());
+        }
+        let px: Vec<Rgb> = (0..w * h)
+            .into_par_iter()
+            .map(|i| {
+                let r = sc.camera.generate_ray(
+                    Vec2::new((i % w) as f32 + 0.5, (i / w) as f32 + 0.5),
+                    w,
+                    h,
+                    Vec2::splat(0.5),
+                );
+                debug::view_points(&m.hierarchy, r.o, r.d)
+            })
+            .collect();
+        film::write_image(out, w, h, &px)?;
+        eprintln!(
+            "{}: leaf discs of the point hierarchy ({} points)",
+            out.display(),
+            m.hierarchy.leaves
+        );
+    }
+    if let Some(xy) = &a.debug_microbuffer {
+        let (x, y) = xy
+            .split_once(',')
+            .and_then(|(x, y)| Some((x.trim().parse::<u32>().ok()?, y.trim().parse::<u32>().ok()?)))
+            .filter(|&(x, y)| x < w && y < h)
+            .ok_or_else(|| {
+                Usage(format!(
+                    "--debug-microbuffer: expected X,Y inside the {w}x{h} film, got '{xy}'"
+                ))
+            })?;
+        let ray = sc.camera.generate_ray(
+            Vec2::new(x as f32 + 0.5, y as f32 + 0.5),
+            w,
+            h,
+            Vec2::splat(0.5),
+        );
+        let Some(hit) = ctx.accel.intersect(&ray) else {
+            bail!("--debug-microbuffer {x},{y}: the camera ray there hits nothing")
+        };
+        let hit = microrender::accel::SurfaceHit::new(sc, &ray, &hit);
+        let material = sc.triangles[hit.tri as usize].material;
+        if sc.materials[material as usize].lobe_count() == 0 {
+            bail!(
+                "--debug-microbuffer {x},{y}: the surface there ('{}') has no non-specular lobe to gather for",
+                sc.materials[material as usize].name
+            );
+        }
+        let wo = Frame::from_normal(hit.ns).to_local(-ray.d);
+        let q = microrender::micro::MicroQuery {
+            p: hit.p,
+            ng: hit.ng,
+            ns: hit.ns,
+            wo,
+            material,
+            uv: hit.uv,
+            seed: (y * w + x) as u64,
+        };
+        // The ray-traced twin: the same quantity the discs store, at the true hit.
+        let reference = |o: microrender::math::Vec3, d: microrender::math::Vec3| -> Rgb {
+            let r = Ray::new(o, d);
+            let Some(hh) = ctx.accel.intersect(&r) else {
+                return Rgb::ZERO;
+            };
+            let s = microrender::accel::SurfaceHit::new(sc, &r, &hh);
+            let mat = &sc.materials[sc.triangles[s.tri as usize].material as usize];
+            if !mat.two_sided && s.ns.dot(-d) < 0.0 {
+                return Rgb::ZERO;
+            }
+            let n = if s.ns.dot(-d) >= 0.0 { s.ns } else { -s.ns };
+            let rho = mat.diffuse_reflectance(&microrender::material::BsdfCtx {
+                images: &sc.images,
+                uv: s.uv,
+            });
+            maps.diffuse_radiance(s.p, n, rho)
+        };
+        let (iw, ih, img) =
+            debug::microbuffer_image(&m.hierarchy, sc, &q, &m.settings.params, &reference, 8);
+        let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("render");
+        let ext = out.extension().and_then(|s| s.to_str()).unwrap_or("png");
+        let path = out.with_file_name(format!("{stem}-microbuffer-{x}-{y}.{ext}"));
+        film::write_image(&path, iw, ih, &img)?;
+        eprintln!(
+            "{}: micro-buffers (left) and the same directions ray traced (right), one row per lobe",
+            path.display()
+        );
+    }
+    Ok(0)
+}
 
 fn parse_vec3(s: &str, flag: &str) -> Result<microrender::math::Vec3> {
     let v: Vec<f32> = s
@@ -459,6 +572,15 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                     m.hierarchy.leaves,
                     m.hierarchy.bytes() as f64 / 1048576.0
                 ));
+            }
+            if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
+                let FinalGather::Micro(m) = &gather else {
+                    return Err(Usage(
+                        "--debug-view and --debug-microbuffer need --gather micro".into(),
+                    )
+                    .into());
+                };
+                return debug_views(&a, &sc, &ctx, &maps, m, &out);
             }
             let pi = PhotonIntegrator {
                 sc: &ctx,

@@ -4,6 +4,7 @@
 
 pub mod buffer;
 pub mod cache;
+pub mod debug;
 pub mod hierarchy;
 pub mod points;
 pub mod task;

@@ -1,0 +1,109 @@
+//! Visual checks of the microrenderer (the proposal asks for them): the leaf discs rendered from
+//! the camera by exact ray casting of the hierarchy, and one gather point's micro-buffers beside
+//! the same directions ray-traced.
+
+use super::buffer::{self, LobeQuery, MicroBuffer, NO_NODE, TraversalStats};
+use super::hierarchy::{Hierarchy, left_leaves, right_child};
+use super::task::make_tasks;
+use super::{MicroParams, MicroQuery};
+use crate::math::{Rgb, Vec3};
+use crate::scene::Scene;
+
+/// Nearest leaf disc along a ray (exact: bounding-sphere culling, ray–disc at the leaves).
+pub fn raycast(h: &Hierarchy, o: Vec3, d: Vec3) -> Option<(f32, u32)> {
+    if h.leaves == 0 {
+        return None;
+    }
+    let mut best = (f32::INFINITY, NO_NODE);
+    let mut stack = vec![(0u32, h.leaves)];
+    while let Some((i, n)) = stack.pop() {
+        let node = &h.nodes[i as usize];
+        let v = node.center() - o;
+        let tc = v.dot(d);
+        let dist2 = v.length_squared() - tc * tc;
+        let r2 = node.radius * node.radius;
+        // Sphere missed, or entirely behind the ray or beyond the best hit so far.
+        if dist2 > r2 || tc + node.radius < 0.0 || tc - node.radius > best.0 {
+            continue;
+        }
+        if n == 1 {
+            let t = buffer::ray_disc(node, o, d);
+            if t < best.0 {
+                best = (t, i);
+            }
+        } else {
+            let nl = left_leaves(n);
+            stack.push((right_child(i, n), n - nl));
+            stack.push((i + 1, nl));
+        }
+    }
+    (best.1 != NO_NODE).then_some(best)
+}
+
+/// The radiance a viewer at `o` sees on the disc hit along `d` (black where no disc is hit).
+pub fn view_points(h: &Hierarchy, o: Vec3, d: Vec3) -> Rgb {
+    raycast(h, o, d)
+        .map(|(_, i)| h.nodes[i as usize].radiance_towards(o))
+        .unwrap_or(Rgb::ZERO)
+}
+
+/// One gather point's micro-buffers as an image: per lobe a row of two R×R panels, the buffer's
+/// node radiance (left) and `reference(direction)` for the same pixel directions (right), each
+/// pixel magnified `zoom` times. Returns (width, height, pixels).
+pub fn microbuffer_image(
+    h: &Hierarchy,
+    scene: &Scene,
+    q: &MicroQuery,
+    params: &MicroParams,
+    reference: &dyn Fn(Vec3, Vec3) -> Rgb,
+    zoom: u32,
+) -> (u32, u32, Vec<Rgb>) {
+    let tasks = make_tasks(scene, std::slice::from_ref(q));
+    let res = params.resolution;
+    let (pw, gap) = (res * zoom, zoom);
+    let (w, hgt) = (2 * pw + gap, (pw + gap) * tasks.len().max(1) as u32);
+    let mut img = vec![Rgb::splat(0.2); (w * hgt) as usize];
+    let mut buf = MicroBuffer::new(res);
+    let mut stats = TraversalStats::default();
+    for (row, t) in tasks.iter().enumerate() {
+        let material = &scene.materials[t.material as usize];
+        let lq = LobeQuery {
+            x: Vec3::from_array(t.x),
+            frame: t.frame(),
+            wo: Vec3::from_array(t.wo),
+            material,
+            ctx: crate::material::BsdfCtx {
+                images: &scene.images,
+                uv: super::task::uv(t),
+            },
+            lobe: t.lobe as usize,
+            hemi: Vec3::from_array(t.hemi),
+        };
+        buffer::setup_directions(&lq, crate::math::Vec2::from_array(t.jitter), &mut buf);
+        buffer::traverse(h, &lq, params.threshold, &mut buf, &mut stats);
+        for k in 0..(res * res) as usize {
+            let (i, j) = (k as u32 % res, k as u32 / res);
+            let valid = buf.weight[k] != Rgb::ZERO;
+            let micro = if !valid || buf.index[k] == NO_NODE {
+                Rgb::ZERO
+            } else {
+                h.nodes[buf.index[k] as usize].radiance_towards(lq.x)
+            };
+            let traced = if valid {
+                reference(lq.x, buf.dir[k])
+            } else {
+                Rgb::ZERO
+            };
+            for (panel, c) in [(0u32, micro), (1, traced)] {
+                for dy in 0..zoom {
+                    for dx in 0..zoom {
+                        let x = panel * (pw + gap) + i * zoom + dx;
+                        let y = row as u32 * (pw + gap) + j * zoom + dy;
+                        img[(y * w + x) as usize] = c;
+                    }
+                }
+            }
+        }
+    }
+    (w, hgt, img)
+}
