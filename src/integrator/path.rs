@@ -142,13 +142,6 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
             break;
         };
         let wi = it.frame.to_world(bs.wi);
-        // Reject samples on the wrong side of the geometric surface for reflection lobes
-        // (shading-normal artefacts); transmission must cross it.
-        let transmit = bs.wi.z * it.wo.z < 0.0;
-        let geo_side = wi.dot(hit.ng) * (-ray.d).dot(hit.ng);
-        if (geo_side < 0.0) != transmit {
-            break;
-        }
         beta *= bs.weight;
         eta_scale *= bs.eta * bs.eta;
         prev_p = hit.p;
