@@ -83,6 +83,8 @@ pub struct Row {
     pub mean_ratio: f64,
     /// Max relative difference to the CPU micro gather on the check subset (OpenCL only).
     pub cpu_agreement: Option<f64>,
+    /// Share of the batch each OpenCL device took (split by measured speed).
+    pub shares: Vec<(String, f64)>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -267,6 +269,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 relmse: err,
                 mean_ratio: ratio,
                 cpu_agreement: None,
+                shares: vec![],
             });
         }
         for &npoints in &cfg.points {
@@ -326,6 +329,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         relmse: err,
                         mean_ratio: ratio,
                         cpu_agreement: None,
+                        shares: vec![],
                     });
                 }
                 if cfg.device == DeviceChoice::Cpu {
@@ -370,6 +374,17 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         .map_err(|e| Error::Other(e.to_string()))?;
                     let secs = t.elapsed().as_secs_f64();
                     let st = cl.stats.clone();
+                    if st.shares.len() > 1 {
+                        let sh: Vec<String> = st
+                            .shares
+                            .iter()
+                            .map(|(n, f)| format!("{n} {:.1}%", 100.0 * f))
+                            .collect();
+                        log(&format!(
+                            "  device shares of the last batch: {}",
+                            sh.join(", ")
+                        ));
+                    }
                     let agreement = max_rel(&cpu_check, &gpu_check);
                     let (err, ratio) = (
                         relmse(&reference, &gpu_check),
@@ -405,6 +420,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         relmse: err,
                         mean_ratio: ratio,
                         cpu_agreement: Some(agreement),
+                        shares: st.shares.clone(),
                     });
                 }
             }

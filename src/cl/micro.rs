@@ -160,12 +160,14 @@ impl MicroGatherCl {
         if devices.is_empty() {
             return Err(ClError::NoDevice("none selected".into()));
         }
+        // Several devices re-balance after every batch: smaller batches adapt sooner.
+        let batch = if devices.len() > 1 { 1 << 17 } else { 1 << 20 };
         Ok(MicroGatherCl {
             devices,
             leaves: h.leaves,
             threshold: params.threshold,
             mapping,
-            batch: 1 << 20,
+            batch,
             stats: ClStats::default(),
         })
     }
