@@ -588,3 +588,16 @@ fn base_colour_textures_from_data_uris_and_glb_views() {
     let m = err_msg(load(&p, &LoadOptions::default()));
     assert!(m.contains("image 0"), "{m}");
 }
+
+#[test]
+fn overflowing_light_intensity_is_an_error() {
+    let (doc, _) = minimal(
+        json!([{"extensions": {"KHR_lights_punctual": {"light": 0}}}]),
+        |d| {
+            d["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+            d["extensions"] =
+                json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 1e300}]}});
+        },
+    );
+    assert!(err_msg(load_doc(&doc, "inf")).contains("non-finite"));
+}

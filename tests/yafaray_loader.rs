@@ -575,3 +575,12 @@ fn spot_sun_and_directional_lights_convert() {
         matches!(sc.lights[1], Light::Directional { dir, irradiance } if (dir + Vec3::Z).length() < 1e-6 && (irradiance - Rgb::splat(0.5 * PI)).length() < 1e-4)
     );
 }
+
+#[test]
+fn overflowing_light_power_is_an_error_not_nan() {
+    let text = v3(&format!(
+        "{V3_QUAD}<light name=\"l\"><type sval=\"pointlight\"/><color r=\"1e30\" g=\"1\" b=\"1\"/><power fval=\"1e30\"/></light>"
+    ));
+    let (msg, _) = scene_err(load_str(&text));
+    assert!(msg.contains("non-finite"), "{msg}");
+}

@@ -822,6 +822,12 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             ));
         }
     }
+    if let Some(i) = super::first_non_finite_light(&scene) {
+        return Err(err(
+            file,
+            format!("light {i} has a non-finite position, direction or intensity"),
+        ));
+    }
     if scene.lights.is_empty() {
         scene.warnings.push(format!(
             "{}: no light in the file; a uniform white background of radiance 1 lights it",

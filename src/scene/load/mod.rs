@@ -96,3 +96,29 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     scene.validate()?;
     Ok(scene)
 }
+
+/// Index of the first light with a non-finite parameter (an overflow such as colour × power in a
+/// file), which loaders report as an error rather than render NaNs.
+pub(crate) fn first_non_finite_light(scene: &Scene) -> Option<usize> {
+    use crate::light::Light;
+    scene.lights.iter().position(|l| match l {
+        Light::Area { radiance, .. } => !radiance.is_finite(),
+        Light::Point { pos, intensity } => !(pos.is_finite() && intensity.is_finite()),
+        Light::Spot {
+            pos,
+            dir,
+            intensity,
+            cos_cutoff,
+            cos_falloff,
+        } => {
+            !(pos.is_finite()
+                && dir.is_finite()
+                && intensity.is_finite()
+                && cos_cutoff.is_finite()
+                && cos_falloff.is_finite())
+        }
+        Light::Directional { dir, irradiance } => !(dir.is_finite() && irradiance.is_finite()),
+        Light::Constant { radiance } => !radiance.is_finite(),
+        Light::Env(e) => !e.scale.is_finite(),
+    })
+}

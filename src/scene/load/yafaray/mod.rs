@@ -401,6 +401,9 @@ fn build(file: &Path, doc: &Doc, input_bytes: usize) -> Result<Scene> {
     };
     b.build_background(bg)?;
     b.finish_integrator();
+    if let Some(i) = super::first_non_finite_light(&b.scene) {
+        return Err(b.err(0, format!("light {i} has a non-finite position, direction or power (overflow of colour × power?)")));
+    }
     Ok(b.scene)
 }
 
