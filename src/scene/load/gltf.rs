@@ -207,7 +207,7 @@ impl Ctx<'_> {
                 .checked_mul(stride)
                 .and_then(|x| x.checked_add(csize + acc.offset()))
         };
-        if !need.is_some_and(|e| e <= bytes.len()) {
+        if need.is_none_or(|e| e > bytes.len()) {
             return Err(self.err(format!(
                 "{what}: {count} indices do not fit in bufferView {}",
                 view.index()
@@ -361,7 +361,7 @@ impl Ctx<'_> {
                 weight: Tex::Const(Rgb::splat(metallic)),
             }
         };
-        if matches!(pbr.base_color_texture(), Some(_)) && metallic > 0.0 {
+        if pbr.base_color_texture().is_some() && metallic > 0.0 {
             self.warn(format!(
                 "material '{name}': a textured metal uses the texture's mean colour"
             ));
