@@ -109,8 +109,17 @@ impl Image {
 
     /// Bilinear weights and texel indices for `uv` (v = 0 at the bottom, repeat wrap).
     fn footprint(&self, uv: Vec2) -> [(usize, f32); 4] {
+        self.footprint_wrap(uv, false)
+    }
+
+    /// Bilinear footprint; `clamp_v` clamps rows instead of wrapping them (lat-long maps, whose
+    /// top and bottom rows are the poles, not neighbours).
+    fn footprint_wrap(&self, uv: Vec2, clamp_v: bool) -> [(usize, f32); 4] {
         let x = uv.x * self.width as f32 - 0.5;
-        let y = (1.0 - uv.y) * self.height as f32 - 0.5;
+        let mut y = (1.0 - uv.y) * self.height as f32 - 0.5;
+        if clamp_v {
+            y = y.clamp(0.0, (self.height - 1) as f32);
+        }
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (x0, y0) = (x0 as i64, y0 as i64);
@@ -120,6 +129,17 @@ impl Image {
             (self.texel(x0, y0 + 1), (1.0 - fx) * fy),
             (self.texel(x0 + 1, y0 + 1), fx * fy),
         ]
+    }
+
+    /// Lookup of a lat-long environment map: u wraps around, v clamps at the poles.
+    pub fn eval_latlong(&self, uv: Vec2) -> Rgb {
+        if !uv.is_finite() {
+            return self.rgb[0];
+        }
+        self.footprint_wrap(uv, true)
+            .iter()
+            .map(|&(i, w)| self.rgb[i] * w)
+            .sum()
     }
 
     pub fn eval(&self, uv: Vec2) -> Rgb {

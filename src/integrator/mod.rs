@@ -22,10 +22,11 @@ pub struct SceneContext<'a> {
 
 impl<'a> SceneContext<'a> {
     pub fn new(scene: &'a Scene, accel: &'a Accel) -> Self {
+        let radius = scene.bounding_sphere().1;
         let powers: Vec<f32> = scene
             .lights
             .iter()
-            .map(|l| l.power(scene).max(0.0))
+            .map(|l| l.power_in(scene, radius).max(0.0))
             .collect();
         let light_dist = Distribution1D::new(&powers);
         let infinite = scene

@@ -60,7 +60,7 @@ impl EnvMap {
     pub fn eval(&self, d: Vec3) -> Rgb {
         let uv = self.dir_to_uv(d);
         // Bilinear lookup; the image's own convention has v = 0 at the bottom, lat-long rows go down.
-        self.image.eval(Vec2::new(uv.x, 1.0 - uv.y)) * self.scale
+        self.image.eval_latlong(Vec2::new(uv.x, 1.0 - uv.y)) * self.scale
     }
 
     pub fn pdf(&self, d: Vec3) -> f32 {
@@ -321,7 +321,12 @@ impl Light {
 
     /// Total emitted power (for choosing lights in proportion to it when shooting photons).
     pub fn power(&self, scene: &Scene) -> f32 {
-        let (_, r) = scene.bounding_sphere();
+        self.power_in(scene, scene.bounding_sphere().1)
+    }
+
+    /// [`power`](Self::power) with the scene's bounding radius computed once by the caller (a
+    /// scene with thousands of emissive triangles would otherwise walk its vertices per light).
+    pub fn power_in(&self, scene: &Scene, r: f32) -> f32 {
         match self {
             Light::Area {
                 tri,
