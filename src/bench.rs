@@ -494,3 +494,60 @@ impl BenchReport {
         s
     }
 }
+
+/// BVH figures of a scene: build time and closest-hit rays per second over camera rays and
+/// cosine-distributed secondary rays from their hits (the gather's mix), on all threads.
+#[derive(Clone, Debug, Serialize)]
+pub struct BvhFigures {
+    pub triangles: usize,
+    pub build_s: f64,
+    pub rays: u64,
+    pub rays_per_s: f64,
+}
+
+pub fn bvh_figures(scene: &Scene, width: u32, height: u32) -> BvhFigures {
+    use rayon::prelude::*;
+    let t = Instant::now();
+    let accel = Accel::build(scene);
+    let build_s = t.elapsed().as_secs_f64();
+    let primary: Vec<crate::math::Ray> = (0..width * height)
+        .map(|i| {
+            scene.camera.generate_ray(
+                Vec2::new((i % width) as f32 + 0.5, (i / width) as f32 + 0.5),
+                width,
+                height,
+                Vec2::splat(0.5),
+            )
+        })
+        .collect();
+    let t = Instant::now();
+    let rays: u64 = primary
+        .par_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let mut n = 1u64;
+            if let Some(h) = accel.intersect(r) {
+                let hit = SurfaceHit::new(scene, r, &h);
+                let f = Frame::from_normal(if hit.ng.dot(r.d) < 0.0 {
+                    hit.ng
+                } else {
+                    -hit.ng
+                });
+                let mut rng = Pcg32::new(i as u64, 5);
+                for _ in 0..8 {
+                    let d = f.to_world(crate::sampling::square_to_cosine_hemisphere(rng.next_2d()));
+                    let _ = accel.intersect(&crate::math::Ray::spawn(hit.p, hit.ng, d));
+                    n += 1;
+                }
+            }
+            n
+        })
+        .sum();
+    let secs = t.elapsed().as_secs_f64();
+    BvhFigures {
+        triangles: scene.triangles.len(),
+        build_s,
+        rays,
+        rays_per_s: rays as f64 / secs,
+    }
+}

@@ -159,6 +159,9 @@ struct BenchArgs {
     define: Vec<String>,
     #[arg(long)]
     threads: Option<usize>,
+    /// Only the BVH figures (build time, closest-hit rays/s) of each scene.
+    #[arg(long)]
+    bvh: bool,
 }
 
 fn list<T: std::str::FromStr>(s: &str, what: &str) -> Result<Vec<T>> {
@@ -178,6 +181,30 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
             .num_threads(n.max(1))
             .build_global()
             .ok();
+    }
+    if a.bvh {
+        for p in &a.scenes {
+            let opts = LoadOptions {
+                defines: a
+                    .define
+                    .iter()
+                    .map(|d| split_kv(d))
+                    .collect::<Result<_>>()?,
+                ..Default::default()
+            };
+            let sc = scene::load::load(p, &opts)?;
+            let f = microrender::bench::bvh_figures(&sc, 512, 288);
+            println!(
+                "{}: {} triangles, BVH build {:.3}s, {:.2} Mrays/s closest hit ({} rays, {} threads)",
+                p.display(),
+                f.triangles,
+                f.build_s,
+                f.rays_per_s / 1e6,
+                f.rays,
+                rayon::current_num_threads()
+            );
+        }
+        return Ok(0);
     }
     let (w, h) = a
         .gather
