@@ -5,6 +5,7 @@
 
 pub mod accel;
 pub mod bench;
+pub mod cachefile;
 pub mod camera;
 pub mod cl;
 pub mod compare;

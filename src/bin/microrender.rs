@@ -185,11 +185,7 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
     if a.bvh {
         for p in &a.scenes {
             let opts = LoadOptions {
-                defines: a
-                    .define
-                    .iter()
-                    .map(|d| split_kv(d))
-                    .collect::<Result<_>>()?,
+                defines: split_all(&a.define)?,
                 ..Default::default()
             };
             let sc = scene::load::load(p, &opts)?;
@@ -216,16 +212,8 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
         } else {
             a.scenes.iter().cloned().map(Some).collect()
         },
-        defines: a
-            .define
-            .iter()
-            .map(|d| split_kv(d))
-            .collect::<Result<_>>()?,
-        params: a
-            .params
-            .iter()
-            .map(|d| split_kv(d))
-            .collect::<Result<_>>()?,
+        defines: split_all(&a.define)?,
+        params: split_all(&a.params)?,
         width: w.parse().map_err(|_| Usage("--gather: bad width".into()))?,
         height: h
             .parse()
@@ -389,6 +377,10 @@ fn parse_vec3(s: &str, flag: &str) -> Result<microrender::math::Vec3> {
     }
 }
 
+fn split_all(v: &[String]) -> Result<Vec<(String, String)>> {
+    v.iter().map(|d| split_kv(d)).collect()
+}
+
 fn split_kv(s: &str) -> Result<(String, String)> {
     let (k, v) = s
         .split_once('=')
@@ -405,11 +397,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     }
     let t0 = Instant::now();
     let opts = LoadOptions {
-        defines: a
-            .define
-            .iter()
-            .map(|d| split_kv(d))
-            .collect::<Result<_>>()?,
+        defines: split_all(&a.define)?,
         camera_from: a
             .camera_from
             .as_deref()
@@ -457,11 +445,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     let t_bvh = t1.elapsed().as_secs_f64();
     let ctx = SceneContext::new(&sc, &accel);
     let (w, h) = (sc.film.width, sc.film.height);
-    let mut cli_params: Vec<(String, String)> = a
-        .params
-        .iter()
-        .map(|d| split_kv(d))
-        .collect::<Result<_>>()?;
+    let mut cli_params: Vec<(String, String)> = split_all(&a.params)?;
     if let Some(g) = &a.gather {
         if integrator != "photon" {
             return Err(Usage(format!(

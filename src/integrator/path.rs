@@ -23,46 +23,19 @@ impl Default for PathSettings {
     }
 }
 
-/// Next-event estimation from `it`: one light chosen by power, one shadow ray, MIS against the BSDF
-/// pdf. Returns the contribution (without the path throughput).
+/// Next-event estimation from `it`: one light chosen by power, one opaque shadow ray, MIS against
+/// the BSDF pdf. Returns the contribution (without the path throughput).
 pub fn direct_light(sc: &SceneContext, it: &Interaction, rng: &mut Pcg32) -> Rgb {
-    let scene = sc.scene;
-    let mat = it.material(scene);
-    if mat.is_delta() || scene.lights.is_empty() {
-        return Rgb::ZERO;
-    }
-    let (li, pick, _) = sc.light_dist.sample_discrete(rng.next_f32());
-    let u = rng.next_2d();
-    if pick <= 0.0 {
-        return Rgb::ZERO;
-    }
-    let light = sc.light(li as u32);
-    let Some(ls) = light.sample_li(scene, it.hit.p, u) else {
-        return Rgb::ZERO;
-    };
-    if ls.le == Rgb::ZERO {
-        return Rgb::ZERO;
-    }
-    let wi = it.frame.to_local(ls.wi);
-    let f = mat.eval(&it.ctx, it.wo, wi);
-    if f == Rgb::ZERO {
-        return Rgb::ZERO;
-    }
-    let shadow = if ls.dist.is_finite() {
-        Ray::spawn_to(it.hit.p, it.hit.ng, it.hit.p + ls.wi * ls.dist)
-    } else {
-        Ray::spawn(it.hit.p, it.hit.ng, ls.wi)
-    };
-    if sc.accel.occluded(&shadow) {
-        return Rgb::ZERO;
-    }
-    let light_pdf = ls.pdf * pick;
-    let w = if ls.delta {
-        1.0
-    } else {
-        mis(light_pdf, mat.pdf(&it.ctx, it.wo, wi))
-    };
-    f * ls.le * (w / light_pdf)
+    super::photon::nee(
+        sc,
+        it,
+        rng,
+        true,
+        &super::photon::Shadows {
+            transparent: false,
+            depth: 0,
+        },
+    )
 }
 
 /// One path sample along the camera ray.

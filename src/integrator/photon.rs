@@ -96,8 +96,8 @@ pub fn shadow_transmittance(sc: &SceneContext, ray: &Ray, shadows: &Shadows) -> 
 
 /// Next-event estimation at `it`: one light picked by power, one shadow ray. With `mis`, the
 /// result is weighted against BSDF sampling (the caller adds emitters its BSDF samples hit, with
-/// the complementary weight); without, light sampling stands alone. Same estimator as
-/// [`super::path::direct_light`] plus the MIS switch and transparent shadows.
+/// the complementary weight); without, light sampling stands alone. The path tracer's
+/// [`super::path::direct_light`] is this with MIS and opaque shadows.
 pub fn nee(
     sc: &SceneContext,
     it: &Interaction,

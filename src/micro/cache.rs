@@ -6,8 +6,6 @@ use super::hierarchy::Hierarchy;
 use super::points::PointParams;
 use crate::error::{Error, Result};
 use crate::photon::cache::CacheKey;
-use bincode::Options;
-use std::io::Write;
 use std::path::Path;
 
 const HEADER: &[u8; 8] = b"MRMICRO1";
@@ -34,43 +32,19 @@ impl MicroKey {
     }
 }
 
-fn options() -> impl Options {
-    bincode::DefaultOptions::new()
-        .with_fixint_encoding()
-        .allow_trailing_bytes()
-}
-
 pub fn save(path: &Path, key: &MicroKey, h: &Hierarchy) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut w = std::io::BufWriter::new(file);
-    w.write_all(HEADER).map_err(|e| Error::io(path, e))?;
-    options()
-        .serialize_into(&mut w, &(key, h))
-        .map_err(|e| Error::Other(format!("{}: cannot write micro cache: {e}", path.display())))?;
-    w.flush().map_err(|e| Error::io(path, e))
+    crate::cachefile::write(path, HEADER, &(key, h), "micro cache")
 }
 
 /// `Ok(None)` when the file does not exist; an error when it is not a micro cache or was made
 /// for another scene, other photons or other point parameters.
 pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(Error::io(path, e)),
+    let Some((k, h)): Option<(MicroKey, Hierarchy)> =
+        crate::cachefile::read(path, HEADER, "micro cache")?
+    else {
+        return Ok(None);
     };
     let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
-    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut r = std::io::BufReader::new(file);
-    let mut head = [0u8; 8];
-    if std::io::Read::read_exact(&mut r, &mut head).is_err() || head != *HEADER {
-        return Err(bad(
-            "not a micro cache (wrong header); delete it or choose another file".into(),
-        ));
-    }
-    let (k, h): (MicroKey, Hierarchy) = options()
-        .with_limit(len)
-        .deserialize_from(r)
-        .map_err(|e| bad(format!("damaged micro cache ({e}); delete it")))?;
     if k != *key {
         let mut what = vec![];
         if k.photons != key.photons {

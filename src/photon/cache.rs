@@ -12,7 +12,6 @@ use super::radiance_map::{RadianceMap, RadiancePoint};
 use super::{BuildStats, PhotonMaps, PhotonSettings};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
-use bincode::Options;
 use std::io::Write;
 use std::path::Path;
 
@@ -20,12 +19,6 @@ const MAGIC: &str = "microrender-photon-cache";
 const VERSION: u32 = 1;
 /// Raw bytes in front of the bincode body, so foreign files are refused before decoding.
 const HEADER: &[u8; 8] = b"MRPHOTON";
-
-fn options() -> impl bincode::Options {
-    bincode::DefaultOptions::new()
-        .with_fixint_encoding()
-        .allow_trailing_bytes()
-}
 
 /// The photon parameters that change the maps (not the eye pass), plus the seed.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -198,41 +191,16 @@ pub fn save(path: &Path, key: &CacheKey, maps: &PhotonMaps) -> Result<()> {
         radiance: maps.radiance.points.clone(),
         candidates: maps.stats.candidates,
     };
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut w = std::io::BufWriter::new(file);
-    w.write_all(HEADER).map_err(|e| Error::io(path, e))?;
-    options().serialize_into(&mut w, &f).map_err(|e| {
-        Error::Other(format!(
-            "{}: cannot write photon cache: {e}",
-            path.display()
-        ))
-    })?;
-    w.flush().map_err(|e| Error::io(path, e))
+    crate::cachefile::write(path, HEADER, &f, "photon cache")
 }
 
 /// Loads `path` when it exists: `Ok(None)` when there is no such file, an error when the file is
 /// not a photon cache or was made for another scene or other photon parameters.
 pub fn load(path: &Path, key: &CacheKey, s: &PhotonSettings) -> Result<Option<PhotonMaps>> {
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(Error::io(path, e)),
-    };
     let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
-    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut r = std::io::BufReader::new(file);
-    let mut head = [0u8; 8];
-    if std::io::Read::read_exact(&mut r, &mut head).is_err() || head != *HEADER {
-        return Err(bad(
-            "not a photon cache (wrong header); delete it or choose another file".into(),
-        ));
-    }
-    // The size limit keeps a damaged length field from asking for an absurd allocation.
-    let f: CacheFile = options().with_limit(len).deserialize_from(r).map_err(|e| {
-        bad(format!(
-            "damaged photon cache ({e}); delete it or choose another file"
-        ))
-    })?;
+    let Some(f): Option<CacheFile> = crate::cachefile::read(path, HEADER, "photon cache")? else {
+        return Ok(None);
+    };
     if f.magic != MAGIC || f.version != VERSION {
         return Err(bad(format!(
             "not a photon cache of this version (found '{}' v{}, expected '{MAGIC}' v{VERSION}); delete it or choose another file",
