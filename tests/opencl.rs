@@ -604,3 +604,57 @@ fn unavailable_device_and_unsupported_material_are_refused() {
         }
     }
 }
+
+/// The batch split across several devices (here two contexts on the one OpenCL device present,
+/// standing in for two GPUs) gives the single-device result and shares that add up to the batch.
+#[test]
+fn batch_split_across_devices_matches_one_device() {
+    let Some(dev) = device() else { return };
+    let scene = microrender::scene::cornell::cornell_box();
+    let params = MicroParams {
+        points: PointParams {
+            points: 20_000,
+            ..Default::default()
+        },
+        resolution: 8,
+        threshold: 1.0,
+    };
+    let h = build_hierarchy(&scene, &params.points, |p| LeafShade {
+        front: field(p.p),
+        back: Rgb::ZERO,
+        two_sided: false,
+    });
+    let tasks = make_tasks(&scene, &queries(&scene, 600));
+    let mut one = MicroGatherCl::new(
+        vec![dev.clone()],
+        &scene.materials,
+        &h,
+        &params,
+        Mapping::WorkItem,
+        None,
+    )
+    .unwrap();
+    let mut two = MicroGatherCl::new(
+        vec![dev.clone(), dev],
+        &scene.materials,
+        &h,
+        &params,
+        Mapping::WorkItem,
+        None,
+    )
+    .unwrap();
+    two.batch = 200; // several batches, so the split re-balances by measured speed
+    let a = one.gather_tasks(&tasks).unwrap();
+    let b = two.gather_tasks(&tasks).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert!(
+            (*x - *y).abs().max_element() <= 1e-6 * (1.0 + x.max_element()),
+            "{x} vs {y}"
+        );
+    }
+    let shares: f64 = two.stats.shares.iter().map(|s| s.1).sum();
+    assert_eq!(two.stats.shares.len(), 2);
+    assert!((shares - 1.0).abs() < 1e-9, "shares add up to {shares}");
+    assert_eq!(two.stats.tasks, tasks.len() as u64);
+}

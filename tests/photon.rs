@@ -664,3 +664,41 @@ fn no_final_gather_and_show_map_modes() {
         assert!((ratio - 1.0).abs() < tol, "{mode}: mean ratio {ratio}");
     }
 }
+
+/// The micro final gather (CPU) renders the Cornell box within a stated relMSE of the path
+/// tracer, and close to the ray-traced gather with the same photon maps.
+#[test]
+fn micro_gather_image_matches_path_tracer() {
+    let size = 40;
+    let reference = render_path(&small_cornell(size, 1), 1024, 99);
+    let mask = off_light(&reference);
+    let scene = small_cornell(size, 4);
+    let common = [
+        ("diffuse_photons", "100000"),
+        ("bounces", "16"),
+        ("fg_samples", "64"),
+    ];
+    let s_rt = settings(&scene, &common);
+    let maps = build_maps(&scene, &s_rt, 5);
+    let (rt, _) = render_photon(&scene, &s_rt, &maps, 6);
+    let mut micro = common.to_vec();
+    micro.extend([
+        ("final_gather_method", "micro"),
+        ("device", "cpu"),
+        ("micro_points", "100000"),
+        ("micro_resolution", "8"),
+    ]);
+    let s_mi = settings(&scene, &micro);
+    let (mi, eye) = render_photon(&scene, &s_mi, &maps, 6);
+    assert!(eye.gather_points > 0 && mi.iter().all(|c| c.is_finite()));
+    let (rel_rt, ratio_rt) = masked(&reference, &rt, &mask);
+    let (rel_mi, ratio_mi) = masked(&reference, &mi, &mask);
+    eprintln!(
+        "ray-traced gather: relMSE {rel_rt:.5} mean {ratio_rt:.4}; micro: relMSE {rel_mi:.5} mean {ratio_mi:.4}"
+    );
+    // Measured: micro relMSE 0.0024, mean ratio 1.008; the ray-traced gather 0.0023, 1.006 (at 4
+    // spp both are dominated by direct-light noise). A lost or doubled light path moves the mean
+    // by ≥ 10%; the relMSE bound leaves a factor 3 for seeds and machines.
+    assert!((ratio_mi - 1.0).abs() < 0.03, "micro mean ratio {ratio_mi}");
+    assert!(rel_mi < 0.008, "micro relMSE {rel_mi}");
+}
