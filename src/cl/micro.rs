@@ -2,7 +2,7 @@
 //! processed in device-sized batches, split across devices in proportion to their measured speed.
 
 use super::program::{build, micro_program};
-use super::{ClDevice, ClError, ClResult, DeviceChoice, DeviceInfo, api, select};
+use super::{ClDevice, ClError, ClResult, DeviceInfo, api};
 use crate::material::Material;
 use crate::material::gpu::{GpuMaterial, gpu_materials};
 use crate::math::Rgb;
@@ -72,11 +72,6 @@ pub struct MicroGatherCl {
     pub mapping: Mapping,
     pub batch: usize,
     pub stats: ClStats,
-}
-
-/// Devices that `choice` asks for, opened.
-pub fn open_devices(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<DeviceInfo>> {
-    select(choice, index)
 }
 
 impl MicroGatherCl {
