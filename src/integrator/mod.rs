@@ -53,6 +53,28 @@ impl<'a> SceneContext<'a> {
         self.light_dist.discrete_pdf(i as usize)
     }
 
+    /// Radiance of the infinite lights along a ray leaving `prev_p` in direction `d` that escapes,
+    /// MIS-weighted against light sampling unless the previous bounce was a delta event.
+    pub fn escaped(&self, prev_p: Vec3, d: Vec3, prev_pdf: f32, prev_delta: bool) -> crate::Rgb {
+        let mut l = crate::Rgb::ZERO;
+        for &i in &self.infinite {
+            let le = self.light(i).background(d);
+            if le == crate::Rgb::ZERO {
+                continue;
+            }
+            let w = if prev_delta {
+                1.0
+            } else {
+                mis(
+                    prev_pdf,
+                    self.light(i).pdf_li(self.scene, prev_p, d, prev_p) * self.light_pick_pdf(i),
+                )
+            };
+            l += le * w;
+        }
+        l
+    }
+
     /// Radiance from infinite lights along an escaping direction.
     pub fn background(&self, d: Vec3) -> crate::Rgb {
         self.infinite

@@ -57,21 +57,7 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
                     l += beta * b.background(ray.d);
                 }
             }
-            for &i in &sc.infinite {
-                let le = sc.light(i).background(ray.d);
-                if le == Rgb::ZERO {
-                    continue;
-                }
-                let w = if prev_delta {
-                    1.0
-                } else {
-                    mis(
-                        prev_pdf,
-                        sc.light(i).pdf_li(scene, prev_p, ray.d, prev_p) * sc.light_pick_pdf(i),
-                    )
-                };
-                l += beta * le * w;
-            }
+            l += beta * sc.escaped(prev_p, ray.d, prev_pdf, prev_delta);
             break;
         };
         let hit = SurfaceHit::new(scene, &ray, &h);
