@@ -22,16 +22,21 @@ pub struct EnvMap {
 
 impl EnvMap {
     pub fn new(image: Image, scale: f32, to_world: Mat3) -> Self {
+        // Importance ∝ luminance · sin θ (solid angle of a row), so the pdf over the sphere is
+        // smooth. The distribution is block-averaged down to at most 512×256 cells: its CDF rows
+        // then stay in cache (a 2048-wide map's binary searches were memory-latency bound), and
+        // sampling and pdf both use the same cells, so the estimator is unchanged.
         let (w, h) = (image.width, image.height);
-        // Importance ∝ luminance · sin θ (solid angle of a row), so the pdf over the sphere is smooth.
-        let mut f = vec![0.0f32; w * h];
+        let (bx, by) = (w.div_ceil(512).max(1), h.div_ceil(256).max(1));
+        let (dw, dh) = (w.div_ceil(bx), h.div_ceil(by));
+        let mut f = vec![0.0f32; dw * dh];
         for y in 0..h {
             let s = (PI * (y as f32 + 0.5) / h as f32).sin();
             for x in 0..w {
-                f[y * w + x] = crate::math::luminance(image.pixel(x, y)).max(0.0) * s;
+                f[(y / by) * dw + x / bx] += crate::math::luminance(image.pixel(x, y)).max(0.0) * s;
             }
         }
-        let dist = Distribution2D::new(&f, w, h);
+        let dist = Distribution2D::new(&f, dw, dh);
         EnvMap {
             image,
             scale,
@@ -465,4 +470,71 @@ fn disc_origin(centre: Vec3, radius: f32, d: Vec3, u: Vec2) -> (Vec3, f32) {
     let disc = crate::sampling::square_to_concentric_disc(u) * radius;
     let o = centre + f.s * disc.x + f.t * disc.y - d * (radius * 1.01);
     (o, PI * radius * radius)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::{Pcg32, square_to_uniform_sphere};
+
+    /// A map whose size does not divide into the importance cells evenly, with a small hot spot.
+    fn test_map() -> EnvMap {
+        let (w, h) = (1100, 530);
+        let mut rgb = vec![Rgb::splat(0.2); w * h];
+        for y in 0..h {
+            for x in 0..w {
+                rgb[y * w + x] *= 1.0 + x as f32 / w as f32;
+            }
+        }
+        for y in 120..126 {
+            for x in 700..709 {
+                rgb[y * w + x] = Rgb::splat(500.0);
+            }
+        }
+        let image = Image {
+            width: w,
+            height: h,
+            rgb,
+            alpha: None,
+        };
+        EnvMap::new(image, 1.0, Mat3::IDENTITY)
+    }
+
+    #[test]
+    fn env_map_sampling_matches_pdf_and_integrates_to_one() {
+        let env = test_map();
+        let mut rng = Pcg32::new(7, 0);
+        // The sampled pdf equals the pdf looked up for the sampled direction.
+        for _ in 0..2000 {
+            let u = Vec2::new(rng.next_f32(), rng.next_f32());
+            if let Some((d, pdf)) = env.sample(u) {
+                let p = env.pdf(d);
+                assert!((p - pdf).abs() <= 2e-3 * pdf.max(1e-3), "{p} vs {pdf}");
+            }
+        }
+        // ∫ pdf dω = 1 by uniform sphere sampling.
+        let n = 400_000;
+        let mut sum = 0.0f64;
+        for _ in 0..n {
+            let d = square_to_uniform_sphere(Vec2::new(rng.next_f32(), rng.next_f32()));
+            sum += (env.pdf(d) * 4.0 * PI) as f64;
+        }
+        let integral = sum / n as f64;
+        assert!((integral - 1.0).abs() < 0.02, "∫pdf = {integral}");
+        // Importance-sampled and uniform estimates of ∫ L dω agree.
+        let (mut is, mut uni) = (0.0f64, 0.0f64);
+        for _ in 0..n {
+            let u = Vec2::new(rng.next_f32(), rng.next_f32());
+            if let Some((d, pdf)) = env.sample(u) {
+                is += (env.eval(d).y / pdf) as f64;
+            }
+            let d = square_to_uniform_sphere(Vec2::new(rng.next_f32(), rng.next_f32()));
+            uni += (env.eval(d).y * 4.0 * PI) as f64;
+        }
+        let (is, uni) = (is / n as f64, uni / n as f64);
+        assert!(
+            (is - uni).abs() < 0.03 * uni,
+            "importance {is} vs uniform {uni}"
+        );
+    }
 }
