@@ -262,8 +262,8 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         300,
         16,
     );
-    // Measured on this setup (200k points, R = 16): holes 0.025, bias +0.005, median 0.022,
-    // p90 0.062. The bounds leave room for seed changes, not for a regression.
+    // Measured on this setup (200k points, R = 16): holes 0.016, bias −0.006, median 0.011,
+    // p90 0.043. The bounds leave room for seed changes, not for a regression.
     assert!(
         a.hole_fraction < 0.04,
         "hole/disagreement fraction {}",
@@ -271,7 +271,7 @@ fn micro_buffers_agree_with_ray_traced_directions() {
     );
     assert!(a.mean_bias.abs() < 0.015, "mean bias {}", a.mean_bias);
     assert!(
-        a.median < 0.035 && a.p90 < 0.09,
+        a.median < 0.02 && a.p90 < 0.07,
         "per-point errors median {} p90 {}",
         a.median,
         a.p90
@@ -300,17 +300,19 @@ fn micro_buffers_agree_on_sponza() {
         return;
     };
     let a = agreement(&scene, 300_000, 200, 16);
-    // Measured (300k points, R = 16): disagreement 0.09, bias −0.06, median per-point error
-    // 0.065. Nearly all of the bias is at convex edges, where the discs of one face overhang the
-    // edge and are seen from behind (a disc representation's limit; larger discs trade it for
-    // over-occlusion). The bounds hold that level, not a regression.
+    // Measured (300k points, R = 16): disagreement 0.096, bias −0.025, median per-point error
+    // 0.020 (R = 8: 0.138, −0.042, 0.021). Sponza is one `twosided` material on closed meshes:
+    // before inner nodes averaged only the leaves facing the viewer's side, the hidden inner
+    // faces of columns and walls made it −0.076 (R = 8: −0.13). What is left is about half
+    // misplaced pixels (discs overhanging convex edges, seen from behind) and half leaf and node
+    // values. The bounds hold that level, not a regression.
     assert!(
         a.hole_fraction < 0.11,
         "hole/disagreement fraction {}",
         a.hole_fraction
     );
-    assert!(a.mean_bias.abs() < 0.08, "mean bias {}", a.mean_bias);
-    assert!(a.median < 0.09, "per-point median error {}", a.median);
+    assert!(a.mean_bias.abs() < 0.04, "mean bias {}", a.mean_bias);
+    assert!(a.median < 0.03, "per-point median error {}", a.median);
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The point hierarchy: a balanced binary BSP tree over the discs in *implicit pre-order* (no child
 //! pointers): a subtree of `n` leaves occupies `2n − 1` consecutive nodes, its left child (with
 //! `n/2` leaves) follows at `i + 1` and its right child at `i + 2·(n/2)`. Bounding spheres by the
-//! two-sphere rule, normal cones, and radiance per side (area-weighted over the leaves).
+//! two-sphere rule, normal cones, and radiance per side (averaged over the leaves facing it).
 
 use super::points::SurfacePoint;
 use crate::math::{Rgb, Vec3};
@@ -36,7 +36,8 @@ pub struct Node {
     pub axis: [f32; 3],
     /// Cosine of the cone's half-angle (1 for a leaf).
     pub cone_cos: f32,
-    /// Outgoing radiance seen from the `+axis` side (area-weighted mean over the leaves).
+    /// Outgoing radiance seen from the `+axis` side: for a leaf its front; for an inner node the
+    /// mean over the leaves that face that side (flat nodes: of the layer on that side).
     pub front: [f32; 3],
     /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
     /// (0 for a leaf). Other nodes: the radius of a disc of the node's surface area, which
@@ -139,11 +140,9 @@ fn leaf(p: &SurfacePoint, s: &LeafShade) -> Node {
 fn merge(a: &Node, aa: f32, b: &Node, ba: f32) -> Node {
     let two = (a.flags | b.flags) & NODE_TWO_SIDED != 0;
     let (na, mut nb) = (a.axis(), b.axis());
-    let (mut bf, mut bb) = (Rgb::from_array(b.front), Rgb::from_array(b.back));
     // Two-sided surfaces have no preferred normal sign: flip b to agree with a.
     if two && na.dot(nb) < 0.0 {
         nb = -nb;
-        std::mem::swap(&mut bf, &mut bb);
     }
     let sum = na * aa + nb * ba;
     let axis = if sum.length_squared() > 1e-20 {
@@ -157,16 +156,15 @@ fn merge(a: &Node, aa: f32, b: &Node, ba: f32) -> Node {
         .max(half(nb, b.cone_cos))
         .min(std::f32::consts::PI);
     let (c, r) = merge_spheres(a.center(), a.radius, b.center(), b.radius);
-    let w = aa + ba;
-    let (fa, ba_) = (Rgb::from_array(a.front), Rgb::from_array(a.back));
+    // Radiance comes later, from the leaves ([`Hierarchy::compute_slabs_and_radiance`]).
     Node {
         center: c.to_array(),
         radius: r,
         axis: axis.to_array(),
         cone_cos: angle.cos(),
-        front: ((fa * aa + bf * ba) / w).to_array(),
+        front: [0.0; 3],
         slab: 0.0,
-        back: ((ba_ * aa + bb * ba) / w).to_array(),
+        back: [0.0; 3],
         flags: if two { NODE_TWO_SIDED } else { 0 },
     }
 }
@@ -257,13 +255,14 @@ impl Hierarchy {
             points: ordered,
             leaves: n as u32,
         };
-        h.compute_slabs();
+        h.compute_slabs_and_radiance();
         h
     }
 
-    /// Flatness of nearly-parallel nodes: half the spread of their leaf planes along the axis;
-    /// for the others, the coverage radius (see [`Node::slab`]).
-    fn compute_slabs(&mut self) {
+    /// Every inner node's radiance per side, from its leaves; and its slab: for nearly-parallel
+    /// nodes half the spread of their leaf planes along the axis, for the others the coverage
+    /// radius (see [`Node::slab`]).
+    fn compute_slabs_and_radiance(&mut self) {
         let mut spans = Vec::with_capacity(self.nodes.len());
         self.visit(|i, n, first| spans.push((i, n, first)));
         let mut leaf_node = vec![0u32; self.leaves as usize];
@@ -285,13 +284,15 @@ impl Hierarchy {
                     // Not flat: the slot holds the coverage radius instead, that of a disc with
                     // the node's surface area (a curved or thin cluster covers far less of the
                     // view than its bounding sphere), never more than the sphere.
-                    return (
-                        i,
-                        (self.area[i as usize] / std::f32::consts::PI)
-                            .sqrt()
-                            .min(node.radius),
-                        None,
+                    let coverage = (self.area[i as usize] / std::f32::consts::PI)
+                        .sqrt()
+                        .min(node.radius);
+                    let range = first as usize..(first + n) as usize;
+                    let sides = facing_radiance(
+                        node.axis(),
+                        range.map(|k| (&self.points[k], &self.nodes[leaf_node[k] as usize])),
                     );
+                    return (i, coverage, Some(sides));
                 }
                 let a = node.axis();
                 let range = first as usize..(first + n) as usize;
@@ -350,35 +351,18 @@ impl Hierarchy {
     /// Rebuilds only the radiance of every node from new leaf shading (in leaf order), keeping the
     /// geometry: what animations with moving lights reuse.
     pub fn relight(&mut self, shade_in_leaf_order: &[LeafShade]) {
-        fn rec(h: &mut Hierarchy, i: u32, n: u32, first_leaf: u32, s: &[LeafShade]) {
+        let mut leaf_of = vec![];
+        self.visit(|i, n, _| {
             if n == 1 {
-                let l = &s[first_leaf as usize];
-                let node = &mut h.nodes[i as usize];
-                node.front = l.front.to_array();
-                node.back = l.back.to_array();
-                return;
+                leaf_of.push(i)
             }
-            let nl = left_leaves(n);
-            rec(h, i + 1, nl, first_leaf, s);
-            rec(h, right_child(i, n), n - nl, first_leaf + nl, s);
-            let (a, b) = (h.nodes[i as usize + 1], h.nodes[right_child(i, n) as usize]);
-            let (aa, ba) = (h.area[i as usize + 1], h.area[right_child(i, n) as usize]);
-            let flip = b.axis().dot(a.axis()) < 0.0 && (a.flags | b.flags) & NODE_TWO_SIDED != 0;
-            let (bf, bb) = if flip {
-                (b.back, b.front)
-            } else {
-                (b.front, b.back)
-            };
-            let w = aa + ba;
-            let node = &mut h.nodes[i as usize];
-            node.front =
-                ((Rgb::from_array(a.front) * aa + Rgb::from_array(bf) * ba) / w).to_array();
-            node.back = ((Rgb::from_array(a.back) * aa + Rgb::from_array(bb) * ba) / w).to_array();
+        });
+        for (i, s) in leaf_of.into_iter().zip(shade_in_leaf_order) {
+            let node = &mut self.nodes[i as usize];
+            node.front = s.front.to_array();
+            node.back = s.back.to_array();
         }
-        if self.leaves > 0 {
-            rec(self, 0, self.leaves, 0, shade_in_leaf_order);
-            self.compute_slabs();
-        }
+        self.compute_slabs_and_radiance();
     }
 
     /// Calls `f(node_index, leaf_count, first_leaf)` for every node in pre-order.
@@ -400,6 +384,45 @@ impl Hierarchy {
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<Node>()
     }
+}
+
+/// Radiance of a curved node seen from each side of its `axis`: the area-weighted mean over the
+/// leaves that face that side. Closed one-sided geometry shows a viewer the faces
+/// turned towards it and hides the others behind them (a column, both faces of a wall), so a
+/// plain area mean that gave the −axis side every leaf's back would paint half of all such
+/// clusters black. Two-sided leaves are treated alike: on closed meshes (Sponza's `twosided`
+/// walls and columns) the back sides face inwards and stay hidden; open two-sided sheets are
+/// mostly flat, where [`Hierarchy::compute_slabs_and_radiance`]' layers see both sides. Only where no leaf
+/// faces a side does that side show the leaves' backs.
+fn facing_radiance<'a>(
+    a: Vec3,
+    leaves: impl Iterator<Item = (&'a SurfacePoint, &'a Node)>,
+) -> (Rgb, Rgb) {
+    // [plus facing, minus facing, plus backs, minus backs]: (Σ w·L, Σ w)
+    let mut acc = [(Rgb::ZERO, 0.0f32); 4];
+    let mut add = |slot: usize, l: [f32; 3], w: f32| {
+        acc[slot].0 += Rgb::from_array(l) * w;
+        acc[slot].1 += w;
+    };
+    for (p, leaf) in leaves {
+        let c = p.n.dot(a);
+        let w = p.area;
+        if c >= 0.0 {
+            add(0, leaf.front, w);
+            add(3, leaf.back, w);
+        } else {
+            add(1, leaf.front, w);
+            add(2, leaf.back, w);
+        }
+    }
+    let side = |facing: (Rgb, f32), backs: (Rgb, f32)| {
+        if facing.1 > 0.0 {
+            facing.0 / facing.1
+        } else {
+            backs.0 / backs.1.max(1e-30)
+        }
+    };
+    (side(acc[0], acc[2]), side(acc[1], acc[3]))
 }
 
 /// Parallel leaf shading helper: evaluates `f` for every point.
@@ -494,39 +517,80 @@ mod tests {
     }
 
     #[test]
-    fn node_radiance_is_area_weighted_mean_of_its_leaves() {
+    fn node_radiance_is_area_weighted_mean_of_the_leaves_facing_each_side() {
         let h = test_hierarchy(3000);
-        // Check on one-sided subtrees (no flipping): front = Σ a_k L_k / Σ a_k.
+        let mut leaf_node = vec![0u32; h.leaves as usize];
+        h.visit(|i, n, first| {
+            if n == 1 {
+                leaf_node[first as usize] = i
+            }
+        });
+        let (mut uniform, mut mixed) = (0, 0);
         h.visit(|i, n, first| {
             let node = h.nodes[i as usize];
-            // One-sided subtrees (no flipping); flat ones only when they are a single layer.
+            // Flat nodes with separate layers average per layer; they have their own rule.
             let flat_layers = node.cone_cos >= FLAT_CONE_COS
                 && 2.0 * node.slab >= 2.0 * h.points[first as usize].radius;
-            if n < 2 || node.flags & NODE_TWO_SIDED != 0 || flat_layers {
+            if n < 2 || flat_layers {
                 return;
             }
-            let (mut s, mut a) = (Rgb::ZERO, 0.0f32);
+            let a = node.axis();
+            let mut sums = [(Rgb::ZERO, 0.0f32); 4]; // facing +, facing −, all fronts, all backs
             for k in first..first + n {
-                let leaf_i = h.points[k as usize];
-                // Leaf radiance by construction: (x, y, i % 7) — recover it from the leaf node.
-                let _ = leaf_i;
-                a += h.points[k as usize].area;
+                let p = &h.points[k as usize];
+                let leaf = h.nodes[leaf_node[k as usize] as usize];
+                let (f, b) = (Rgb::from_array(leaf.front), Rgb::from_array(leaf.back));
+                let side = if p.n.dot(a) >= 0.0 { 0 } else { 1 };
+                sums[side].0 += f * p.area;
+                sums[side].1 += p.area;
+                sums[2].0 += f * p.area;
+                sums[3].0 += b * p.area;
+                sums[2].1 += p.area;
             }
-            let mut leaves = vec![];
-            h.visit(|j, m, f| {
-                if m == 1 && f >= first && f < first + n {
-                    leaves.push(j);
+            let close = |x: Rgb, y: [f32; 3]| {
+                (x - Rgb::from_array(y)).abs().max_element() < 1e-3 * (1.0 + x.abs().max_element())
+            };
+            if sums[1].1 == 0.0 {
+                // Every leaf faces +axis: the front is the plain area-weighted mean of their
+                // fronts, the back the mean of their backs.
+                uniform += 1;
+                assert!(close(sums[2].0 / sums[2].1, node.front), "node {i} front");
+                assert!(close(sums[3].0 / sums[2].1, node.back), "node {i} back");
+            } else {
+                mixed += 1;
+                assert!(close(sums[0].0 / sums[0].1, node.front), "node {i} front");
+                assert!(close(sums[1].0 / sums[1].1, node.back), "node {i} back");
+            }
+            assert!((h.area[i as usize] - sums[2].1).abs() < 1e-3 * sums[2].1);
+        });
+        assert!(
+            uniform > 100 && mixed > 10,
+            "{uniform} uniform, {mixed} mixed nodes"
+        );
+    }
+
+    #[test]
+    fn relight_reproduces_a_fresh_build() {
+        let mut h = test_hierarchy(2000);
+        let fresh = test_hierarchy(2000);
+        let shade: Vec<LeafShade> = (0..h.leaves).map(|_| LeafShade::default()).collect();
+        h.relight(&shade);
+        assert!(h.nodes.iter().all(|n| n.front == [0.0; 3]));
+        let original: Vec<LeafShade> = {
+            let mut v = vec![];
+            fresh.visit(|i, n, _| {
+                if n == 1 {
+                    let l = fresh.nodes[i as usize];
+                    v.push(LeafShade {
+                        front: Rgb::from_array(l.front),
+                        back: Rgb::from_array(l.back),
+                        two_sided: l.flags & NODE_TWO_SIDED != 0,
+                    })
                 }
             });
-            for j in leaves {
-                s += Rgb::from_array(h.nodes[j as usize].front) * h.area[j as usize];
-            }
-            let mean = s / a;
-            assert!(
-                (mean - Rgb::from_array(node.front)).abs().max_element()
-                    < 1e-2 * (1.0 + mean.abs().max_element())
-            );
-            assert!((h.area[i as usize] - a).abs() < 1e-3 * a);
-        });
+            v
+        };
+        h.relight(&original);
+        assert_eq!(h.nodes, fresh.nodes);
     }
 }
