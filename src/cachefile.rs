@@ -46,7 +46,7 @@ pub fn read<T: serde::de::DeserializeOwned>(
     let mut head = [0u8; 8];
     if std::io::Read::read_exact(&mut r, &mut head).is_err() || head != *header {
         return Err(bad(format!(
-            "not a {what} (wrong header); delete it or choose another file"
+            "not a {what} of this version (wrong header); delete it or choose another file"
         )));
     }
     // The size limit keeps a damaged length field from asking for an absurd allocation.

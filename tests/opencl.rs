@@ -656,5 +656,11 @@ fn batch_split_across_devices_matches_one_device() {
     let shares: f64 = two.stats.shares.iter().map(|s| s.1).sum();
     assert_eq!(two.stats.shares.len(), 2);
     assert!((shares - 1.0).abs() < 1e-9, "shares add up to {shares}");
+    // After the calibration probe both (equal) devices are measured and share the batches.
+    assert!(
+        two.stats.shares.iter().all(|s| s.1 > 0.1),
+        "shares {:?}",
+        two.stats.shares
+    );
     assert_eq!(two.stats.tasks, tasks.len() as u64);
 }

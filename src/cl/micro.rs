@@ -44,7 +44,7 @@ struct DeviceState {
     kernel: Kernel,
     nodes: Buffer<Node>,
     mats: Buffer<GpuMaterial>,
-    /// Measured lobe tasks per second (for splitting batches); starts equal.
+    /// Measured lobe tasks per second (for splitting batches); 0 until a first part has run.
     speed: f64,
     local_items: usize,
     npix: usize,
@@ -147,7 +147,7 @@ impl MicroGatherCl {
                 kernel,
                 nodes,
                 mats,
-                speed: 1.0,
+                speed: 0.0,
                 local_items,
                 npix: npix as usize,
             });
@@ -178,50 +178,99 @@ impl MicroGatherCl {
     pub fn gather_tasks(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
         let t0 = Instant::now();
         let mut out = Vec::with_capacity(tasks.len());
-        for batch in tasks.chunks(self.batch.max(1)) {
-            // Split by measured speed: device k takes a share ∝ speed_k.
-            let total: f64 = self.devices.iter().map(|d| d.speed).sum();
+        let mut rest = tasks;
+        if self.devices.len() > 1 && self.devices.iter().any(|d| d.speed == 0.0) {
+            // Calibration: before any speed is known, each device takes a small probe sized by
+            // its compute units (a GPU's units are worth far more lanes than a CPU core), so that
+            // a CPU device does not get half of a first batch that a GPU finishes a hundred times
+            // sooner.
+            let want: Vec<usize> = self
+                .devices
+                .iter()
+                .map(|d| {
+                    let per_cu = if d.dev.info.is_gpu { 32 } else { 8 };
+                    per_cu * d.dev.info.compute_units.max(1) as usize
+                })
+                .collect();
+            // A short list is shared in the same proportions, so every device gets measured.
+            let scale = (rest.len() as f64 / want.iter().sum::<usize>() as f64).min(1.0);
+            let mut bounds = vec![0usize];
+            for w in want {
+                let n = ((w as f64 * scale) as usize).max(1);
+                bounds.push((bounds[bounds.len() - 1] + n).min(rest.len()));
+            }
+            let probe = bounds[bounds.len() - 1];
+            out.extend(self.run_split(&rest[..probe], &bounds)?);
+            rest = &rest[probe..];
+        }
+        for batch in rest.chunks(self.batch.max(1)) {
+            // Split by measured speed: device k takes a share ∝ speed_k (a device still
+            // unmeasured counts as the slowest measured one).
+            let slowest = self
+                .devices
+                .iter()
+                .map(|d| d.speed)
+                .filter(|&s| s > 0.0)
+                .fold(f64::INFINITY, f64::min);
+            let speed = |s: f64| {
+                if s > 0.0 {
+                    s
+                } else if slowest.is_finite() {
+                    slowest
+                } else {
+                    1.0
+                }
+            };
+            let total: f64 = self.devices.iter().map(|d| speed(d.speed)).sum();
             let mut bounds = vec![0usize];
             let mut acc = 0.0;
             for d in &self.devices {
-                acc += d.speed / total;
+                acc += speed(d.speed) / total;
                 bounds.push(((acc * batch.len() as f64).round() as usize).min(batch.len()));
             }
             *bounds.last_mut().unwrap() = batch.len();
-            let (leaves, threshold, mapping) = (self.leaves, self.threshold, self.mapping);
-            let results: Vec<ClResult<(Vec<Rgb>, f64, u64)>> = std::thread::scope(|s| {
-                let handles: Vec<_> = self
-                    .devices
-                    .iter_mut()
-                    .enumerate()
-                    .map(|(k, d)| {
-                        let part = &batch[bounds[k]..bounds[k + 1]];
-                        s.spawn(move || run_part(d, part, leaves, threshold, mapping))
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().expect("OpenCL worker thread panicked"))
-                    .collect()
-            });
-            self.stats.shares.clear();
-            for (k, r) in results.into_iter().enumerate() {
-                let (v, secs, visits) = r?;
-                let n = bounds[k + 1] - bounds[k];
-                if n > 0 && secs > 0.0 {
-                    self.devices[k].speed = n as f64 / secs;
-                }
-                self.stats.kernel_seconds += secs;
-                self.stats.visits += visits;
-                self.stats.shares.push((
-                    self.devices[k].dev.info.name.clone(),
-                    n as f64 / batch.len().max(1) as f64,
-                ));
-                out.extend(v);
-            }
+            out.extend(self.run_split(batch, &bounds)?);
         }
         self.stats.tasks += tasks.len() as u64;
         self.stats.wall_seconds += t0.elapsed().as_secs_f64();
+        Ok(out)
+    }
+
+    /// Runs `batch[bounds[k]..bounds[k+1]]` on device k, all devices at once, and updates their
+    /// measured speeds and the statistics.
+    fn run_split(&mut self, batch: &[LobeTask], bounds: &[usize]) -> ClResult<Vec<Rgb>> {
+        let (leaves, threshold, mapping) = (self.leaves, self.threshold, self.mapping);
+        let results: Vec<ClResult<(Vec<Rgb>, f64, u64)>> = std::thread::scope(|s| {
+            let handles: Vec<_> = self
+                .devices
+                .iter_mut()
+                .enumerate()
+                .map(|(k, d)| {
+                    let part = &batch[bounds[k]..bounds[k + 1]];
+                    s.spawn(move || run_part(d, part, leaves, threshold, mapping))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("OpenCL worker thread panicked"))
+                .collect()
+        });
+        let mut out = Vec::with_capacity(batch.len());
+        self.stats.shares.clear();
+        for (k, r) in results.into_iter().enumerate() {
+            let (v, secs, visits) = r?;
+            let n = bounds[k + 1] - bounds[k];
+            if n > 0 && secs > 0.0 {
+                self.devices[k].speed = n as f64 / secs;
+            }
+            self.stats.kernel_seconds += secs;
+            self.stats.visits += visits;
+            self.stats.shares.push((
+                self.devices[k].dev.info.name.clone(),
+                n as f64 / batch.len().max(1) as f64,
+            ));
+            out.extend(v);
+        }
         Ok(out)
     }
 }

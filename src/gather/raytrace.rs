@@ -190,9 +190,7 @@ impl RayTracedGather {
             if diffuse && (path_len >= self.min_pathlen || left == 0) {
                 let n = face_forward(hit.ng, hit.ns, -ray.d);
                 *lookups += 1;
-                let lo = maps
-                    .radiance_lookup(hit.p, n)
-                    .unwrap_or_else(|| maps.diffuse_radiance(hit.p, n, rho));
+                let lo = maps.gathered_radiance(hit.p, n, rho);
                 return l + beta * lo;
             }
             if left == 0 {

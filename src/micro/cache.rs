@@ -8,7 +8,9 @@ use crate::error::{Error, Result};
 use crate::photon::cache::CacheKey;
 use std::path::Path;
 
-const HEADER: &[u8; 8] = b"MRMICRO1";
+/// Bumped when what the file holds changes meaning (2: inner nodes average facing leaves, leaves
+/// read the radiance map), so an older cache is refused rather than silently reused.
+const HEADER: &[u8; 8] = b"MRMICRO2";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

@@ -273,4 +273,13 @@ impl PhotonMaps {
     pub fn radiance_lookup(&self, p: Vec3, n: Vec3) -> Option<Rgb> {
         self.radiance.nearest(p, n)
     }
+
+    /// What a final gather sees at a diffuse surface point: the radiance map's nearest entry, or
+    /// the density estimate where the map has none. Both gathers read this one function (the
+    /// ray-traced one at its rays' hits, microrendering in its leaves), so that they render the
+    /// same image within noise.
+    pub fn gathered_radiance(&self, p: Vec3, n: Vec3, rho: Rgb) -> Rgb {
+        self.radiance_lookup(p, n)
+            .unwrap_or_else(|| self.diffuse_radiance(p, n, rho))
+    }
 }
