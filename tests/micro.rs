@@ -139,7 +139,9 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
             images: &scene.images,
             uv: q.uv,
         };
-        let x = q.p + q.ng * ray_epsilon(q.p);
+        // Off the surface on the side the hemisphere faces, as `make_tasks` places it.
+        let ng = if q.ng.dot(q.ns) >= 0.0 { q.ng } else { -q.ng };
+        let x = q.p + ng * ray_epsilon(q.p);
         let lq = LobeQuery {
             x,
             frame: Frame::from_normal(q.ns),
@@ -159,7 +161,7 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
                 continue;
             }
             total_px += 1;
-            let hit = traced(scene, &accel, &f, q.p, q.ng, buf.dir[k]);
+            let hit = traced(scene, &accel, &f, q.p, ng, buf.dir[k]);
             if let Some((t, l)) = hit {
                 rt += l * buf.weight[k];
                 // A hole or a wrong surface: nothing splatted, or a node farther from the true hit
@@ -171,7 +173,7 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
                     let pdf = m.lobe_pdf(&ctx, 0, q.wo, wl).max(1e-4);
                     let pixel_radius =
                         (1.0 / ((res * res) as f32 * pdf) / std::f32::consts::PI).sqrt();
-                    let cos_in = hit_normal_cos(scene, &accel, q.p, q.ng, buf.dir[k]).max(0.2);
+                    let cos_in = hit_normal_cos(scene, &accel, q.p, ng, buf.dir[k]).max(0.2);
                     let true_hit = x + buf.dir[k] * t;
                     (node.center() - true_hit).length()
                         <= 2.0 * node.radius + 2.0 * t * pixel_radius / cos_in
@@ -299,20 +301,30 @@ fn micro_buffers_agree_on_sponza() {
     let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
         return;
     };
-    let a = agreement(&scene, 300_000, 200, 16);
-    // Measured (300k points, R = 16): disagreement 0.096, bias −0.025, median per-point error
-    // 0.020 (R = 8: 0.138, −0.042, 0.021). Sponza is one `twosided` material on closed meshes:
-    // before inner nodes averaged only the leaves facing the viewer's side, the hidden inner
-    // faces of columns and walls made it −0.076 (R = 8: −0.13). What is left is about half
-    // misplaced pixels (discs overhanging convex edges, seen from behind) and half leaf and node
-    // values. The bounds hold that level, not a regression.
-    assert!(
-        a.hole_fraction < 0.11,
-        "hole/disagreement fraction {}",
-        a.hole_fraction
-    );
-    assert!(a.mean_bias.abs() < 0.04, "mean bias {}", a.mean_bias);
-    assert!(a.median < 0.03, "per-point median error {}", a.median);
+    // Measured (300k points): R = 16 disagreement 0.092, bias −0.020, median per-point error
+    // 0.017; R = 8 0.087, −0.014, 0.018. Three fixes brought it there from −0.076 / −0.13:
+    // inner nodes average the leaves facing each side (Sponza's closed `twosided` meshes hid
+    // their inner faces in the mean), discs lie in their triangle's plane (not tilted by the
+    // shading normal), and point-blank discs of neighbouring facets seen from behind are skipped
+    // as overhangs. The bounds hold that level, not a regression.
+    for (res, holes, bias, median) in [(16, 0.11, 0.03, 0.025), (8, 0.11, 0.03, 0.025)] {
+        let a = agreement(&scene, 300_000, 200, res);
+        assert!(
+            a.hole_fraction < holes,
+            "R={res}: disagreement {}",
+            a.hole_fraction
+        );
+        assert!(
+            a.mean_bias.abs() < bias,
+            "R={res}: mean bias {}",
+            a.mean_bias
+        );
+        assert!(
+            a.median < median,
+            "R={res}: per-point median error {}",
+            a.median
+        );
+    }
 }
 
 #[test]

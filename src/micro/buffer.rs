@@ -130,6 +130,21 @@ pub fn culled(node: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
     false
 }
 
+/// Leaves closer to the gather point than this many disc radii may be overhangs (see
+/// [`overhang`]).
+pub const OVERHANG_RADII: f32 = 2.0;
+
+/// True for a leaf disc that, at point-blank range, shows the gather point its back while facing
+/// the same way as the gather point's own surface: the disc of a neighbouring facet of a curved
+/// surface, reaching past its triangle's edge into the space in front of the gather point. The
+/// real surface has nothing there (ray tracing sees past it), and its back would blacken most of
+/// the buffer.
+#[inline]
+pub fn overhang(leaf: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
+    let a = leaf.axis();
+    d < OVERHANG_RADII * leaf.radius && (x - leaf.center()).dot(a) < 0.0 && hemi.dot(a) > 0.5
+}
+
 /// Largest lobe pdf at four points on the rim of the cone of half-angle asin(`sin_beta`) around
 /// local direction `wl`.
 pub fn rim_pdf_max(q: &LobeQuery, wl: Vec3, sin_beta: f32) -> f32 {
@@ -282,7 +297,7 @@ pub fn traverse(
         stats.visits += 1;
         let v = node.center() - q.x;
         let d = v.length();
-        if culled(node, q.x, q.hemi, d) {
+        if culled(node, q.x, q.hemi, d) || (n == 1 && overhang(node, q.x, q.hemi, d)) {
             continue;
         }
         let refine;

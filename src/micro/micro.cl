@@ -1,7 +1,7 @@
 // OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the material
 // snippets with their dispatch (mat_lobe_sample / mat_lobe_pdf / mat_lobe_inverse), and defines
-// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE.
+// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE, DEPTH_TIE, OVERHANG_RADII.
 
 #define NPIX (RES * RES)
 
@@ -64,6 +64,12 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
         if (cos_sum > 0.0f && cos_to_x < -sin_sum) return 1;
     }
     return 0;
+}
+
+inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
+    float3 a = gld3(leaf->axis);
+    return d < OVERHANG_RADII * leaf->radius && dot(x - gld3(leaf->center), a) < 0.0f
+        && dot(hemi, a) > 0.5f;
 }
 
 inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
@@ -130,7 +136,7 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
         visits++;                                                                                    \
         float3 v = gld3(node->center) - q->x;                                                         \
         float d = length(v);                                                                          \
-        if (culled(node, q->x, q->hemi, d)) continue;                                                 \
+        if (culled(node, q->x, q->hemi, d) || (n == 1 && overhang(node, q->x, q->hemi, d))) continue;  \
         int refine = 0, have_px = 0;                                                                  \
         uint px = 0;                                                                                 \
         if (d <= node->radius) {                                                                      \

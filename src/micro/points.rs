@@ -10,7 +10,10 @@ use crate::scene::Scene;
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct SurfacePoint {
     pub p: Vec3,
-    /// Unit normal on the front side of the triangle (its shading normal at `p`).
+    /// Unit normal of the disc: the triangle's geometric normal, turned to the side its shading
+    /// normal faces at `p` (that side is the disc's front). The disc lies in the triangle's
+    /// plane: tilted by an interpolated shading normal, the discs of a flat wall stick out of it,
+    /// and a gather point beside one sits behind it and sees its back fill the whole buffer.
     pub n: Vec3,
     pub radius: f32,
     /// Surface area this point stands for (`1 / density`).
@@ -175,7 +178,9 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
             }
             let bc = best.1;
             let p = a * (1.0 - bc.x - bc.y) + b * bc.x + c * bc.y;
-            let n = scene.shading_normal(t, bc.x, bc.y);
+            let ns = scene.shading_normal(t, bc.x, bc.y);
+            let ng = scene.tri_normal(t);
+            let n = if ng.dot(ns) >= 0.0 { ng } else { -ng };
             let id = pts.len() as u32;
             pts.push(SurfacePoint {
                 p,
@@ -194,6 +199,53 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn discs_lie_in_their_triangles_plane_on_the_shading_side() {
+        // The Cornell box with tilted smooth normals (as an OBJ with smoothing would give).
+        let mut s = crate::scene::cornell::cornell_box();
+        s.normals = (0..s.positions.len())
+            .map(|i| {
+                let t = i as f32 * 0.7;
+                Vec3::new(t.sin(), t.cos(), (t * 1.3).sin()).normalize() * 0.3
+            })
+            .collect();
+        for t in 0..s.triangles.len() {
+            let ng = s.tri_normal(t as u32);
+            let v = s.triangles[t].v;
+            for k in v {
+                // Keep each tilted normal on the front side of every face using the vertex.
+                s.normals[k as usize] = (s.normals[k as usize] + ng).normalize();
+            }
+            s.triangles[t].flags |= crate::scene::TRI_SMOOTH;
+        }
+        let pts = generate(
+            &s,
+            &PointParams {
+                points: 5000,
+                candidates: 2,
+                ..Default::default()
+            },
+        );
+        let mut tilted = 0;
+        for p in &pts {
+            let ng = s.tri_normal(p.tri);
+            assert!(p.n.dot(ng).abs() > 0.9999, "disc normal off its plane");
+            let bc_ns = s.shading_normal(p.tri, 0.3, 0.3);
+            tilted += (bc_ns.dot(ng) < 0.999) as usize;
+            // Front = the side the shading normal faces.
+            let ns = {
+                let [a, b, c] = s.tri_vertices(p.tri);
+                let (e1, e2, q) = (b - a, c - a, p.p - a);
+                let d = e1.dot(e1) * e2.dot(e2) - e1.dot(e2).powi(2);
+                let b1 = (e2.dot(e2) * q.dot(e1) - e1.dot(e2) * q.dot(e2)) / d;
+                let b2 = (e1.dot(e1) * q.dot(e2) - e1.dot(e2) * q.dot(e1)) / d;
+                s.shading_normal(p.tri, b1, b2)
+            };
+            assert!(p.n.dot(ns) >= 0.0);
+        }
+        assert!(tilted > pts.len() / 2, "the test normals must be tilted");
+    }
 
     #[test]
     fn counts_follow_area_and_best_candidate_spreads_points() {
