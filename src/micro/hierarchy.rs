@@ -265,12 +265,7 @@ impl Hierarchy {
     fn compute_slabs_and_radiance(&mut self) {
         let mut spans = Vec::with_capacity(self.nodes.len());
         self.visit(|i, n, first| spans.push((i, n, first)));
-        let mut leaf_node = vec![0u32; self.leaves as usize];
-        for &(i, n, first) in &spans {
-            if n == 1 {
-                leaf_node[first as usize] = i;
-            }
-        }
+        let leaf_node = self.leaf_nodes();
         // (node, slab, layered radiance of a flat node: +axis side, −axis side)
         type Update = (u32, f32, Option<(Rgb, Rgb)>);
         let updates: Vec<Update> = spans
@@ -351,18 +346,23 @@ impl Hierarchy {
     /// Rebuilds only the radiance of every node from new leaf shading (in leaf order), keeping the
     /// geometry: what animations with moving lights reuse.
     pub fn relight(&mut self, shade_in_leaf_order: &[LeafShade]) {
-        let mut leaf_of = vec![];
-        self.visit(|i, n, _| {
-            if n == 1 {
-                leaf_of.push(i)
-            }
-        });
-        for (i, s) in leaf_of.into_iter().zip(shade_in_leaf_order) {
+        for (i, s) in self.leaf_nodes().into_iter().zip(shade_in_leaf_order) {
             let node = &mut self.nodes[i as usize];
             node.front = s.front.to_array();
             node.back = s.back.to_array();
         }
         self.compute_slabs_and_radiance();
+    }
+
+    /// Node index of every leaf, in leaf order.
+    pub fn leaf_nodes(&self) -> Vec<u32> {
+        let mut v = vec![0u32; self.leaves as usize];
+        self.visit(|i, n, first| {
+            if n == 1 {
+                v[first as usize] = i
+            }
+        });
+        v
     }
 
     /// Calls `f(node_index, leaf_count, first_leaf)` for every node in pre-order.
@@ -576,20 +576,18 @@ mod tests {
         let shade: Vec<LeafShade> = (0..h.leaves).map(|_| LeafShade::default()).collect();
         h.relight(&shade);
         assert!(h.nodes.iter().all(|n| n.front == [0.0; 3]));
-        let original: Vec<LeafShade> = {
-            let mut v = vec![];
-            fresh.visit(|i, n, _| {
-                if n == 1 {
-                    let l = fresh.nodes[i as usize];
-                    v.push(LeafShade {
-                        front: Rgb::from_array(l.front),
-                        back: Rgb::from_array(l.back),
-                        two_sided: l.flags & NODE_TWO_SIDED != 0,
-                    })
+        let original: Vec<LeafShade> = fresh
+            .leaf_nodes()
+            .into_iter()
+            .map(|i| {
+                let l = fresh.nodes[i as usize];
+                LeafShade {
+                    front: Rgb::from_array(l.front),
+                    back: Rgb::from_array(l.back),
+                    two_sided: l.flags & NODE_TWO_SIDED != 0,
                 }
-            });
-            v
-        };
+            })
+            .collect();
         h.relight(&original);
         assert_eq!(h.nodes, fresh.nodes);
     }
