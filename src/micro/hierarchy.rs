@@ -387,13 +387,13 @@ impl Hierarchy {
 }
 
 /// Radiance of a curved node seen from each side of its `axis`: the area-weighted mean over the
-/// leaves that face that side. Closed one-sided geometry shows a viewer the faces
-/// turned towards it and hides the others behind them (a column, both faces of a wall), so a
-/// plain area mean that gave the −axis side every leaf's back would paint half of all such
-/// clusters black. Two-sided leaves are treated alike: on closed meshes (Sponza's `twosided`
-/// walls and columns) the back sides face inwards and stay hidden; open two-sided sheets are
-/// mostly flat, where [`Hierarchy::compute_slabs_and_radiance`]' layers see both sides. Only where no leaf
-/// faces a side does that side show the leaves' backs.
+/// leaves that face that side. Closed one-sided geometry shows a viewer the faces turned towards
+/// it and hides the others behind them (a column, both faces of a wall), so a plain area mean
+/// that gave the −axis side every leaf's back would paint half of all such clusters black.
+/// Two-sided leaves are treated alike: on closed meshes (Sponza's `twosided` walls and columns)
+/// the back sides face inwards and stay hidden; open two-sided sheets are mostly flat, where the
+/// layers of [`Hierarchy::compute_slabs_and_radiance`] see both sides. Only where no leaf faces a
+/// side does that side show the leaves' backs.
 fn facing_radiance<'a>(
     a: Vec3,
     leaves: impl Iterator<Item = (&'a SurfacePoint, &'a Node)>,
