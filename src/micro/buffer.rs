@@ -78,12 +78,12 @@ pub struct LobeQuery<'a> {
     pub hemi: Vec3,
 }
 
-/// Pixel of the buffer containing unit-square point `sq`.
+/// Column and row of the buffer's pixel containing unit-square point `sq`.
 #[inline]
-pub fn square_to_pixel(sq: Vec2, res: u32) -> u32 {
-    let i = ((sq.x * res as f32) as i32).clamp(0, res as i32 - 1) as u32;
-    let j = ((sq.y * res as f32) as i32).clamp(0, res as i32 - 1) as u32;
-    j * res + i
+pub fn square_to_pixel(sq: Vec2, res: u32) -> (i32, i32) {
+    let i = ((sq.x * res as f32) as i32).clamp(0, res as i32 - 1);
+    let j = ((sq.y * res as f32) as i32).clamp(0, res as i32 - 1);
+    (i, j)
 }
 
 /// Solid angle of a sphere of radius `r` seen from distance `d` (> r).
@@ -179,48 +179,49 @@ pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
     }
 }
 
-/// Where the ray `x + t·dir` meets the node, or infinity when it misses: a flat node is a disc
-/// of its radius in its plane (plus its slab's slack); any other node a sphere of its coverage
-/// radius, met at the ray's closest approach to the centre. Depths are distances along the
-/// pixel's ray, so a large node whose centre lies off to the side still wins against a small one
-/// behind it.
+/// Where the ray `x + t·dir` meets the node, or infinity when it misses: a ray that passes
+/// outside the node's bounding sphere misses (every leaf disc lies inside it, and most rays of a
+/// splat's neighbourhood are rejected by this cheap test); otherwise a flat node is a disc of its
+/// radius in its plane (plus its slab's slack), any other node a sphere of its coverage radius,
+/// met at the ray's closest approach to the centre. Depths are distances along the pixel's ray, so
+/// a large node whose centre lies off to the side still wins against a small one behind it.
 #[inline]
 pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
     let v = node.center() - x;
+    let tc = v.dot(dir);
+    let miss2 = v.length_squared() - tc * tc;
+    if tc <= 0.0 || miss2 > node.radius * node.radius {
+        return f32::INFINITY;
+    }
     if node.cone_cos >= FLAT_CONE_COS {
         let denom = dir.dot(node.axis());
         if denom.abs() > 1e-6 {
             let t = v.dot(node.axis()) / denom;
             if t > 0.0 {
                 let slack = node.slab * (1.0 - denom * denom).max(0.0).sqrt() / denom.abs();
-                return if (x + dir * t - node.center()).length() <= node.radius + slack {
+                let r = node.radius + slack;
+                return if (x + dir * t - node.center()).length_squared() <= r * r {
                     t
                 } else {
                     f32::INFINITY
                 };
             }
         }
+        return tc;
     }
-    let tc = v.dot(dir);
-    let r = if node.cone_cos >= FLAT_CONE_COS {
-        node.radius
-    } else {
-        node.slab
-    };
-    if tc > 0.0 && v.length_squared() - tc * tc <= r * r {
+    if miss2 <= node.slab * node.slab {
         tc
     } else {
         f32::INFINITY
     }
 }
 
-/// Splats node `i` into the pixels around `px` whose rays it actually covers (with the depth at
-/// which each ray meets it), so that a node claims neither pixels beside a silhouette nor only one
-/// of two pixels it straddles.
+/// Splats node `i` into the 3×3 pixels around pixel `(pi, pj)` whose rays it actually covers
+/// (with the depth at which each ray meets it), so that a node claims neither pixels beside a
+/// silhouette nor only one of two pixels it straddles.
 #[inline]
-pub fn splat(node: &Node, i: u32, x: Vec3, px: u32, buf: &mut MicroBuffer) {
+pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut MicroBuffer) {
     let res = buf.res as i32;
-    let (pi, pj) = ((px % buf.res) as i32, (px / buf.res) as i32);
     for dj in -1..=1 {
         for di in -1..=1 {
             let (a, b) = (pi + di, pj + dj);

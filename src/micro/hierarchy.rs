@@ -15,8 +15,9 @@ pub const NODE_TWO_SIDED: u32 = 1;
 pub const FLAT_CONE_COS: f32 = 0.9999;
 
 /// One node, shared bit for bit with the OpenCL kernels (`micro/micro.cl` declares the twin; a
-/// layout test checks it on the device). 64 bytes.
-#[repr(C)]
+/// layout test checks it on the device). 64 bytes, aligned to a cache line so that a visit
+/// touches one line, not two.
+#[repr(C, align(64))]
 #[derive(
     Clone,
     Copy,

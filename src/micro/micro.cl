@@ -75,6 +75,9 @@ inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
 inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     float3 c = gld3(node->center);
     float3 v = c - x;
+    float tc = dot(v, dir);
+    float miss2 = dot(v, v) - tc * tc;
+    if (tc <= 0.0f || miss2 > node->radius * node->radius) return INFINITY;
     if (node->cone_cos >= FLAT_CONE_COS) {
         float3 a = gld3(node->axis);
         float denom = dot(dir, a);
@@ -82,13 +85,14 @@ inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
             float t = dot(v, a) / denom;
             if (t > 0.0f) {
                 float slack = node->slab * sqrt(fmax(1.0f - denom * denom, 0.0f)) / fabs(denom);
-                return length(x + dir * t - c) <= node->radius + slack ? t : INFINITY;
+                float r = node->radius + slack;
+                float3 h = x + dir * t - c;
+                return dot(h, h) <= r * r ? t : INFINITY;
             }
         }
+        return tc;
     }
-    float tc = dot(v, dir);
-    float r = node->cone_cos >= FLAT_CONE_COS ? node->radius : node->slab;
-    return (tc > 0.0f && dot(v, v) - tc * tc <= r * r) ? tc : INFINITY;
+    return miss2 <= node->slab * node->slab ? tc : INFINITY;
 }
 
 inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
