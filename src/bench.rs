@@ -381,7 +381,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                             .map(|(n, f)| format!("{n} {:.1}%", 100.0 * f))
                             .collect();
                         log(&format!(
-                            "  device shares of the last batch: {}",
+                            "  device shares of the last gather: {}",
                             sh.join(", ")
                         ));
                     }

@@ -643,7 +643,7 @@ fn batch_split_across_devices_matches_one_device() {
         None,
     )
     .unwrap();
-    two.batch = 200; // several batches, so the split re-balances by measured speed
+    two.batch = 200; // chunks of at most 200 tasks, so both devices pull several
     let a = one.gather_tasks(&tasks).unwrap();
     let b = two.gather_tasks(&tasks).unwrap();
     assert_eq!(a.len(), b.len());
@@ -656,7 +656,7 @@ fn batch_split_across_devices_matches_one_device() {
     let shares: f64 = two.stats.shares.iter().map(|s| s.1).sum();
     assert_eq!(two.stats.shares.len(), 2);
     assert!((shares - 1.0).abs() < 1e-9, "shares add up to {shares}");
-    // After the calibration probe both (equal) devices are measured and share the batches.
+    // Both (equal) devices pull chunks from the shared queue.
     assert!(
         two.stats.shares.iter().all(|s| s.1 > 0.1),
         "shares {:?}",

@@ -1,5 +1,6 @@
 //! The OpenCL micro gather: the hierarchy and materials uploaded once per device, lobe tasks
-//! processed in device-sized batches, split across devices in proportion to their measured speed.
+//! processed in device-sized batches; several devices pull chunks sized by their measured speed
+//! from one shared queue.
 
 use super::program::{build, micro_program};
 use super::{ClDevice, ClError, ClResult, DeviceInfo, api};
@@ -44,8 +45,12 @@ struct DeviceState {
     kernel: Kernel,
     nodes: Buffer<Node>,
     mats: Buffer<GpuMaterial>,
-    /// Measured lobe tasks per second (for splitting batches); 0 until a first part has run.
+    /// Lobe tasks per second of its last chunk; 0 until a first chunk has run.
     speed: f64,
+    /// Size of its next chunk in a multi-device gather; 0 until the first.
+    chunk: usize,
+    /// Speed at the chunk size before the last doubling (GPUs).
+    smaller_chunk_speed: f64,
     local_items: usize,
     npix: usize,
 }
@@ -61,7 +66,7 @@ pub struct ClStats {
     pub wall_seconds: f64,
     pub visits: u64,
     pub tasks: u64,
-    /// Share of the tasks of the last batch per device (names, fraction).
+    /// Share of the tasks of the last gather call per device (names, fraction).
     pub shares: Vec<(String, f64)>,
 }
 
@@ -148,6 +153,8 @@ impl MicroGatherCl {
                 nodes,
                 mats,
                 speed: 0.0,
+                chunk: 0,
+                smaller_chunk_speed: 0.0,
                 local_items,
                 npix: npix as usize,
             });
@@ -155,8 +162,22 @@ impl MicroGatherCl {
         if devices.is_empty() {
             return Err(ClError::NoDevice("none selected".into()));
         }
-        // Several devices re-balance after every batch: smaller batches adapt sooner.
-        let batch = if devices.len() > 1 { 1 << 17 } else { 1 << 20 };
+        // A first launch with no work on every device, all at once: drivers that finish compiling
+        // a kernel at its first launch (PoCL specialises it for the work-group size then) pay
+        // for that here, not inside the first chunk of a gather that other devices wait on.
+        let warmed: Vec<ClResult<()>> = std::thread::scope(|s| {
+            let handles: Vec<_> = devices
+                .iter_mut()
+                .map(|d| s.spawn(move || warm_up(d, h.leaves, params.threshold, mapping)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("OpenCL warm-up thread panicked"))
+                .collect()
+        });
+        warmed.into_iter().collect::<ClResult<Vec<()>>>()?;
+        // The largest launch (one device), or the largest chunk a device pulls (several).
+        let batch = 1 << 20;
         Ok(MicroGatherCl {
             devices,
             leaves: h.leaves,
@@ -177,77 +198,100 @@ impl MicroGatherCl {
     /// Per-task buffer sums, in task order.
     pub fn gather_tasks(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
         let t0 = Instant::now();
-        let mut out = Vec::with_capacity(tasks.len());
-        let mut rest = tasks;
-        if self.devices.len() > 1 && self.devices.iter().any(|d| d.speed == 0.0) {
-            // Calibration: before any speed is known, each device takes a small probe sized by
-            // its compute units (a GPU's units are worth far more lanes than a CPU core), so that
-            // a CPU device does not get half of a first batch that a GPU finishes a hundred times
-            // sooner.
-            let want: Vec<usize> = self
-                .devices
-                .iter()
-                .map(|d| {
-                    let per_cu = if d.dev.info.is_gpu { 32 } else { 8 };
-                    per_cu * d.dev.info.compute_units.max(1) as usize
-                })
-                .collect();
-            // A short list is shared in the same proportions, so every device gets measured.
-            let scale = (rest.len() as f64 / want.iter().sum::<usize>() as f64).min(1.0);
-            let mut bounds = vec![0usize];
-            for w in want {
-                let n = ((w as f64 * scale) as usize).max(1);
-                bounds.push((bounds[bounds.len() - 1] + n).min(rest.len()));
+        let out = if self.devices.len() == 1 {
+            let mut out = Vec::with_capacity(tasks.len());
+            for batch in tasks.chunks(self.batch.max(1)) {
+                let (v, secs, visits) = run_part(
+                    &mut self.devices[0],
+                    batch,
+                    self.leaves,
+                    self.threshold,
+                    self.mapping,
+                )?;
+                self.stats.kernel_seconds += secs;
+                self.stats.visits += visits;
+                out.extend(v);
             }
-            let probe = bounds[bounds.len() - 1];
-            out.extend(self.run_split(&rest[..probe], &bounds)?);
-            rest = &rest[probe..];
-        }
-        for batch in rest.chunks(self.batch.max(1)) {
-            // Split by measured speed: device k takes a share ∝ speed_k (a device still
-            // unmeasured counts as the slowest measured one).
-            let slowest = self
-                .devices
-                .iter()
-                .map(|d| d.speed)
-                .filter(|&s| s > 0.0)
-                .fold(f64::INFINITY, f64::min);
-            let speed = |s: f64| {
-                if s > 0.0 {
-                    s
-                } else if slowest.is_finite() {
-                    slowest
-                } else {
-                    1.0
-                }
-            };
-            let total: f64 = self.devices.iter().map(|d| speed(d.speed)).sum();
-            let mut bounds = vec![0usize];
-            let mut acc = 0.0;
-            for d in &self.devices {
-                acc += speed(d.speed) / total;
-                bounds.push(((acc * batch.len() as f64).round() as usize).min(batch.len()));
-            }
-            *bounds.last_mut().unwrap() = batch.len();
-            out.extend(self.run_split(batch, &bounds)?);
-        }
+            self.stats.shares = vec![(self.devices[0].dev.info.name.clone(), 1.0)];
+            out
+        } else {
+            self.run_shared(tasks)?
+        };
         self.stats.tasks += tasks.len() as u64;
         self.stats.wall_seconds += t0.elapsed().as_secs_f64();
         Ok(out)
     }
 
-    /// Runs `batch[bounds[k]..bounds[k+1]]` on device k, all devices at once, and updates their
-    /// measured speeds and the statistics.
-    fn run_split(&mut self, batch: &[LobeTask], bounds: &[usize]) -> ClResult<Vec<Rgb>> {
+    /// Several devices pull chunks of the list from one shared cursor until it is used up. Each
+    /// device starts with a chunk sized by its compute units (256 tasks per GPU unit, 8 per CPU
+    /// core), a GPU doubles it while that still raises its speed (it needs tens of thousands of
+    /// tasks to be busy), and then chunks are sized to about [`CHUNK_SECONDS`] of the device's
+    /// speed. A device that runs slower than it measured, or shares the host's cores with another,
+    /// just takes fewer chunks. The split fixed in advance from a probe that this replaces left
+    /// the GPU idle while PoCL finished its share: an H100 with 16-core PoCL took 38.7 s for a
+    /// living-room batch the H100 alone did in 6.5 s.
+    fn run_shared(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
+        use std::sync::atomic::{AtomicUsize, Ordering};
         let (leaves, threshold, mapping) = (self.leaves, self.threshold, self.mapping);
-        let results: Vec<ClResult<(Vec<Rgb>, f64, u64)>> = std::thread::scope(|s| {
+        let max_chunk = self.batch.max(1);
+        let cursor = AtomicUsize::new(0);
+        // MICRORENDER_CL_TRACE=1 logs every chunk (device, range, wall and kernel time).
+        let trace = std::env::var_os("MICRORENDER_CL_TRACE").is_some_and(|v| v != "0");
+        type Done = (Vec<(usize, Vec<Rgb>)>, usize, f64, u64);
+        let results: Vec<ClResult<Done>> = std::thread::scope(|s| {
             let handles: Vec<_> = self
                 .devices
                 .iter_mut()
-                .enumerate()
-                .map(|(k, d)| {
-                    let part = &batch[bounds[k]..bounds[k + 1]];
-                    s.spawn(move || run_part(d, part, leaves, threshold, mapping))
+                .map(|d| {
+                    let cursor = &cursor;
+                    s.spawn(move || -> ClResult<Done> {
+                        let per_cu = if d.dev.info.is_gpu { 256 } else { 8 };
+                        if d.chunk == 0 {
+                            d.chunk = per_cu * d.dev.info.compute_units.max(1) as usize;
+                        }
+                        let (mut parts, mut count, mut secs, mut visits) = (vec![], 0, 0.0, 0);
+                        loop {
+                            let want = d.chunk.clamp(1, max_chunk);
+                            let start = cursor.fetch_add(want, Ordering::Relaxed);
+                            if start >= tasks.len() {
+                                break;
+                            }
+                            let part = &tasks[start..(start + want).min(tasks.len())];
+                            let t = Instant::now();
+                            let (v, kernel, vis) = run_part(d, part, leaves, threshold, mapping)?;
+                            let wall = t.elapsed().as_secs_f64();
+                            let speed = part.len() as f64 / wall.max(1e-9);
+                            // A CPU device runs its tasks core by core: size it by speed alone.
+                            // A GPU's time is the slowest task's latency until the chunk fills
+                            // it, so a small chunk measures slow however often it runs: double
+                            // it while that raises the speed clearly over the last size's, then
+                            // size chunks by speed, never shrinking them.
+                            let by_speed = (speed * CHUNK_SECONDS) as usize;
+                            let full = part.len() == want;
+                            if !d.dev.info.is_gpu {
+                                d.chunk = by_speed.max(1);
+                            } else if full && speed > 1.2 * d.smaller_chunk_speed {
+                                d.smaller_chunk_speed = speed;
+                                d.chunk = want.saturating_mul(2);
+                            } else if full {
+                                d.chunk = d.chunk.max(by_speed);
+                            }
+                            d.speed = speed;
+                            if trace {
+                                eprintln!(
+                                    "cl chunk: {} tasks {}..{} in {wall:.3}s (kernel {kernel:.3}s)",
+                                    d.dev.info.name,
+                                    start,
+                                    start + part.len()
+                                );
+                            }
+                            count += part.len();
+                            secs += kernel;
+                            visits += vis;
+                            parts.push((start, v));
+                        }
+                        Ok((parts, count, secs, visits))
+                    })
                 })
                 .collect();
             handles
@@ -255,24 +299,66 @@ impl MicroGatherCl {
                 .map(|h| h.join().expect("OpenCL worker thread panicked"))
                 .collect()
         });
-        let mut out = Vec::with_capacity(batch.len());
+        let mut out = vec![Rgb::ZERO; tasks.len()];
         self.stats.shares.clear();
         for (k, r) in results.into_iter().enumerate() {
-            let (v, secs, visits) = r?;
-            let n = bounds[k + 1] - bounds[k];
-            if n > 0 && secs > 0.0 {
-                self.devices[k].speed = n as f64 / secs;
+            let (parts, count, secs, visits) = r?;
+            for (start, v) in parts {
+                out[start..start + v.len()].copy_from_slice(&v);
             }
             self.stats.kernel_seconds += secs;
             self.stats.visits += visits;
             self.stats.shares.push((
                 self.devices[k].dev.info.name.clone(),
-                n as f64 / batch.len().max(1) as f64,
+                count as f64 / tasks.len().max(1) as f64,
             ));
-            out.extend(v);
         }
         Ok(out)
     }
+}
+
+/// Target duration of one chunk of a multi-device gather: long enough to hide launch and
+/// transfer latency, short enough that the devices finish within about that of each other.
+pub const CHUNK_SECONDS: f64 = 0.25;
+
+/// Launches the kernel once with no tasks (one work-group that returns at once).
+fn warm_up(d: &DeviceState, leaves: u32, threshold: f32, mapping: Mapping) -> ClResult<()> {
+    let ctx = &d.dev.context;
+    let tasks = api("clCreateBuffer(tasks)", unsafe {
+        Buffer::<LobeTask>::create(ctx, CL_MEM_READ_ONLY, 1, ptr::null_mut())
+    })?;
+    let out = api("clCreateBuffer(out)", unsafe {
+        Buffer::<cl_float>::create(ctx, CL_MEM_WRITE_ONLY, 3, ptr::null_mut())
+    })?;
+    let visits = api("clCreateBuffer(visits)", unsafe {
+        Buffer::<cl_uint>::create(ctx, CL_MEM_WRITE_ONLY, 1, ptr::null_mut())
+    })?;
+    let none: cl_uint = 0;
+    let local = match mapping {
+        Mapping::WorkItem => 64usize,
+        Mapping::LocalMemory => d.local_items,
+    };
+    let mut exec = ExecuteKernel::new(&d.kernel);
+    unsafe {
+        exec.set_arg(&d.nodes)
+            .set_arg(&leaves)
+            .set_arg(&tasks)
+            .set_arg(&d.mats)
+            .set_arg(&none)
+            .set_arg(&threshold)
+            .set_arg(&out)
+            .set_arg(&visits);
+        if mapping == Mapping::LocalMemory {
+            exec.set_arg_local_buffer(local * d.npix * 4)
+                .set_arg_local_buffer(local * d.npix * 4);
+        }
+    }
+    exec.set_global_work_size(local).set_local_work_size(local);
+    let ev = api("clEnqueueNDRangeKernel (warm-up)", unsafe {
+        exec.enqueue_nd_range(&d.queue)
+    })?;
+    api("clWaitForEvents (warm-up)", ev.wait())?;
+    Ok(())
 }
 
 fn run_part(
