@@ -323,42 +323,7 @@ pub const CHUNK_SECONDS: f64 = 0.25;
 
 /// Launches the kernel once with no tasks (one work-group that returns at once).
 fn warm_up(d: &DeviceState, leaves: u32, threshold: f32, mapping: Mapping) -> ClResult<()> {
-    let ctx = &d.dev.context;
-    let tasks = api("clCreateBuffer(tasks)", unsafe {
-        Buffer::<LobeTask>::create(ctx, CL_MEM_READ_ONLY, 1, ptr::null_mut())
-    })?;
-    let out = api("clCreateBuffer(out)", unsafe {
-        Buffer::<cl_float>::create(ctx, CL_MEM_WRITE_ONLY, 3, ptr::null_mut())
-    })?;
-    let visits = api("clCreateBuffer(visits)", unsafe {
-        Buffer::<cl_uint>::create(ctx, CL_MEM_WRITE_ONLY, 1, ptr::null_mut())
-    })?;
-    let none: cl_uint = 0;
-    let local = match mapping {
-        Mapping::WorkItem => 64usize,
-        Mapping::LocalMemory => d.local_items,
-    };
-    let mut exec = ExecuteKernel::new(&d.kernel);
-    unsafe {
-        exec.set_arg(&d.nodes)
-            .set_arg(&leaves)
-            .set_arg(&tasks)
-            .set_arg(&d.mats)
-            .set_arg(&none)
-            .set_arg(&threshold)
-            .set_arg(&out)
-            .set_arg(&visits);
-        if mapping == Mapping::LocalMemory {
-            exec.set_arg_local_buffer(local * d.npix * 4)
-                .set_arg_local_buffer(local * d.npix * 4);
-        }
-    }
-    exec.set_global_work_size(local).set_local_work_size(local);
-    let ev = api("clEnqueueNDRangeKernel (warm-up)", unsafe {
-        exec.enqueue_nd_range(&d.queue)
-    })?;
-    api("clWaitForEvents (warm-up)", ev.wait())?;
-    Ok(())
+    launch(d, &[], leaves, threshold, mapping).map(|_| ())
 }
 
 fn run_part(
@@ -371,21 +336,35 @@ fn run_part(
     if part.is_empty() {
         return Ok((vec![], 0.0, 0));
     }
+    launch(d, part, leaves, threshold, mapping)
+}
+
+/// Uploads `part`, runs the kernel over it and downloads sums, kernel seconds and visits. An
+/// empty part still launches one work-group, which returns at once.
+fn launch(
+    d: &DeviceState,
+    part: &[LobeTask],
+    leaves: u32,
+    threshold: f32,
+    mapping: Mapping,
+) -> ClResult<(Vec<Rgb>, f64, u64)> {
     let n = part.len();
     let ctx = &d.dev.context;
     let mut tasks = api("clCreateBuffer(tasks)", unsafe {
-        Buffer::<LobeTask>::create(ctx, CL_MEM_READ_ONLY, n, ptr::null_mut())
+        Buffer::<LobeTask>::create(ctx, CL_MEM_READ_ONLY, n.max(1), ptr::null_mut())
     })?;
     let out = api("clCreateBuffer(out)", unsafe {
-        Buffer::<cl_float>::create(ctx, CL_MEM_WRITE_ONLY, 3 * n, ptr::null_mut())
+        Buffer::<cl_float>::create(ctx, CL_MEM_WRITE_ONLY, 3 * n.max(1), ptr::null_mut())
     })?;
     let visits = api("clCreateBuffer(visits)", unsafe {
-        Buffer::<cl_uint>::create(ctx, CL_MEM_WRITE_ONLY, n, ptr::null_mut())
+        Buffer::<cl_uint>::create(ctx, CL_MEM_WRITE_ONLY, n.max(1), ptr::null_mut())
     })?;
-    api("upload tasks", unsafe {
-        d.queue
-            .enqueue_write_buffer(&mut tasks, CL_BLOCKING, 0, part, &[])
-    })?;
+    if n > 0 {
+        api("upload tasks", unsafe {
+            d.queue
+                .enqueue_write_buffer(&mut tasks, CL_BLOCKING, 0, part, &[])
+        })?;
+    }
     let ntasks = n as cl_uint;
     let mut exec = ExecuteKernel::new(&d.kernel);
     unsafe {
@@ -402,7 +381,7 @@ fn run_part(
         Mapping::WorkItem => 64usize,
         Mapping::LocalMemory => d.local_items,
     };
-    let global = n.div_ceil(local) * local;
+    let global = n.div_ceil(local).max(1) * local;
     exec.set_global_work_size(global).set_local_work_size(local);
     if mapping == Mapping::LocalMemory {
         // One depth (float) and one node index (uint) per pixel per work-item.
@@ -419,6 +398,9 @@ fn run_part(
         (Ok(a), Ok(b)) if b > a => (b - a) as f64 * 1e-9,
         _ => 0.0,
     };
+    if n == 0 {
+        return Ok((vec![], secs, 0));
+    }
     let mut host = vec![0.0f32; 3 * n];
     let mut hv = vec![0u32; n];
     api("download results", unsafe {
