@@ -261,21 +261,18 @@ impl MicroGatherCl {
                             let (v, kernel, vis) = run_part(d, part, leaves, threshold, mapping)?;
                             let wall = t.elapsed().as_secs_f64();
                             let speed = part.len() as f64 / wall.max(1e-9);
-                            // A CPU device runs its tasks core by core: size it by speed alone.
-                            // A GPU's time is the slowest task's latency until the chunk fills
-                            // it, so a small chunk measures slow however often it runs: double
-                            // it while that raises the speed clearly over the last size's, then
-                            // size chunks by speed, never shrinking them.
-                            let by_speed = (speed * CHUNK_SECONDS) as usize;
-                            let full = part.len() == want;
-                            if !d.dev.info.is_gpu {
-                                d.chunk = by_speed.max(1);
-                            } else if full && speed > 1.2 * d.smaller_chunk_speed {
-                                d.smaller_chunk_speed = speed;
-                                d.chunk = want.saturating_mul(2);
-                            } else if full {
-                                d.chunk = d.chunk.max(by_speed);
-                            }
+                            let pacing = next_chunk(
+                                d.dev.info.is_gpu,
+                                ChunkPacing {
+                                    chunk: d.chunk,
+                                    smaller_chunk_speed: d.smaller_chunk_speed,
+                                },
+                                want,
+                                part.len(),
+                                speed,
+                            );
+                            d.chunk = pacing.chunk;
+                            d.smaller_chunk_speed = pacing.smaller_chunk_speed;
                             d.speed = speed;
                             if trace {
                                 eprintln!(
@@ -314,6 +311,48 @@ impl MicroGatherCl {
             ));
         }
         Ok(out)
+    }
+}
+
+/// A device's chunk size in a multi-device gather, and its speed at the size before the last
+/// doubling.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChunkPacing {
+    pub chunk: usize,
+    pub smaller_chunk_speed: f64,
+}
+
+/// The next chunk after one of `len` tasks (of `want` asked) ran at `speed` tasks/s. A CPU device
+/// runs its tasks core by core: sized by speed alone. A GPU's time is the slowest task's latency
+/// until the chunk fills it, so a small chunk measures slow however often it runs: it doubles
+/// while that raises the speed clearly over the last size's, then follows the speed, never
+/// shrinking. A short last chunk (`len < want`) tells nothing about the size.
+pub fn next_chunk(
+    is_gpu: bool,
+    p: ChunkPacing,
+    want: usize,
+    len: usize,
+    speed: f64,
+) -> ChunkPacing {
+    let by_speed = (speed * CHUNK_SECONDS) as usize;
+    let full = len == want;
+    if !is_gpu {
+        ChunkPacing {
+            chunk: by_speed.max(1),
+            ..p
+        }
+    } else if full && speed > 1.2 * p.smaller_chunk_speed {
+        ChunkPacing {
+            chunk: want.saturating_mul(2),
+            smaller_chunk_speed: speed,
+        }
+    } else if full {
+        ChunkPacing {
+            chunk: p.chunk.max(by_speed),
+            ..p
+        }
+    } else {
+        p
     }
 }
 
@@ -416,4 +455,47 @@ fn launch(
         .map(|c| Rgb::new(c[0], c[1], c[2]))
         .collect();
     Ok((v, secs, hv.iter().map(|&x| x as u64).sum()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A GPU model: 0.6 s of latency until 65 k tasks fill it, 60 k tasks/s beyond.
+    fn gpu_seconds(n: usize) -> f64 {
+        0.6f64.max(n as f64 / 60_000.0)
+    }
+
+    #[test]
+    fn gpu_chunks_grow_past_latency_and_cpu_chunks_follow_speed() {
+        let mut p = ChunkPacing {
+            chunk: 4224,
+            smaller_chunk_speed: 0.0,
+        };
+        for _ in 0..12 {
+            let n = p.chunk;
+            p = next_chunk(true, p, n, n, n as f64 / gpu_seconds(n));
+        }
+        // Saturated: a chunk keeps the GPU busy for its full speed (≥ 36 k tasks), and stops
+        // doubling once doubling no longer pays (at most one step past 65 k).
+        assert!(
+            (36_000..=2 * 135_168).contains(&p.chunk),
+            "chunk {}",
+            p.chunk
+        );
+        let settled = p;
+        let n = p.chunk;
+        p = next_chunk(true, p, n, n, n as f64 / gpu_seconds(n));
+        assert_eq!(p.chunk, settled.chunk, "settled chunks stay put");
+        // A short last chunk changes nothing.
+        assert_eq!(next_chunk(true, p, n, 10, 1.0), p);
+        // A CPU device: 0.25 s of its speed, up or down.
+        let c = ChunkPacing {
+            chunk: 128,
+            smaller_chunk_speed: 0.0,
+        };
+        assert_eq!(next_chunk(false, c, 128, 128, 400.0).chunk, 100);
+        assert_eq!(next_chunk(false, c, 128, 128, 4000.0).chunk, 1000);
+        assert_eq!(next_chunk(false, c, 128, 128, 0.1).chunk, 1);
+    }
 }
