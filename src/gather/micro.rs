@@ -63,8 +63,8 @@ impl MicroSettings {
 }
 
 /// Leaf shading from the photon maps: outgoing diffuse radiance `ρ/π · E` on each side a disc
-/// shows (the back of a one-sided surface is black, as the BSDF is there), read as the ray-traced
-/// gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the
+/// shows (the back of a one-sided surface, and any surface without diffuse reflection, is black),
+/// read as the ray-traced gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the
 /// density estimate). Density estimates at the discs themselves were 4–5 % darker in Sponza than
 /// the radiance map at the same places, which made the two gathers disagree.
 pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) -> LeafShade {
@@ -73,8 +73,15 @@ pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) ->
         images: &scene.images,
         uv: p.uv,
     });
-    let front = maps.gathered_radiance(p.p, p.n, rho);
-    let back = if m.two_sided {
+    // A surface without diffuse reflection (metal, glass, mirror) shows nothing: the radiance map
+    // holds its neighbours' light, which the ray-traced gather never reads there either.
+    let diffuse = rho.max_element() > 0.0;
+    let front = if diffuse {
+        maps.gathered_radiance(p.p, p.n, rho)
+    } else {
+        Rgb::ZERO
+    };
+    let back = if m.two_sided && diffuse {
         maps.gathered_radiance(p.p, -p.n, rho)
     } else {
         Rgb::ZERO
