@@ -132,17 +132,28 @@ pub fn culled(node: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
 
 /// Leaves closer to the gather point than this many disc radii may be overhangs (see
 /// [`overhang`]).
-pub const OVERHANG_RADII: f32 = 2.0;
+pub const OVERHANG_RADII: f32 = 3.0;
+
+/// An overhang's normal turns at most this far from the gather point's hemisphere (cosine):
+/// up to a little past perpendicular, the other face of a convex edge or groove.
+pub const OVERHANG_FACING: f32 = -0.25;
 
 /// True for a leaf disc that, at point-blank range, shows the gather point its back while facing
-/// the same way as the gather point's own surface: the disc of a neighbouring facet of a curved
-/// surface, reaching past its triangle's edge into the space in front of the gather point. The
-/// real surface has nothing there (ray tracing sees past it), and its back would blacken most of
-/// the buffer.
+/// about the way the gather point's own surface does (from the same direction to a little past
+/// perpendicular): the disc of a neighbouring facet of a curved surface or of the other face of a
+/// convex edge, reaching past its triangle's edge into the space in front of the gather point.
+/// The real surface has nothing there (ray tracing sees past it), and its back would blacken, or
+/// light with the other side's radiance, much of the buffer. Measured on the living room's grooved
+/// paneling and Sponza (2 cores, R = 8, dev machine): with 2 radii and facing > 0.5, neighbouring
+/// paneling discs seen from behind owned hundreds of pixels; at 3 radii and −0.25 the living
+/// room's gather went from relMSE 0.134 / mean 1.133 to 0.075 / 1.076 and Sponza's from 0.0153 /
+/// 0.961 to 0.0122 / 0.991.
 #[inline]
 pub fn overhang(leaf: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
     let a = leaf.axis();
-    d < OVERHANG_RADII * leaf.radius && (x - leaf.center()).dot(a) < 0.0 && hemi.dot(a) > 0.5
+    d < OVERHANG_RADII * leaf.radius
+        && (x - leaf.center()).dot(a) < 0.0
+        && hemi.dot(a) > OVERHANG_FACING
 }
 
 /// Largest lobe pdf at four points on the rim of the cone of half-angle asin(`sin_beta`) around

@@ -1,7 +1,8 @@
 // OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the material
 // snippets with their dispatch (mat_lobe_sample / mat_lobe_pdf / mat_lobe_inverse), and defines
-// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE, DEPTH_TIE, OVERHANG_RADII.
+// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE, DEPTH_TIE, OVERHANG_RADII,
+// OVERHANG_FACING.
 
 #define NPIX (RES * RES)
 
@@ -69,7 +70,7 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
 inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
     float3 a = gld3(leaf->axis);
     return d < OVERHANG_RADII * leaf->radius && dot(x - gld3(leaf->center), a) < 0.0f
-        && dot(hemi, a) > 0.5f;
+        && dot(hemi, a) > OVERHANG_FACING;
 }
 
 inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
