@@ -264,8 +264,8 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         300,
         16,
     );
-    // Measured on this setup (200k points, R = 16): holes 0.016, bias −0.006, median 0.011,
-    // p90 0.043. The bounds leave room for seed changes, not for a regression.
+    // Measured on this setup (200k points, R = 16): holes 0.015, bias −0.004, median 0.011,
+    // p90 0.042. The bounds leave room for seed changes, not for a regression.
     assert!(
         a.hole_fraction < 0.04,
         "hole/disagreement fraction {}",
@@ -301,12 +301,13 @@ fn micro_buffers_agree_on_sponza() {
     let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
         return;
     };
-    // Measured (300k points): R = 16 disagreement 0.092, bias −0.020, median per-point error
-    // 0.017; R = 8 0.087, −0.014, 0.018. Three fixes brought it there from −0.076 / −0.13:
+    // Measured (300k points): R = 16 disagreement 0.089, bias −0.016, median per-point error
+    // 0.017; R = 8 0.075, −0.007, 0.015. Four fixes brought it there from −0.076 / −0.13:
     // inner nodes average the leaves facing each side (Sponza's closed `twosided` meshes hid
     // their inner faces in the mean), discs lie in their triangle's plane (not tilted by the
-    // shading normal), and point-blank discs of neighbouring facets seen from behind are skipped
-    // as overhangs. The bounds hold that level, not a regression.
+    // shading normal), point-blank discs of neighbouring facets seen from behind are skipped
+    // as overhangs, and so are those of convex edges' other faces (within 3 radii, normals up to
+    // a little past perpendicular). The bounds hold that level, not a regression.
     for (res, holes, bias, median) in [(16, 0.11, 0.03, 0.025), (8, 0.11, 0.03, 0.025)] {
         let a = agreement(&scene, 300_000, 200, res);
         assert!(
