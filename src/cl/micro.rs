@@ -45,12 +45,8 @@ struct DeviceState {
     kernel: Kernel,
     nodes: Buffer<Node>,
     mats: Buffer<GpuMaterial>,
-    /// Lobe tasks per second of its last chunk; 0 until a first chunk has run.
-    speed: f64,
-    /// Size of its next chunk in a multi-device gather; 0 until the first.
-    chunk: usize,
-    /// Speed at the chunk size before the last doubling (GPUs).
-    smaller_chunk_speed: f64,
+    /// Its chunk size in a multi-device gather (chunk 0 until the first).
+    pacing: ChunkPacing,
     local_items: usize,
     npix: usize,
 }
@@ -152,9 +148,7 @@ impl MicroGatherCl {
                 kernel,
                 nodes,
                 mats,
-                speed: 0.0,
-                chunk: 0,
-                smaller_chunk_speed: 0.0,
+                pacing: ChunkPacing::default(),
                 local_items,
                 npix: npix as usize,
             });
@@ -246,12 +240,12 @@ impl MicroGatherCl {
                     let cursor = &cursor;
                     s.spawn(move || -> ClResult<Done> {
                         let per_cu = if d.dev.info.is_gpu { 256 } else { 8 };
-                        if d.chunk == 0 {
-                            d.chunk = per_cu * d.dev.info.compute_units.max(1) as usize;
+                        if d.pacing.chunk == 0 {
+                            d.pacing.chunk = per_cu * d.dev.info.compute_units.max(1) as usize;
                         }
                         let (mut parts, mut count, mut secs, mut visits) = (vec![], 0, 0.0, 0);
                         loop {
-                            let want = d.chunk.clamp(1, max_chunk);
+                            let want = d.pacing.chunk.clamp(1, max_chunk);
                             let start = cursor.fetch_add(want, Ordering::Relaxed);
                             if start >= tasks.len() {
                                 break;
@@ -261,19 +255,8 @@ impl MicroGatherCl {
                             let (v, kernel, vis) = run_part(d, part, leaves, threshold, mapping)?;
                             let wall = t.elapsed().as_secs_f64();
                             let speed = part.len() as f64 / wall.max(1e-9);
-                            let pacing = next_chunk(
-                                d.dev.info.is_gpu,
-                                ChunkPacing {
-                                    chunk: d.chunk,
-                                    smaller_chunk_speed: d.smaller_chunk_speed,
-                                },
-                                want,
-                                part.len(),
-                                speed,
-                            );
-                            d.chunk = pacing.chunk;
-                            d.smaller_chunk_speed = pacing.smaller_chunk_speed;
-                            d.speed = speed;
+                            d.pacing =
+                                next_chunk(d.dev.info.is_gpu, d.pacing, want, part.len(), speed);
                             if trace {
                                 eprintln!(
                                     "cl chunk: {} tasks {}..{} in {wall:.3}s (kernel {kernel:.3}s)",
@@ -316,7 +299,7 @@ impl MicroGatherCl {
 
 /// A device's chunk size in a multi-device gather, and its speed at the size before the last
 /// doubling.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ChunkPacing {
     pub chunk: usize,
     pub smaller_chunk_speed: f64,

@@ -64,9 +64,9 @@ impl MicroSettings {
 
 /// Leaf shading from the photon maps: outgoing diffuse radiance `ρ/π · E` on each side a disc
 /// shows (the back of a one-sided surface, and any surface without diffuse reflection, is black),
-/// read as the ray-traced gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the
-/// density estimate). Density estimates at the discs themselves were 4–5 % darker in Sponza than
-/// the radiance map at the same places, which made the two gathers disagree.
+/// read as the ray-traced gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the
+/// radiance map, else the density estimate). Density estimates at the discs themselves were 4–5 %
+/// darker in Sponza than the radiance map at the same places, which made the two gathers disagree.
 pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) -> LeafShade {
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
     let rho = m.diffuse_reflectance(&BsdfCtx {
