@@ -97,6 +97,8 @@ fn shade(scene: &Scene, f: &Field, p: &microrender::micro::points::SurfacePoint)
 
 struct Agreement {
     hole_fraction: f64,
+    /// Light added by nodes covering rays that leave the scene, as a fraction of the total.
+    escaped: f64,
     mean_bias: f64,
     median: f64,
     p90: f64,
@@ -131,7 +133,7 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
     let mut worst_rel = 0.0f64;
     let mut rels = vec![];
     let mut kinds = [0usize; 3];
-    let (mut err_ok, mut err_bad) = (0.0f64, 0.0f64);
+    let (mut err_ok, mut err_bad, mut err_escaped) = (0.0f64, 0.0f64, 0.0f64);
     let (mut side_half, mut side_double, mut other_off) = (0usize, 0usize, 0usize);
     for q in &queries {
         let m = &scene.materials[q.material as usize];
@@ -213,6 +215,10 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
                         }
                     }
                 }
+            } else if buf.index[k] != NO_NODE {
+                // The ray leaves the scene, yet a node covers it: light that is not there.
+                let mv = h.nodes[buf.index[k] as usize].radiance_towards(x);
+                err_escaped += (mv * buf.weight[k]).element_sum() as f64;
             }
         }
         let rt = rt / (res * res) as f32;
@@ -229,12 +235,14 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
         "well-placed pixels at half {side_half}, double {side_double}, otherwise off {other_off}"
     );
     eprintln!(
-        "bias split: well-placed pixels {:+.4}, misplaced pixels {:+.4} (of the traced total)",
+        "bias split: well-placed pixels {:+.4}, misplaced pixels {:+.4}, escaping rays covered {:+.4} (of the traced total)",
         err_ok / npx / sum_rt,
-        err_bad / npx / sum_rt
+        err_bad / npx / sum_rt,
+        err_escaped / npx / sum_rt
     );
     let a = Agreement {
         hole_fraction: disagree as f64 / total_px as f64,
+        escaped: err_escaped / npx / sum_rt,
         mean_bias: sum_micro / sum_rt - 1.0,
         median: rels[rels.len() / 2],
         p90: rels[rels.len() * 9 / 10],
@@ -264,14 +272,18 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         300,
         16,
     );
-    // Measured on this setup (200k points, R = 16): holes 0.015, bias −0.004, median 0.011,
-    // p90 0.042. The bounds leave room for seed changes, not for a regression.
+    // Measured on this setup (200k points, R = 16): holes 0.014, bias −0.017, median 0.013,
+    // p90 0.028. Before discs were clipped at feature edges the bias read −0.004: nodes at the
+    // rim of the box's open front covered +0.015 of light from rays that leave the box (now
+    // +0.003), hiding the −0.02 of the rest. The bounds leave room for seed changes, not for a
+    // regression.
     assert!(
         a.hole_fraction < 0.04,
         "hole/disagreement fraction {}",
         a.hole_fraction
     );
-    assert!(a.mean_bias.abs() < 0.015, "mean bias {}", a.mean_bias);
+    assert!(a.mean_bias.abs() < 0.025, "mean bias {}", a.mean_bias);
+    assert!(a.escaped < 0.006, "escaping rays covered: {}", a.escaped);
     assert!(
         a.median < 0.02 && a.p90 < 0.07,
         "per-point errors median {} p90 {}",
@@ -301,8 +313,8 @@ fn micro_buffers_agree_on_sponza() {
     let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
         return;
     };
-    // Measured (300k points): R = 16 disagreement 0.089, bias −0.016, median per-point error
-    // 0.017; R = 8 0.075, −0.007, 0.015. Four fixes brought it there from −0.076 / −0.13:
+    // Measured (300k points): R = 16 disagreement 0.086, bias −0.016, median per-point error
+    // 0.017; R = 8 0.071, −0.006, 0.014. Four fixes brought it there from −0.076 / −0.13:
     // inner nodes average the leaves facing each side (Sponza's closed `twosided` meshes hid
     // their inner faces in the mean), discs lie in their triangle's plane (not tilted by the
     // shading normal), point-blank discs of neighbouring facets seen from behind are skipped
@@ -404,4 +416,126 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
             .contains("not a micro cache")
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A wall at z = 1 with a square window |x|, |y| < 0.5, seen from gather points below it: discs
+/// near the window's rim must not reach across it (the light through a window is the scene's
+/// brightest), and clipping them must not open holes in the wall. Measured (20k points, R = 16):
+/// window pixels covered 0.069 → 0.005 at threshold 0.25 and 0.156 → 0.032 at threshold 1 (the
+/// rest: flat nodes at the window's corners, whose leaves' clips point two ways), wall holes
+/// 0.002 → 0.002 and 0 → 0.
+#[test]
+fn discs_stop_at_a_window_rim() {
+    use microrender::micro::hierarchy::Hierarchy;
+    use microrender::micro::points::generate;
+    let mut s = Scene::empty("window");
+    s.materials.push(microrender::material::Material::diffuse(
+        "wall",
+        Rgb::splat(0.5),
+    ));
+    let v = |x: f32, y: f32| Vec3::new(x, y, 1.0);
+    let (o, i) = (2.0, 0.5);
+    let pos = [
+        v(-o, -o),
+        v(o, -o),
+        v(o, o),
+        v(-o, o),
+        v(-i, -i),
+        v(i, -i),
+        v(i, i),
+        v(-i, i),
+    ];
+    let tris: Vec<[u32; 3]> = (0..4u32)
+        .flat_map(|k| {
+            let (a, b) = (k, (k + 1) % 4);
+            [[a, b, b + 4], [a, b + 4, a + 4]]
+        })
+        .collect();
+    s.add_mesh(&pos, &[], &[], &tris, 0, true);
+    let pts = generate(
+        &s,
+        &PointParams {
+            points: 20_000,
+            candidates: 8,
+            radius_factor: 1.5,
+            seed: 2,
+            density: None,
+        },
+    );
+    let shade: Vec<LeafShade> = pts
+        .iter()
+        .map(|_| LeafShade {
+            front: Rgb::ONE,
+            back: Rgb::ONE,
+            two_sided: true,
+        })
+        .collect();
+    let unclipped: Vec<_> = pts
+        .iter()
+        .map(|p| microrender::micro::points::SurfacePoint { clip: None, ..*p })
+        .collect();
+    let measure = |h: &Hierarchy, threshold: f32| {
+        let m = &s.materials[0];
+        let mut rng = Pcg32::new(5, 1);
+        let mut buf = MicroBuffer::new(16);
+        let mut stats = TraversalStats::default();
+        let (mut window, mut leaked, mut wall, mut holes) = (0usize, 0usize, 0usize, 0usize);
+        for _ in 0..200 {
+            let u = rng.next_2d();
+            let x = Vec3::new(2.0 * u.x - 1.0, 2.0 * u.y - 1.0, 0.0);
+            let lq = LobeQuery {
+                x,
+                frame: Frame::from_normal(Vec3::Z),
+                wo: Vec3::Z,
+                material: m,
+                ctx: BsdfCtx {
+                    images: &s.images,
+                    uv: Vec2::ZERO,
+                },
+                lobe: 0,
+                hemi: Vec3::Z,
+            };
+            buffer::setup_directions(&lq, rng.next_2d(), &mut buf);
+            buffer::traverse(h, &lq, threshold, &mut buf, &mut stats);
+            for k in 0..256 {
+                let d = buf.dir[k];
+                if buf.weight[k] == Rgb::ZERO || d.z <= 0.0 {
+                    continue;
+                }
+                let q = x + d * ((1.0 - x.z) / d.z);
+                let filled = buf.index[k] != NO_NODE;
+                if q.x.abs() < i && q.y.abs() < i {
+                    window += 1;
+                    leaked += filled as usize;
+                } else if q.x.abs() < o && q.y.abs() < o {
+                    wall += 1;
+                    holes += !filled as usize;
+                }
+            }
+        }
+        (leaked as f64 / window as f64, holes as f64 / wall as f64)
+    };
+    let (plain, clipped) = (
+        Hierarchy::build(unclipped, &shade),
+        Hierarchy::build(pts, &shade),
+    );
+    for threshold in [0.25, 1.0] {
+        let (leak0, holes0) = measure(&plain, threshold);
+        let (leak1, holes1) = measure(&clipped, threshold);
+        eprintln!(
+            "threshold {threshold}: window leak {leak0:.4} → {leak1:.4}, wall holes {holes0:.4} → {holes1:.4}"
+        );
+        assert!(
+            leak0 > 0.02,
+            "the unclipped discs must reach across the rim ({leak0})"
+        );
+        assert!(
+            leak1 < 0.3 * leak0,
+            "clipped discs still cover {leak1} of the window"
+        );
+        assert!(
+            holes1 < 0.01 && holes1 <= holes0 * 1.5 + 0.002,
+            "holes {holes0} → {holes1}"
+        );
+    }
 }

@@ -1,15 +1,7 @@
 #!/bin/bash
 # Runs on the device machine: the micro gather on the GPU alone vs GPU + PoCL (`--device all`,
 # chunks pulled from a shared queue), chunk trace on; results in $OUT/results.tgz.
-set -u
-B=./target/release/microrender
-S=.bench/scenes
-R=/tmp/r; mkdir -p $R
-nvidia-smi --query-gpu=name --format=csv,noheader > $R/gpu.txt 2>&1
-run() { local name=$1 t=$2; shift 2; SECONDS=0; timeout $t "$@" > $R/$name.log 2>&1; echo "$name rc=$? ${SECONDS}s" >> $R/steps.txt; }
-P="--param diffuse_photons=1000000 --param diffuse_radius=0.3 --param bounces=16"
-SP=$S/sponza-dabrovic/sponza.xml
-LR=$S/living-room-grey-white/scene-path.xml
+source "$(dirname "$0")/device-bench-common.sh"
 C="--mappings workitem --res 16 --points 1000000 --no-cpu-micro $P --fg-samples 8 --cpu-points 512 --check-points 256 --reference-samples 64"
 export MICRORENDER_CL_TRACE=1
 for dev in gpu all; do

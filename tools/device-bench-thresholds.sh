@@ -2,15 +2,7 @@
 # Runs on the device machine: the GPU (and 16-core CPU) micro gather at micro_threshold 1/4/16,
 # R 8/16, with the ray-traced baselines, plus Sponza frames against the reference; results in
 # $OUT/results.tgz, a short table last.
-set -u
-B=./target/release/microrender
-S=.bench/scenes
-R=/tmp/r; mkdir -p $R
-nvidia-smi --query-gpu=name,driver_version --format=csv,noheader > $R/gpu.txt 2>&1
-run() { local name=$1 t=$2; shift 2; SECONDS=0; timeout $t "$@" > $R/$name.log 2>&1; echo "$name rc=$? ${SECONDS}s" >> $R/steps.txt; }
-P="--param diffuse_photons=1000000 --param diffuse_radius=0.3 --param bounces=16"
-SP=$S/sponza-dabrovic/sponza.xml
-LR=$S/living-room-grey-white/scene-path.xml
+source "$(dirname "$0")/device-bench-common.sh"
 for t in 1 4 16; do
   run sp_t$t 60 $B bench $SP --gather 1024x1024 --mappings workitem --res 8,16 --points 1000000 $P --param micro_threshold=$t --device gpu --fg-samples 32,128 --cpu-points 4096 --check-points 1024 --reference-samples 512 --out $R/sp_t$t.json --markdown $R/sp_t$t.md
 done

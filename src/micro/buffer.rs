@@ -7,7 +7,10 @@
 //!
 //! Written as plain functions over plain data: `micro.cl` mirrors them one to one.
 
-use super::hierarchy::{FLAT_CONE_COS, Hierarchy, NODE_TWO_SIDED, Node, left_leaves, right_child};
+use super::hierarchy::{
+    FLAT_CONE_COS, Hierarchy, NODE_CLIPPED, NODE_TWO_SIDED, Node, clip_direction_unnormalised,
+    clip_distance, left_leaves, right_child,
+};
 use crate::material::{BsdfCtx, Material};
 use crate::math::{Frame, PI, Rgb, Vec2, Vec3};
 use crate::sampling::{polar_params_to_square, square_to_polar_params};
@@ -170,6 +173,24 @@ pub fn rim_pdf_max(q: &LobeQuery, wl: Vec3, sin_beta: f32) -> f32 {
     m
 }
 
+/// Whether point `q` on a flat node's plane lies beyond the feature edge that clips its disc by
+/// more than `slack`. Cheap first: a point nearer the centre than the clip line is kept without
+/// decoding the line's direction; the direction is compared unnormalised (no square root).
+#[inline]
+pub fn clipped_away(node: &Node, q: Vec3, slack: f32) -> bool {
+    if node.flags & NODE_CLIPPED == 0 {
+        return false;
+    }
+    let h = q - node.center();
+    let d = clip_distance(node.flags, node.radius) + slack;
+    if h.length_squared() <= d * d {
+        return false;
+    }
+    let m = clip_direction_unnormalised(node.flags);
+    let s = h.dot(m);
+    s > 0.0 && s * s > d * d * m.length_squared()
+}
+
 /// Ray–disc intersection distance (or infinity) for the leaf `node`.
 #[inline]
 pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
@@ -183,7 +204,9 @@ pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
         return f32::INFINITY;
     }
     let q = x + dir * t;
-    if (q - node.center()).length_squared() <= node.radius * node.radius {
+    if (q - node.center()).length_squared() <= node.radius * node.radius
+        && !clipped_away(node, q, 0.0)
+    {
         t
     } else {
         f32::INFINITY
@@ -211,7 +234,10 @@ pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
             if t > 0.0 {
                 let slack = node.slab * (1.0 - denom * denom).max(0.0).sqrt() / denom.abs();
                 let r = node.radius + slack;
-                return if (x + dir * t - node.center()).length_squared() <= r * r {
+                let q = x + dir * t;
+                return if (q - node.center()).length_squared() <= r * r
+                    && !clipped_away(node, q, slack)
+                {
                     t
                 } else {
                     f32::INFINITY

@@ -9,9 +9,9 @@ use crate::photon::cache::CacheKey;
 use std::path::Path;
 
 /// Bumped when what the file holds changes meaning (2: inner nodes average facing leaves, leaves
-/// read the radiance map; 3: discs in their triangles' planes), so an older cache is refused
-/// rather than silently reused.
-const HEADER: &[u8; 8] = b"MRMICRO4";
+/// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
+/// edges), so an older cache is refused rather than silently reused.
+const HEADER: &[u8; 8] = b"MRMICRO5";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

@@ -11,6 +11,52 @@ use rayon::prelude::*;
 /// culling, and children may be flipped to tighten the cone).
 pub const NODE_TWO_SIDED: u32 = 1;
 
+/// Node flag (leaves and flat nodes): the disc is cut off by a line across it, a feature edge of
+/// the surface (see [`crate::micro::points::feature_edges`]); bits 2…31 hold it ([`pack_clip`]).
+pub const NODE_CLIPPED: u32 = 2;
+
+/// Packs a leaf's clip (unit in-plane direction `m` across the edge, distance `d` < `radius`)
+/// into the flag bits above [`NODE_CLIPPED`]: `m` octahedrally in 2 × 10 bits (≈ 0.2°), `d` as a
+/// fraction of the radius in 10 bits, rounded down so the kept part never grows.
+pub fn pack_clip(m: Vec3, d: f32, radius: f32) -> u32 {
+    let l1 = m.x.abs() + m.y.abs() + m.z.abs();
+    let (mut u, mut v) = (m.x / l1, m.y / l1);
+    if m.z < 0.0 {
+        let (ou, ov) = (u, v);
+        u = (1.0 - ov.abs()) * if ou >= 0.0 { 1.0 } else { -1.0 };
+        v = (1.0 - ou.abs()) * if ov >= 0.0 { 1.0 } else { -1.0 };
+    }
+    let q = |x: f32| (((x * 0.5 + 0.5) * 1023.0).round() as u32).min(1023);
+    let f = ((d / radius).clamp(0.0, 1.0) * 1023.0).floor() as u32;
+    (q(u) << 2) | (q(v) << 12) | (f.min(1023) << 22)
+}
+
+/// Distance from the centre to the clip line of a node with [`NODE_CLIPPED`].
+#[inline]
+pub fn clip_distance(flags: u32, radius: f32) -> f32 {
+    ((flags >> 22) & 1023) as f32 * (1.0 / 1023.0) * radius
+}
+
+/// Direction across the clip line of a node with [`NODE_CLIPPED`], not normalised.
+#[inline]
+pub fn clip_direction_unnormalised(flags: u32) -> Vec3 {
+    let dq = |b: u32| ((flags >> b) & 1023) as f32 * (2.0 / 1023.0) - 1.0;
+    let (u, v) = (dq(2), dq(12));
+    let z = 1.0 - u.abs() - v.abs();
+    let t = (-z).max(0.0);
+    let x = u + if u >= 0.0 { -t } else { t };
+    let y = v + if v >= 0.0 { -t } else { t };
+    Vec3::new(x, y, z)
+}
+
+/// The clip of a node with [`NODE_CLIPPED`]: unit direction across the line, distance to it.
+pub fn unpack_clip(flags: u32, radius: f32) -> (Vec3, f32) {
+    (
+        clip_direction_unnormalised(flags).normalize(),
+        clip_distance(flags, radius),
+    )
+}
+
 /// Nodes whose normal cone is narrower than this (cosine) count as flat when their slab is thin.
 pub const FLAT_CONE_COS: f32 = 0.9999;
 
@@ -46,6 +92,7 @@ pub struct Node {
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],
+    /// [`NODE_TWO_SIDED`], [`NODE_CLIPPED`] and, for a clipped flat node, its clip.
     pub flags: u32,
 }
 
@@ -134,12 +181,15 @@ fn leaf(p: &SurfacePoint, s: &LeafShade) -> Node {
         front: s.front.to_array(),
         slab: 0.0,
         back: s.back.to_array(),
-        flags: if s.two_sided { NODE_TWO_SIDED } else { 0 },
+        flags: if s.two_sided { NODE_TWO_SIDED } else { 0 }
+            | p.clip
+                .map_or(0, |(m, d)| NODE_CLIPPED | pack_clip(m, d, p.radius)),
     }
 }
 
 fn merge(a: &Node, aa: f32, b: &Node, ba: f32) -> Node {
     let two = (a.flags | b.flags) & NODE_TWO_SIDED != 0;
+    // (Clips belong to leaves; inner nodes keep only the two-sided bit.)
     let (na, mut nb) = (a.axis(), b.axis());
     // Two-sided surfaces have no preferred normal sign: flip b to agree with a.
     if two && na.dot(nb) < 0.0 {
@@ -268,13 +318,14 @@ impl Hierarchy {
         self.visit(|i, n, first| spans.push((i, n, first)));
         let leaf_node = self.leaf_nodes();
         // (node, slab, layered radiance of a flat node: +axis side, −axis side)
-        type Update = (u32, f32, Option<(Rgb, Rgb)>);
+        // (node, slab, layered radiance, clip flag bits of a flat node)
+        type Update = (u32, f32, Option<(Rgb, Rgb)>, u32);
         let updates: Vec<Update> = spans
             .par_iter()
             .map(|&(i, n, first)| {
                 let node = &self.nodes[i as usize];
                 if n == 1 {
-                    return (i, 0.0, None);
+                    return (i, 0.0, None, 0);
                 }
                 if node.cone_cos < FLAT_CONE_COS {
                     // Not flat: the slot holds the coverage radius instead, that of a disc with
@@ -288,7 +339,7 @@ impl Hierarchy {
                         node.axis(),
                         range.map(|k| (&self.points[k], &self.nodes[leaf_node[k] as usize])),
                     );
-                    return (i, coverage, Some(sides));
+                    return (i, coverage, Some(sides), 0);
                 }
                 let a = node.axis();
                 let range = first as usize..(first + n) as usize;
@@ -331,12 +382,16 @@ impl Hierarchy {
                     i,
                     0.5 * (hi - lo),
                     Some((top / wt.max(1e-30), bottom / wb.max(1e-30))),
+                    flat_node_clip(node, &self.points[first as usize..(first + n) as usize]),
                 )
             })
             .collect();
-        for (i, s, layered) in updates {
+        for (i, s, layered, clip) in updates {
             let node = &mut self.nodes[i as usize];
             node.slab = s;
+            if layered.is_some() && node.cone_cos >= FLAT_CONE_COS {
+                node.flags = (node.flags & NODE_TWO_SIDED) | clip;
+            }
             if let Some((front, back)) = layered {
                 node.front = front.to_array();
                 node.back = back.to_array();
@@ -384,6 +439,40 @@ impl Hierarchy {
 
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<Node>()
+    }
+}
+
+/// The clip of a flat inner node whose leaves end at feature edges on one side (a wall patch at
+/// a window's rim): the bounding disc that the node is splatted as would otherwise reach across
+/// the rim. Direction: the mean of its leaves' clip directions in the node's plane; distance: the
+/// farthest any leaf's kept disc reaches that way, so that no leaf's surface is cut. Returns the
+/// flag bits ([`NODE_CLIPPED`] and the packed clip) or 0 when the clip would cut nothing.
+fn flat_node_clip(node: &Node, leaves: &[SurfacePoint]) -> u32 {
+    let a = node.axis();
+    let mut m = Vec3::ZERO;
+    for p in leaves {
+        if let Some((lm, _)) = p.clip {
+            m += lm * p.area;
+        }
+    }
+    m -= a * m.dot(a);
+    let Some(m) = m.try_normalize() else {
+        return 0;
+    };
+    let c = node.center();
+    let mut reach = f32::NEG_INFINITY;
+    for p in leaves {
+        let extent = match p.clip {
+            Some((lm, d)) if lm.dot(m) > 0.9999 => d,
+            _ => p.radius,
+        };
+        reach = reach.max((p.p - c).dot(m) + extent);
+    }
+    if reach > 0.0 && reach < 0.98 * node.radius {
+        // (A step of the packing's rounding outwards: the packed distance is rounded down.)
+        NODE_CLIPPED | pack_clip(m, reach + node.radius / 1023.0, node.radius)
+    } else {
+        0
     }
 }
 
@@ -591,5 +680,20 @@ mod tests {
             .collect();
         h.relight(&original);
         assert_eq!(h.nodes, fresh.nodes);
+    }
+
+    #[test]
+    fn packed_clips_round_trip_and_never_grow_the_disc() {
+        let mut rng = crate::sampling::Pcg32::new(3, 5);
+        for _ in 0..2000 {
+            let m = crate::sampling::square_to_uniform_sphere(rng.next_2d());
+            let r = 0.01 + rng.next_f32();
+            let d = rng.next_f32() * r;
+            let f = pack_clip(m, d, r);
+            assert_eq!(f & (NODE_TWO_SIDED | NODE_CLIPPED), 0);
+            let (m2, d2) = unpack_clip(f | NODE_CLIPPED | NODE_TWO_SIDED, r);
+            assert!(m.dot(m2) > 0.9999, "{m} vs {m2}");
+            assert!(d2 <= d && d - d2 <= r / 1000.0, "{d} → {d2}");
+        }
     }
 }

@@ -1,8 +1,8 @@
 // OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the material
 // snippets with their dispatch (mat_lobe_sample / mat_lobe_pdf / mat_lobe_inverse), and defines
-// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NO_NODE, DEPTH_TIE, OVERHANG_RADII,
-// OVERHANG_FACING.
+// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NODE_CLIPPED, NO_NODE, DEPTH_TIE,
+// OVERHANG_RADII, OVERHANG_FACING.
 
 #define NPIX (RES * RES)
 
@@ -73,6 +73,22 @@ inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
         && dot(hemi, a) > OVERHANG_FACING;
 }
 
+// Twin of buffer::clipped_away (with hierarchy::clip_distance / clip_direction_unnormalised):
+// h = point on the node's plane − centre.
+inline int clipped_away(__global const Node* node, float3 h, float slack) {
+    uint f = node->flags;
+    if ((f & NODE_CLIPPED) == 0u) return 0;
+    float d = (float)((f >> 22) & 1023u) * (1.0f / 1023.0f) * node->radius + slack;
+    if (dot(h, h) <= d * d) return 0;
+    float u = (float)((f >> 2) & 1023u) * (2.0f / 1023.0f) - 1.0f;
+    float v = (float)((f >> 12) & 1023u) * (2.0f / 1023.0f) - 1.0f;
+    float z = 1.0f - fabs(u) - fabs(v);
+    float t = fmax(-z, 0.0f);
+    float3 m = (float3)(u + (u >= 0.0f ? -t : t), v + (v >= 0.0f ? -t : t), z);
+    float s = dot(h, m);
+    return s > 0.0f && s * s > d * d * dot(m, m);
+}
+
 inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     float3 c = gld3(node->center);
     float3 v = c - x;
@@ -88,7 +104,7 @@ inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
                 float slack = node->slab * sqrt(fmax(1.0f - denom * denom, 0.0f)) / fabs(denom);
                 float r = node->radius + slack;
                 float3 h = x + dir * t - c;
-                return dot(h, h) <= r * r ? t : INFINITY;
+                return dot(h, h) <= r * r && !clipped_away(node, h, slack) ? t : INFINITY;
             }
         }
         return tc;
@@ -104,7 +120,7 @@ inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
     float t = dot(c - x, n) / denom;
     if (t <= 0.0f) return INFINITY;
     float3 p = x + dir * t - c;
-    return dot(p, p) <= node->radius * node->radius ? t : INFINITY;
+    return dot(p, p) <= node->radius * node->radius && !clipped_away(node, p, 0.0f) ? t : INFINITY;
 }
 
 inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {

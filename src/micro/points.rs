@@ -20,6 +20,10 @@ pub struct SurfacePoint {
     pub area: f32,
     pub tri: u32,
     pub uv: Vec2,
+    /// The disc is cut off beyond its triangle's nearest feature edge (see [`feature_edges`]):
+    /// the part `(q − p)·m > d` of the disc is not surface. `m` lies in the disc's plane, across
+    /// the edge; `d` (< radius) is the point's distance to the edge.
+    pub clip: Option<(Vec3, f32)>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,6 +146,85 @@ pub fn density(scene: &Scene, params: &PointParams) -> f32 {
     }
 }
 
+/// Edges whose neighbourhood ends or folds by more than this (cosine between the faces'
+/// normals) are feature edges that clip the discs reaching across them.
+pub const CREASE_COS: f32 = 0.85;
+
+/// Per triangle, whether each edge `v[k] → v[(k+1)%3]` is a feature edge: a boundary (no other
+/// triangle shares it: the rim of an opening, a sheet's border), a crease (the neighbour's plane
+/// turns by more than acos([`CREASE_COS`]): a convex edge, a groove) or non-manifold. A disc
+/// reaching across such an edge covers space where the surface has none: past a window's rim it
+/// hides the light coming through, past a convex edge it stands in front of the next face and
+/// shows a neighbouring gather point its back. Vertices are welded by exact position, since
+/// meshes split them for normals and texture seams; faces are compared by their planes, so that
+/// a two-sided mesh's flipped triangles fold nowhere.
+pub fn feature_edges(scene: &Scene) -> Vec<[bool; 3]> {
+    use std::collections::HashMap;
+    let mut weld: HashMap<[u32; 3], u32> = HashMap::new();
+    let ids: Vec<u32> = scene
+        .positions
+        .iter()
+        .map(|p| {
+            let n = weld.len() as u32;
+            *weld.entry(p.to_array().map(f32::to_bits)).or_insert(n)
+        })
+        .collect();
+    let key = |t: &crate::scene::Triangle, k: usize| {
+        let (a, b) = (ids[t.v[k] as usize], ids[t.v[(k + 1) % 3] as usize]);
+        (a.min(b), a.max(b))
+    };
+    let mut edges: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
+    for (i, t) in scene.triangles.iter().enumerate() {
+        for k in 0..3 {
+            edges.entry(key(t, k)).or_default().push(i as u32);
+        }
+    }
+    scene
+        .triangles
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let n = scene.tri_normal(i as u32);
+            std::array::from_fn(|k| match edges[&key(t, k)].as_slice() {
+                [a, b] => {
+                    let other = if *a == i as u32 { *b } else { *a };
+                    scene.tri_normal(other).dot(n).abs() < CREASE_COS
+                }
+                _ => true,
+            })
+        })
+        .collect()
+}
+
+/// The clip of a disc at `p` with `radius` in triangle `[a, b, c]` (unit normal `n`): its
+/// nearest feature edge closer than the radius, as an in-plane direction across the edge and the
+/// distance to it.
+pub fn disc_clip(
+    [a, b, c]: [Vec3; 3],
+    n: Vec3,
+    features: [bool; 3],
+    p: Vec3,
+    radius: f32,
+) -> Option<(Vec3, f32)> {
+    let v = [a, b, c];
+    let mut best: Option<(Vec3, f32)> = None;
+    for k in 0..3 {
+        if !features[k] {
+            continue;
+        }
+        let (e0, e1, opposite) = (v[k], v[(k + 1) % 3], v[(k + 2) % 3]);
+        let mut m = (e1 - e0).cross(n).normalize_or_zero();
+        if m.dot(opposite - e0) > 0.0 {
+            m = -m;
+        }
+        let d = (e0 - p).dot(m).max(0.0);
+        if d < radius && best.is_none_or(|(_, bd)| d < bd) {
+            best = Some((m, d));
+        }
+    }
+    best
+}
+
 /// Generates the discs. Sequential by construction: best-candidate selection depends on the
 /// order of placement, and a fixed order keeps the result identical whatever the thread count.
 pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
@@ -152,6 +235,7 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
     let (lo, hi) = scene.bounds();
     let mut grid = Grid::new(lo, hi, 2.0 * spacing);
     let mut pts: Vec<SurfacePoint> = Vec::new();
+    let features = feature_edges(scene);
     for t in 0..scene.triangles.len() as u32 {
         let area = scene.tri_area(t);
         let mut rng = Pcg32::new(
@@ -189,6 +273,7 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
                 area: area_per_point,
                 tri: t,
                 uv: scene.tri_uv(t, bc.x, bc.y),
+                clip: disc_clip([a, b, c], ng, features[t as usize], p, radius),
             });
             grid.insert(p, id);
         }
@@ -299,5 +384,59 @@ mod tests {
         };
         let (mu, mb) = (mean_nn(&uniform), mean_nn(&blue));
         assert!(mb > 1.3 * mu, "best-candidate mean NN {mb} vs uniform {mu}");
+    }
+
+    #[test]
+    fn feature_edges_are_rims_and_creases_and_discs_stop_at_them() {
+        // A unit square floor (two triangles, one mesh) and a wall folded up along x = 1 as a
+        // separate mesh with its own copies of the shared vertices.
+        let mut s = Scene::empty("test");
+        let v = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
+        let floor = [v(0., 0., 0.), v(1., 0., 0.), v(1., 0., 1.), v(0., 0., 1.)];
+        s.add_mesh(&floor, &[], &[], &[[0, 2, 1], [0, 3, 2]], 0, true);
+        let wall = [v(1., 0., 0.), v(1., 0., 1.), v(1., 1., 1.), v(1., 1., 0.)];
+        s.add_mesh(&wall, &[], &[], &[[0, 1, 2], [0, 2, 3]], 0, true);
+        let f = feature_edges(&s);
+        let is_feature = |t: usize, a: Vec3, b: Vec3| {
+            let tv = s.tri_vertices(t as u32);
+            (0..3)
+                .find(|&k| {
+                    let (p, q) = (tv[k], tv[(k + 1) % 3]);
+                    (p == a && q == b) || (p == b && q == a)
+                })
+                .map(|k| f[t][k])
+                .expect("edge of the triangle")
+        };
+        // The floor's diagonal joins coplanar faces: not a feature.
+        assert!(!is_feature(0, floor[0], floor[2]) && !is_feature(1, floor[0], floor[2]));
+        // The fold at x = 1 (welded across the two meshes) is a crease, the open sides are rims.
+        assert!(is_feature(0, floor[1], floor[2]));
+        assert!(is_feature(1, floor[3], floor[0]));
+        assert!(is_feature(2, wall[1], wall[2]));
+        // A disc 0.1 from the crease, radius 0.3: cut off beyond the crease, not before it.
+        let n = s.tri_normal(0);
+        let p = v(0.9, 0.0, 0.5);
+        let (m, d) = disc_clip(s.tri_vertices(0), n, f[0], p, 0.3).expect("clipped");
+        assert!((m - v(1., 0., 0.)).length() < 1e-5, "{m}");
+        assert!((d - 0.1).abs() < 1e-5);
+        assert!(disc_clip(s.tri_vertices(0), n, f[0], v(0.5, 0.0, 0.5), 0.3).is_none());
+        // Generated points carry their clips: every kept part of every disc lies on the floor.
+        let pts = generate(
+            &s,
+            &PointParams {
+                points: 400,
+                candidates: 4,
+                ..Default::default()
+            },
+        );
+        assert!(pts.iter().any(|p| p.clip.is_some()));
+        for p in pts.iter().filter(|p| p.tri < 2) {
+            if let Some((m, d)) = p.clip {
+                let edge_point = p.p + m * d;
+                let inside =
+                    |q: Vec3| (-1e-4..=1.0001).contains(&q.x) && (-1e-4..=1.0001).contains(&q.z);
+                assert!(inside(edge_point), "clip line {edge_point} off the floor");
+            }
+        }
     }
 }
