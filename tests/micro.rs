@@ -539,3 +539,119 @@ fn discs_stop_at_a_window_rim() {
         );
     }
 }
+
+/// Leaves must read the photon maps as the ray-traced gather reads them at its hits: along the
+/// shading normal. The Cornell box with shading normals tilted by 35° (beyond the maps' 25.8°
+/// normal test): read along the faceted geometric normal, leaves miss most radiance-map entries
+/// and fall back to density estimates whose photons fail the same test. Compared pixel by pixel
+/// where a micro-buffer pixel's leaf sits at the ray-traced hit: the leaf's radiance against the
+/// lookup at the hit. Measured: 1.005 along the shading normal, 0 along the geometric one.
+#[test]
+fn leaves_read_the_photon_maps_along_the_shading_normal() {
+    use microrender::gather::micro::shade_from_photons;
+    use microrender::integrator::SceneContext;
+    use microrender::integrator::photon::face_forward;
+    use microrender::photon::{PhotonMaps, PhotonSettings};
+    let mut s = microrender::scene::cornell::cornell_box();
+    // Every face's shading normal tilted 35° off its plane, the same way across the face (its
+    // vertices are its own), as a coarse smooth-shaded mesh has it near its facets' edges.
+    s.normals = vec![Vec3::ZERO; s.positions.len()];
+    for t in 0..s.triangles.len() {
+        let ng = s.tri_normal(t as u32);
+        let side = ng.cross(Vec3::new(0.3, 0.5, 0.8).normalize()).normalize();
+        for k in s.triangles[t].v {
+            s.normals[k as usize] = (ng * 0.82 + side * 0.57).normalize();
+        }
+        s.triangles[t].flags |= microrender::scene::TRI_SMOOTH;
+    }
+    let accel = Accel::build(&s);
+    let sc = SceneContext::new(&s, &accel);
+    let cli: Vec<(String, String)> = [
+        ("diffuse_photons", "200000"),
+        ("diffuse_radius", "25"),
+        ("bounces", "8"),
+    ]
+    .iter()
+    .map(|(a, b)| (a.to_string(), b.to_string()))
+    .collect();
+    let (settings, _) = PhotonSettings::resolve(&[], "test", &cli).unwrap();
+    let maps = PhotonMaps::build(&sc, &settings, 1, true);
+    let queries = gather_points(&s, &accel, 200, 5);
+    let pp = PointParams {
+        points: 100_000,
+        ..Default::default()
+    };
+    let ratio = |h: &microrender::micro::hierarchy::Hierarchy| {
+        let leaf_of: std::collections::HashMap<u32, usize> = h
+            .leaf_nodes()
+            .into_iter()
+            .enumerate()
+            .map(|(k, n)| (n, k))
+            .collect();
+        let mut buf = MicroBuffer::new(16);
+        let mut stats = TraversalStats::default();
+        let (mut sum_leaf, mut sum_hit) = (0.0f64, 0.0f64);
+        for q in &queries {
+            let m = &s.materials[q.material as usize];
+            let ng = if q.ng.dot(q.ns) >= 0.0 { q.ng } else { -q.ng };
+            let lq = LobeQuery {
+                x: q.p + ng * ray_epsilon(q.p),
+                frame: Frame::from_normal(q.ns),
+                wo: q.wo,
+                material: m,
+                ctx: BsdfCtx {
+                    images: &s.images,
+                    uv: q.uv,
+                },
+                lobe: 0,
+                hemi: q.ns,
+            };
+            buffer::setup_directions(&lq, Vec2::splat(0.5), &mut buf);
+            buffer::traverse(h, &lq, 1.0, &mut buf, &mut stats);
+            for k in 0..256 {
+                let Some(&leaf) = leaf_of.get(&buf.index[k]) else {
+                    continue;
+                };
+                let d = buf.dir[k];
+                let ray = Ray::spawn(q.p, ng, d);
+                let Some(hh) = accel.intersect(&ray) else {
+                    continue;
+                };
+                let hit = SurfaceHit::new(&s, &ray, &hh);
+                let p = &h.points[leaf];
+                if (p.p - hit.p).length() > 2.0 * p.radius {
+                    continue;
+                }
+                let hm = &s.materials[s.triangles[hit.tri as usize].material as usize];
+                let rho = hm.diffuse_reflectance(&BsdfCtx {
+                    images: &s.images,
+                    uv: hit.uv,
+                });
+                let at_hit = maps.gathered_radiance(hit.p, face_forward(hit.ng, hit.ns, -d), rho);
+                sum_hit += at_hit.element_sum() as f64;
+                sum_leaf += h.nodes[buf.index[k] as usize]
+                    .radiance_towards(lq.x)
+                    .element_sum() as f64;
+            }
+        }
+        sum_leaf / sum_hit
+    };
+    let along_shading = ratio(&build_hierarchy(&s, &pp, |p| {
+        shade_from_photons(&s, &maps, p)
+    }));
+    let along_geometric = ratio(&build_hierarchy(&s, &pp, |p| {
+        let faceted = microrender::micro::points::SurfacePoint { ns: p.n, ..*p };
+        shade_from_photons(&s, &maps, &faceted)
+    }));
+    eprintln!(
+        "leaf radiance / ray-traced lookup at the same place: shading normals {along_shading:.4}, geometric {along_geometric:.4}"
+    );
+    assert!(
+        (along_shading - 1.0).abs() < 0.03,
+        "leaves at {along_shading} of the ray-traced lookups"
+    );
+    assert!(
+        (along_geometric - 1.0).abs() > 2.0 * (along_shading - 1.0).abs(),
+        "the test must tell the normals apart ({along_geometric})"
+    );
+}

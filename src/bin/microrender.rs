@@ -344,7 +344,8 @@ fn debug_views(
                 images: &sc.images,
                 uv: s.uv,
             });
-            maps.diffuse_radiance(s.p, n, rho)
+            // What the ray-traced gather reads at the same hit.
+            maps.gathered_radiance(s.p, n, rho)
         };
         let (iw, ih, img) =
             debug::microbuffer_image(&m.hierarchy, sc, &q, &m.settings.params, &reference, 8);

@@ -65,8 +65,12 @@ impl MicroSettings {
 /// Leaf shading from the photon maps: outgoing diffuse radiance `ρ/π · E` on each side a disc
 /// shows (the back of a one-sided surface, and any surface without diffuse reflection, is black),
 /// read as the ray-traced gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the
-/// radiance map, else the density estimate). Density estimates at the discs themselves were 4–5 %
-/// darker in Sponza than the radiance map at the same places, which made the two gathers disagree.
+/// radiance map, else the density estimate), along the point's shading normal as the ray-traced
+/// gather's lookups go. Density estimates at the discs were 4–5 % darker in Sponza than the
+/// radiance map at the same places, and lookups along the faceted geometric normal failed the
+/// map's normal test on smooth-shaded geometry: each made the two gathers disagree (Sponza's micro
+/// gather read 0.974 / 0.963 of the ray-traced one at R = 8 / 16 before the second fix, 0.997 /
+/// 0.987 after, dev machine, 3·10⁵ points).
 pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) -> LeafShade {
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
     let rho = m.diffuse_reflectance(&BsdfCtx {
@@ -77,12 +81,12 @@ pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) ->
     // holds its neighbours' light, which the ray-traced gather never reads there either.
     let diffuse = rho.max_element() > 0.0;
     let front = if diffuse {
-        maps.gathered_radiance(p.p, p.n, rho)
+        maps.gathered_radiance(p.p, p.ns, rho)
     } else {
         Rgb::ZERO
     };
     let back = if m.two_sided && diffuse {
-        maps.gathered_radiance(p.p, -p.n, rho)
+        maps.gathered_radiance(p.p, -p.ns, rho)
     } else {
         Rgb::ZERO
     };

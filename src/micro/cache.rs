@@ -10,8 +10,9 @@ use std::path::Path;
 
 /// Bumped when what the file holds changes meaning (2: inner nodes average facing leaves, leaves
 /// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
-/// edges), so an older cache is refused rather than silently reused.
-const HEADER: &[u8; 8] = b"MRMICRO5";
+/// edges; 6: leaves lit along their shading normals), so an older cache is refused rather than
+/// silently reused.
+const HEADER: &[u8; 8] = b"MRMICRO6";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

@@ -15,6 +15,11 @@ pub struct SurfacePoint {
     /// plane: tilted by an interpolated shading normal, the discs of a flat wall stick out of it,
     /// and a gather point beside one sits behind it and sees its back fill the whole buffer.
     pub n: Vec3,
+    /// Shading normal at `p` (on the side of `n`): what the photon maps are read with, as the
+    /// ray-traced gather reads them at its hits. Their entries carry shading normals, and on
+    /// smooth-shaded geometry (Sponza's columns and arches) the faceted `n` lies beyond their
+    /// normal test often enough to make leaves 4 % darker than the ray-traced lookups beside them.
+    pub ns: Vec3,
     pub radius: f32,
     /// Surface area this point stands for (`1 / density`).
     pub area: f32,
@@ -269,6 +274,7 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
             pts.push(SurfacePoint {
                 p,
                 n,
+                ns: if ns.dot(n) >= 0.0 { ns } else { -ns },
                 radius,
                 area: area_per_point,
                 tri: t,
