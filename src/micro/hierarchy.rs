@@ -50,7 +50,8 @@ pub fn clip_direction_unnormalised(flags: u32) -> Vec3 {
 }
 
 /// The clip of a node with [`NODE_CLIPPED`]: unit direction across the line, distance to it.
-pub fn unpack_clip(flags: u32, radius: f32) -> (Vec3, f32) {
+#[cfg(test)]
+fn unpack_clip(flags: u32, radius: f32) -> (Vec3, f32) {
     (
         clip_direction_unnormalised(flags).normalize(),
         clip_distance(flags, radius),
@@ -189,7 +190,7 @@ fn leaf(p: &SurfacePoint, s: &LeafShade) -> Node {
 
 fn merge(a: &Node, aa: f32, b: &Node, ba: f32) -> Node {
     let two = (a.flags | b.flags) & NODE_TWO_SIDED != 0;
-    // (Clips belong to leaves; inner nodes keep only the two-sided bit.)
+    // Clips are not inherited: flat inner nodes get their own with their slabs.
     let (na, mut nb) = (a.axis(), b.axis());
     // Two-sided surfaces have no preferred normal sign: flip b to agree with a.
     if two && na.dot(nb) < 0.0 {
@@ -317,8 +318,7 @@ impl Hierarchy {
         let mut spans = Vec::with_capacity(self.nodes.len());
         self.visit(|i, n, first| spans.push((i, n, first)));
         let leaf_node = self.leaf_nodes();
-        // (node, slab, layered radiance of a flat node: +axis side, −axis side)
-        // (node, slab, layered radiance, clip flag bits of a flat node)
+        // (node, slab, radiance per side (+axis, −axis), clip flag bits of a flat node)
         type Update = (u32, f32, Option<(Rgb, Rgb)>, u32);
         let updates: Vec<Update> = spans
             .par_iter()

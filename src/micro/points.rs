@@ -171,7 +171,10 @@ pub fn feature_edges(scene: &Scene) -> Vec<[bool; 3]> {
         .iter()
         .map(|p| {
             let n = weld.len() as u32;
-            *weld.entry(p.to_array().map(f32::to_bits)).or_insert(n)
+            // (+ 0.0 turns −0.0 into +0.0: equal positions, equal bits.)
+            *weld
+                .entry(p.to_array().map(|x| (x + 0.0).to_bits()))
+                .or_insert(n)
         })
         .collect();
     let key = |t: &crate::scene::Triangle, k: usize| {
