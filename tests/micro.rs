@@ -422,7 +422,7 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
 /// near the window's rim must not reach across it (the light through a window is the scene's
 /// brightest), and clipping them must not open holes in the wall. Measured (20k points, R = 16):
 /// window pixels covered 0.069 → 0.005 at threshold 0.25 and 0.156 → 0.032 at threshold 1 (the
-/// rest: flat nodes at the window's corners, whose leaves' clips point two ways), wall holes
+/// rest: flat nodes one clip line cannot cut, such as those at the window's corners), wall holes
 /// 0.002 → 0.002 and 0 → 0.
 #[test]
 fn discs_stop_at_a_window_rim() {

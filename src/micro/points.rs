@@ -429,7 +429,7 @@ mod tests {
         assert!((m - v(1., 0., 0.)).length() < 1e-5, "{m}");
         assert!((d - 0.1).abs() < 1e-5);
         assert!(disc_clip(s.tri_vertices(0), n, f[0], v(0.5, 0.0, 0.5), 0.3).is_none());
-        // Generated points carry their clips: every kept part of every disc lies on the floor.
+        // Generated points carry their clips, and every clip line of a floor disc meets the floor.
         let pts = generate(
             &s,
             &PointParams {
