@@ -387,7 +387,12 @@ fn lobe_inverse_round_trip() {
                     let (wi2, _, _) = m.lobe_sample(&ctx, lobe, wo, b).expect("resample");
                     let dir_ok = (wi2 - wi).length() < 2e-3;
                     let u_ok = u.x > 0.99 || (disc(b) - disc(u)).length() < 2e-3;
-                    if !(dir_ok && u_ok) {
+                    // The same point of the pixels' square, by the shortcut the traversal takes.
+                    let sq = m.lobe_inverse_square(&ctx, lobe, wo, wi);
+                    let sq_ok = sq.is_some_and(|sq| {
+                        (sq - microrender::sampling::polar_params_to_square(b)).length() < 1e-3
+                    });
+                    if !(dir_ok && u_ok && sq_ok) {
                         bad.push(format!("{name} lobe {lobe} wo {wo}: {u} -> {b}"));
                         break;
                     }

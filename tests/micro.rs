@@ -113,6 +113,25 @@ fn hit_normal_cos(scene: &Scene, accel: &Accel, x: Vec3, ng: Vec3, d: Vec3) -> f
 }
 
 /// Micro-buffers against ray tracing of the same pixel directions, with the analytic field.
+/// The first lobe of a gather point, placed off its surface on the side the hemisphere faces (as
+/// `make_tasks` places it), with that side's geometric normal.
+fn lobe_query<'a>(scene: &'a Scene, q: &MicroQuery) -> (LobeQuery<'a>, Vec3) {
+    let ng = if q.ng.dot(q.ns) >= 0.0 { q.ng } else { -q.ng };
+    let lq = LobeQuery {
+        x: q.p + ng * ray_epsilon(q.p),
+        frame: Frame::from_normal(q.ns),
+        wo: q.wo,
+        material: &scene.materials[q.material as usize],
+        ctx: BsdfCtx {
+            images: &scene.images,
+            uv: q.uv,
+        },
+        lobe: 0,
+        hemi: q.ns,
+    };
+    (lq, ng)
+}
+
 fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreement {
     let accel = Accel::build(scene);
     let f = Field::new(scene);
@@ -136,23 +155,8 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
     let (mut err_ok, mut err_bad, mut err_escaped) = (0.0f64, 0.0f64, 0.0f64);
     let (mut side_half, mut side_double, mut other_off) = (0usize, 0usize, 0usize);
     for q in &queries {
-        let m = &scene.materials[q.material as usize];
-        let ctx = BsdfCtx {
-            images: &scene.images,
-            uv: q.uv,
-        };
-        // Off the surface on the side the hemisphere faces, as `make_tasks` places it.
-        let ng = if q.ng.dot(q.ns) >= 0.0 { q.ng } else { -q.ng };
-        let x = q.p + ng * ray_epsilon(q.p);
-        let lq = LobeQuery {
-            x,
-            frame: Frame::from_normal(q.ns),
-            wo: q.wo,
-            material: m,
-            ctx,
-            lobe: 0,
-            hemi: q.ns,
-        };
+        let (lq, ng) = lobe_query(scene, q);
+        let (m, ctx, x) = (lq.material, lq.ctx, lq.x);
         buffer::setup_directions(&lq, Vec2::splat(0.5), &mut buf);
         buffer::traverse(&h, &lq, 1.0, &mut buf, &mut stats);
         let micro = buffer::sum(&h, &lq, &buf, &|_| Rgb::ZERO, &mut stats);
@@ -337,6 +341,72 @@ fn micro_buffers_agree_on_sponza() {
             "R={res}: per-point median error {}",
             a.median
         );
+    }
+}
+
+#[test]
+fn occlusion_culling_changes_no_pixel() {
+    let mut scenes = vec![microrender::scene::cornell::cornell_box()];
+    scenes.extend(shared_scene("sponza-dabrovic/sponza.xml"));
+    for scene in &scenes {
+        let accel = Accel::build(scene);
+        let f = Field::new(scene);
+        let pp = PointParams {
+            points: 100_000,
+            ..Default::default()
+        };
+        let h = build_hierarchy(scene, &pp, |p| shade(scene, &f, p));
+        let queries = gather_points(scene, &accel, 120, 7);
+        let mut rng = Pcg32::new(3, 9);
+        for (res, threshold) in [(8, 1.0), (8, 4.0), (16, 1.0), (16, 16.0)] {
+            let mut bufs = [0; 2].map(|_| MicroBuffer::new(res));
+            let mut stats = [TraversalStats::default(); 2];
+            let (mut exact, mut flushed, mut flushed_px) = (0, 0, 0);
+            for q in &queries {
+                let (lq, _) = lobe_query(scene, q);
+                let jitter = rng.next_2d();
+                let post_before = stats[0].post_leaves;
+                for (v, occlusion) in [false, true].into_iter().enumerate() {
+                    buffer::setup_directions(&lq, jitter, &mut bufs[v]);
+                    buffer::traverse_with(
+                        &h,
+                        &lq,
+                        threshold,
+                        occlusion,
+                        &mut bufs[v],
+                        &mut stats[v],
+                    );
+                }
+                if stats[0].post_leaves - post_before <= buffer::MAX_POST as u64 {
+                    // Culling is exact: the same pixels, node for node.
+                    assert_eq!(bufs[0].index, bufs[1].index, "R={res} t={threshold}");
+                    assert_eq!(bufs[0].depth, bufs[1].depth);
+                    exact += 1;
+                } else {
+                    // The list filled up and was resolved early, at a moment culling shifts.
+                    flushed += 1;
+                    flushed_px += (0..bufs[0].index.len())
+                        .filter(|&k| bufs[0].index[k] != bufs[1].index[k])
+                        .count();
+                }
+            }
+            let visits = stats.map(|s| s.visits as f64 / queries.len() as f64);
+            eprintln!(
+                "{}: R={res} threshold {threshold}: visits/buffer {:.0} → {:.0} culled ({} subtrees); {exact} buffers identical, {flushed} with a full post list ({flushed_px} pixels differ)",
+                scene.source.display(),
+                visits[0],
+                visits[1],
+                stats[1].occluded
+            );
+            assert_eq!(stats[0].occluded, 0);
+            assert!(flushed_px * 100 <= flushed.max(1) * (res * res) as usize);
+            // Measured: culling leaves 0.82–0.88 of the visits in the Cornell box, 0.56–0.60 in
+            // Sponza (100k points, R = 8 and 16).
+            assert!(
+                visits[1] < 0.9 * visits[0],
+                "occlusion culling must prune: {visits:?}"
+            );
+        }
     }
 }
 

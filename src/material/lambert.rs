@@ -32,3 +32,9 @@ pub fn sample(rho: Rgb, wo: Vec3, u: Vec2) -> Option<(Vec3, Rgb, f32)> {
 pub fn inverse(wo: Vec3, wi: Vec3) -> Option<Vec2> {
     (wo.z > 0.0 && wi.z > 0.0).then(|| cosine_hemisphere_to_polar(wi))
 }
+
+/// [`inverse`] on the unit square directly: Nusselt's projection of `wi` is the disc point.
+pub fn inverse_square(wo: Vec3, wi: Vec3) -> Option<Vec2> {
+    (wo.z > 0.0 && wi.z > 0.0)
+        .then(|| crate::sampling::concentric_disc_to_square(Vec2::new(wi.x, wi.y)))
+}

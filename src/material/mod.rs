@@ -210,6 +210,18 @@ impl Material {
         self.bsdf.lobe_inverse(ctx, lobe, wo, wi)
     }
 
+    /// [`Material::lobe_inverse`] carried on to the unit square of the micro-buffer's pixels.
+    pub fn lobe_inverse_square(
+        &self,
+        ctx: &BsdfCtx,
+        lobe: usize,
+        wo: Vec3,
+        wi: Vec3,
+    ) -> Option<Vec2> {
+        let (wo, wi, _) = self.orient(wo, wi);
+        self.bsdf.lobe_inverse_square(ctx, lobe, wo, wi)
+    }
+
     /// True when the material has no non-delta component (mirror, smooth glass, null).
     pub fn is_delta(&self) -> bool {
         self.lobe_count() == 0
@@ -748,6 +760,30 @@ impl Bsdf {
                     }
                 }
                 LobeModel::Transmit(d, eta) => dielectric::transmit_lobe_inverse(&d, eta, wo, wi),
+            },
+        }
+    }
+
+    /// The unit-square point whose sample is `wi`. For the cosine lobe that is the concentric
+    /// map's inverse at `wi`'s projection on the disc, which the polar parameters would only
+    /// reach through an `atan2` and a `sin`/`cos` pair (the micro traversal calls this per splat).
+    pub fn lobe_inverse_square(
+        &self,
+        ctx: &BsdfCtx,
+        lobe: usize,
+        wo: Vec3,
+        wi: Vec3,
+    ) -> Option<Vec2> {
+        match self {
+            Bsdf::Blend { a, b, weight } => {
+                let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
+                c.lobe_inverse_square(ctx, l, wo, wi)
+            }
+            _ => match self.lobe_model(lobe)? {
+                LobeModel::Cosine => lambert::inverse_square(wo, wi),
+                _ => self
+                    .lobe_inverse(ctx, lobe, wo, wi)
+                    .map(crate::sampling::polar_params_to_square),
             },
         }
     }

@@ -3,7 +3,9 @@
 //! the lobe's own `sample`, so every pixel carries probability mass 1/N and covers a solid angle of
 //! about `1 / (N · pdf)`. Traversal refines nodes that cover more than `threshold` pixels
 //! (`Ω · N · pdf`), splats the others through the lobe's analytic inverse with a depth test, and
-//! resolves leaves larger than a pixel by ray–disc tests afterwards. The result is the buffer's sum.
+//! resolves leaves larger than a pixel by ray–disc tests afterwards. On the CPU, subtrees wholly
+//! behind what the buffer already shows are skipped (an exact test against 4×4-pixel tiles). The
+//! result is the buffer's sum.
 //!
 //! Written as plain functions over plain data: `micro.cl` mirrors them one to one.
 
@@ -13,14 +15,16 @@ use super::hierarchy::{
 };
 use crate::material::{BsdfCtx, Material};
 use crate::math::{Frame, PI, Rgb, Vec2, Vec3};
-use crate::sampling::{polar_params_to_square, square_to_polar_params};
+use crate::sampling::square_to_polar_params;
 
 pub const NO_NODE: u32 = u32::MAX;
 /// Largest post-traversal list per buffer (the OpenCL kernel uses the same fixed size).
 pub const MAX_POST: usize = 32;
 /// Deepest traversal stack: the tree is balanced, so 2·log2(leaves) + slack is plenty.
 pub const MAX_STACK: usize = 96;
-/// A splat replaces a pixel's node only when nearer by more than this relative margin.
+/// A splat replaces a pixel's node only when nearer by more than this relative margin: coplanar
+/// nodes of one surface meet a ray at the same depth up to rounding, and the first keeps the pixel
+/// so that rounding (host vs device) cannot flip the choice.
 pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -29,6 +33,7 @@ pub struct TraversalStats {
     pub visits: u64,
     pub splats: u64,
     pub post_leaves: u64,
+    pub occluded: u64,
     pub empty_pixels: u64,
     pub pixels: u64,
 }
@@ -39,6 +44,7 @@ impl TraversalStats {
         self.visits += o.visits;
         self.splats += o.splats;
         self.post_leaves += o.post_leaves;
+        self.occluded += o.occluded;
         self.empty_pixels += o.empty_pixels;
         self.pixels += o.pixels;
     }
@@ -53,6 +59,25 @@ pub struct MicroBuffer {
     /// World-space direction of each pixel's sample and its weight `f·cos/pdf`.
     pub dir: Vec<Vec3>,
     pub weight: Vec<Rgb>,
+    /// Occlusion tiles of `TILE`×`TILE` pixels: the cone around their sample directions and the
+    /// farthest depth they show (refreshed lazily, `tile_dirty`).
+    pub tiles: Vec<Tile>,
+    pub tile_dirty: Vec<bool>,
+}
+
+/// Side of an occlusion tile in pixels.
+pub const TILE: u32 = 4;
+
+/// A block of pixels as the occlusion test sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Tile {
+    /// Axis and half-angle (cosine, sine) of a cone holding every sample direction of the tile;
+    /// `cos = 2` marks a tile without samples.
+    pub axis: Vec3,
+    pub cos: f32,
+    pub sin: f32,
+    /// Largest depth of the tile's pixels with a sample.
+    pub max_depth: f32,
 }
 
 impl MicroBuffer {
@@ -64,7 +89,90 @@ impl MicroBuffer {
             index: vec![NO_NODE; n],
             dir: vec![Vec3::ZERO; n],
             weight: vec![Rgb::ZERO; n],
+            tiles: vec![
+                Tile {
+                    axis: Vec3::Z,
+                    cos: 2.0,
+                    sin: 0.0,
+                    max_depth: f32::INFINITY,
+                };
+                (res.div_ceil(TILE) * res.div_ceil(TILE)) as usize
+            ],
+            tile_dirty: vec![false; (res.div_ceil(TILE) * res.div_ceil(TILE)) as usize],
         }
+    }
+
+    /// Tile of pixel `k`.
+    #[inline]
+    pub fn tile_of(&self, k: usize) -> usize {
+        let (i, j) = (k as u32 % self.res, k as u32 / self.res);
+        ((j / TILE) * self.res.div_ceil(TILE) + i / TILE) as usize
+    }
+
+    /// Pixel indices of tile `t`.
+    pub fn tile_pixels(&self, t: usize) -> impl Iterator<Item = usize> + use<> {
+        let (res, tw) = (self.res, self.res.div_ceil(TILE));
+        let (i0, j0) = ((t as u32 % tw) * TILE, (t as u32 / tw) * TILE);
+        (j0..(j0 + TILE).min(res))
+            .flat_map(move |j| (i0..(i0 + TILE).min(res)).map(move |i| (j * res + i) as usize))
+    }
+
+    /// Writes pixel `k`'s owner and depth.
+    #[inline]
+    pub fn set(&mut self, k: usize, depth: f32, node: u32) {
+        self.depth[k] = depth;
+        self.index[k] = node;
+        let t = self.tile_of(k);
+        self.tile_dirty[t] = true;
+    }
+
+    /// Bounding cones of every tile's sample directions (after the directions are set up).
+    pub fn setup_tiles(&mut self) {
+        for t in 0..self.tiles.len() {
+            let mut sum = Vec3::ZERO;
+            for k in self.tile_pixels(t) {
+                sum += self.dir[k];
+            }
+            let axis = sum.normalize_or_zero();
+            let mut cos = 2.0f32;
+            for k in self.tile_pixels(t) {
+                if self.weight[k] != Rgb::ZERO {
+                    cos = cos.min(axis.dot(self.dir[k]));
+                }
+            }
+            if axis == Vec3::ZERO && cos <= 1.0 {
+                cos = -1.0;
+            }
+            // Rounding of the axis and dots: widen a little.
+            let cos = if cos <= 1.0 {
+                (cos - 1e-4).max(-1.0)
+            } else {
+                cos
+            };
+            self.tiles[t] = Tile {
+                axis,
+                cos,
+                sin: (1.0 - cos * cos).max(0.0).sqrt(),
+                max_depth: f32::INFINITY,
+            };
+            self.tile_dirty[t] = false;
+        }
+    }
+
+    /// Tile `t`'s farthest depth, refreshed if pixels changed since.
+    #[inline]
+    pub fn tile_max_depth(&mut self, t: usize) -> f32 {
+        if self.tile_dirty[t] {
+            let mut m = 0.0f32;
+            for k in self.tile_pixels(t) {
+                if self.weight[k] != Rgb::ZERO {
+                    m = m.max(self.depth[k]);
+                }
+            }
+            self.tiles[t].max_depth = m;
+            self.tile_dirty[t] = false;
+        }
+        self.tiles[t].max_depth
     }
 }
 
@@ -238,7 +346,9 @@ pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
                 return if (q - node.center()).length_squared() <= r * r
                     && !clipped_away(node, q, slack)
                 {
-                    t
+                    // The slab's slack may put the plane's hit outside the sphere; the node's
+                    // surface lies inside it, so no nearer than where the ray enters it.
+                    t.max(tc - (node.radius * node.radius - miss2).max(0.0).sqrt())
                 } else {
                     f32::INFINITY
                 };
@@ -270,12 +380,8 @@ pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut Micro
                 continue;
             }
             let t = coverage_depth(node, x, buf.dir[k]);
-            // Coplanar nodes of one surface meet the ray at the same depth up to rounding: the
-            // first keeps the pixel unless the newcomer is clearly nearer, so that rounding
-            // (host vs device) cannot flip the choice.
             if t < buf.depth[k] * DEPTH_TIE {
-                buf.depth[k] = t;
-                buf.index[k] = i;
+                buf.set(k, t, i);
             }
         }
     }
@@ -307,13 +413,74 @@ pub fn setup_directions(q: &LobeQuery, jitter: Vec2, buf: &mut MicroBuffer) {
             buf.index[k] = NO_NODE;
         }
     }
+    buf.setup_tiles();
 }
+
+/// True when no pixel ray through the node's bounding sphere can meet its surface before what the
+/// pixel already shows: every descendant lies inside the sphere, so its depth along a ray is at
+/// least where the ray enters the sphere. Exact, so culling changes no pixel. Tiles whose cone
+/// misses the sphere's are skipped, tiles wholly nearer than the sphere pass at once; the rest are
+/// tested pixel by pixel. Needs `d` (distance to the centre) > radius.
+pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
+    let v = node.center() - x;
+    let w = v / d;
+    // Children's spheres lie inside up to rounding: widen a little.
+    let r = node.radius * (1.0 + 1e-4);
+    let sb = (r / d).min(1.0);
+    let cb = (1.0 - sb * sb).max(0.0).sqrt();
+    let near = d - r;
+    let (d2, r2) = (d * d, r * r);
+    for t in 0..buf.tiles.len() {
+        let tile = buf.tiles[t];
+        if tile.cos > 1.0 {
+            continue;
+        }
+        // The cones are disjoint when the angle between the axes exceeds β + γ (both < 90° there).
+        if tile.cos >= 0.0 && w.dot(tile.axis) < cb * tile.cos - sb * tile.sin {
+            continue;
+        }
+        if buf.tile_max_depth(t) <= near {
+            continue;
+        }
+        for k in buf.tile_pixels(t) {
+            let tc = v.dot(buf.dir[k]);
+            let m2 = d2 - tc * tc;
+            if tc <= 0.0 || m2 > r2 {
+                continue;
+            }
+            if buf.depth[k] > tc - (r2 - m2).sqrt() {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// The occlusion test runs on nodes that cover more than this many times the threshold (their
+/// subtrees are large) and on nodes straddling the lobe's support (mostly below the horizon,
+/// hidden behind what lies near it). On smaller nodes it costs about what it saves (Sponza, R = 8,
+/// dev machine: testing every refined node cut visits by a further 4 % and ran slower).
+pub const OCCLUSION_COVER: f32 = 4.0;
 
 /// Traverses the hierarchy into `buf` (depth + node index). Directions must be set up.
 pub fn traverse(
     h: &Hierarchy,
     q: &LobeQuery,
     threshold: f32,
+    buf: &mut MicroBuffer,
+    stats: &mut TraversalStats,
+) {
+    traverse_with(h, q, threshold, true, buf, stats)
+}
+
+/// [`traverse`], with or without the occlusion test ([`occluded`]; the OpenCL kernel has none).
+/// The test is exact: the same pixels, node for node, as long as the post-traversal list does not
+/// fill up (when it does, culling moves the time it is resolved, which near-ties may notice).
+pub fn traverse_with(
+    h: &Hierarchy,
+    q: &LobeQuery,
+    threshold: f32,
+    occlusion: bool,
     buf: &mut MicroBuffer,
     stats: &mut TraversalStats,
 ) {
@@ -340,6 +507,8 @@ pub fn traverse(
         }
         let refine;
         let mut splat_px = None;
+        // Whether an occlusion test is worth its cost here (never inside the sphere).
+        let mut test_occlusion = false;
         if d <= node.radius {
             refine = true;
         } else {
@@ -357,29 +526,35 @@ pub fn traverse(
             let cover = omega * npix * pdf;
             if cover > threshold {
                 refine = true;
-            } else if let Some(u) = q.material.lobe_inverse(&q.ctx, q.lobe, q.wo, wl) {
+                test_occlusion = cover > OCCLUSION_COVER * threshold;
+            } else if let Some(sq) = q.material.lobe_inverse_square(&q.ctx, q.lobe, q.wo, wl) {
                 refine = false;
-                splat_px = Some(square_to_pixel(polar_params_to_square(u), res));
+                splat_px = Some(square_to_pixel(sq, res));
             } else {
                 // The centre falls outside the lobe's support: only a node straddling it (large
                 // enough to reach into it) needs refining.
                 refine = omega * npix > threshold;
+                test_occlusion = true;
             }
         }
         if refine {
             if n == 1 {
-                if npost < MAX_POST {
-                    post[npost] = i;
-                    npost += 1;
+                if npost == MAX_POST {
+                    // List full: resolve it now, as the OpenCL kernel does.
+                    for &leaf in &post {
+                        resolve_leaf(&h.nodes, leaf, q.x, buf);
+                    }
+                    stats.post_leaves += npost as u64;
+                    npost = 0;
+                }
+                post[npost] = i;
+                npost += 1;
+                continue;
+            } else if sp + 2 <= MAX_STACK {
+                if occlusion && test_occlusion && occluded(node, q.x, d, buf) {
+                    stats.occluded += 1;
                     continue;
                 }
-                // List full: fall back to a splat of the leaf's centre.
-                let wl = q.frame.to_local(v / d.max(1e-20));
-                splat_px = q
-                    .material
-                    .lobe_inverse(&q.ctx, q.lobe, q.wo, wl)
-                    .map(|u| square_to_pixel(polar_params_to_square(u), res));
-            } else if sp + 2 <= MAX_STACK {
                 let nl = left_leaves(n);
                 stack[sp] = (right_child(i, n), n - nl);
                 stack[sp + 1] = (i + 1, nl);
@@ -395,16 +570,20 @@ pub fn traverse(
     // Post-traversal list: leaves larger than a pixel, resolved exactly per pixel.
     stats.post_leaves += npost as u64;
     for &leaf in &post[..npost] {
-        let node = &h.nodes[leaf as usize];
-        for k in 0..(res * res) as usize {
-            if buf.weight[k] == Rgb::ZERO {
-                continue;
-            }
-            let t = ray_disc(node, q.x, buf.dir[k]);
-            if t < buf.depth[k] {
-                buf.depth[k] = t;
-                buf.index[k] = leaf;
-            }
+        resolve_leaf(&h.nodes, leaf, q.x, buf);
+    }
+}
+
+/// Ray–disc tests of leaf `i` against every pixel of the buffer.
+pub fn resolve_leaf(nodes: &[Node], i: u32, x: Vec3, buf: &mut MicroBuffer) {
+    let node = &nodes[i as usize];
+    for k in 0..buf.dir.len() {
+        if buf.weight[k] == Rgb::ZERO {
+            continue;
+        }
+        let t = ray_disc(node, x, buf.dir[k]);
+        if t < buf.depth[k] {
+            buf.set(k, t, i);
         }
     }
 }

@@ -104,7 +104,9 @@ inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
                 float slack = node->slab * sqrt(fmax(1.0f - denom * denom, 0.0f)) / fabs(denom);
                 float r = node->radius + slack;
                 float3 h = x + dir * t - c;
-                return dot(h, h) <= r * r && !clipped_away(node, h, slack) ? t : INFINITY;
+                // No nearer than where the ray enters the sphere (the slab's slack may reach out).
+                return dot(h, h) <= r * r && !clipped_away(node, h, slack)
+                    ? fmax(t, tc - sqrt(fmax(node->radius * node->radius - miss2, 0.0f))) : INFINITY;
             }
         }
         return tc;
@@ -139,6 +141,13 @@ inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
     m = fmax(m, mat_lobe_pdf(q->m, q->albedo, q->lobe, q->wo, wl * c - ft * s));
     return m;
 }
+
+// Ray–disc tests of the post-traversal list's leaves against pixel k (inside DEFINE_GATHER).
+#define RESOLVE_POST(k, dir)                                                                          \
+    for (uint e = 0; e < npost; e++) {                                                                \
+        float t = ray_disc(nodes + post[e], q->x, dir);                                               \
+        if (t < depth[k]) { depth[k] = t; index[k] = post[e]; }                                       \
+    }
 
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
 // address spaces, since OpenCL C 1.2 has no generic pointers.
@@ -180,12 +189,16 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
         }                                                                                            \
         if (refine) {                                                                                \
             if (n == 1) {                                                                            \
-                if (npost < MAX_POST) { post[npost++] = i; continue; }                                \
-                float2 u;                                                                             \
-                float3 wl = to_local(q, v / fmax(d, 1e-20f));                                         \
-                if (mat_lobe_inverse(q->m, q->albedo, q->lobe, q->wo, wl, &u)) {                      \
-                    px = square_to_pixel(polar_params_to_square(u)); have_px = 1;                     \
+                if (npost == MAX_POST) {                                                              \
+                    /* List full: resolve it now, one pass over the pixels. */                        \
+                    for (uint k = 0; k < NPIX; k++) {                                                 \
+                        float3 dir, w;                                                                \
+                        if (pixel_sample(q, k, &dir, &w)) RESOLVE_POST(k, dir);                       \
+                    }                                                                                \
+                    npost = 0;                                                                        \
                 }                                                                                    \
+                post[npost++] = i;                                                                    \
+                continue;                                                                             \
             } else if (sp + 2 <= MAX_STACK) {                                                         \
                 uint nl = n / 2;                                                                      \
                 stack_i[sp] = i + 2 * nl; stack_n[sp] = n - nl;                                       \
@@ -212,10 +225,7 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
     for (uint k = 0; k < NPIX; k++) {                                                                 \
         float3 dir, w;                                                                                \
         if (!pixel_sample(q, k, &dir, &w)) continue;                                                  \
-        for (uint e = 0; e < npost; e++) {                                                            \
-            float t = ray_disc(nodes + post[e], q->x, dir);                                           \
-            if (t < depth[k]) { depth[k] = t; index[k] = post[e]; }                                   \
-        }                                                                                            \
+        RESOLVE_POST(k, dir);                                                                         \
         if (index[k] != NO_NODE) {                                                                    \
             __global const Node* nd = nodes + index[k];                                               \
             float3 l = dot(q->x - gld3(nd->center), gld3(nd->axis)) >= 0.0f ? gld3(nd->front) : gld3(nd->back); \
