@@ -400,7 +400,7 @@ fn occlusion_culling_changes_no_pixel() {
             );
             assert_eq!(stats[0].occluded, 0);
             assert!(flushed_px * 100 <= flushed.max(1) * (res * res) as usize);
-            // Measured: culling leaves 0.82–0.88 of the visits in the Cornell box, 0.56–0.60 in
+            // Measured: culling leaves 0.85–0.88 of the visits in the Cornell box, 0.58–0.67 in
             // Sponza (100k points, R = 8 and 16).
             assert!(
                 visits[1] < 0.9 * visits[0],

@@ -83,6 +83,7 @@ pub struct Tile {
 impl MicroBuffer {
     pub fn new(res: u32) -> Self {
         let n = (res * res) as usize;
+        let ntiles = (res.div_ceil(TILE) * res.div_ceil(TILE)) as usize;
         MicroBuffer {
             res,
             depth: vec![f32::INFINITY; n],
@@ -96,9 +97,9 @@ impl MicroBuffer {
                     sin: 0.0,
                     max_depth: f32::INFINITY,
                 };
-                (res.div_ceil(TILE) * res.div_ceil(TILE)) as usize
+                ntiles
             ],
-            tile_dirty: vec![false; (res.div_ceil(TILE) * res.div_ceil(TILE)) as usize],
+            tile_dirty: vec![false; ntiles],
         }
     }
 
