@@ -157,7 +157,7 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
     for q in &queries {
         let (lq, ng) = lobe_query(scene, q);
         let (m, ctx, x) = (lq.material, lq.ctx, lq.x);
-        buffer::setup_directions(&lq, Vec2::splat(0.5), &mut buf);
+        buffer::setup_directions(&lq, 0, Vec2::splat(0.5), &mut buf);
         buffer::traverse(&h, &lq, 1.0, &mut buf, &mut stats);
         let micro = buffer::sum(&h, &lq, &buf, &|_| Rgb::ZERO, &mut stats);
         // The same pixel directions, ray traced.
@@ -276,20 +276,21 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         300,
         16,
     );
-    // Measured on this setup (200k points, R = 16): holes 0.014, bias −0.017, median 0.013,
-    // p90 0.028. Before discs were clipped at feature edges the bias read −0.004: nodes at the
+    // Measured on this setup (200k points, R = 16, multi-jittered pixel pattern): holes 0.010,
+    // bias −0.010, median 0.012, p90 0.025 (one offset shared by all pixels: 0.009, −0.010,
+    // 0.013, 0.026). Before discs were clipped at feature edges the bias read −0.004: nodes at the
     // rim of the box's open front covered +0.015 of light from rays that leave the box (now
     // +0.003), hiding the −0.02 of the rest. The bounds leave room for seed changes, not for a
     // regression.
     assert!(
-        a.hole_fraction < 0.04,
+        a.hole_fraction < 0.02,
         "hole/disagreement fraction {}",
         a.hole_fraction
     );
-    assert!(a.mean_bias.abs() < 0.025, "mean bias {}", a.mean_bias);
+    assert!(a.mean_bias.abs() < 0.02, "mean bias {}", a.mean_bias);
     assert!(a.escaped < 0.006, "escaping rays covered: {}", a.escaped);
     assert!(
-        a.median < 0.02 && a.p90 < 0.07,
+        a.median < 0.02 && a.p90 < 0.05,
         "per-point errors median {} p90 {}",
         a.median,
         a.p90
@@ -317,14 +318,15 @@ fn micro_buffers_agree_on_sponza() {
     let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
         return;
     };
-    // Measured (300k points): R = 16 disagreement 0.086, bias −0.016, median per-point error
-    // 0.017; R = 8 0.071, −0.006, 0.014. Four fixes brought it there from −0.076 / −0.13:
+    // Measured (300k points, multi-jittered pixel pattern): R = 16 disagreement 0.055, bias
+    // −0.012, median per-point error 0.015; R = 8 0.046, −0.013, 0.014 (with one offset shared by
+    // all pixels: 0.052, −0.012, 0.016 and 0.044, −0.008, 0.013). Four fixes brought it there from −0.076 / −0.13:
     // inner nodes average the leaves facing each side (Sponza's closed `twosided` meshes hid
     // their inner faces in the mean), discs lie in their triangle's plane (not tilted by the
     // shading normal), point-blank discs of neighbouring facets seen from behind are skipped
     // as overhangs, and so are those of convex edges' other faces (within 3 radii, normals up to
     // a little past perpendicular). The bounds hold that level, not a regression.
-    for (res, holes, bias, median) in [(16, 0.11, 0.03, 0.025), (8, 0.11, 0.03, 0.025)] {
+    for (res, holes, bias, median) in [(16, 0.08, 0.025, 0.02), (8, 0.08, 0.025, 0.02)] {
         let a = agreement(&scene, 300_000, 200, res);
         assert!(
             a.hole_fraction < holes,
@@ -364,10 +366,10 @@ fn occlusion_culling_changes_no_pixel() {
             let (mut exact, mut flushed, mut flushed_px) = (0, 0, 0);
             for q in &queries {
                 let (lq, _) = lobe_query(scene, q);
-                let jitter = rng.next_2d();
+                let (pattern, jitter) = (rng.next_u32(), rng.next_2d());
                 let post_before = stats[0].post_leaves;
                 for (v, occlusion) in [false, true].into_iter().enumerate() {
-                    buffer::setup_directions(&lq, jitter, &mut bufs[v]);
+                    buffer::setup_directions(&lq, pattern, jitter, &mut bufs[v]);
                     buffer::traverse_with(
                         &h,
                         &lq,
@@ -565,7 +567,7 @@ fn discs_stop_at_a_window_rim() {
                 lobe: 0,
                 hemi: Vec3::Z,
             };
-            buffer::setup_directions(&lq, rng.next_2d(), &mut buf);
+            buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
             buffer::traverse(h, &lq, threshold, &mut buf, &mut stats);
             for k in 0..256 {
                 let d = buf.dir[k];
@@ -676,7 +678,7 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
                 lobe: 0,
                 hemi: q.ns,
             };
-            buffer::setup_directions(&lq, Vec2::splat(0.5), &mut buf);
+            buffer::setup_directions(&lq, 0, Vec2::splat(0.5), &mut buf);
             buffer::traverse(h, &lq, 1.0, &mut buf, &mut stats);
             for k in 0..256 {
                 let Some(&leaf) = leaf_of.get(&buf.index[k]) else {
@@ -724,4 +726,78 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
         (along_geometric - 1.0).abs() > 2.0 * (along_shading - 1.0).abs(),
         "the test must tell the normals apart ({along_geometric})"
     );
+}
+
+/// The cosine lobe's shortcut in `rim_pdf_max` returns exactly what the four rim points give
+/// through the generic pdf (one- and two-sided diffuse from both sides, plastic's diffuse lobe,
+/// a blend's), and a glossy lobe still takes the generic path.
+#[test]
+fn rim_pdf_shortcut_matches_the_four_rim_points() {
+    use microrender::material::{Bsdf, Material, Microfacet};
+    use microrender::texture::Tex;
+    let mut two = Material::diffuse("two", Rgb::splat(0.5));
+    two.two_sided = true;
+    let plastic = Bsdf::Plastic {
+        diffuse: Tex::Const(Rgb::splat(0.4)),
+        specular: Rgb::ONE,
+        eta: 1.5,
+        alpha: 0.2,
+        nonlinear: false,
+        distribution: Microfacet::Ggx,
+    };
+    let mut plastic_m = Material::diffuse("plastic", Rgb::ZERO);
+    plastic_m.bsdf = plastic.clone();
+    let mut blend = Material::diffuse("blend", Rgb::ZERO);
+    blend.bsdf = Bsdf::Blend {
+        a: Box::new(plastic),
+        b: Box::new(Bsdf::Diffuse {
+            reflectance: Tex::Const(Rgb::splat(0.7)),
+        }),
+        weight: Tex::Const(Rgb::splat(0.3)),
+    };
+    let cases = [
+        (Material::diffuse("one", Rgb::splat(0.5)), 0, true),
+        (two, 0, true),
+        (plastic_m.clone(), 1, true),
+        (plastic_m, 0, false),
+        (blend.clone(), 2, true),
+        (blend, 1, true),
+    ];
+    let images = vec![];
+    let mut rng = Pcg32::new(17, 3);
+    for (m, lobe, cosine) in &cases {
+        assert_eq!(m.lobe_is_cosine(*lobe), *cosine, "{}", m.name);
+        for _ in 0..20_000 {
+            let sphere = |u: Vec2| {
+                let z = 1.0 - 2.0 * u.x;
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                let phi = 2.0 * std::f32::consts::PI * u.y;
+                Vec3::new(r * phi.cos(), r * phi.sin(), z)
+            };
+            let (wl, wo) = (sphere(rng.next_2d()), sphere(rng.next_2d()));
+            let sin_beta = rng.next_f32() * 1.2;
+            let q = LobeQuery {
+                x: Vec3::ZERO,
+                frame: Frame::from_normal(Vec3::Z),
+                wo,
+                material: m,
+                ctx: BsdfCtx {
+                    images: &images,
+                    uv: Vec2::ZERO,
+                },
+                lobe: *lobe,
+                hemi: Vec3::Z,
+            };
+            let s = sin_beta.min(1.0);
+            let c = (1.0 - s * s).max(0.0).sqrt();
+            let f = Frame::from_normal(wl);
+            let mut want = 0.0f32;
+            for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
+                let w = wl * c + (f.s * a + f.t * b) * s;
+                want = want.max(m.lobe_pdf(&q.ctx, *lobe, wo, w));
+            }
+            let got = buffer::rim_pdf_max(&q, wl, sin_beta);
+            assert_eq!(got.to_bits(), want.to_bits(), "{} wl {wl} wo {wo}", m.name);
+        }
+    }
 }

@@ -326,14 +326,27 @@ __kernel void lobe_probe(__global const GpuMaterial* mats, __global const float*
 "#;
 
 fn run_probe(dev: &DeviceInfo, materials: &[Material], input: &[f32]) -> Vec<f32> {
+    run_kernel(dev, materials, PROBE, "lobe_probe", input, input.len())
+}
+
+/// Builds the micro program with `src` appended and runs kernel `name(mats, in, n, out)` over
+/// `n = input.len() / 16` work-items.
+fn run_kernel(
+    dev: &DeviceInfo,
+    materials: &[Material],
+    src: &str,
+    name: &str,
+    input: &[f32],
+    out_len: usize,
+) -> Vec<f32> {
     use opencl3::command_queue::CommandQueue;
     use opencl3::kernel::{ExecuteKernel, Kernel};
     use opencl3::memory::{Buffer, CL_MEM_READ_ONLY, CL_MEM_WRITE_ONLY};
     use opencl3::types::CL_BLOCKING;
     let d = ClDevice::open(dev.clone()).unwrap();
-    let src = program::micro_program(materials, 8, Some(PROBE)).expect("snippets for all");
+    let src = program::micro_program(materials, 8, Some(src)).expect("snippets for all");
     let prog = program::build(&d, &src).unwrap_or_else(|e| panic!("{e}"));
-    let k = Kernel::create(&prog, "lobe_probe").unwrap();
+    let k = Kernel::create(&prog, name).unwrap();
     #[allow(deprecated)]
     let q = CommandQueue::create_default(&d.context, 0).unwrap();
     let mats = gpu_materials(materials);
@@ -353,13 +366,9 @@ fn run_probe(dev: &DeviceInfo, materials: &[Material], input: &[f32]) -> Vec<f32
             std::ptr::null_mut(),
         )
         .unwrap();
-        let ob = Buffer::<f32>::create(
-            &d.context,
-            CL_MEM_WRITE_ONLY,
-            input.len(),
-            std::ptr::null_mut(),
-        )
-        .unwrap();
+        let ob =
+            Buffer::<f32>::create(&d.context, CL_MEM_WRITE_ONLY, out_len, std::ptr::null_mut())
+                .unwrap();
         q.enqueue_write_buffer(&mut mb, CL_BLOCKING, 0, &mats, &[])
             .unwrap();
         q.enqueue_write_buffer(&mut ib, CL_BLOCKING, 0, input, &[])
@@ -374,7 +383,7 @@ fn run_probe(dev: &DeviceInfo, materials: &[Material], input: &[f32]) -> Vec<f32
             .enqueue_nd_range(&q)
             .unwrap();
         ev.wait().unwrap();
-        let mut out = vec![0.0f32; input.len()];
+        let mut out = vec![0.0f32; out_len];
         q.enqueue_read_buffer(&ob, CL_BLOCKING, 0, &mut out, &[])
             .unwrap();
         out
@@ -663,4 +672,72 @@ fn batch_split_across_devices_matches_one_device() {
         two.stats.shares
     );
     assert_eq!(two.stats.tasks, tasks.len() as u64);
+}
+
+/// Cases: (n, seed, jitter) per work-item; out: the n² sample positions of the pattern.
+const PATTERN_PROBE: &str = r#"
+__kernel void pattern_probe(__global const GpuMaterial* mats, __global const float* in, uint n, __global float* out) {
+    uint g = get_global_id(0);
+    if (g >= n) return;
+    __global const float* c = in + 16 * g;
+    uint res = as_uint(c[0]), seed = as_uint(c[1]);
+    float2 jitter = (float2)(c[2], c[3]);
+    for (uint j = 0; j < res; j++)
+        for (uint i = 0; i < res; i++) {
+            float2 s = multi_jittered(i, j, res, seed, jitter);
+            out[g * 2 * 24 * 24 + 2 * (j * res + i)] = s.x;
+            out[g * 2 * 24 * 24 + 2 * (j * res + i) + 1] = s.y;
+        }
+}
+"#;
+
+/// The pixel pattern's OpenCL twin places every sample where the Rust one does (the permutations
+/// are integer code, so the cells agree exactly; positions up to the division's rounding).
+#[test]
+fn opencl_pixel_pattern_matches_the_rust_pattern() {
+    let Some(dev) = device() else { return };
+    let cases: Vec<(u32, u32, [f32; 2])> = vec![
+        (8, 0, [0.5, 0.5]),
+        (8, 0xdead_beef, [0.0, 0.999]),
+        (12, 77, [0.3, 0.7]),
+        (16, u32::MAX, [0.9, 0.1]),
+        (24, 0x8000_0001, [0.25, 0.75]),
+        (5, 12345, [0.6, 0.4]),
+    ];
+    let mut input = vec![0.0f32; 16 * cases.len()];
+    for (c, &(n, seed, j)) in cases.iter().enumerate() {
+        input[16 * c] = f32::from_bits(n);
+        input[16 * c + 1] = f32::from_bits(seed);
+        input[16 * c + 2] = j[0];
+        input[16 * c + 3] = j[1];
+    }
+    let materials = vec![Material::diffuse("lambert", Rgb::splat(0.5))];
+    let stride = 2 * 24 * 24;
+    let out = run_kernel(
+        &dev,
+        &materials,
+        PATTERN_PROBE,
+        "pattern_probe",
+        &input,
+        stride * cases.len(),
+    );
+    for (c, &(n, seed, j)) in cases.iter().enumerate() {
+        for jj in 0..n {
+            for ii in 0..n {
+                let k = (jj * n + ii) as usize;
+                let r = microrender::sampling::multi_jittered(ii, jj, n, seed, Vec2::from_array(j));
+                let g = Vec2::new(out[c * stride + 2 * k], out[c * stride + 2 * k + 1]);
+                let nn = (n * n) as f32;
+                assert_eq!(
+                    ((g * nn).floor()).to_array(),
+                    ((r * nn).floor()).to_array(),
+                    "n {n} seed {seed:#x} cell ({ii},{jj}): OpenCL {g} vs Rust {r}"
+                );
+                assert!(
+                    (g - r).abs().max_element() <= 2e-7,
+                    "n {n} seed {seed:#x}: {g} vs {r}"
+                );
+            }
+        }
+    }
 }

@@ -115,6 +115,10 @@ pub fn micro_program(
     );
     p.push("<generated structs>", &typedefs);
     p.push("src/sampling/warp.cl", include_str!("../sampling/warp.cl"));
+    p.push(
+        "src/sampling/pattern.cl",
+        include_str!("../sampling/pattern.cl"),
+    );
     // Leaf models (with their helpers, each file once), the leaf dispatch, then the composites
     // that call it, then the top-level dispatch over all of them.
     let mut files: Vec<&'static str> = vec![];

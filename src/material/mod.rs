@@ -137,6 +137,7 @@ impl Material {
     /// Maps (wo, wi) to the side the BSDF is defined on: two-sided materials see their back side
     /// as the front.
     #[inline]
+    #[inline]
     fn orient(&self, wo: Vec3, wi: Vec3) -> (Vec3, Vec3, bool) {
         if self.two_sided && wo.z < 0.0 {
             (
@@ -180,6 +181,23 @@ impl Material {
     }
     pub fn lobe_transmits(&self, lobe: usize) -> bool {
         self.bsdf.lobe_transmits(lobe)
+    }
+    /// Whether lobe `lobe` is a cosine lobe: its pdf depends on the directions' heights (z) only.
+    pub fn lobe_is_cosine(&self, lobe: usize) -> bool {
+        self.bsdf.lobe_is_cosine(lobe)
+    }
+    /// [`Material::lobe_pdf`] of a cosine lobe ([`Material::lobe_is_cosine`]) without the model
+    /// dispatch: the micro traversal asks it of nearly every node it visits.
+    #[inline]
+    pub fn cosine_lobe_pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
+        let (wo, wi, _) = self.orient(wo, wi);
+        lambert::pdf(wo, wi)
+    }
+    /// [`Material::lobe_inverse_square`] of a cosine lobe, without the model dispatch.
+    #[inline]
+    pub fn cosine_lobe_inverse_square(&self, wo: Vec3, wi: Vec3) -> Option<Vec2> {
+        let (wo, wi, _) = self.orient(wo, wi);
+        lambert::inverse_square(wo, wi)
     }
     /// Samples lobe `lobe` from polar parameters `(u1 radial, u2 angular)`: `(wi, f·cos/pdf, pdf)`.
     pub fn lobe_sample(
@@ -512,6 +530,16 @@ impl Bsdf {
         }
     }
 
+    pub fn lobe_is_cosine(&self, lobe: usize) -> bool {
+        match self {
+            Bsdf::Blend { a, b, .. } => {
+                let (c, l) = Self::blend_lobe(a, b, lobe);
+                c.lobe_is_cosine(l)
+            }
+            _ => matches!(self.lobe_model(lobe), Some(LobeModel::Cosine)),
+        }
+    }
+
     pub fn lobe_count(&self) -> usize {
         match self {
             Bsdf::Diffuse { .. } | Bsdf::OrenNayar { .. } => 1,
@@ -531,25 +559,23 @@ impl Bsdf {
         weight: &Tex,
         lobe: usize,
     ) -> (&'s Bsdf, usize, f32) {
-        let na = a.lobe_count();
         let w = Self::blend_weight(ctx, weight);
-        if lobe < na {
-            (a, lobe, 1.0 - w)
-        } else {
-            (b, lobe - na, w)
-        }
+        let (c, l) = Self::blend_lobe(a, b, lobe);
+        (c, l, if lobe < a.lobe_count() { 1.0 - w } else { w })
+    }
+
+    /// For a blend: the component holding `lobe` and its index there.
+    fn blend_lobe<'s>(a: &'s Bsdf, b: &'s Bsdf, lobe: usize) -> (&'s Bsdf, usize) {
+        let na = a.lobe_count();
+        if lobe < na { (a, lobe) } else { (b, lobe - na) }
     }
 
     pub fn lobe_transmits(&self, lobe: usize) -> bool {
         match self {
             Bsdf::Dielectric { .. } => lobe == 1,
             Bsdf::Blend { a, b, .. } => {
-                let na = a.lobe_count();
-                if lobe < na {
-                    a.lobe_transmits(lobe)
-                } else {
-                    b.lobe_transmits(lobe - na)
-                }
+                let (c, l) = Self::blend_lobe(a, b, lobe);
+                c.lobe_transmits(l)
             }
             _ => false,
         }

@@ -1,7 +1,7 @@
 //! Micro-buffers: one tiny importance-warped render of the point hierarchy per gather point and
 //! lobe. Pixel (i, j) → unit square → concentric disc → polar parameters (u1 = ρ², u2 = φ/2π) →
 //! the lobe's own `sample`, so every pixel carries probability mass 1/N and covers a solid angle of
-//! about `1 / (N · pdf)`. Traversal refines nodes that cover more than `threshold` pixels
+//! about `1 / (N · pdf)`; inside its pixel each sample sits where a multi-jittered pattern puts it. Traversal refines nodes that cover more than `threshold` pixels
 //! (`Ω · N · pdf`), splats the others through the lobe's analytic inverse with a depth test, and
 //! resolves leaves larger than a pixel by ray–disc tests afterwards. On the CPU, subtrees wholly
 //! behind what the buffer already shows are skipped (an exact test against 4×4-pixel tiles). The
@@ -15,7 +15,7 @@ use super::hierarchy::{
 };
 use crate::material::{BsdfCtx, Material};
 use crate::math::{Frame, PI, Rgb, Vec2, Vec3};
-use crate::sampling::square_to_polar_params;
+use crate::sampling::{multi_jittered, square_to_polar_params};
 
 pub const NO_NODE: u32 = u32::MAX;
 /// Largest post-traversal list per buffer (the OpenCL kernel uses the same fixed size).
@@ -63,6 +63,10 @@ pub struct MicroBuffer {
     /// farthest depth they show (refreshed lazily, `tile_dirty`).
     pub tiles: Vec<Tile>,
     pub tile_dirty: Vec<bool>,
+    /// Tile of each pixel (no divisions on the splat's path).
+    pub tile_index: Vec<u16>,
+    /// Whether the pixel holds a sample (its weight is not zero).
+    pub live: Vec<bool>,
 }
 
 /// Side of an occlusion tile in pixels.
@@ -100,22 +104,40 @@ impl MicroBuffer {
                 ntiles
             ],
             tile_dirty: vec![false; ntiles],
+            tile_index: (0..n)
+                .map(|k| {
+                    let (i, j) = (k as u32 % res, k as u32 / res);
+                    ((j / TILE) * res.div_ceil(TILE) + i / TILE) as u16
+                })
+                .collect(),
+            live: vec![false; n],
         }
     }
 
     /// Tile of pixel `k`.
     #[inline]
     pub fn tile_of(&self, k: usize) -> usize {
-        let (i, j) = (k as u32 % self.res, k as u32 / self.res);
-        ((j / TILE) * self.res.div_ceil(TILE) + i / TILE) as usize
+        self.tile_index[k] as usize
     }
 
     /// Pixel indices of tile `t`.
     pub fn tile_pixels(&self, t: usize) -> impl Iterator<Item = usize> + use<> {
-        let (res, tw) = (self.res, self.res.div_ceil(TILE));
-        let (i0, j0) = ((t as u32 % tw) * TILE, (t as u32 / tw) * TILE);
-        (j0..(j0 + TILE).min(res))
-            .flat_map(move |j| (i0..(i0 + TILE).min(res)).map(move |i| (j * res + i) as usize))
+        let res = self.res as usize;
+        self.tile_rows(t)
+            .flat_map(move |(j, cols)| cols.map(move |i| j * res + i))
+    }
+
+    /// Rows of tile `t`: (row, columns).
+    #[inline]
+    pub fn tile_rows(
+        &self,
+        t: usize,
+    ) -> impl Iterator<Item = (usize, std::ops::Range<usize>)> + use<> {
+        let (res, tw) = (self.res as usize, self.res.div_ceil(TILE) as usize);
+        let tile = TILE as usize;
+        let (i0, j0) = ((t % tw) * tile, (t / tw) * tile);
+        let cols = i0..(i0 + tile).min(res);
+        (j0..(j0 + tile).min(res)).map(move |j| (j, cols.clone()))
     }
 
     /// Writes pixel `k`'s owner and depth.
@@ -165,9 +187,13 @@ impl MicroBuffer {
     pub fn tile_max_depth(&mut self, t: usize) -> f32 {
         if self.tile_dirty[t] {
             let mut m = 0.0f32;
-            for k in self.tile_pixels(t) {
-                if self.weight[k] != Rgb::ZERO {
-                    m = m.max(self.depth[k]);
+            let res = self.res as usize;
+            for (j, cols) in self.tile_rows(t) {
+                let row = j * res + cols.start..j * res + cols.end;
+                for (&depth, &live) in self.depth[row.clone()].iter().zip(&self.live[row]) {
+                    if live {
+                        m = m.max(depth);
+                    }
                 }
             }
             self.tiles[t].max_depth = m;
@@ -268,11 +294,30 @@ pub fn overhang(leaf: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
         && hemi.dot(a) > OVERHANG_FACING
 }
 
+/// The lobe's pdf at local direction `wl`; `cosine`: the lobe is a cosine lobe (no dispatch).
+#[inline]
+fn lobe_pdf_at(q: &LobeQuery, cosine: bool, wl: Vec3) -> f32 {
+    if cosine {
+        q.material.cosine_lobe_pdf(q.wo, wl)
+    } else {
+        q.material.lobe_pdf(&q.ctx, q.lobe, q.wo, wl)
+    }
+}
+
 /// Largest lobe pdf at four points on the rim of the cone of half-angle asin(`sin_beta`) around
 /// local direction `wl`.
 pub fn rim_pdf_max(q: &LobeQuery, wl: Vec3, sin_beta: f32) -> f32 {
     let s = sin_beta.min(1.0);
     let c = (1.0 - s * s).max(0.0).sqrt();
+    if q.material.lobe_is_cosine(q.lobe) {
+        // The four points' heights are wl.z·c ± wl.x·s and wl.z·c ± wl.y·s (the frame's tangents
+        // have z = ∓wl.x and −wl.y): a pdf of the height alone peaks at the highest or, seen from
+        // a two-sided surface's back, the lowest. The same values as below, a third of the cost.
+        let m = wl.x.abs().max(wl.y.abs());
+        let (hi, lo) = (wl.z * c + m * s, wl.z * c + (-m) * s);
+        let pdf = |z: f32| q.material.cosine_lobe_pdf(q.wo, Vec3::new(0.0, 0.0, z));
+        return pdf(hi).max(pdf(lo));
+    }
     let f = Frame::from_normal(wl);
     let mut m = 0.0f32;
     for (a, b) in [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)] {
@@ -331,8 +376,14 @@ pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
 #[inline]
 pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
     let v = node.center() - x;
+    coverage_depth_from(node, v, v.length_squared(), x, dir)
+}
+
+/// [`coverage_depth`] given `v` = centre − `x` and `vv` = |v|² (a splat's pixels share them).
+#[inline]
+pub fn coverage_depth_from(node: &Node, v: Vec3, vv: f32, x: Vec3, dir: Vec3) -> f32 {
     let tc = v.dot(dir);
-    let miss2 = v.length_squared() - tc * tc;
+    let miss2 = vv - tc * tc;
     if tc <= 0.0 || miss2 > node.radius * node.radius {
         return f32::INFINITY;
     }
@@ -370,17 +421,15 @@ pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
 #[inline]
 pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut MicroBuffer) {
     let res = buf.res as i32;
-    for dj in -1..=1 {
-        for di in -1..=1 {
-            let (a, b) = (pi + di, pj + dj);
-            if a < 0 || b < 0 || a >= res || b >= res {
-                continue;
-            }
+    let v = node.center() - x;
+    let vv = v.length_squared();
+    for b in (pj - 1).max(0)..=(pj + 1).min(res - 1) {
+        for a in (pi - 1).max(0)..=(pi + 1).min(res - 1) {
             let k = (b * res + a) as usize;
-            if buf.weight[k] == Rgb::ZERO {
+            if !buf.live[k] {
                 continue;
             }
-            let t = coverage_depth(node, x, buf.dir[k]);
+            let t = coverage_depth_from(node, v, vv, x, buf.dir[k]);
             if t < buf.depth[k] * DEPTH_TIE {
                 buf.set(k, t, i);
             }
@@ -388,17 +437,15 @@ pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut Micro
     }
 }
 
-/// Fills the pixel directions and weights of `buf` for a lobe; `jitter` ∈ [0,1)² offsets every
-/// pixel's sample inside its pixel (one offset per gather point, so pixels stay disjoint).
-pub fn setup_directions(q: &LobeQuery, jitter: Vec2, buf: &mut MicroBuffer) {
+/// Fills the pixel directions and weights of `buf` for a lobe. Each pixel's sample lies inside
+/// the pixel, where the multi-jittered pattern `pattern` (seed) with offset `jitter` ∈ [0,1)² puts
+/// it: pixels stay disjoint, and the buffer's samples are stratified on the fine scale too.
+pub fn setup_directions(q: &LobeQuery, pattern: u32, jitter: Vec2, buf: &mut MicroBuffer) {
     let res = buf.res;
     for j in 0..res {
         for i in 0..res {
             let k = (j * res + i) as usize;
-            let sq = Vec2::new(
-                (i as f32 + jitter.x) / res as f32,
-                (j as f32 + jitter.y) / res as f32,
-            );
+            let sq = multi_jittered(i, j, res, pattern, jitter);
             let u = square_to_polar_params(sq);
             match q.material.lobe_sample(&q.ctx, q.lobe, q.wo, u) {
                 Some((wi, w, _)) if w.is_finite() => {
@@ -410,6 +457,7 @@ pub fn setup_directions(q: &LobeQuery, jitter: Vec2, buf: &mut MicroBuffer) {
                     buf.weight[k] = Rgb::ZERO;
                 }
             }
+            buf.live[k] = buf.weight[k] != Rgb::ZERO;
             buf.depth[k] = f32::INFINITY;
             buf.index[k] = NO_NODE;
         }
@@ -443,14 +491,22 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
         if buf.tile_max_depth(t) <= near {
             continue;
         }
-        for k in buf.tile_pixels(t) {
-            let tc = v.dot(buf.dir[k]);
-            let m2 = d2 - tc * tc;
-            if tc <= 0.0 || m2 > r2 {
-                continue;
-            }
-            if buf.depth[k] > tc - (r2 - m2).sqrt() {
-                return false;
+        let res = buf.res as usize;
+        for (j, cols) in buf.tile_rows(t) {
+            let row = j * res;
+            let (dirs, depths) = (
+                &buf.dir[row + cols.start..row + cols.end],
+                &buf.depth[row + cols.start..row + cols.end],
+            );
+            for (dir, &depth) in dirs.iter().zip(depths) {
+                let tc = v.dot(*dir);
+                let m2 = d2 - tc * tc;
+                if tc <= 0.0 || m2 > r2 {
+                    continue;
+                }
+                if depth > tc - (r2 - m2).sqrt() {
+                    return false;
+                }
             }
         }
     }
@@ -490,6 +546,7 @@ pub fn traverse_with(
     }
     let res = buf.res;
     let npix = (res * res) as f32;
+    let cosine = q.material.lobe_is_cosine(q.lobe);
     let mut stack = [(0u32, 0u32); MAX_STACK];
     let mut sp = 0usize;
     stack[sp] = (0, h.leaves);
@@ -516,7 +573,7 @@ pub fn traverse_with(
             let w = v / d;
             let wl = q.frame.to_local(w);
             let omega = sphere_solid_angle(node.radius, d);
-            let mut pdf = q.material.lobe_pdf(&q.ctx, q.lobe, q.wo, wl);
+            let mut pdf = lobe_pdf_at(q, cosine, wl);
             if omega * npix * pdf <= threshold
                 && omega * npix * pdf.max(crate::math::INV_PI) > threshold
             {
@@ -528,7 +585,11 @@ pub fn traverse_with(
             if cover > threshold {
                 refine = true;
                 test_occlusion = cover > OCCLUSION_COVER * threshold;
-            } else if let Some(sq) = q.material.lobe_inverse_square(&q.ctx, q.lobe, q.wo, wl) {
+            } else if let Some(sq) = if cosine {
+                q.material.cosine_lobe_inverse_square(q.wo, wl)
+            } else {
+                q.material.lobe_inverse_square(&q.ctx, q.lobe, q.wo, wl)
+            } {
                 refine = false;
                 splat_px = Some(square_to_pixel(sq, res));
             } else {
@@ -579,7 +640,7 @@ pub fn traverse_with(
 pub fn resolve_leaf(nodes: &[Node], i: u32, x: Vec3, buf: &mut MicroBuffer) {
     let node = &nodes[i as usize];
     for k in 0..buf.dir.len() {
-        if buf.weight[k] == Rgb::ZERO {
+        if !buf.live[k] {
             continue;
         }
         let t = ray_disc(node, x, buf.dir[k]);

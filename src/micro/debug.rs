@@ -79,7 +79,12 @@ pub fn microbuffer_image(
             lobe: t.lobe as usize,
             hemi: Vec3::from_array(t.hemi),
         };
-        buffer::setup_directions(&lq, crate::math::Vec2::from_array(t.jitter), &mut buf);
+        buffer::setup_directions(
+            &lq,
+            t.pattern,
+            crate::math::Vec2::from_array(t.jitter),
+            &mut buf,
+        );
         buffer::traverse(h, &lq, params.threshold, &mut buf, &mut stats);
         for k in 0..(res * res) as usize {
             let (i, j) = (k as u32 % res, k as u32 / res);

@@ -1,6 +1,7 @@
 // OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
-// struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the material
-// snippets with their dispatch (mat_lobe_sample / mat_lobe_pdf / mat_lobe_inverse), and defines
+// struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the pixel pattern
+// (sampling/pattern.cl), the material snippets with their dispatch (mat_lobe_sample /
+// mat_lobe_pdf / mat_lobe_inverse), and defines
 // RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NODE_CLIPPED, NO_NODE, DEPTH_TIE,
 // OVERHANG_RADII, OVERHANG_FACING.
 
@@ -12,6 +13,7 @@ inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]
 typedef struct {
     float3 x, s, t, n, wo, hemi, albedo;
     float2 jitter;
+    uint pattern;
     uint lobe;
     __global const GpuMaterial* m;
 } LobeQuery;
@@ -35,7 +37,7 @@ inline float sphere_solid_angle(float r, float d) {
 // Direction and weight of pixel k (what setup_directions stores on the CPU). 0: no sample.
 inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight) {
     uint i = k % RES, j = k / RES;
-    float2 sq = (float2)(((float)i + q->jitter.x) / (float)RES, ((float)j + q->jitter.y) / (float)RES);
+    float2 sq = multi_jittered(i, j, RES, q->pattern, q->jitter);
     float2 u = square_to_polar_params(sq);
     float3 wi, w;
     float pdf;
@@ -244,6 +246,7 @@ inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMateria
     q.x = gld3(t->x); q.s = gld3(t->s); q.t = gld3(t->t); q.n = gld3(t->n);
     q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo);
     q.jitter = (float2)(t->jitter[0], t->jitter[1]);
+    q.pattern = t->pattern;
     q.lobe = t->lobe;
     q.m = mats + t->material;
     return q;

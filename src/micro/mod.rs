@@ -90,7 +90,7 @@ pub fn gather_task(
         lobe: task.lobe as usize,
         hemi: Vec3::from_array(task.hemi),
     };
-    buffer::setup_directions(&lq, Vec2::from_array(task.jitter), buf);
+    buffer::setup_directions(&lq, task.pattern, Vec2::from_array(task.jitter), buf);
     buffer::traverse(h, &lq, params.threshold, buf, stats);
     buffer::sum(h, &lq, buf, background, stats)
 }

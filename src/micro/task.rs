@@ -1,5 +1,5 @@
 //! Lobe tasks: one micro-buffer to render, i.e. one (gather point, lobe) pair, fully prepared on the
-//! host (ray origin, shading frame, hemisphere, pixel jitter, albedo at the point). The CPU and
+//! host (ray origin, shading frame, hemisphere, pixel pattern, albedo at the point). The CPU and
 //! OpenCL gathers consume the very same tasks, so their results can be compared one to one.
 
 use super::MicroQuery;
@@ -31,8 +31,9 @@ pub struct LobeTask {
     pub pad2: u32,
     /// Diffuse reflectance at the point (textures are evaluated here, on the host).
     pub albedo: [f32; 3],
-    pub pad3: u32,
-    /// Sub-pixel offset shared by all pixels of this buffer.
+    /// Seed of the buffer's multi-jittered pixel pattern ([`crate::sampling::multi_jittered`]).
+    pub pattern: u32,
+    /// Offset inside each pixel's sub-cell, shared by all pixels of this buffer.
     pub jitter: [f32; 2],
     pub uv: [f32; 2],
 }
@@ -40,7 +41,7 @@ pub struct LobeTask {
 cl_layout!(LobeTask, "LobeTask", {
     x: "float[3]", material: "uint", s: "float[3]", lobe: "uint", t: "float[3]", query: "uint",
     n: "float[3]", pad0: "uint", wo: "float[3]", pad1: "uint", hemi: "float[3]", pad2: "uint",
-    albedo: "float[3]", pad3: "uint", jitter: "float[2]", uv: "float[2]",
+    albedo: "float[3]", pattern: "uint", jitter: "float[2]", uv: "float[2]",
 });
 
 impl LobeTask {
@@ -74,6 +75,7 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
             let hemi = q.ns * hemi_sign;
             let ng_side = if q.ng.dot(hemi) >= 0.0 { q.ng } else { -q.ng };
             let j = rng.next_2d();
+            let pattern = rng.next_u32();
             out.push(LobeTask {
                 x: (q.p + ng_side * ray_epsilon(q.p)).to_array(),
                 material: q.material,
@@ -85,6 +87,7 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
                 wo: q.wo.to_array(),
                 hemi: hemi.to_array(),
                 albedo: material.lobe_albedo(&ctx, lobe).to_array(),
+                pattern,
                 jitter: j.to_array(),
                 uv: q.uv.to_array(),
                 ..Default::default()

@@ -19,31 +19,43 @@ pub fn square_to_concentric_disc(u: Vec2) -> Vec2 {
     Vec2::new(r * phi.cos(), r * phi.sin())
 }
 
-/// Inverse of [`square_to_concentric_disc`].
+/// Inverse of [`square_to_concentric_disc`]. The disc's four sectors (|x| ≥ |y| right and left,
+/// else top and bottom) give the square's coordinates from the arctangent of the sector's slope
+/// in [−1, 1], so no `atan2` with its range reduction is needed: the CPU traversal inverts a
+/// direction for every node it splats, and glibc's `atan2f` was a fifth of that cost.
 pub fn concentric_disc_to_square(p: Vec2) -> Vec2 {
     let r = p.length();
     if r == 0.0 {
         return Vec2::splat(0.5);
     }
-    let mut phi = p.y.atan2(p.x);
-    if phi < -PI / 4.0 {
-        phi += 2.0 * PI;
-    }
-    let (a, b);
-    if phi < PI / 4.0 {
-        a = r;
-        b = phi * a / (PI / 4.0);
-    } else if phi < 3.0 * PI / 4.0 {
-        b = r;
-        a = -(phi - PI / 2.0) * b / (PI / 4.0);
-    } else if phi < 5.0 * PI / 4.0 {
-        a = -r;
-        b = (phi - PI) * a / (PI / 4.0);
+    let k = r * (4.0 / PI);
+    let (a, b) = if p.x.abs() >= p.y.abs() {
+        // Right (x > 0) and left sectors: the square's edge a = ±r, b along it.
+        let t = atan_unit(p.y / p.x);
+        if p.x > 0.0 { (r, k * t) } else { (-r, -k * t) }
     } else {
-        b = -r;
-        a = -(phi - 3.0 * PI / 2.0) * b / (PI / 4.0);
-    }
+        let t = atan_unit(p.x / p.y);
+        if p.y > 0.0 { (k * t, r) } else { (-k * t, -r) }
+    };
     Vec2::new((a + 1.0) * 0.5, (b + 1.0) * 0.5)
+}
+
+/// Arctangent of `t` ∈ [−1, 1] to within a few ulps: folded onto |t| ≤ tan(π/8) by
+/// atan t = π/4 + atan((t − 1)/(t + 1)), then Cephes' `atanf` polynomial.
+#[inline]
+pub fn atan_unit(t: f32) -> f32 {
+    let (x, offset) = if t > 0.414_213_57 {
+        ((t - 1.0) / (t + 1.0), PI / 4.0)
+    } else if t < -0.414_213_57 {
+        ((t + 1.0) / (1.0 - t), -PI / 4.0)
+    } else {
+        (t, 0.0)
+    };
+    let z = x * x;
+    let y =
+        (((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1) * z * x
+            + x;
+    offset + y
 }
 
 /// Square → polar parameters of the concentric disc: `(u1 = ρ², u2 = φ/2π)`. This is how a
@@ -126,6 +138,47 @@ pub fn square_to_triangle(u: Vec2) -> Vec2 {
 mod tests {
     use super::*;
     use crate::sampling::Pcg32;
+
+    #[test]
+    fn atan_unit_is_accurate() {
+        let mut worst = 0.0f64;
+        for k in -100_000..=100_000 {
+            let t = k as f32 / 100_000.0;
+            let e = (atan_unit(t) as f64 - (t as f64).atan()).abs();
+            worst = worst.max(e);
+        }
+        // A few ulps of π/4.
+        assert!(worst < 3e-7, "worst error {worst:e}");
+    }
+
+    #[test]
+    fn concentric_inverse_matches_the_polar_form() {
+        // Against the textbook inverse through atan2, sector by sector.
+        let mut rng = crate::sampling::Pcg32::new(5, 1);
+        for _ in 0..100_000 {
+            let p = square_to_concentric_disc(rng.next_2d());
+            let r = p.length();
+            let mut phi = p.y.atan2(p.x);
+            if phi < -PI / 4.0 {
+                phi += 2.0 * PI;
+            }
+            let (a, b) = if phi < PI / 4.0 {
+                (r, phi * r / (PI / 4.0))
+            } else if phi < 3.0 * PI / 4.0 {
+                (-(phi - PI / 2.0) * r / (PI / 4.0), r)
+            } else if phi < 5.0 * PI / 4.0 {
+                (-r, (phi - PI) * -r / (PI / 4.0))
+            } else {
+                (-(phi - 3.0 * PI / 2.0) * -r / (PI / 4.0), -r)
+            };
+            let want = Vec2::new((a + 1.0) * 0.5, (b + 1.0) * 0.5);
+            let got = concentric_disc_to_square(p);
+            assert!(
+                (got - want).abs().max_element() < 1e-6,
+                "{p}: {got} vs {want}"
+            );
+        }
+    }
 
     #[test]
     fn concentric_round_trip() {
