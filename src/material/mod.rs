@@ -137,7 +137,6 @@ impl Material {
     /// Maps (wo, wi) to the side the BSDF is defined on: two-sided materials see their back side
     /// as the front.
     #[inline]
-    #[inline]
     fn orient(&self, wo: Vec3, wi: Vec3) -> (Vec3, Vec3, bool) {
         if self.two_sided && wo.z < 0.0 {
             (

@@ -13,7 +13,8 @@ inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]
 typedef struct {
     float3 x, s, t, n, wo, hemi, albedo;
     float2 jitter;
-    uint pattern;
+    // The pixel pattern's permutations, tabulated once (pixel samples are recomputed per use).
+    uchar sub_col[RES], sub_row[RES];
     uint lobe;
     __global const GpuMaterial* m;
 } LobeQuery;
@@ -37,7 +38,7 @@ inline float sphere_solid_angle(float r, float d) {
 // Direction and weight of pixel k (what setup_directions stores on the CPU). 0: no sample.
 inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight) {
     uint i = k % RES, j = k / RES;
-    float2 sq = multi_jittered(i, j, RES, q->pattern, q->jitter);
+    float2 sq = multi_jittered_at(i, j, RES, q->sub_col[j], q->sub_row[i], q->jitter);
     float2 u = square_to_polar_params(sq);
     float3 wi, w;
     float pdf;
@@ -246,7 +247,10 @@ inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMateria
     q.x = gld3(t->x); q.s = gld3(t->s); q.t = gld3(t->t); q.n = gld3(t->n);
     q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo);
     q.jitter = (float2)(t->jitter[0], t->jitter[1]);
-    q.pattern = t->pattern;
+    for (uint r = 0; r < RES; r++) {
+        q.sub_col[r] = (uchar)permute(r, RES, pattern_seed_x(t->pattern));
+        q.sub_row[r] = (uchar)permute(r, RES, pattern_seed_y(t->pattern));
+    }
     q.lobe = t->lobe;
     q.m = mats + t->material;
     return q;

@@ -21,9 +21,16 @@ inline uint permute(uint i, uint len, uint seed) {
     return x;
 }
 
-inline float2 multi_jittered(uint i, uint j, uint n, uint seed, float2 jitter) {
-    uint sx = seed, sy = rotate(seed, 16u) ^ 0x68e31da5u;
+// Seeds of the two permutations (sub-columns along rows, sub-rows along columns).
+inline uint pattern_seed_x(uint seed) { return seed; }
+inline uint pattern_seed_y(uint seed) { return rotate(seed, 16u) ^ 0x68e31da5u; }
+
+// Sample of cell (i, j) given its sub-column (permute(j)) and sub-row (permute(i)).
+inline float2 multi_jittered_at(uint i, uint j, uint n, uint sub_col, uint sub_row, float2 jitter) {
     float nn = (float)(n * n);
-    return (float2)(((float)(i * n + permute(j, n, sx)) + jitter.x) / nn,
-                    ((float)(j * n + permute(i, n, sy)) + jitter.y) / nn);
+    return (float2)(((float)(i * n + sub_col) + jitter.x) / nn, ((float)(j * n + sub_row) + jitter.y) / nn);
+}
+
+inline float2 multi_jittered(uint i, uint j, uint n, uint seed, float2 jitter) {
+    return multi_jittered_at(i, j, n, permute(j, n, pattern_seed_x(seed)), permute(i, n, pattern_seed_y(seed)), jitter);
 }

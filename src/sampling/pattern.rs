@@ -41,7 +41,7 @@ fn scramble(mut x: u32, mask: u32, seed: u32) -> u32 {
 
 /// Seeds of the two permutations (sub-columns along rows, sub-rows along columns).
 #[inline]
-fn axis_seeds(seed: u32) -> (u32, u32) {
+pub fn pattern_seeds(seed: u32) -> (u32, u32) {
     (seed, seed.rotate_left(16) ^ 0x68e3_1da5)
 }
 
@@ -49,12 +49,19 @@ fn axis_seeds(seed: u32) -> (u32, u32) {
 /// `permute(j)` and sub-row `permute(i)` of its own n×n sub-grid, offset there by `jitter` ∈ [0,1)².
 /// Each of the n² thin columns and thin rows of the square then holds exactly one sample.
 pub fn multi_jittered(i: u32, j: u32, n: u32, seed: u32, jitter: Vec2) -> Vec2 {
-    let (sx, sy) = axis_seeds(seed);
+    let (sx, sy) = pattern_seeds(seed);
+    multi_jittered_at(i, j, n, permute(j, n, sx), permute(i, n, sy), jitter)
+}
+
+/// [`multi_jittered`] given the cell's sub-column and sub-row (the OpenCL kernel tabulates the
+/// permutations once per buffer: it recomputes pixel samples where it needs them).
+#[inline]
+pub fn multi_jittered_at(i: u32, j: u32, n: u32, sub_col: u32, sub_row: u32, jitter: Vec2) -> Vec2 {
     let nn = (n * n) as f32;
     // One division each (the OpenCL twin computes the same).
     Vec2::new(
-        ((i * n + permute(j, n, sx)) as f32 + jitter.x) / nn,
-        ((j * n + permute(i, n, sy)) as f32 + jitter.y) / nn,
+        ((i * n + sub_col) as f32 + jitter.x) / nn,
+        ((j * n + sub_row) as f32 + jitter.y) / nn,
     )
 }
 
