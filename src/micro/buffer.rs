@@ -516,7 +516,9 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
 /// The occlusion test runs on nodes that cover more than this many times the threshold (their
 /// subtrees are large) and on nodes straddling the lobe's support (mostly below the horizon,
 /// hidden behind what lies near it). On smaller nodes it costs about what it saves (Sponza, R = 8,
-/// dev machine: testing every refined node cut visits by a further 4 % and ran slower).
+/// dev machine: testing every refined node cut visits by a further 4 % and ran slower; callgrind,
+/// R = 16 threshold 1, 100 k points: 2 / 4 / 8 / 16 here took 3.26 / 3.08 / 3.06 / 3.11 G
+/// instructions at 13.4 / 14.9 / 16.2 / 17.3 k visits per buffer).
 pub const OCCLUSION_COVER: f32 = 4.0;
 
 /// Traverses the hierarchy into `buf` (depth + node index). Directions must be set up.
