@@ -796,7 +796,7 @@ fn rim_pdf_shortcut_matches_the_four_rim_points() {
                 let w = wl * c + (f.s * a + f.t * b) * s;
                 want = want.max(m.lobe_pdf(&q.ctx, *lobe, wo, w));
             }
-            let got = buffer::rim_pdf_max(&q, wl, sin_beta);
+            let got = buffer::rim_pdf_max(&q, *cosine, wl, sin_beta);
             assert_eq!(got.to_bits(), want.to_bits(), "{} wl {wl} wo {wo}", m.name);
         }
     }

@@ -304,12 +304,22 @@ fn lobe_pdf_at(q: &LobeQuery, cosine: bool, wl: Vec3) -> f32 {
     }
 }
 
+/// The unit-square point of local direction `wl` ([`lobe_pdf_at`]'s twin for the inverse).
+#[inline]
+fn lobe_inverse_square_at(q: &LobeQuery, cosine: bool, wl: Vec3) -> Option<Vec2> {
+    if cosine {
+        q.material.cosine_lobe_inverse_square(q.wo, wl)
+    } else {
+        q.material.lobe_inverse_square(&q.ctx, q.lobe, q.wo, wl)
+    }
+}
+
 /// Largest lobe pdf at four points on the rim of the cone of half-angle asin(`sin_beta`) around
-/// local direction `wl`.
-pub fn rim_pdf_max(q: &LobeQuery, wl: Vec3, sin_beta: f32) -> f32 {
+/// local direction `wl`; `cosine`: the lobe is a cosine lobe ([`Material::lobe_is_cosine`]).
+pub fn rim_pdf_max(q: &LobeQuery, cosine: bool, wl: Vec3, sin_beta: f32) -> f32 {
     let s = sin_beta.min(1.0);
     let c = (1.0 - s * s).max(0.0).sqrt();
-    if q.material.lobe_is_cosine(q.lobe) {
+    if cosine {
         // The four points' heights are wl.z·c ± wl.x·s and wl.z·c ± wl.y·s (the frame's tangents
         // have z = ∓wl.x and −wl.y): a pdf of the height alone peaks at the highest or, seen from
         // a two-sided surface's back, the lowest. The same values as below, a third of the cost.
@@ -581,17 +591,13 @@ pub fn traverse_with(
             {
                 // A wide node whose centre sits where the pdf is low (near the horizon, off a
                 // glossy peak) may still reach where it is high: bound it by its rim too.
-                pdf = pdf.max(rim_pdf_max(q, wl, node.radius / d));
+                pdf = pdf.max(rim_pdf_max(q, cosine, wl, node.radius / d));
             }
             let cover = omega * npix * pdf;
             if cover > threshold {
                 refine = true;
                 test_occlusion = cover > OCCLUSION_COVER * threshold;
-            } else if let Some(sq) = if cosine {
-                q.material.cosine_lobe_inverse_square(q.wo, wl)
-            } else {
-                q.material.lobe_inverse_square(&q.ctx, q.lobe, q.wo, wl)
-            } {
+            } else if let Some(sq) = lobe_inverse_square_at(q, cosine, wl) {
                 refine = false;
                 splat_px = Some(square_to_pixel(sq, res));
             } else {
