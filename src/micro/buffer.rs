@@ -1,8 +1,8 @@
 //! Micro-buffers: one tiny importance-warped render of the point hierarchy per gather point and
 //! lobe. Pixel (i, j) → unit square → concentric disc → polar parameters (u1 = ρ², u2 = φ/2π) →
 //! the lobe's own `sample`, so every pixel carries probability mass 1/N and covers a solid angle of
-//! about `1 / (N · pdf)`; inside its pixel each sample sits where a multi-jittered pattern puts it. Traversal refines nodes that cover more than `threshold` pixels
-//! (`Ω · N · pdf`), splats the others through the lobe's analytic inverse with a depth test, and
+//! about `1 / (N · pdf)`; inside its pixel each sample sits where a multi-jittered pattern puts
+//! it. Traversal refines nodes that cover more than `threshold` pixels (`Ω · N · pdf`), splats the others through the lobe's analytic inverse with a depth test, and
 //! resolves leaves larger than a pixel by ray–disc tests afterwards. On the CPU, subtrees wholly
 //! behind what the buffer already shows are skipped (an exact test against 4×4-pixel tiles). The
 //! result is the buffer's sum.
@@ -122,22 +122,17 @@ impl MicroBuffer {
 
     /// Pixel indices of tile `t`.
     pub fn tile_pixels(&self, t: usize) -> impl Iterator<Item = usize> + use<> {
-        let res = self.res as usize;
-        self.tile_rows(t)
-            .flat_map(move |(j, cols)| cols.map(move |i| j * res + i))
+        self.tile_rows(t).flatten()
     }
 
-    /// Rows of tile `t`: (row, columns).
+    /// Pixel index ranges of tile `t`'s rows (slices of the per-pixel arrays).
     #[inline]
-    pub fn tile_rows(
-        &self,
-        t: usize,
-    ) -> impl Iterator<Item = (usize, std::ops::Range<usize>)> + use<> {
+    pub fn tile_rows(&self, t: usize) -> impl Iterator<Item = std::ops::Range<usize>> + use<> {
         let (res, tw) = (self.res as usize, self.res.div_ceil(TILE) as usize);
         let tile = TILE as usize;
         let (i0, j0) = ((t % tw) * tile, (t / tw) * tile);
-        let cols = i0..(i0 + tile).min(res);
-        (j0..(j0 + tile).min(res)).map(move |j| (j, cols.clone()))
+        let width = (i0 + tile).min(res) - i0;
+        (j0..(j0 + tile).min(res)).map(move |j| j * res + i0..j * res + i0 + width)
     }
 
     /// Writes pixel `k`'s owner and depth.
@@ -159,7 +154,7 @@ impl MicroBuffer {
             let axis = sum.normalize_or_zero();
             let mut cos = 2.0f32;
             for k in self.tile_pixels(t) {
-                if self.weight[k] != Rgb::ZERO {
+                if self.live[k] {
                     cos = cos.min(axis.dot(self.dir[k]));
                 }
             }
@@ -187,9 +182,7 @@ impl MicroBuffer {
     pub fn tile_max_depth(&mut self, t: usize) -> f32 {
         if self.tile_dirty[t] {
             let mut m = 0.0f32;
-            let res = self.res as usize;
-            for (j, cols) in self.tile_rows(t) {
-                let row = j * res + cols.start..j * res + cols.end;
+            for row in self.tile_rows(t) {
                 for (&depth, &live) in self.depth[row.clone()].iter().zip(&self.live[row]) {
                     if live {
                         m = m.max(depth);
@@ -501,14 +494,8 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
         if buf.tile_max_depth(t) <= near {
             continue;
         }
-        let res = buf.res as usize;
-        for (j, cols) in buf.tile_rows(t) {
-            let row = j * res;
-            let (dirs, depths) = (
-                &buf.dir[row + cols.start..row + cols.end],
-                &buf.depth[row + cols.start..row + cols.end],
-            );
-            for (dir, &depth) in dirs.iter().zip(depths) {
+        for row in buf.tile_rows(t) {
+            for (dir, &depth) in buf.dir[row.clone()].iter().zip(&buf.depth[row]) {
                 let tc = v.dot(*dir);
                 let m2 = d2 - tc * tc;
                 if tc <= 0.0 || m2 > r2 {

@@ -1,9 +1,8 @@
 // OpenCL twin of micro/buffer.rs: one micro-buffer per lobe task. The host prepends the generated
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the pixel pattern
 // (sampling/pattern.cl), the material snippets with their dispatch (mat_lobe_sample /
-// mat_lobe_pdf / mat_lobe_inverse), and defines
-// RES, MAX_POST, MAX_STACK, FLAT_CONE_COS, NODE_TWO_SIDED, NODE_CLIPPED, NO_NODE, DEPTH_TIE,
-// OVERHANG_RADII, OVERHANG_FACING.
+// mat_lobe_pdf / mat_lobe_inverse), and defines RES, MAX_POST, MAX_STACK, FLAT_CONE_COS,
+// NODE_TWO_SIDED, NODE_CLIPPED, NO_NODE, DEPTH_TIE, OVERHANG_RADII, OVERHANG_FACING.
 
 #define NPIX (RES * RES)
 

@@ -1,5 +1,6 @@
-//! Random numbers, low-discrepancy sequences, multi-jittered sample patterns, warps between the unit square and directions (each
-//! with its analytic inverse, which the microrenderer needs to splat), and discrete distributions.
+//! Random numbers, low-discrepancy sequences, multi-jittered sample patterns, warps between the
+//! unit square and directions (each with its analytic inverse, which the microrenderer needs to
+//! splat), and discrete distributions.
 
 mod distribution;
 mod pattern;
