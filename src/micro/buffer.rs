@@ -65,8 +65,15 @@ pub struct MicroBuffer {
     pub tile_dirty: Vec<bool>,
     /// Tile of each pixel (no divisions on the splat's path).
     pub tile_index: Vec<u16>,
+    /// Each tile's first pixel, width and height (no divisions on the occlusion test's path).
+    pub tile_span: Vec<(u32, u8, u8)>,
     /// Whether the pixel holds a sample (its weight is not zero).
     pub live: Vec<bool>,
+    /// `dir` by component (filled by [`MicroBuffer::setup_tiles`]): the occlusion test reads a
+    /// tile's rows four pixels at a time.
+    pub dir_x: Vec<f32>,
+    pub dir_y: Vec<f32>,
+    pub dir_z: Vec<f32>,
 }
 
 /// Side of an occlusion tile in pixels.
@@ -110,7 +117,18 @@ impl MicroBuffer {
                     ((j / TILE) * res.div_ceil(TILE) + i / TILE) as u16
                 })
                 .collect(),
+            tile_span: (0..ntiles)
+                .map(|t| {
+                    let tw = res.div_ceil(TILE) as usize;
+                    let (i0, j0) = ((t % tw) as u32 * TILE, (t / tw) as u32 * TILE);
+                    let (w, h) = ((i0 + TILE).min(res) - i0, (j0 + TILE).min(res) - j0);
+                    (j0 * res + i0, w as u8, h as u8)
+                })
+                .collect(),
             live: vec![false; n],
+            dir_x: vec![0.0; n],
+            dir_y: vec![0.0; n],
+            dir_z: vec![0.0; n],
         }
     }
 
@@ -128,11 +146,9 @@ impl MicroBuffer {
     /// Pixel index ranges of tile `t`'s rows (slices of the per-pixel arrays).
     #[inline]
     pub fn tile_rows(&self, t: usize) -> impl Iterator<Item = std::ops::Range<usize>> + use<> {
-        let (res, tw) = (self.res as usize, self.res.div_ceil(TILE) as usize);
-        let tile = TILE as usize;
-        let (i0, j0) = ((t % tw) * tile, (t / tw) * tile);
-        let width = (i0 + tile).min(res) - i0;
-        (j0..(j0 + tile).min(res)).map(move |j| j * res + i0..j * res + i0 + width)
+        let (first, width, rows) = self.tile_span[t];
+        let (first, width, res) = (first as usize, width as usize, self.res as usize);
+        (0..rows as usize).map(move |r| first + r * res..first + r * res + width)
     }
 
     /// Writes pixel `k`'s owner and depth.
@@ -146,6 +162,9 @@ impl MicroBuffer {
 
     /// Bounding cones of every tile's sample directions (after the directions are set up).
     pub fn setup_tiles(&mut self) {
+        for (k, d) in self.dir.iter().enumerate() {
+            (self.dir_x[k], self.dir_y[k], self.dir_z[k]) = (d.x, d.y, d.z);
+        }
         for t in 0..self.tiles.len() {
             let mut sum = Vec3::ZERO;
             for k in self.tile_pixels(t) {
@@ -184,9 +203,7 @@ impl MicroBuffer {
             let mut m = 0.0f32;
             for row in self.tile_rows(t) {
                 for (&depth, &live) in self.depth[row.clone()].iter().zip(&self.live[row]) {
-                    if live {
-                        m = m.max(depth);
-                    }
+                    m = m.max(if live { depth } else { 0.0 });
                 }
             }
             self.tiles[t].max_depth = m;
@@ -495,19 +512,48 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
             continue;
         }
         for row in buf.tile_rows(t) {
-            for (dir, &depth) in buf.dir[row.clone()].iter().zip(&buf.depth[row]) {
-                let tc = v.dot(*dir);
-                let m2 = d2 - tc * tc;
-                if tc <= 0.0 || m2 > r2 {
-                    continue;
-                }
-                if depth > tc - (r2 - m2).sqrt() {
-                    return false;
-                }
+            let seen = row_shows_farther(
+                v,
+                d2,
+                r2,
+                &buf.dir_x[row.clone()],
+                &buf.dir_y[row.clone()],
+                &buf.dir_z[row.clone()],
+                &buf.depth[row],
+            );
+            if seen {
+                return false;
             }
         }
     }
     true
+}
+
+/// Whether some ray of a row of pixels (directions by component, the depths they show) meets the
+/// sphere of squared radius `r2` around `x + v` (`d2` = |v|²) before its depth: the sphere could
+/// show there. Branch-free, so that rows of four pixels (every full tile row) run as one vector.
+#[inline]
+fn row_shows_farther(
+    v: Vec3,
+    d2: f32,
+    r2: f32,
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    depth: &[f32],
+) -> bool {
+    let pixel = |k: usize| {
+        let tc = v.x * xs[k] + v.y * ys[k] + v.z * zs[k];
+        let m2 = d2 - tc * tc;
+        let enter = tc - (r2 - m2).max(0.0).sqrt();
+        (tc > 0.0) & (m2 <= r2) & (depth[k] > enter)
+    };
+    const FULL: usize = TILE as usize;
+    if xs.len() == FULL && ys.len() == FULL && zs.len() == FULL && depth.len() == FULL {
+        (pixel(0) | pixel(1)) | (pixel(2) | pixel(3))
+    } else {
+        (0..xs.len()).fold(false, |seen, k| seen | pixel(k))
+    }
 }
 
 /// The occlusion test runs on nodes that cover more than this many times the threshold (their

@@ -24,11 +24,14 @@ inline float2 concentric_disc_to_square(float2 p) {
 }
 
 inline float2 square_to_polar_params(float2 u) {
-    float2 d = square_to_concentric_disc(u);
-    float rho2 = fmin(dot(d, d), 1.0f);
-    float phi = atan2(d.y, d.x) * (0.5f / M_PI_F);
+    float a = 2.0f * u.x - 1.0f;
+    float b = 2.0f * u.y - 1.0f;
+    float r = 0.0f, theta = 0.0f;
+    if (a * a > b * b) { r = a; theta = (M_PI_F / 4.0f) * (b / a) + (a < 0.0f ? M_PI_F : 0.0f); }
+    else if (b != 0.0f) { r = b; theta = M_PI_F / 2.0f - (M_PI_F / 4.0f) * (a / b) + (b < 0.0f ? M_PI_F : 0.0f); }
+    float phi = theta * (0.5f / M_PI_F);
     if (phi < 0.0f) phi += 1.0f;
-    return (float2)(rho2, fmin(phi, 1.0f - FLT_EPSILON));
+    return (float2)(fmin(r * r, 1.0f), fmin(phi, 1.0f - FLT_EPSILON));
 }
 
 inline float2 polar_params_to_square(float2 p) {

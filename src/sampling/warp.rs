@@ -61,13 +61,25 @@ pub fn atan_unit(t: f32) -> f32 {
 /// Square → polar parameters of the concentric disc: `(u1 = ρ², u2 = φ/2π)`. This is how a
 /// micro-buffer pixel becomes the (radial, angular) sample pair that a lobe's `sample` takes.
 pub fn square_to_polar_params(u: Vec2) -> Vec2 {
-    let d = square_to_concentric_disc(u);
-    let rho2 = d.length_squared().min(1.0);
-    let mut phi = d.y.atan2(d.x) * INV_2PI;
+    // The concentric map's own radius and angle, without the disc point's cos/sin and the atan2
+    // that would take them back: every micro-buffer pixel comes through here.
+    let a = 2.0 * u.x - 1.0;
+    let b = 2.0 * u.y - 1.0;
+    let (r, theta) = if a * a > b * b {
+        (a, (PI / 4.0) * (b / a) + if a < 0.0 { PI } else { 0.0 })
+    } else if b != 0.0 {
+        (
+            b,
+            PI / 2.0 - (PI / 4.0) * (a / b) + if b < 0.0 { PI } else { 0.0 },
+        )
+    } else {
+        (0.0, 0.0)
+    };
+    let mut phi = theta * INV_2PI;
     if phi < 0.0 {
         phi += 1.0;
     }
-    Vec2::new(rho2, phi.min(1.0 - f32::EPSILON))
+    Vec2::new((r * r).min(1.0), phi.min(1.0 - f32::EPSILON))
 }
 
 /// Inverse of [`square_to_polar_params`].
@@ -176,6 +188,32 @@ mod tests {
             assert!(
                 (got - want).abs().max_element() < 1e-6,
                 "{p}: {got} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn polar_params_are_the_concentric_disc_points_polar_form() {
+        // Against the disc point's radius² and atan2 angle (the angle compared around the circle).
+        let mut rng = crate::sampling::Pcg32::new(9, 1);
+        let corners = [
+            Vec2::ZERO,
+            Vec2::ONE,
+            Vec2::new(0.5, 0.5),
+            Vec2::new(0.5, 0.0),
+        ];
+        for u in (0..100_000).map(|_| rng.next_2d()).chain(corners) {
+            let d = square_to_concentric_disc(u);
+            let mut phi = d.y.atan2(d.x) * INV_2PI;
+            if phi < 0.0 {
+                phi += 1.0;
+            }
+            let got = square_to_polar_params(u);
+            let dphi = (got.y - phi).abs();
+            assert!(
+                (got.x - d.length_squared().min(1.0)).abs() < 1e-6 && dphi.min(1.0 - dphi) < 1e-6,
+                "{u}: {got} vs ({}, {phi})",
+                d.length_squared()
             );
         }
     }
