@@ -24,7 +24,8 @@ pub const MAX_POST: usize = 32;
 pub const MAX_STACK: usize = 96;
 /// A splat replaces a pixel's node only when nearer by more than this relative margin: coplanar
 /// nodes of one surface meet a ray at the same depth up to rounding, and the first keeps the pixel
-/// so that rounding (host vs device) cannot flip the choice.
+/// (the traversal visits the nearer child first, on the host and the device alike) so that
+/// rounding (host vs device) cannot flip the choice.
 pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -443,9 +444,11 @@ pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut Micro
     let res = buf.res as i32;
     let v = node.center() - x;
     let vv = v.length_squared();
-    for b in (pj - 1).max(0)..=(pj + 1).min(res - 1) {
-        for a in (pi - 1).max(0)..=(pi + 1).min(res - 1) {
-            let k = (b * res + a) as usize;
+    // Half-open ranges: `..=` iterates with an extra exhaustion check per step.
+    let (a0, a1) = ((pi - 1).max(0) as usize, (pi + 2).min(res) as usize);
+    for b in (pj - 1).max(0) as usize..(pj + 2).min(res) as usize {
+        let row = b * res as usize;
+        for k in row + a0..row + a1 {
             if !buf.live[k] {
                 continue;
             }
@@ -659,8 +662,16 @@ pub fn traverse_with(
                     continue;
                 }
                 let nl = left_leaves(n);
-                stack[sp] = (right_child(i, n), n - nl);
-                stack[sp + 1] = (i + 1, nl);
+                let (left, right) = ((i + 1, nl), (right_child(i, n), n - nl));
+                let near = |c: (u32, u32)| (h.nodes[c.0 as usize].center() - q.x).length_squared();
+                // Nearer child first: what it draws lets the farther one's subtrees be culled.
+                let (first, second) = if near(right) < near(left) {
+                    (right, left)
+                } else {
+                    (left, right)
+                };
+                stack[sp] = second;
+                stack[sp + 1] = first;
                 sp += 2;
                 continue;
             }
