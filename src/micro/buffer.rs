@@ -24,8 +24,7 @@ pub const MAX_POST: usize = 32;
 pub const MAX_STACK: usize = 96;
 /// A splat replaces a pixel's node only when nearer by more than this relative margin: coplanar
 /// nodes of one surface meet a ray at the same depth up to rounding, and the first keeps the pixel
-/// (the traversal visits the nearer child first, on the host and the device alike) so that
-/// rounding (host vs device) cannot flip the choice.
+/// so that rounding (host vs device) cannot flip the choice.
 pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -662,16 +661,8 @@ pub fn traverse_with(
                     continue;
                 }
                 let nl = left_leaves(n);
-                let (left, right) = ((i + 1, nl), (right_child(i, n), n - nl));
-                let near = |c: (u32, u32)| (h.nodes[c.0 as usize].center() - q.x).length_squared();
-                // Nearer child first: what it draws lets the farther one's subtrees be culled.
-                let (first, second) = if near(right) < near(left) {
-                    (right, left)
-                } else {
-                    (left, right)
-                };
-                stack[sp] = second;
-                stack[sp + 1] = first;
+                stack[sp] = (right_child(i, n), n - nl);
+                stack[sp + 1] = (i + 1, nl);
                 sp += 2;
                 continue;
             }

@@ -202,12 +202,9 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
                 post[npost++] = i;                                                                    \
                 continue;                                                                             \
             } else if (sp + 2 <= MAX_STACK) {                                                         \
-                uint nl = n / 2, r = i + 2 * nl;                                                      \
-                float3 vl = gld3(nodes[i + 1].center) - q->x, vr = gld3(nodes[r].center) - q->x;      \
-                /* Nearer child first (the CPU's occlusion test gains; ties then resolve alike). */   \
-                int right_first = dot(vr, vr) < dot(vl, vl);                                          \
-                stack_i[sp] = right_first ? i + 1 : r; stack_n[sp] = right_first ? nl : n - nl;       \
-                stack_i[sp + 1] = right_first ? r : i + 1; stack_n[sp + 1] = right_first ? n - nl : nl; \
+                uint nl = n / 2;                                                                      \
+                stack_i[sp] = i + 2 * nl; stack_n[sp] = n - nl;                                       \
+                stack_i[sp + 1] = i + 1; stack_n[sp + 1] = nl;                                        \
                 sp += 2;                                                                              \
                 continue;                                                                             \
             }                                                                                        \
