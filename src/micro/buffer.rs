@@ -561,9 +561,11 @@ fn row_shows_farther(
 /// The occlusion test runs on nodes that cover more than this many times the threshold (their
 /// subtrees are large) and on nodes straddling the lobe's support (mostly below the horizon,
 /// hidden behind what lies near it). On smaller nodes it costs about what it saves (Sponza, R = 8,
-/// dev machine: testing every refined node cut visits by a further 4 % and ran slower; callgrind,
-/// R = 16 threshold 1, 100 k points: 2 / 4 / 8 / 16 here took 3.26 / 3.08 / 3.06 / 3.11 G
-/// instructions at 13.4 / 14.9 / 16.2 / 17.3 k visits per buffer).
+/// dev machine: testing every refined node cut visits by a further 4 % and ran slower). Callgrind
+/// (`tools/callgrind-gather.sh`, 100 k points), 2 / 4 / 8 / 16 here: R = 16 threshold 1 took
+/// 3.26 / 3.08 / 3.06 / 3.11 G instructions (ff7777f); after the cheaper set-up, R = 8 threshold
+/// 16 725 / 686 / 677 / 677 M and R = 16 threshold 16 — / 2834 / 2733 / — M. At the default
+/// threshold (1) 8 leaves 9 % more visits for about the same instructions, so 4 stays.
 pub const OCCLUSION_COVER: f32 = 4.0;
 
 /// Traverses the hierarchy into `buf` (depth + node index). Directions must be set up.
