@@ -69,11 +69,6 @@ pub struct MicroBuffer {
     pub tile_span: Vec<(u32, u8, u8)>,
     /// Whether the pixel holds a sample (its weight is not zero).
     pub live: Vec<bool>,
-    /// `dir` by component (filled by [`MicroBuffer::setup_tiles`]): the occlusion test reads a
-    /// tile's rows four pixels at a time.
-    pub dir_x: Vec<f32>,
-    pub dir_y: Vec<f32>,
-    pub dir_z: Vec<f32>,
 }
 
 /// Side of an occlusion tile in pixels.
@@ -126,9 +121,6 @@ impl MicroBuffer {
                 })
                 .collect(),
             live: vec![false; n],
-            dir_x: vec![0.0; n],
-            dir_y: vec![0.0; n],
-            dir_z: vec![0.0; n],
         }
     }
 
@@ -162,9 +154,6 @@ impl MicroBuffer {
 
     /// Bounding cones of every tile's sample directions (after the directions are set up).
     pub fn setup_tiles(&mut self) {
-        for (k, d) in self.dir.iter().enumerate() {
-            (self.dir_x[k], self.dir_y[k], self.dir_z[k]) = (d.x, d.y, d.z);
-        }
         for t in 0..self.tiles.len() {
             let mut sum = Vec3::ZERO;
             for k in self.tile_pixels(t) {
@@ -514,16 +503,7 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
             continue;
         }
         for row in buf.tile_rows(t) {
-            let seen = row_shows_farther(
-                v,
-                d2,
-                r2,
-                &buf.dir_x[row.clone()],
-                &buf.dir_y[row.clone()],
-                &buf.dir_z[row.clone()],
-                &buf.depth[row],
-            );
-            if seen {
+            if row_shows_farther(v, d2, r2, &buf.dir[row.clone()], &buf.depth[row]) {
                 return false;
             }
         }
@@ -531,30 +511,22 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
     true
 }
 
-/// Whether some ray of a row of pixels (directions by component, the depths they show) meets the
+/// Whether some ray of a row of pixels (their directions and the depths they show) meets the
 /// sphere of squared radius `r2` around `x + v` (`d2` = |v|²) before its depth: the sphere could
-/// show there. Branch-free, so that rows of four pixels (every full tile row) run as one vector.
+/// show there. Branch-free, and unrolled for full tile rows (the common case).
 #[inline]
-fn row_shows_farther(
-    v: Vec3,
-    d2: f32,
-    r2: f32,
-    xs: &[f32],
-    ys: &[f32],
-    zs: &[f32],
-    depth: &[f32],
-) -> bool {
+fn row_shows_farther(v: Vec3, d2: f32, r2: f32, dirs: &[Vec3], depth: &[f32]) -> bool {
     let pixel = |k: usize| {
-        let tc = v.x * xs[k] + v.y * ys[k] + v.z * zs[k];
+        let tc = v.dot(dirs[k]);
         let m2 = d2 - tc * tc;
         let enter = tc - (r2 - m2).max(0.0).sqrt();
         (tc > 0.0) & (m2 <= r2) & (depth[k] > enter)
     };
     const FULL: usize = TILE as usize;
-    if xs.len() == FULL && ys.len() == FULL && zs.len() == FULL && depth.len() == FULL {
+    if dirs.len() == FULL && depth.len() == FULL {
         (pixel(0) | pixel(1)) | (pixel(2) | pixel(3))
     } else {
-        (0..xs.len()).fold(false, |seen, k| seen | pixel(k))
+        (0..dirs.len().min(depth.len())).fold(false, |seen, k| seen | pixel(k))
     }
 }
 
@@ -563,8 +535,8 @@ fn row_shows_farther(
 /// hidden behind what lies near it). On smaller nodes it costs about what it saves (Sponza, R = 8,
 /// dev machine: testing every refined node cut visits by a further 4 % and ran slower). Callgrind
 /// (`tools/callgrind-gather.sh`, 100 k points), 2 / 4 / 8 / 16 here: R = 16 threshold 1 took
-/// 3.26 / 3.08 / 3.06 / 3.11 G instructions (ff7777f); after the cheaper set-up, R = 8 threshold
-/// 16 725 / 686 / 677 / 677 M and R = 16 threshold 16 — / 2834 / 2733 / — M. At the default
+/// 3.26 / 3.08 / 3.06 / 3.11 G instructions (ff7777f); at 463d98a, R = 8 threshold 16 took
+/// 725 / 686 / 677 / 677 M and R = 16 threshold 16 — / 2834 / 2733 / — M. At the default
 /// threshold (1) 8 leaves 9 % more visits for about the same instructions, so 4 stays.
 pub const OCCLUSION_COVER: f32 = 4.0;
 

@@ -1,12 +1,18 @@
 // OpenCL twins of sampling/warp.rs (same names, same formulas): the micro-buffer pixel mapping.
 
-inline float2 square_to_concentric_disc(float2 u) {
+// The concentric map's signed radius and angle within its sector's half-plane (Rust twin).
+inline float concentric_polar(float2 u, float* phi) {
     float a = 2.0f * u.x - 1.0f;
     float b = 2.0f * u.y - 1.0f;
-    if (a == 0.0f && b == 0.0f) return (float2)(0.0f, 0.0f);
-    float r, phi;
-    if (a * a > b * b) { r = a; phi = (M_PI_F / 4.0f) * (b / a); }
-    else { r = b; phi = M_PI_F / 2.0f - (M_PI_F / 4.0f) * (a / b); }
+    if (a == 0.0f && b == 0.0f) { *phi = 0.0f; return 0.0f; }
+    if (a * a > b * b) { *phi = (M_PI_F / 4.0f) * (b / a); return a; }
+    *phi = M_PI_F / 2.0f - (M_PI_F / 4.0f) * (a / b);
+    return b;
+}
+
+inline float2 square_to_concentric_disc(float2 u) {
+    float phi;
+    float r = concentric_polar(u, &phi);
     return (float2)(r * cos(phi), r * sin(phi));
 }
 
@@ -24,14 +30,11 @@ inline float2 concentric_disc_to_square(float2 p) {
 }
 
 inline float2 square_to_polar_params(float2 u) {
-    float a = 2.0f * u.x - 1.0f;
-    float b = 2.0f * u.y - 1.0f;
-    float r = 0.0f, theta = 0.0f;
-    if (a * a > b * b) { r = a; theta = (M_PI_F / 4.0f) * (b / a) + (a < 0.0f ? M_PI_F : 0.0f); }
-    else if (b != 0.0f) { r = b; theta = M_PI_F / 2.0f - (M_PI_F / 4.0f) * (a / b) + (b < 0.0f ? M_PI_F : 0.0f); }
-    float phi = theta * (0.5f / M_PI_F);
-    if (phi < 0.0f) phi += 1.0f;
-    return (float2)(fmin(r * r, 1.0f), fmin(phi, 1.0f - FLT_EPSILON));
+    float phi;
+    float r = concentric_polar(u, &phi);
+    float angle = (phi + (r < 0.0f ? M_PI_F : 0.0f)) * (0.5f / M_PI_F);
+    if (angle < 0.0f) angle += 1.0f;
+    return (float2)(fmin(r * r, 1.0f), fmin(angle, 1.0f - FLT_EPSILON));
 }
 
 inline float2 polar_params_to_square(float2 p) {

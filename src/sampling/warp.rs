@@ -4,18 +4,25 @@
 use crate::math::{INV_2PI, INV_PI, PI};
 use glam::{Vec2, Vec3};
 
-/// Shirley–Chiu concentric map: unit square → unit disc, area preserving, low distortion.
-pub fn square_to_concentric_disc(u: Vec2) -> Vec2 {
+/// The concentric map's polar form of square point `u`: a signed radius (negative for the left and
+/// bottom sectors) and the angle within its sector's half-plane, so the disc point is
+/// `r·(cos φ, sin φ)`.
+#[inline]
+fn concentric_polar(u: Vec2) -> (f32, f32) {
     let a = 2.0 * u.x - 1.0;
     let b = 2.0 * u.y - 1.0;
     if a == 0.0 && b == 0.0 {
-        return Vec2::ZERO;
-    }
-    let (r, phi) = if a * a > b * b {
+        (0.0, 0.0)
+    } else if a * a > b * b {
         (a, (PI / 4.0) * (b / a))
     } else {
         (b, PI / 2.0 - (PI / 4.0) * (a / b))
-    };
+    }
+}
+
+/// Shirley–Chiu concentric map: unit square → unit disc, area preserving, low distortion.
+pub fn square_to_concentric_disc(u: Vec2) -> Vec2 {
+    let (r, phi) = concentric_polar(u);
     Vec2::new(r * phi.cos(), r * phi.sin())
 }
 
@@ -61,25 +68,14 @@ pub fn atan_unit(t: f32) -> f32 {
 /// Square → polar parameters of the concentric disc: `(u1 = ρ², u2 = φ/2π)`. This is how a
 /// micro-buffer pixel becomes the (radial, angular) sample pair that a lobe's `sample` takes.
 pub fn square_to_polar_params(u: Vec2) -> Vec2 {
-    // The concentric map's own radius and angle, without the disc point's cos/sin and the atan2
-    // that would take them back: every micro-buffer pixel comes through here.
-    let a = 2.0 * u.x - 1.0;
-    let b = 2.0 * u.y - 1.0;
-    let (r, theta) = if a * a > b * b {
-        (a, (PI / 4.0) * (b / a) + if a < 0.0 { PI } else { 0.0 })
-    } else if b != 0.0 {
-        (
-            b,
-            PI / 2.0 - (PI / 4.0) * (a / b) + if b < 0.0 { PI } else { 0.0 },
-        )
-    } else {
-        (0.0, 0.0)
-    };
-    let mut phi = theta * INV_2PI;
-    if phi < 0.0 {
-        phi += 1.0;
+    // The map's own radius and angle, without the disc point's cos/sin and the atan2 that would
+    // take them back: every micro-buffer pixel comes through here.
+    let (r, phi) = concentric_polar(u);
+    let mut angle = (phi + if r < 0.0 { PI } else { 0.0 }) * INV_2PI;
+    if angle < 0.0 {
+        angle += 1.0;
     }
-    Vec2::new((r * r).min(1.0), phi.min(1.0 - f32::EPSILON))
+    Vec2::new((r * r).min(1.0), angle.min(1.0 - f32::EPSILON))
 }
 
 /// Inverse of [`square_to_polar_params`].
