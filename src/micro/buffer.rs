@@ -523,6 +523,7 @@ fn row_shows_farther(v: Vec3, d2: f32, r2: f32, dirs: &[Vec3], depth: &[f32]) ->
         (tc > 0.0) & (m2 <= r2) & (depth[k] > enter)
     };
     const FULL: usize = TILE as usize;
+    const _: () = assert!(FULL == 4, "the full-row branch below tests four pixels");
     if dirs.len() == FULL && depth.len() == FULL {
         (pixel(0) | pixel(1)) | (pixel(2) | pixel(3))
     } else {
