@@ -309,12 +309,13 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         mean_ratio(&reference, &cpu_check),
                     );
                     log(&format!(
-                        "  micro CPU R={res}: {:.0} points/s, {:.0} visits/gather ({:.0} splats, {:.1} post leaves, {:.0} occlusion culls), relMSE {err:.5} mean ratio {ratio:.3}",
+                        "  micro CPU R={res}: {:.0} points/s, {:.0} visits/gather ({:.0} splats, {:.1} post leaves, {:.0} occlusion culls, {:.1} % of pixels empty), relMSE {err:.5} mean ratio {ratio:.3}",
                         timed.len() as f64 / secs,
                         st.visits as f64 / timed.len() as f64,
                         st.splats as f64 / timed.len() as f64,
                         st.post_leaves as f64 / timed.len() as f64,
-                        st.occluded as f64 / timed.len() as f64
+                        st.occluded as f64 / timed.len() as f64,
+                        100.0 * st.empty_pixels as f64 / st.pixels.max(1) as f64
                     ));
                     rows.push(Row {
                         scene: name.clone(),

@@ -801,3 +801,64 @@ fn rim_pdf_shortcut_matches_the_four_rim_points() {
         }
     }
 }
+
+#[test]
+fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
+    use microrender::micro::debug::{self, Traced};
+    let scene = microrender::scene::cornell::cornell_box();
+    let accel = Accel::build(&scene);
+    let f = Field::new(&scene);
+    let pp = PointParams {
+        points: 50_000,
+        candidates: 8,
+        radius_factor: 1.5,
+        seed: 1,
+        density: None,
+    };
+    let h = build_hierarchy(&scene, &pp, |p| shade(&scene, &f, p));
+    // A point on the floor: it sees the box's ceiling and walls, not the open front.
+    let q = gather_points(&scene, &accel, 20, 5)
+        .into_iter()
+        .max_by(|a, b| a.ns.y.total_cmp(&b.ns.y))
+        .unwrap();
+    let ng = if q.ng.dot(q.ns) >= 0.0 { q.ng } else { -q.ng };
+    let params = MicroParams {
+        points: pp,
+        resolution: 8,
+        threshold: 1.0,
+    };
+    let reference = |_: Vec3, d: Vec3| match traced(&scene, &accel, &f, q.p, ng, d) {
+        Some((distance, radiance)) => Traced { radiance, distance },
+        None => Traced {
+            radiance: Rgb::ZERO,
+            distance: f32::INFINITY,
+        },
+    };
+    let zoom = 2;
+    let dbg = debug::microbuffer_image(&h, &scene, &q, &params, &reference, zoom);
+    let mut lines = dbg.table.lines();
+    assert_eq!(Some(debug::TABLE_HEADER.trim_end()), lines.next());
+    let (mut rows, mut near) = (0usize, 0usize);
+    for line in lines {
+        let c: Vec<f64> = line.split('\t').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(c.len(), 12, "{line}");
+        let (lobe, i, j) = (c[0] as u32, c[1] as u32, c[2] as u32);
+        // The image's left panel shows the table's radiance column.
+        let (x, y) = (i * zoom, lobe * (8 * zoom + zoom) + j * zoom);
+        let shown = microrender::math::luminance(dbg.pixels[(y * dbg.width + x) as usize]);
+        assert!(
+            (shown as f64 - c[6]).abs() < 1e-3,
+            "{line}: image shows {shown}"
+        );
+        // In the closed part of the box the exact leaf disc sits where the ray-traced hit is.
+        if c[10].is_finite() {
+            rows += 1;
+            near += ((c[8] - c[10]).abs() <= 0.05 * c[10]) as usize;
+        }
+    }
+    assert!(rows > 32, "only {rows} pixels hit the box");
+    assert!(
+        near as f64 >= 0.9 * rows as f64,
+        "{near} of {rows} exact leaf hits lie near the traced hit"
+    );
+}

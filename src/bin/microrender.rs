@@ -329,33 +329,44 @@ fn debug_views(
             seed: (y * w + x) as u64,
         };
         // The ray-traced twin: the same quantity the discs store, at the true hit.
-        let reference = |o: microrender::math::Vec3, d: microrender::math::Vec3| -> Rgb {
+        let reference = |o: microrender::math::Vec3, d: microrender::math::Vec3| {
             let r = Ray::new(o, d);
             let Some(hh) = ctx.accel.intersect(&r) else {
-                return Rgb::ZERO;
+                return debug::Traced {
+                    radiance: Rgb::ZERO,
+                    distance: f32::INFINITY,
+                };
             };
             let s = microrender::accel::SurfaceHit::new(sc, &r, &hh);
             let mat = &sc.materials[sc.triangles[s.tri as usize].material as usize];
-            if !mat.two_sided && s.ns.dot(-d) < 0.0 {
-                return Rgb::ZERO;
+            let radiance = if !mat.two_sided && s.ns.dot(-d) < 0.0 {
+                Rgb::ZERO
+            } else {
+                let n = if s.ns.dot(-d) >= 0.0 { s.ns } else { -s.ns };
+                let rho = mat.diffuse_reflectance(&microrender::material::BsdfCtx {
+                    images: &sc.images,
+                    uv: s.uv,
+                });
+                // What the ray-traced gather reads at the same hit.
+                maps.gathered_radiance(s.p, n, rho)
+            };
+            debug::Traced {
+                radiance,
+                distance: hh.t,
             }
-            let n = if s.ns.dot(-d) >= 0.0 { s.ns } else { -s.ns };
-            let rho = mat.diffuse_reflectance(&microrender::material::BsdfCtx {
-                images: &sc.images,
-                uv: s.uv,
-            });
-            // What the ray-traced gather reads at the same hit.
-            maps.gathered_radiance(s.p, n, rho)
         };
-        let (iw, ih, img) =
-            debug::microbuffer_image(&m.hierarchy, sc, &q, &m.settings.params, &reference, 8);
+        let dbg = debug::microbuffer_image(&m.hierarchy, sc, &q, &m.settings.params, &reference, 8);
         let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("render");
         let ext = out.extension().and_then(|s| s.to_str()).unwrap_or("png");
         let path = out.with_file_name(format!("{stem}-microbuffer-{x}-{y}.{ext}"));
-        film::write_image(&path, iw, ih, &img)?;
+        film::write_image(&path, dbg.width, dbg.height, &dbg.pixels)?;
+        let table = path.with_extension("tsv");
+        std::fs::write(&table, &dbg.table)
+            .with_context(|| format!("cannot write {}", table.display()))?;
         eprintln!(
-            "{}: micro-buffers (left) and the same directions ray traced (right), one row per lobe",
-            path.display()
+            "{}: micro-buffers (left) and the same directions ray traced (right), one row per lobe; {}: the same pixels as a table (buffer, exact leaf disc, ray-traced hit)",
+            path.display(),
+            table.display()
         );
     }
     Ok(0)

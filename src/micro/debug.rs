@@ -6,7 +6,7 @@ use super::buffer::{self, LobeQuery, MicroBuffer, NO_NODE, TraversalStats};
 use super::hierarchy::{Hierarchy, left_leaves, right_child};
 use super::task::make_tasks;
 use super::{MicroParams, MicroQuery};
-use crate::math::{Rgb, Vec3};
+use crate::math::{Rgb, Vec3, luminance};
 use crate::scene::Scene;
 
 /// Nearest leaf disc along a ray (exact: bounding-sphere culling, ray–disc at the leaves).
@@ -47,22 +47,46 @@ pub fn view_points(h: &Hierarchy, o: Vec3, d: Vec3) -> Rgb {
         .unwrap_or(Rgb::ZERO)
 }
 
+/// What a ray traced from the gather point meets: the radiance the ray-traced gather reads there
+/// and the hit distance (infinity for a miss).
+#[derive(Clone, Copy, Debug)]
+pub struct Traced {
+    pub radiance: Rgb,
+    pub distance: f32,
+}
+
+/// One gather point's micro-buffers, as [`microbuffer_image`] returns them.
+pub struct MicrobufferDebug {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<Rgb>,
+    /// One tab-separated row per live pixel: what the buffer shows there (node, depth, radiance),
+    /// the nearest leaf disc by exact ray casting and the ray-traced hit, to tell a traversal
+    /// that dropped a surface (buffer ≠ exact) from a point set that misses it (exact ≠ traced).
+    pub table: String,
+}
+
+/// Header of [`MicrobufferDebug::table`]; radiances are luminances.
+pub const TABLE_HEADER: &str = "lobe\ti\tj\tweight\tnode\tdepth\tradiance\texact_leaf\texact_depth\texact_radiance\ttraced_depth\ttraced_radiance\n";
+
 /// One gather point's micro-buffers as an image: per lobe a row of two R×R panels, the buffer's
-/// node radiance (left) and `reference(direction)` for the same pixel directions (right), each
-/// pixel magnified `zoom` times. Returns (width, height, pixels).
+/// node radiance (left) and `reference(origin, direction)` for the same pixel directions (right),
+/// each pixel magnified `zoom` times; and the same pixels as a table.
 pub fn microbuffer_image(
     h: &Hierarchy,
     scene: &Scene,
     q: &MicroQuery,
     params: &MicroParams,
-    reference: &dyn Fn(Vec3, Vec3) -> Rgb,
+    reference: &dyn Fn(Vec3, Vec3) -> Traced,
     zoom: u32,
-) -> (u32, u32, Vec<Rgb>) {
+) -> MicrobufferDebug {
+    use std::fmt::Write;
     let tasks = make_tasks(scene, std::slice::from_ref(q));
     let res = params.resolution;
     let (pw, gap) = (res * zoom, zoom);
     let (w, hgt) = (2 * pw + gap, (pw + gap) * tasks.len().max(1) as u32);
     let mut img = vec![Rgb::splat(0.2); (w * hgt) as usize];
+    let mut table = String::from(TABLE_HEADER);
     let mut buf = MicroBuffer::new(res);
     let mut stats = TraversalStats::default();
     for (row, t) in tasks.iter().enumerate() {
@@ -86,20 +110,47 @@ pub fn microbuffer_image(
             &mut buf,
         );
         buffer::traverse(h, &lq, params.threshold, &mut buf, &mut stats);
+        let shown = |node: u32| {
+            if node == NO_NODE {
+                Rgb::ZERO
+            } else {
+                h.nodes[node as usize].radiance_towards(lq.x)
+            }
+        };
         for k in 0..(res * res) as usize {
             let (i, j) = (k as u32 % res, k as u32 / res);
             let valid = buf.weight[k] != Rgb::ZERO;
-            let micro = if !valid || buf.index[k] == NO_NODE {
-                Rgb::ZERO
+            let micro = if valid {
+                shown(buf.index[k])
             } else {
-                h.nodes[buf.index[k] as usize].radiance_towards(lq.x)
+                Rgb::ZERO
             };
             let traced = if valid {
                 reference(lq.x, buf.dir[k])
             } else {
-                Rgb::ZERO
+                Traced {
+                    radiance: Rgb::ZERO,
+                    distance: f32::INFINITY,
+                }
             };
-            for (panel, c) in [(0u32, micro), (1, traced)] {
+            if valid {
+                let (exact_depth, exact) =
+                    raycast(h, lq.x, buf.dir[k]).unwrap_or((f32::INFINITY, NO_NODE));
+                let id = |n: u32| if n == NO_NODE { -1 } else { n as i64 };
+                let _ = writeln!(
+                    table,
+                    "{row}\t{i}\t{j}\t{:.4}\t{}\t{:.4}\t{:.4}\t{}\t{exact_depth:.4}\t{:.4}\t{:.4}\t{:.4}",
+                    luminance(buf.weight[k]),
+                    id(buf.index[k]),
+                    buf.depth[k],
+                    luminance(micro),
+                    id(exact),
+                    luminance(shown(exact)),
+                    traced.distance,
+                    luminance(traced.radiance),
+                );
+            }
+            for (panel, c) in [(0u32, micro), (1, traced.radiance)] {
                 for dy in 0..zoom {
                     for dx in 0..zoom {
                         let x = panel * (pw + gap) + i * zoom + dx;
@@ -110,5 +161,10 @@ pub fn microbuffer_image(
             }
         }
     }
-    (w, hgt, img)
+    MicrobufferDebug {
+        width: w,
+        height: hgt,
+        pixels: img,
+        table,
+    }
 }
