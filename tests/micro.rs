@@ -828,10 +828,15 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
         threshold: 1.0,
     };
     let reference = |_: Vec3, d: Vec3| match traced(&scene, &accel, &f, q.p, ng, d) {
-        Some((distance, radiance)) => Traced { radiance, distance },
+        Some((distance, radiance)) => Traced {
+            radiance,
+            distance,
+            material: 0,
+        },
         None => Traced {
             radiance: Rgb::ZERO,
             distance: f32::INFINITY,
+            material: u32::MAX,
         },
     };
     let zoom = 2;
@@ -840,8 +845,9 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
     assert_eq!(Some(debug::TABLE_HEADER.trim_end()), lines.next());
     let (mut rows, mut near) = (0usize, 0usize);
     for line in lines {
-        let c: Vec<f64> = line.split('\t').map(|v| v.parse().unwrap()).collect();
-        assert_eq!(c.len(), 12, "{line}");
+        let cols: Vec<&str> = line.split('\t').collect();
+        assert_eq!(cols.len(), 14, "{line}");
+        let c: Vec<f64> = cols[..12].iter().map(|v| v.parse().unwrap()).collect();
         let (lobe, i, j) = (c[0] as u32, c[1] as u32, c[2] as u32);
         // The image's left panel shows the table's radiance column.
         let (x, y) = (i * zoom, lobe * (8 * zoom + zoom) + j * zoom);

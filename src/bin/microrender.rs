@@ -335,6 +335,7 @@ fn debug_views(
                 return debug::Traced {
                     radiance: Rgb::ZERO,
                     distance: f32::INFINITY,
+                    material: u32::MAX,
                 };
             };
             let s = microrender::accel::SurfaceHit::new(sc, &r, &hh);
@@ -353,6 +354,7 @@ fn debug_views(
             debug::Traced {
                 radiance,
                 distance: hh.t,
+                material: sc.triangles[s.tri as usize].material,
             }
         };
         let dbg = debug::microbuffer_image(&m.hierarchy, sc, &q, &m.settings.params, &reference, 8);

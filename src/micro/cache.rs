@@ -12,7 +12,7 @@ use std::path::Path;
 /// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
 /// edges; 6: leaves lit along their shading normals), so an older cache is refused rather than
 /// silently reused.
-const HEADER: &[u8; 8] = b"MRMICRO6";
+const HEADER: &[u8; 8] = b"MRMICRO7";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

@@ -53,6 +53,8 @@ pub fn view_points(h: &Hierarchy, o: Vec3, d: Vec3) -> Rgb {
 pub struct Traced {
     pub radiance: Rgb,
     pub distance: f32,
+    /// Material of the surface hit (`u32::MAX` for a miss).
+    pub material: u32,
 }
 
 /// One gather point's micro-buffers, as [`microbuffer_image`] returns them.
@@ -67,7 +69,7 @@ pub struct MicrobufferDebug {
 }
 
 /// Header of [`MicrobufferDebug::table`]; radiances are luminances.
-pub const TABLE_HEADER: &str = "lobe\ti\tj\tweight\tnode\tdepth\tradiance\texact_leaf\texact_depth\texact_radiance\ttraced_depth\ttraced_radiance\n";
+pub const TABLE_HEADER: &str = "lobe\ti\tj\tweight\tnode\tdepth\tradiance\texact_leaf\texact_depth\texact_radiance\ttraced_depth\ttraced_radiance\texact_material\ttraced_material\n";
 
 /// One gather point's micro-buffers as an image: per lobe a row of two R×R panels, the buffer's
 /// node radiance (left) and `reference(origin, direction)` for the same pixel directions (right),
@@ -89,6 +91,17 @@ pub fn microbuffer_image(
     let mut table = String::from(TABLE_HEADER);
     let mut buf = MicroBuffer::new(res);
     let mut stats = TraversalStats::default();
+    // Leaf node → its point, for the material of the surface a leaf disc stands for.
+    let mut point_of = std::collections::HashMap::new();
+    for (k, node) in h.leaf_nodes().into_iter().enumerate() {
+        point_of.insert(node, k);
+    }
+    let material_name = |m: u32| {
+        scene
+            .materials
+            .get(m as usize)
+            .map_or("-", |m| m.name.as_str())
+    };
     for (row, t) in tasks.iter().enumerate() {
         let material = &scene.materials[t.material as usize];
         let lq = LobeQuery {
@@ -131,15 +144,19 @@ pub fn microbuffer_image(
                 Traced {
                     radiance: Rgb::ZERO,
                     distance: f32::INFINITY,
+                    material: u32::MAX,
                 }
             };
             if valid {
                 let (exact_depth, exact) =
                     raycast(h, lq.x, buf.dir[k]).unwrap_or((f32::INFINITY, NO_NODE));
                 let id = |n: u32| if n == NO_NODE { -1 } else { n as i64 };
+                let exact_material = point_of.get(&exact).map_or(u32::MAX, |&k| {
+                    scene.triangles[h.points[k].tri as usize].material
+                });
                 let _ = writeln!(
                     table,
-                    "{row}\t{i}\t{j}\t{:.4}\t{}\t{:.4}\t{:.4}\t{}\t{exact_depth:.4}\t{:.4}\t{:.4}\t{:.4}",
+                    "{row}\t{i}\t{j}\t{:.4}\t{}\t{:.4}\t{:.4}\t{}\t{exact_depth:.4}\t{:.4}\t{:.4}\t{:.4}\t{}\t{}",
                     luminance(buf.weight[k]),
                     id(buf.index[k]),
                     buf.depth[k],
@@ -148,6 +165,8 @@ pub fn microbuffer_image(
                     luminance(shown(exact)),
                     traced.distance,
                     luminance(traced.radiance),
+                    material_name(exact_material),
+                    material_name(traced.material),
                 );
             }
             for (panel, c) in [(0u32, micro), (1, traced.radiance)] {

@@ -138,12 +138,22 @@ impl Grid {
     }
 }
 
-/// The density (points per unit area) that `params` asks for on `scene`.
+/// Whether triangle `t` gets points: not where rays pass straight through (a null BSDF).
+pub fn holds_points(scene: &Scene, t: u32) -> bool {
+    let m = scene
+        .materials
+        .get(scene.triangles[t as usize].material as usize);
+    !m.is_some_and(|m| matches!(m.bsdf, crate::material::Bsdf::Null))
+}
+
+/// The density (points per unit area) that `params` asks for on `scene`, spread over the
+/// triangles that [`holds_points`].
 pub fn density(scene: &Scene, params: &PointParams) -> f32 {
     match params.density {
         Some(d) => d,
         None => {
             let total: f64 = (0..scene.triangles.len() as u32)
+                .filter(|&t| holds_points(scene, t))
                 .map(|t| scene.tri_area(t) as f64)
                 .sum();
             (params.points as f64 / total.max(1e-12)) as f32
@@ -244,12 +254,24 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
     let mut grid = Grid::new(lo, hi, 2.0 * spacing);
     let mut pts: Vec<SurfacePoint> = Vec::new();
     let features = feature_edges(scene);
+    // Points where rays pass through (cut-out texels of an opacity mask) are placed, so that
+    // their neighbours keep the spacing an opaque surface would give them, then dropped: the
+    // kept ones have the density and radius of every other surface.
+    let mut kept = Vec::new();
     for t in 0..scene.triangles.len() as u32 {
+        if !holds_points(scene, t) {
+            continue; // Nothing there to see or to occlude.
+        }
+        let material = scene
+            .materials
+            .get(scene.triangles[t as usize].material as usize);
         let area = scene.tri_area(t);
         let mut rng = Pcg32::new(
             hash_u64(params.seed ^ (t as u64).wrapping_mul(0x2545F4914F6CDD1D)),
             t as u64,
         );
+        // Its own stream, so that meshes without a mask keep their points.
+        let mut opacity_rng = Pcg32::new(hash_u64(params.seed ^ 0x0bac_1e5e ^ t as u64), t as u64);
         let expected = area * dens;
         // The fractional remainder is drawn, so small triangles still get their expected share.
         let n = expected.floor() as usize + usize::from(rng.next_f32() < expected.fract());
@@ -273,7 +295,15 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
             let ns = scene.shading_normal(t, bc.x, bc.y);
             let ng = scene.tri_normal(t);
             let n = if ng.dot(ns) >= 0.0 { ng } else { -ng };
+            let uv = scene.tri_uv(t, bc.x, bc.y);
             let id = pts.len() as u32;
+            // As the integrators' `passes_through` does, stochastically for partial opacity.
+            kept.push(match material {
+                Some(m) if m.opacity.is_some() => {
+                    opacity_rng.next_f32() < m.opacity(&scene.images, uv)
+                }
+                _ => true,
+            });
             pts.push(SurfacePoint {
                 p,
                 n,
@@ -281,18 +311,76 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
                 radius,
                 area: area_per_point,
                 tri: t,
-                uv: scene.tri_uv(t, bc.x, bc.y),
+                uv,
                 clip: disc_clip([a, b, c], ng, features[t as usize], p, radius),
             });
             grid.insert(p, id);
         }
     }
-    pts
+    if kept.iter().all(|&k| k) {
+        return pts;
+    }
+    pts.into_iter()
+        .zip(kept)
+        .filter_map(|(p, k)| k.then_some(p))
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn opacity_masks_thin_the_points_and_null_surfaces_get_none() {
+        use crate::math::Rgb;
+        use crate::texture::Tex;
+        let params = PointParams {
+            points: 20_000,
+            candidates: 4,
+            radius_factor: 1.5,
+            seed: 3,
+            density: None,
+        };
+        let base = crate::scene::cornell::cornell_box();
+        let plain = generate(&base, &params);
+        let on = |pts: &[SurfacePoint], s: &Scene, m: u32| {
+            pts.iter()
+                .filter(|p| s.triangles[p.tri as usize].material == m)
+                .count()
+        };
+        let (clear, half) = (0u32, 1u32);
+        let mut masked = base.clone();
+        masked.materials[clear as usize].opacity = Some(Tex::Const(Rgb::splat(0.0)));
+        masked.materials[half as usize].opacity = Some(Tex::Const(Rgb::splat(0.5)));
+        let pts = generate(&masked, &params);
+        assert!(on(&plain, &base, clear) > 500 && on(&plain, &base, half) > 500);
+        assert_eq!(
+            on(&pts, &masked, clear),
+            0,
+            "points on a fully transparent surface"
+        );
+        let kept = on(&pts, &masked, half) as f64 / on(&plain, &base, half) as f64;
+        assert!(
+            (kept - 0.5).abs() < 0.05,
+            "kept {kept} of a half-opaque surface"
+        );
+        // Elsewhere the same points as without masks (the mask draws from its own stream).
+        let others = |pts: &[SurfacePoint], s: &Scene| -> Vec<[f32; 3]> {
+            pts.iter()
+                .filter(|p| ![clear, half].contains(&s.triangles[p.tri as usize].material))
+                .map(|p| p.p.to_array())
+                .collect()
+        };
+        assert_eq!(others(&pts, &masked), others(&plain, &base));
+
+        // A null surface gets no points, and the requested count goes to the others.
+        let mut null = base.clone();
+        null.materials[clear as usize].bsdf = crate::material::Bsdf::Null;
+        let pts = generate(&null, &params);
+        assert_eq!(on(&pts, &null, clear), 0);
+        let n = pts.len() as f64;
+        assert!((n / params.points as f64 - 1.0).abs() < 0.02, "{n} points");
+    }
 
     #[test]
     fn discs_lie_in_their_triangles_plane_on_the_shading_side() {
