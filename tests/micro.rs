@@ -833,11 +833,7 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
             distance,
             material: 0,
         },
-        None => Traced {
-            radiance: Rgb::ZERO,
-            distance: f32::INFINITY,
-            material: u32::MAX,
-        },
+        None => Traced::MISS,
     };
     let zoom = 2;
     let dbg = debug::microbuffer_image(&h, &scene, &q, &params, &reference, zoom);

@@ -332,11 +332,7 @@ fn debug_views(
         let reference = |o: microrender::math::Vec3, d: microrender::math::Vec3| {
             let r = Ray::new(o, d);
             let Some(hh) = ctx.accel.intersect(&r) else {
-                return debug::Traced {
-                    radiance: Rgb::ZERO,
-                    distance: f32::INFINITY,
-                    material: u32::MAX,
-                };
+                return debug::Traced::MISS;
             };
             let s = microrender::accel::SurfaceHit::new(sc, &r, &hh);
             let mat = &sc.materials[sc.triangles[s.tri as usize].material as usize];

@@ -57,6 +57,15 @@ pub struct Traced {
     pub material: u32,
 }
 
+impl Traced {
+    /// A ray that leaves the scene (or a pixel without a sample).
+    pub const MISS: Traced = Traced {
+        radiance: Rgb::ZERO,
+        distance: f32::INFINITY,
+        material: u32::MAX,
+    };
+}
+
 /// One gather point's micro-buffers, as [`microbuffer_image`] returns them.
 pub struct MicrobufferDebug {
     pub width: u32,
@@ -141,11 +150,7 @@ pub fn microbuffer_image(
             let traced = if valid {
                 reference(lq.x, buf.dir[k])
             } else {
-                Traced {
-                    radiance: Rgb::ZERO,
-                    distance: f32::INFINITY,
-                    material: u32::MAX,
-                }
+                Traced::MISS
             };
             if valid {
                 let (exact_depth, exact) =
