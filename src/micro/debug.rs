@@ -74,6 +74,8 @@ pub struct MicrobufferDebug {
     /// One tab-separated row per live pixel: what the buffer shows there (node, depth, radiance),
     /// the nearest leaf disc by exact ray casting and the ray-traced hit, to tell a traversal
     /// that dropped a surface (buffer ≠ exact) from a point set that misses it (exact ≠ traced).
+    /// The exact cast sees every disc, also the overhangs at point-blank range that the traversal
+    /// skips on purpose ([`buffer::overhang`]): an exact hit a few millimetres away is usually one.
     pub table: String,
 }
 
