@@ -5,7 +5,7 @@ use microrender::camera::Camera;
 use microrender::integrator::SceneContext;
 use microrender::integrator::path::{PathSettings, radiance};
 use microrender::material::Material;
-use microrender::math::{Rgb, Vec2, Vec3};
+use microrender::math::{Ray, Rgb, Vec2, Vec3};
 use microrender::render;
 use microrender::scene::{Filter, Scene};
 
@@ -138,4 +138,36 @@ fn builtin_cornell_box_is_lit_and_coloured() {
         right.y > 1.5 * right.x,
         "right wall should be green: {right}"
     );
+}
+
+/// A ray whose direction has −0.0 components (`-Vec3::Y`, an axis negated or rotated) meets
+/// what the same ray with +0.0 meets: closest hit, occlusion and the any-hit walk alike.
+#[test]
+fn negative_zero_directions_hit_like_positive_zero() {
+    let mut s = Scene::empty("<test floor>");
+    s.materials.push(Material::diffuse("grey", Rgb::splat(0.5)));
+    let p = [
+        Vec3::new(-5.0, 0.0, -5.0),
+        Vec3::new(5.0, 0.0, -5.0),
+        Vec3::new(5.0, 0.0, 5.0),
+        Vec3::new(-5.0, 0.0, 5.0),
+    ];
+    s.add_mesh(&p, &[], &[], &[[0, 1, 2], [0, 2, 3]], 0, true);
+    let accel = Accel::build(&s);
+    for o in [Vec3::new(0.01, 0.5, 0.02), Vec3::new(-1.0, 2.0, 3.0)] {
+        for d in [
+            Vec3::new(0.0, -1.0, 0.0),
+            -Vec3::Y,
+            Vec3::new(-0.0, -1.0, 0.0),
+            Vec3::new(0.0, -1.0, -0.0),
+        ] {
+            let ray = Ray::new(o, d);
+            let t = accel.intersect(&ray).map(|h| h.t);
+            assert_eq!(t, Some(o.y), "from {o} along {d:?}");
+            assert!(accel.occluded(&ray), "from {o} along {d:?}");
+            let mut hits = 0;
+            accel.for_each_hit(&ray, |_| hits += 1);
+            assert_eq!(hits, 1, "from {o} along {d:?}");
+        }
+    }
 }

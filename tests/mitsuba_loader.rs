@@ -131,8 +131,10 @@ fn cornell_bitterli_loads() {
         // The light faces down into the box.
         assert!(sc.tri_normal(*t).y < -0.999);
     }
-    // Custom integrator: unknown, with a warning; -D fixes it.
+    // Custom integrator: unknown, with a warning; -D fixes it. Its parameters (`max_depth`) are
+    // not handed to the default integrator, which would refuse them.
     assert_eq!(sc.integrator.kind, None);
+    assert!(sc.integrator.params.is_empty());
     assert!(
         sc.warnings
             .iter()

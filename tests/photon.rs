@@ -2,17 +2,18 @@
 //! to the path tracer on the Cornell box, caustics, the photon cache, and thread-count
 //! independence. Run with `cargo test --release --test photon`.
 
-use microrender::accel::Accel;
+use microrender::accel::{Accel, SurfaceHit};
 use microrender::compare;
 use microrender::gather::FinalGather;
-use microrender::integrator::SceneContext;
 use microrender::integrator::path::{PathSettings, radiance};
-use microrender::integrator::photon::{EyeStats, PhotonIntegrator};
+use microrender::integrator::photon::{EyeStats, PhotonIntegrator, Shadows, direct_light, nee};
+use microrender::integrator::{Interaction, SceneContext};
 use microrender::light::Light;
 use microrender::material::{Bsdf, BsdfCtx, Material};
-use microrender::math::{PI, Rgb, Vec2, Vec3};
+use microrender::math::{PI, Ray, Rgb, Vec2, Vec3};
 use microrender::photon::{PhotonMaps, PhotonSettings, cache};
 use microrender::render;
+use microrender::sampling::Pcg32;
 use microrender::scene::{Scene, cornell::cornell_box};
 
 fn kv(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
@@ -196,6 +197,112 @@ fn density_estimate_matches_uniform_irradiance() {
         );
         // The back of the plane receives nothing (normal test).
         assert_eq!(maps.diffuse_irradiance(Vec3::ZERO, -Vec3::Y), Rgb::ZERO);
+    }
+}
+
+/// Form factor from a point to a `2a × 2a` square centred `c` above it in a parallel plane
+/// (four rectangles with a corner over the point).
+fn square_form_factor(a: f32, c: f32) -> f32 {
+    let x = a / c;
+    let s = (1.0 + x * x).sqrt();
+    4.0 * 2.0 * (x / s) * (x / s).atan() / (2.0 * PI)
+}
+
+/// Direct light on the floor of a closed room below a small opening in its roof: from a constant
+/// sky seen through the opening, or from an emissive square above it. Both estimators match the
+/// form factor (`L_o = ρ·L·F`); one light sample and one BSDF sample under MIS
+/// ([`direct_light`]) has well under half the variance of the light sample alone, which finds
+/// the sky through the opening only rarely, and brightly.
+#[test]
+fn direct_light_through_an_opening_matches_the_form_factor() {
+    let (a, h, rho) = (0.25f32, 5.0f32, 0.5f32);
+    for sky in [true, false] {
+        let mut scene = Scene::empty("<test opening>");
+        scene
+            .materials
+            .push(Material::diffuse("grey", Rgb::splat(rho)));
+        scene.materials.push(Material::diffuse("black", Rgb::ZERO));
+        let down = Vec3::new(0.0, -10.0, 0.0);
+        square(&mut scene, h, 0.0, 0, Vec3::Y * 10.0);
+        let roof = |x0: f32, x1: f32, z0: f32, z1: f32| {
+            [
+                Vec3::new(x0, 1.0, z0),
+                Vec3::new(x1, 1.0, z0),
+                Vec3::new(x1, 1.0, z1),
+                Vec3::new(x0, 1.0, z1),
+            ]
+        };
+        for q in [
+            roof(-h, -a, -h, h),
+            roof(a, h, -h, h),
+            roof(-a, a, -h, -a),
+            roof(-a, a, a, h),
+        ] {
+            quad(&mut scene, q, 1, down);
+        }
+        for (x0, z0, x1, z1) in [
+            (-h, -h, h, -h),
+            (h, -h, h, h),
+            (h, h, -h, h),
+            (-h, h, -h, -h),
+        ] {
+            let q = [
+                Vec3::new(x0, 0.0, z0),
+                Vec3::new(x1, 0.0, z1),
+                Vec3::new(x1, 1.0, z1),
+                Vec3::new(x0, 1.0, z0),
+            ];
+            quad(&mut scene, q, 1, Vec3::new(0.0, 0.5, 0.0));
+        }
+        let expected = if sky {
+            scene.lights.push(Light::Constant { radiance: Rgb::ONE });
+            rho * square_form_factor(a, 1.0)
+        } else {
+            // The emitter at 1.5 is seen whole through the opening at 1 (0.25/1.5 < 0.25/1).
+            let first = scene.triangles.len();
+            square(&mut scene, a, 1.5, 1, Vec3::ZERO);
+            scene.make_area_lights(first, Rgb::ONE, false);
+            rho * square_form_factor(a, 1.5)
+        };
+        let accel = Accel::build(&scene);
+        let sc = SceneContext::new(&scene, &accel);
+        let ray = Ray::new(Vec3::new(0.01, 0.5, 0.02), -Vec3::Y);
+        let hit = accel.intersect(&ray).expect("the floor");
+        let it = Interaction::new(&scene, &ray, SurfaceHit::new(&scene, &ray, &hit));
+        let shadows = Shadows {
+            transparent: false,
+            depth: 0,
+        };
+        let n = 40_000u64;
+        let stats = |f: &dyn Fn(&mut Pcg32) -> Rgb| {
+            let (mut m, mut m2) = (0.0f64, 0.0f64);
+            for i in 0..n {
+                let v = f(&mut Pcg32::new(i, 7)).x as f64;
+                m += v;
+                m2 += v * v;
+            }
+            let mean = m / n as f64;
+            (mean, m2 / n as f64 - mean * mean)
+        };
+        let (m_light, v_light) = stats(&|rng| nee(&sc, &it, rng, false, &shadows));
+        let (m_mis, v_mis) = stats(&|rng| direct_light(&sc, &it, rng, &shadows));
+        let e = expected as f64;
+        eprintln!(
+            "sky {sky}: expected {e:.5}; light sampling {m_light:.5} (variance {v_light:.2e}), MIS {m_mis:.5} ({v_mis:.2e})"
+        );
+        for (m, v) in [(m_light, v_light), (m_mis, v_mis)] {
+            let se = (v / n as f64).sqrt();
+            assert!(
+                (m - e).abs() < 4.0 * se + 0.005 * e,
+                "mean {m}, expected {e} (se {se})"
+            );
+        }
+        if sky {
+            assert!(
+                v_mis < 0.5 * v_light,
+                "MIS variance {v_mis} vs light sampling {v_light}"
+            );
+        }
     }
 }
 

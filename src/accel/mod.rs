@@ -60,7 +60,11 @@ impl Accel {
     }
 
     fn to_obvhs(ray: &Ray) -> obvhs::ray::Ray {
-        obvhs::ray::Ray::new(Vec3A::from(ray.o), Vec3A::from(ray.d), 0.0, ray.tmax)
+        // obvhs picks the ray's octant by `d < 0` but inverts a zero component by its sign bit,
+        // so a −0.0 component (from negating or rotating an axis) traversed the BVH with the
+        // near and far planes swapped and missed everything; `+ 0.0` turns −0.0 into +0.0.
+        let d = Vec3A::from(ray.d) + Vec3A::ZERO;
+        obvhs::ray::Ray::new(Vec3A::from(ray.o), d, 0.0, ray.tmax)
     }
 
     /// Closest hit along `ray` within `(0, ray.tmax)`.

@@ -3,8 +3,8 @@
 //! light leaving there. A gather path continues, for up to `fg_bounces` more bounces, where a
 //! lookup would be wrong or crude: through surfaces without a diffuse part (specular, glossy —
 //! the radiance map only knows diffuse light) and at diffuse hits closer than `fg_min_pathlen`
-//! along the path (the map's blotches would show up in corners), where it adds light-sampled
-//! direct light and the caustic estimate and samples the full BSDF onwards.
+//! along the path (the map's blotches would show up in corners), where it adds direct light
+//! (one light and one BSDF sample, MIS-weighted) and the caustic estimate and samples the full BSDF onwards.
 //!
 //! Light sources met along a gather path are added only when nothing else accounts for them: not
 //! after a non-delta bounce at a vertex that sampled the lights itself, and, after specular or
@@ -12,7 +12,7 @@
 
 use super::{GatherContext, GatherPoint};
 use crate::accel::SurfaceHit;
-use crate::integrator::photon::{Shadows, face_forward, nee};
+use crate::integrator::photon::{Shadows, direct_light, face_forward};
 use crate::integrator::{Interaction, passes_through};
 use crate::material::BsdfCtx;
 use crate::math::{Frame, Ray, Rgb, Vec2};
@@ -199,7 +199,7 @@ impl RayTracedGather {
             left -= 1;
             if diffuse {
                 // Close hit: light it here, then continue.
-                l += beta * nee(sc, &it, rng, false, &shadows);
+                l += beta * direct_light(sc, &it, rng, &shadows);
                 if caustics {
                     let n = face_forward(hit.ng, hit.ns, -ray.d);
                     l += beta * maps.caustic_radiance(hit.p, n, rho);

@@ -4,9 +4,9 @@
 //! Eye pass, per camera sample (deterministic: the pixel's random stream, as the path tracer):
 //! - Emitters seen by the camera or through specular/glossy recursion, MIS-weighted as in the
 //!   path tracer where the previous vertex sampled the lights with MIS.
-//! - At a surface with a diffuse component (a *gather point*): light-sampled direct light (no MIS:
-//!   the gather strategies never add emitters, so light sampling must be complete on its own),
-//!   the caustic-map estimate, and the indirect light of the non-delta lobes, left to the batch's
+//! - At a surface with a diffuse component (a *gather point*): direct light from one light sample
+//!   and one BSDF sample of its own, MIS-weighted against each other ([`direct_light`]; the
+//!   gather strategies never add the emitters their rays meet), the caustic-map estimate, and the indirect light of the non-delta lobes, left to the batch's
 //!   [`FinalGather`] strategy (or, with `final_gather=false`, the diffuse-map estimate without its
 //!   direct photons). Delta parts (a smooth coat, a glass layer) continue the eye path.
 //! - Surfaces without a diffuse part: specular and glossy recursion up to `raydepth`, with NEE+MIS
@@ -145,6 +145,85 @@ pub fn nee(
     f * ls.le * tr * (w / light_pdf)
 }
 
+/// Direct light at a surface with a non-delta part: one light sample and one BSDF sample,
+/// weighted against each other by multiple importance sampling (YafaRay's
+/// `estimateOneDirectLight` for lights a ray can hit). The BSDF sample traces a ray of its own
+/// to the emitter it meets: an emissive triangle, or the infinite lights where it escapes. Light
+/// sampling alone is complete but leaves fireflies where little of a light's power reaches the
+/// point (a sky seen through windows) and where a glossy lobe's peak meets a light: the living
+/// room lit by its sky read relMSE 13 at 2 spp against Mitsuba (dev machine, 256×144), mostly
+/// pixels a hundred times too bright.
+pub fn direct_light(
+    sc: &SceneContext,
+    it: &Interaction,
+    rng: &mut Pcg32,
+    shadows: &Shadows,
+) -> Rgb {
+    nee(sc, it, rng, true, shadows) + bsdf_sampled_emission(sc, it, rng, shadows)
+}
+
+/// The BSDF-sampled half of [`direct_light`]: what a sampled direction sees of the lights, seen
+/// through what the shadow policy lets a light-sample ray pass, MIS-weighted against light
+/// sampling. Delta directions add nothing here: the eye path follows those itself.
+fn bsdf_sampled_emission(
+    sc: &SceneContext,
+    it: &Interaction,
+    rng: &mut Pcg32,
+    shadows: &Shadows,
+) -> Rgb {
+    let scene = sc.scene;
+    if scene.lights.is_empty() {
+        return Rgb::ZERO;
+    }
+    let mat = it.material(scene);
+    let u_lobe = rng.next_f32();
+    let u = rng.next_2d();
+    let Some(bs) = mat.sample(&it.ctx, it.wo, u_lobe, u) else {
+        return Rgb::ZERO;
+    };
+    if bs.delta || bs.pdf.is_nan() || bs.pdf <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let wi = it.frame.to_world(bs.wi);
+    let wo = it.frame.to_world(it.wo);
+    if !keeps_side(it, bs.wi, wi, -wo) {
+        return Rgb::ZERO;
+    }
+    let mut ray = Ray::spawn(it.hit.p, it.hit.ng, wi);
+    let mut tr = bs.weight;
+    let mut crossed = 0u32;
+    loop {
+        let Some(h) = sc.accel.intersect(&ray) else {
+            return tr * sc.escaped(it.hit.p, wi, bs.pdf, false);
+        };
+        let hit = SurfaceHit::new(scene, &ray, &h);
+        let tri = &scene.triangles[hit.tri as usize];
+        if tri.light != NO_LIGHT {
+            let light = sc.light(tri.light);
+            let le = light.area_emission(scene, wi);
+            let light_pdf = light.pdf_li(scene, it.hit.p, wi, hit.p) * sc.light_pick_pdf(tri.light);
+            return tr * le * mis(bs.pdf, light_pdf);
+        }
+        // Opaque shadows stop at any surface, transparent ones pass `depth` filters at most.
+        crossed += 1;
+        if !shadows.transparent || crossed > shadows.depth {
+            return Rgb::ZERO;
+        }
+        tr *= shadow_filter(scene, &hit);
+        if tr == Rgb::ZERO {
+            return Rgb::ZERO;
+        }
+        ray = Ray::spawn(hit.p, hit.ng, wi);
+    }
+}
+
+/// Reflection must stay on the incoming side of the geometric surface and transmission cross it
+/// (shading normals can disagree); `d` is the incoming ray's direction.
+fn keeps_side(it: &Interaction, wi_local: Vec3, wi: Vec3, d: Vec3) -> bool {
+    let transmit = wi_local.z * it.wo.z < 0.0;
+    ((wi.dot(it.hit.ng) * (-d).dot(it.hit.ng)) < 0.0) == transmit
+}
+
 /// Timings and counts of an eye pass.
 #[derive(Clone, Debug, Default)]
 pub struct EyeStats {
@@ -256,7 +335,7 @@ impl<'a> PhotonIntegrator<'a> {
                     l += beta * maps.radiance_lookup(hit.p, n).unwrap_or(Rgb::ZERO);
                     break;
                 }
-                l += beta * nee(sc, &it, rng, false, &shadows);
+                l += beta * direct_light(sc, &it, rng, &shadows);
                 if s.caustics {
                     l += beta * maps.caustic_radiance(hit.p, n, rho);
                 }
@@ -294,7 +373,7 @@ impl<'a> PhotonIntegrator<'a> {
                     break;
                 }
                 let wi = it.frame.to_world(bs.wi);
-                if !Self::consistent(&it, bs.wi, wi, ray.d) {
+                if !keeps_side(&it, bs.wi, wi, ray.d) {
                     break;
                 }
                 beta *= bs.weight;
@@ -320,7 +399,7 @@ impl<'a> PhotonIntegrator<'a> {
                 break;
             };
             let wi = it.frame.to_world(bs.wi);
-            if !Self::consistent(&it, bs.wi, wi, ray.d) {
+            if !keeps_side(&it, bs.wi, wi, ray.d) {
                 break;
             }
             beta *= bs.weight;
@@ -333,13 +412,6 @@ impl<'a> PhotonIntegrator<'a> {
             }
         }
         l
-    }
-
-    /// Reflection must stay on the incoming side of the geometric surface, transmission cross it
-    /// (shading normals can disagree).
-    fn consistent(it: &Interaction, wi_local: Vec3, wi: Vec3, d: Vec3) -> bool {
-        let transmit = wi_local.z * it.wo.z < 0.0;
-        ((wi.dot(it.hit.ng) * (-d).dot(it.hit.ng)) < 0.0) == transmit
     }
 
     fn trace_tile(&self, r: &TileRect, width: u32, height: u32, spp: u32, seed: u64) -> TileWork {

@@ -1860,7 +1860,7 @@ impl State {
                     self,
                     n,
                     format!(
-                        "integrator '{other}' is not available; the default is used (choose one with --integrator or -D)"
+                        "integrator '{other}' is not available; the default is used and the parameters given for '{other}' are ignored (choose one with --integrator or -D)"
                     ),
                 );
                 None
@@ -1886,6 +1886,11 @@ impl State {
                 _ => continue,
             };
             params.push((x.name.clone(), v));
+        }
+        // Parameters belong to the integrator they were written for: the default one (photon)
+        // would refuse a path tracer's `max_depth` and fail the whole scene.
+        if kind.is_none() {
+            params.clear();
         }
         self.scene.integrator.kind = kind;
         self.scene.integrator.max_depth = max_depth.min(i32::MAX as i64) as i32;
