@@ -275,6 +275,13 @@ pub const PATH: &[ParamDef] = &[
         kind: int(1, 1 << 20),
         help: "path depth at which Russian roulette starts",
     },
+    ParamDef {
+        name: "hide_emitters",
+        aliases: &["hideEmitters"],
+        default: "false",
+        kind: Kind::Bool,
+        help: "camera rays show no emitters and no background (Mitsuba's hide_emitters)",
+    },
 ];
 
 /// The parameter table of an integrator, by its CLI name.

@@ -56,11 +56,16 @@ fn furnace_box(rho: f32, le: f32) -> Scene {
 }
 
 fn render_path(s: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
+    render_path_hiding(s, spp, seed, false)
+}
+
+fn render_path_hiding(s: &Scene, spp: u32, seed: u64, hide_emitters: bool) -> Vec<Rgb> {
     let accel = Accel::build(s);
     let ctx = SceneContext::new(s, &accel);
     let settings = PathSettings {
         max_depth: s.integrator.max_depth,
         rr_depth: s.integrator.rr_depth,
+        hide_emitters,
     };
     let (w, h) = (s.film.width, s.film.height);
     render::render(w, h, s.film.filter, spp, seed, true, |p: Vec2, rng| {
@@ -170,4 +175,32 @@ fn negative_zero_directions_hit_like_positive_zero() {
             assert_eq!(hits, 1, "from {o} along {d:?}");
         }
     }
+}
+
+/// `hide_emitters` (Mitsuba's): the camera no longer sees the Cornell box's light, and nothing
+/// else changes (the same random decisions, the light still lights the box).
+#[test]
+fn hide_emitters_hides_only_what_the_camera_sees_directly() {
+    let mut s = microrender::scene::cornell::cornell_box();
+    s.film.width = 32;
+    s.film.height = 32;
+    let shown = render_path(&s, 4, 3);
+    let hidden = render_path_hiding(&s, 4, 3, true);
+    let brightest = |v: &[Rgb]| v.iter().map(|c| c.max_element()).fold(0.0f32, f32::max);
+    assert!(brightest(&shown) > 10.0, "the light is in view");
+    assert!(
+        brightest(&hidden) < 2.0,
+        "hidden light still shows: {}",
+        brightest(&hidden)
+    );
+    let mut same = 0;
+    for (a, b) in shown.iter().zip(&hidden) {
+        assert!(b.x <= a.x && b.y <= a.y && b.z <= a.z, "{b} > {a}");
+        same += (a == b) as usize;
+    }
+    assert!(
+        same > shown.len() * 9 / 10,
+        "{same} of {} pixels unchanged",
+        shown.len()
+    );
 }

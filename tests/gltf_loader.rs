@@ -199,6 +199,7 @@ fn render_img(sc: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
     let st = PathSettings {
         max_depth: -1,
         rr_depth: 5,
+        ..Default::default()
     };
     let (w, h) = (sc.film.width, sc.film.height);
     render::render(w, h, sc.film.filter, spp, seed, true, |p, rng| {

@@ -919,6 +919,7 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     let settings = PathSettings {
         max_depth: sc.integrator.max_depth,
         rr_depth: sc.integrator.rr_depth,
+        ..Default::default()
     };
     let (w, h) = (sc.film.width, sc.film.height);
     let cam = &sc.camera;
@@ -948,4 +949,21 @@ fn cornell_bitterli_matches_mitsuba_reference() {
         m.mean_ratio
     );
     assert!(m.relmse < 0.0006, "relMSE {}", m.relmse);
+}
+
+/// A path integrator's parameters reach the path tracer, Mitsuba's `hide_emitters` included.
+#[test]
+fn path_integrator_parameters_are_taken() {
+    let xml = scene_xml(
+        "<integrator type=\"path\"><integer name=\"max_depth\" value=\"4\"/>\
+         <boolean name=\"hide_emitters\" value=\"true\"/></integrator>\
+         <shape type=\"sphere\"/>",
+    );
+    let sc = load_ok("path-params", &xml, &[]);
+    assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
+    assert_eq!(sc.integrator.max_depth, 4);
+    let mut p = microrender::params::Params::defaults("path").unwrap();
+    p.set_all(&sc.integrator.params, "scene")
+        .expect("the path tracer takes every parameter of Mitsuba's path integrator");
+    assert!(p.get_bool("hide_emitters"));
 }

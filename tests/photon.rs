@@ -95,6 +95,7 @@ fn render_path(scene: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
     let settings = PathSettings {
         max_depth: -1,
         rr_depth: 5,
+        ..Default::default()
     };
     let (w, h) = (scene.film.width, scene.film.height);
     let cam = &scene.camera;

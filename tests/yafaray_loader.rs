@@ -8,6 +8,7 @@ use microrender::integrator::path::{PathSettings, radiance};
 use microrender::light::Light;
 use microrender::material::Bsdf;
 use microrender::math::{PI, Rgb, Vec3};
+use microrender::params::Params;
 use microrender::scene::Scene;
 use microrender::scene::load::{LoadOptions, load, yafaray};
 use microrender::{Error, compare, film, render};
@@ -48,6 +49,7 @@ fn render_path(sc: &Scene, spp: u32, max_depth: i32) -> Vec<Rgb> {
     let settings = PathSettings {
         max_depth,
         rr_depth: 5,
+        ..Default::default()
     };
     let (w, h) = (sc.film.width, sc.film.height);
     let r = render::render(w, h, sc.film.filter, spp, 7, true, |p, rng| {
@@ -123,6 +125,11 @@ fn test01_v3_loads_with_its_camera_textures_and_light() {
     assert_eq!(sc.integrator.kind.as_deref(), Some("path"));
     assert_eq!(sc.integrator.max_depth, 2);
     assert_eq!(sc.spp, 1);
+    // `directlighting`'s YafaRay parameters (AO_color, …) are translated, not handed to the path
+    // tracer, which would refuse them.
+    let mut p = Params::defaults("path").unwrap();
+    p.set_all(&sc.integrator.params, "scene")
+        .expect("the path tracer takes the scene's integrator parameters");
 }
 
 #[test]
@@ -145,6 +152,9 @@ fn test02_v4_loads_instances_and_photon_settings() {
     assert!(sc.lights.iter().any(|l| matches!(l, Light::Env(_))));
     assert_eq!((sc.film.width, sc.film.height), (250, 250));
     assert_eq!(sc.integrator.kind.as_deref(), Some("photon"));
+    let mut pp = Params::defaults("photon").unwrap();
+    pp.set_all(&sc.integrator.params, "scene")
+        .expect("the photon integrator takes the scene's YafaRay parameters");
     let param = |n: &str| {
         sc.integrator
             .params

@@ -497,6 +497,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             let settings = PathSettings {
                 max_depth: p.get_i64("max_depth") as i32,
                 rr_depth: p.get_i64("rr_depth") as i32,
+                hide_emitters: p.get_bool("hide_emitters"),
             };
             let cam = &sc.camera;
             let r = render::render(w, h, sc.film.filter, sc.spp, a.seed, a.quiet, |p, rng| {

@@ -12,6 +12,8 @@ use crate::scene::NO_LIGHT;
 pub struct PathSettings {
     pub max_depth: i32,
     pub rr_depth: i32,
+    /// Camera rays see neither emitters nor the background (light still arrives from them).
+    pub hide_emitters: bool,
 }
 
 impl Default for PathSettings {
@@ -19,6 +21,7 @@ impl Default for PathSettings {
         PathSettings {
             max_depth: -1,
             rr_depth: 5,
+            hide_emitters: false,
         }
     }
 }
@@ -52,6 +55,9 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
     let mut null_hops = 0;
     loop {
         let Some(h) = sc.accel.intersect(&ray) else {
+            if depth == 0 && settings.hide_emitters {
+                break;
+            }
             if depth == 0 {
                 if let Some(b) = &scene.backdrop {
                     l += beta * b.background(ray.d);
@@ -72,7 +78,7 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
             continue;
         }
         let tri = &scene.triangles[hit.tri as usize];
-        if tri.light != NO_LIGHT {
+        if tri.light != NO_LIGHT && !(depth == 0 && settings.hide_emitters) {
             let light = sc.light(tri.light);
             let le = light.area_emission(scene, ray.d);
             if le != Rgb::ZERO {

@@ -277,14 +277,19 @@ impl Builder<'_> {
         let l = sec.params.at(self.file);
         let ty = l.str("type", "")?;
         let it = &mut self.scene.integrator;
-        it.params = sec
-            .params
-            .params
-            .iter()
-            .map(|p| (p.name.clone(), p.raw.clone()))
-            .collect();
         match ty {
-            "photonmapping" => it.kind = Some("photon".into()),
+            // Only the photon integrator takes YafaRay's names; for the path tracer they are
+            // translated here (`max_depth`), and handing on the rest (`AO_color`, …) would fail
+            // the render.
+            "photonmapping" => {
+                it.kind = Some("photon".into());
+                it.params = sec
+                    .params
+                    .params
+                    .iter()
+                    .map(|p| (p.name.clone(), p.raw.clone()))
+                    .collect();
+            }
             "pathtracing" => {
                 it.kind = Some("path".into());
                 it.max_depth = (l.int("bounces", 3)?.clamp(0, 1 << 16) + 2) as i32;
