@@ -11,12 +11,10 @@ pub enum Error {
         line: Option<u32>,
         msg: String,
     },
-    #[error("{path}: {source}", path = .path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The I/O error shows in the message itself, not as a chained source as well (the CLI
+    /// prints chains, which said "scene file not found: scene file not found").
+    #[error("{path}: {err}", path = .path.display())]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: cannot read image: {msg}", path = .path.display())]
     Image { path: PathBuf, msg: String },
     #[error("invalid parameter: {0}")]
@@ -38,7 +36,7 @@ impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            err: source,
         }
     }
 }
