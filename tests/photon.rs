@@ -210,19 +210,27 @@ fn square_form_factor(a: f32, c: f32) -> f32 {
 }
 
 /// Direct light on the floor of a closed room below a small opening in its roof: from a constant
-/// sky seen through the opening, or from an emissive square above it. Both estimators match the
-/// form factor (`L_o = ρ·L·F`); one light sample and one BSDF sample under MIS
+/// sky seen through the opening, from an emissive square above it, or (transparent shadows) from
+/// the sky and an emitter on a null surface in the opening's view, which the sky shows through
+/// (the BSDF sample must pass it, not stop at the first emitter it meets). Both estimators
+/// match the form factors (`L_o = ρ·Σ L·F`); one light sample and one BSDF sample under MIS
 /// ([`direct_light`]) has well under half the variance of the light sample alone, which finds
 /// the sky through the opening only rarely, and brightly.
 #[test]
 fn direct_light_through_an_opening_matches_the_form_factor() {
     let (a, h, rho) = (0.25f32, 5.0f32, 0.5f32);
-    for sky in [true, false] {
+    for (sky, null_emitter) in [(true, false), (false, false), (true, true)] {
         let mut scene = Scene::empty("<test opening>");
         scene
             .materials
             .push(Material::diffuse("grey", Rgb::splat(rho)));
         scene.materials.push(Material::diffuse("black", Rgb::ZERO));
+        scene.materials.push(Material {
+            name: "null".into(),
+            bsdf: Bsdf::Null,
+            two_sided: false,
+            opacity: None,
+        });
         let down = Vec3::new(0.0, -10.0, 0.0);
         square(&mut scene, h, 0.0, 0, Vec3::Y * 10.0);
         let roof = |x0: f32, x1: f32, z0: f32, z1: f32| {
@@ -255,7 +263,7 @@ fn direct_light_through_an_opening_matches_the_form_factor() {
             ];
             quad(&mut scene, q, 1, Vec3::new(0.0, 0.5, 0.0));
         }
-        let expected = if sky {
+        let mut expected = if sky {
             scene.lights.push(Light::Constant { radiance: Rgb::ONE });
             rho * square_form_factor(a, 1.0)
         } else {
@@ -265,14 +273,20 @@ fn direct_light_through_an_opening_matches_the_form_factor() {
             scene.make_area_lights(first, Rgb::ONE, false);
             rho * square_form_factor(a, 1.5)
         };
+        if null_emitter {
+            let first = scene.triangles.len();
+            square(&mut scene, a, 1.25, 2, Vec3::ZERO);
+            scene.make_area_lights(first, Rgb::splat(0.5), false);
+            expected += rho * 0.5 * square_form_factor(a, 1.25);
+        }
         let accel = Accel::build(&scene);
         let sc = SceneContext::new(&scene, &accel);
         let ray = Ray::new(Vec3::new(0.01, 0.5, 0.02), -Vec3::Y);
         let hit = accel.intersect(&ray).expect("the floor");
         let it = Interaction::new(&scene, &ray, SurfaceHit::new(&scene, &ray, &hit));
         let shadows = Shadows {
-            transparent: false,
-            depth: 0,
+            transparent: null_emitter,
+            depth: 4,
         };
         let n = 40_000u64;
         let stats = |f: &dyn Fn(&mut Pcg32) -> Rgb| {
@@ -289,7 +303,7 @@ fn direct_light_through_an_opening_matches_the_form_factor() {
         let (m_mis, v_mis) = stats(&|rng| direct_light(&sc, &it, rng, &shadows));
         let e = expected as f64;
         eprintln!(
-            "sky {sky}: expected {e:.5}; light sampling {m_light:.5} (variance {v_light:.2e}), MIS {m_mis:.5} ({v_mis:.2e})"
+            "sky {sky}, null emitter {null_emitter}: expected {e:.5}; light sampling {m_light:.5} (variance {v_light:.2e}), MIS {m_mis:.5} ({v_mis:.2e})"
         );
         for (m, v) in [(m_light, v_light), (m_mis, v_mis)] {
             let se = (v / n as f64).sqrt();
@@ -298,7 +312,7 @@ fn direct_light_through_an_opening_matches_the_form_factor() {
                 "mean {m}, expected {e} (se {se})"
             );
         }
-        if sky {
+        if sky && !null_emitter {
             assert!(
                 v_mis < 0.5 * v_light,
                 "MIS variance {v_mis} vs light sampling {v_light}"

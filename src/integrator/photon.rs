@@ -184,17 +184,16 @@ fn bsdf_sampled_emission(
     if bs.delta || bs.pdf.is_nan() || bs.pdf <= 0.0 {
         return Rgb::ZERO;
     }
+    // No test of the geometric side here: the light sample has none, and MIS needs both
+    // strategies to cover the same directions.
     let wi = it.frame.to_world(bs.wi);
-    let wo = it.frame.to_world(it.wo);
-    if !keeps_side(it, bs.wi, wi, -wo) {
-        return Rgb::ZERO;
-    }
     let mut ray = Ray::spawn(it.hit.p, it.hit.ng, wi);
     let mut tr = bs.weight;
     let mut crossed = 0u32;
+    let mut l = Rgb::ZERO;
     loop {
         let Some(h) = sc.accel.intersect(&ray) else {
-            return tr * sc.escaped(it.hit.p, wi, bs.pdf, false);
+            return l + tr * sc.escaped(it.hit.p, wi, bs.pdf, false);
         };
         let hit = SurfaceHit::new(scene, &ray, &h);
         let tri = &scene.triangles[hit.tri as usize];
@@ -202,16 +201,17 @@ fn bsdf_sampled_emission(
             let light = sc.light(tri.light);
             let le = light.area_emission(scene, wi);
             let light_pdf = light.pdf_li(scene, it.hit.p, wi, hit.p) * sc.light_pick_pdf(tri.light);
-            return tr * le * mis(bs.pdf, light_pdf);
+            l += tr * le * mis(bs.pdf, light_pdf);
         }
-        // Opaque shadows stop at any surface, transparent ones pass `depth` filters at most.
+        // Opaque shadows stop at any surface, transparent ones pass `depth` filters at most (an
+        // emitter on a null, masked or glass surface too: the lights behind it show through).
         crossed += 1;
         if !shadows.transparent || crossed > shadows.depth {
-            return Rgb::ZERO;
+            return l;
         }
         tr *= shadow_filter(scene, &hit);
         if tr == Rgb::ZERO {
-            return Rgb::ZERO;
+            return l;
         }
         ray = Ray::spawn(hit.p, hit.ng, wi);
     }

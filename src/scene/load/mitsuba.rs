@@ -1860,7 +1860,7 @@ impl State {
                     self,
                     n,
                     format!(
-                        "integrator '{other}' is not available; the default is used and the parameters given for '{other}' are ignored (choose one with --integrator or -D)"
+                        "integrator '{other}' is not available; the default is used and the parameters given for '{other}' are ignored, but for max_depth and rr_depth, which --integrator path takes (choose one with --integrator or -D)"
                     ),
                 );
                 None
