@@ -967,3 +967,45 @@ fn path_integrator_parameters_are_taken() {
         .expect("the path tracer takes every parameter of Mitsuba's path integrator");
     assert!(p.get_bool("hide_emitters"));
 }
+
+/// A coating over a diffuse base becomes plastic with the coat's IOR and roughness; over any
+/// other base it falls back to the base, with a warning either way.
+#[test]
+fn coatings_over_diffuse_become_plastic() {
+    let xml = scene_xml(
+        "<bsdf type=\"coating\" id=\"smooth\"><float name=\"int_ior\" value=\"1.6\"/>\
+           <bsdf type=\"diffuse\"><rgb name=\"reflectance\" value=\"0.2, 0.4, 0.6\"/></bsdf></bsdf>\
+         <bsdf type=\"roughcoating\" id=\"rough\"><float name=\"alpha\" value=\"0.2\"/>\
+           <bsdf type=\"diffuse\"/></bsdf>\
+         <bsdf type=\"coating\" id=\"metal\"><bsdf type=\"conductor\"/></bsdf>\
+         <shape type=\"sphere\"><ref id=\"smooth\"/></shape>\
+         <shape type=\"sphere\"><ref id=\"rough\"/><point name=\"center\" x=\"3\" y=\"0\" z=\"0\"/></shape>\
+         <shape type=\"sphere\"><ref id=\"metal\"/><point name=\"center\" x=\"6\" y=\"0\" z=\"0\"/></shape>",
+    );
+    let sc = load_ok("coatings", &xml, &[]);
+    let by_name = |n: &str| &sc.materials.iter().find(|m| m.name == n).unwrap().bsdf;
+    match by_name("smooth") {
+        Bsdf::Plastic {
+            diffuse: Tex::Const(c),
+            eta,
+            alpha,
+            ..
+        } => {
+            assert_eq!(*c, Rgb::new(0.2, 0.4, 0.6));
+            assert!((eta - 1.6 / 1.000277).abs() < 1e-5 && *alpha == 0.0);
+        }
+        b => panic!("smooth coating: {b:?}"),
+    }
+    assert!(matches!(by_name("rough"), Bsdf::Plastic { alpha, .. } if (alpha - 0.2).abs() < 1e-6));
+    assert!(!matches!(by_name("metal"), Bsdf::Plastic { .. }));
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("rendered as plastic"))
+    );
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("using its nested bsdf"))
+    );
+}

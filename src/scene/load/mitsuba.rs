@@ -1109,6 +1109,7 @@ impl State {
         }
     }
 
+    /// A `rough…` plugin's roughness and distribution; smooth ones get (0, Beckmann).
     fn roughness(
         &mut self,
         d: &Doc,
@@ -1116,6 +1117,9 @@ impl State {
         p: &Props,
         default: f32,
     ) -> Result<(f32, Microfacet)> {
+        if !p.kind.starts_with("rough") {
+            return Ok((0.0, Microfacet::Beckmann));
+        }
         let dist = match self.get_str(d, p, "distribution")?.as_deref() {
             None | Some("beckmann") => Microfacet::Beckmann,
             Some("ggx") => Microfacet::Ggx,
@@ -1205,11 +1209,7 @@ impl State {
             }
             "conductor" | "roughconductor" => {
                 let rough = p.kind == "roughconductor";
-                let (alpha, distribution) = if rough {
-                    self.roughness(d, n, &p, 0.1)?
-                } else {
-                    (0.0, Microfacet::Beckmann)
-                };
+                let (alpha, distribution) = self.roughness(d, n, &p, 0.1)?;
                 let specular = self.get_rgb(d, &p, "specular_reflectance", Rgb::ONE)?;
                 let (eta, k) = if p.has("eta") || p.has("k") {
                     let _ = p.get("material");
@@ -1241,11 +1241,7 @@ impl State {
                 }
             }
             "plastic" | "roughplastic" => {
-                let (alpha, distribution) = if p.kind == "roughplastic" {
-                    self.roughness(d, n, &p, 0.1)?
-                } else {
-                    (0.0, Microfacet::Beckmann)
-                };
+                let (alpha, distribution) = self.roughness(d, n, &p, 0.1)?;
                 let int = self.ior(d, &p, "int_ior", 1.49)?;
                 let ext = self.ior(d, &p, "ext_ior", 1.000277)?;
                 plain(Bsdf::Plastic {
@@ -1268,12 +1264,8 @@ impl State {
                         reflect,
                         transmit,
                     }),
-                    kind => {
-                        let (alpha, distribution) = if kind == "roughdielectric" {
-                            self.roughness(d, n, &p, 0.1)?
-                        } else {
-                            (0.0, Microfacet::Beckmann)
-                        };
+                    _ => {
+                        let (alpha, distribution) = self.roughness(d, n, &p, 0.1)?;
                         plain(Bsdf::Dielectric {
                             eta: int / ext,
                             alpha,
@@ -1355,13 +1347,55 @@ impl State {
                 }
             }
             "bumpmap" | "normalmap" | "coating" | "roughcoating" => {
-                for x in &p.list {
-                    x.used.set(true);
-                }
                 let inner = self.nested_bsdfs(d, &p)?;
                 let Some(first) = inner.first() else {
                     return Err(d.err(n, format!("{} needs a nested bsdf", p.kind)));
                 };
+                if let (true, Bsdf::Diffuse { reflectance }) =
+                    (p.kind.ends_with("coating"), &first.bsdf)
+                {
+                    // A dielectric coat over a diffuse base is what `plastic` models (without
+                    // the coat's absorption): far closer than the bare base.
+                    let diffuse = *reflectance;
+                    let base = first.clone();
+                    let (alpha, distribution) = self.roughness(d, n, &p, 0.1)?;
+                    let int = self.ior(d, &p, "int_ior", 1.5046)?;
+                    let ext = self.ior(d, &p, "ext_ior", 1.000277)?;
+                    let absorbs = self.get_rgb(d, &p, "sigma_a", Rgb::ZERO)? != Rgb::ZERO;
+                    let specular = self.get_rgb(d, &p, "specular_reflectance", Rgb::ONE)?;
+                    for x in &p.list {
+                        x.used.set(true);
+                    }
+                    d.warn(
+                        self,
+                        n,
+                        format!(
+                            "'{}' over a diffuse bsdf is rendered as {}plastic{}",
+                            p.kind,
+                            if alpha > 0.0 { "rough" } else { "" },
+                            if absorbs {
+                                " (its sigma_a is not modelled)"
+                            } else {
+                                ""
+                            }
+                        ),
+                    );
+                    return Ok(MatDesc {
+                        name: name.clone(),
+                        bsdf: Bsdf::Plastic {
+                            diffuse,
+                            specular,
+                            eta: int / ext,
+                            alpha,
+                            nonlinear: false,
+                            distribution,
+                        },
+                        ..base
+                    });
+                }
+                for x in &p.list {
+                    x.used.set(true);
+                }
                 d.warn(
                     self,
                     n,
