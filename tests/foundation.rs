@@ -129,11 +129,17 @@ fn same_seed_same_image_whatever_the_thread_count() {
     );
 }
 
-#[test]
-fn builtin_cornell_box_is_lit_and_coloured() {
+/// The built-in Cornell box at 32×32.
+fn cornell_32() -> Scene {
     let mut s = microrender::scene::cornell::cornell_box();
     s.film.width = 32;
     s.film.height = 32;
+    s
+}
+
+#[test]
+fn builtin_cornell_box_is_lit_and_coloured() {
+    let s = cornell_32();
     let img = render_path(&s, 16, 0);
     // The left wall is red, the right wall green (Cornell camera looks down +z, red wall at x = 556).
     let left = img[16 * 32 + 1];
@@ -181,9 +187,7 @@ fn negative_zero_directions_hit_like_positive_zero() {
 /// else changes (the same random decisions, the light still lights the box).
 #[test]
 fn hide_emitters_hides_only_what_the_camera_sees_directly() {
-    let mut s = microrender::scene::cornell::cornell_box();
-    s.film.width = 32;
-    s.film.height = 32;
+    let s = cornell_32();
     let shown = render_path(&s, 4, 3);
     let hidden = render_path_hiding(&s, 4, 3, true);
     let brightest = |v: &[Rgb]| v.iter().map(|c| c.max_element()).fold(0.0f32, f32::max);
