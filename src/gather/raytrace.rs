@@ -4,7 +4,8 @@
 //! lookup would be wrong or crude: through surfaces without a diffuse part (specular, glossy —
 //! the radiance map only knows diffuse light) and at diffuse hits closer than `fg_min_pathlen`
 //! along the path (the map's blotches would show up in corners), where it adds direct light
-//! (one light and one BSDF sample, MIS-weighted) and the caustic estimate and samples the full BSDF onwards.
+//! (one light and one BSDF sample, MIS-weighted) and the caustic estimate and samples the full
+//! BSDF onwards.
 //!
 //! Light sources met along a gather path are added only when nothing else accounts for them: not
 //! after a non-delta bounce at a vertex that sampled the lights itself, and, after specular or

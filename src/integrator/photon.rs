@@ -6,9 +6,10 @@
 //!   path tracer where the previous vertex sampled the lights with MIS.
 //! - At a surface with a diffuse component (a *gather point*): direct light from one light sample
 //!   and one BSDF sample of its own, MIS-weighted against each other ([`direct_light`]; the
-//!   gather strategies never add the emitters their rays meet), the caustic-map estimate, and the indirect light of the non-delta lobes, left to the batch's
-//!   [`FinalGather`] strategy (or, with `final_gather=false`, the diffuse-map estimate without its
-//!   direct photons). Delta parts (a smooth coat, a glass layer) continue the eye path.
+//!   gather strategies never add the emitters their rays meet), the caustic-map estimate, and
+//!   the indirect light of the non-delta lobes, left to the batch's [`FinalGather`] strategy
+//!   (or, with `final_gather=false`, the diffuse-map estimate without its direct photons). Delta
+//!   parts (a smooth coat, a glass layer) continue the eye path.
 //! - Surfaces without a diffuse part: specular and glossy recursion up to `raydepth`, with NEE+MIS
 //!   at glossy ones.
 //!
