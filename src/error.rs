@@ -17,6 +17,8 @@ pub enum Error {
     Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: cannot read image: {msg}", path = .path.display())]
     Image { path: PathBuf, msg: String },
+    #[error("{path}: cannot write image: {msg}", path = .path.display())]
+    ImageWrite { path: PathBuf, msg: String },
     #[error("invalid parameter: {0}")]
     Param(String),
     #[error("{0}")]

@@ -824,3 +824,19 @@ fn micro_gather_image_matches_path_tracer() {
     assert!((ratio_mi - 1.0).abs() < 0.03, "micro mean ratio {ratio_mi}");
     assert!(rel_mi < 0.008, "micro relMSE {rel_mi}");
 }
+
+/// Slices of the photon integrator's eye pass follow the measured rate towards
+/// `SLICE_SECONDS`, but grow at most twofold and never vanish.
+#[test]
+fn render_slices_are_paced_by_time() {
+    use microrender::integrator::photon::{SLICE_SECONDS, next_slice};
+    // Cheap tiles: doubling, not a jump to the rate's thousands.
+    assert_eq!(next_slice(4, 4, 1e-4), 8);
+    // On pace: stays.
+    assert_eq!(next_slice(8, 8, SLICE_SECONDS), 8);
+    // Slow: shrinks to the rate, down to one tile.
+    assert_eq!(next_slice(8, 8, 4.0 * SLICE_SECONDS), 2);
+    assert_eq!(next_slice(8, 8, 100.0), 1);
+    // A short last slice still grows from the current size.
+    assert_eq!(next_slice(16, 3, 1e-4), 32);
+}

@@ -82,10 +82,10 @@ struct RenderArgs {
     #[arg(long, value_name = "FILE")]
     micro_cache: Option<PathBuf>,
     /// Camera position for scenes without a camera (standalone OBJ): X,Y,Z.
-    #[arg(long, value_name = "X,Y,Z")]
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     camera_from: Option<String>,
     /// Camera target for scenes without a camera: X,Y,Z.
-    #[arg(long, value_name = "X,Y,Z")]
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     camera_to: Option<String>,
     /// Horizontal field of view in degrees for scenes without a camera.
     #[arg(long)]
@@ -399,6 +399,28 @@ fn split_kv(s: &str) -> Result<(String, String)> {
 }
 
 fn run_render(a: RenderArgs) -> Result<i32> {
+    for (flag, v, max) in [
+        ("--width", a.width, 32768),
+        ("--height", a.height, 32768),
+        ("--spp", a.spp, 1 << 20),
+    ] {
+        if v.is_some_and(|v| v == 0 || v > max) {
+            return Err(Usage(format!("{flag} {} is out of range (1..={max})", v.unwrap())).into());
+        }
+    }
+    if a.threads.is_some_and(|n| n == 0 || n > 4096) {
+        return Err(Usage(format!(
+            "--threads {} is out of range (1..=4096)",
+            a.threads.unwrap()
+        ))
+        .into());
+    }
+    let out = a
+        .output
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("render.png"));
+    // Before anything is rendered: an unwritable output would lose the whole render.
+    film::check_output_path(&out)?;
     if let Some(n) = a.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
@@ -445,10 +467,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .clone()
         .or(sc.integrator.kind.clone())
         .unwrap_or_else(|| "photon".into());
-    let out = a
-        .output
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("render.png"));
     let t_load = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let accel = Accel::build(&sc);
@@ -664,6 +682,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         }
     };
     film::write_image(&out, w, h, &result.film.pixels())?;
+    if result.film.non_finite > 0 {
+        eprintln!(
+            "warning: {} of {} samples were NaN or infinite and were dropped (black where they \
+             fell): a value in the scene overflows (e.g. a radiance or reflectance near the \
+             largest float) or a material misbehaves",
+            result.film.non_finite, result.samples
+        );
+    }
     eprintln!(
         "{}: {}x{} {} spp, {} triangles, {} lights, {integrator}",
         out.display(),

@@ -15,6 +15,9 @@ pub struct FilmTile {
     pub h: i32,
     pub sum: Vec<Rgb>,
     pub weight: Vec<f32>,
+    /// Samples that were NaN or infinite: dropped (they would spread over the filter's
+    /// footprint), and counted so that the caller can say so.
+    pub non_finite: u64,
 }
 
 impl FilmTile {
@@ -29,12 +32,18 @@ impl FilmTile {
             h,
             sum: vec![Rgb::ZERO; (w * h) as usize],
             weight: vec![0.0; (w * h) as usize],
+            non_finite: 0,
         }
     }
 
     /// Splats radiance `l` sampled at film position `p` (pixels, continuous) with the filter.
     pub fn add(&mut self, p: Vec2, l: Rgb, filter: &Filter) {
-        let l = if l.is_finite() { l } else { Rgb::ZERO };
+        let l = if l.is_finite() {
+            l
+        } else {
+            self.non_finite += 1;
+            Rgb::ZERO
+        };
         let r = filter.radius();
         let (xa, xb) = (
             (p.x - r - 0.5).ceil() as i32,
@@ -68,6 +77,8 @@ pub struct Film {
     pub filter: Filter,
     sum: Vec<Rgb>,
     weight: Vec<f32>,
+    /// Non-finite samples of the merged tiles (see [`FilmTile::non_finite`]).
+    pub non_finite: u64,
 }
 
 impl Film {
@@ -79,11 +90,13 @@ impl Film {
             filter,
             sum: vec![Rgb::ZERO; n],
             weight: vec![0.0; n],
+            non_finite: 0,
         }
     }
 
     /// Adds a finished tile. Callers merge tiles in a fixed order so the sums are deterministic.
     pub fn merge(&mut self, t: &FilmTile) {
+        self.non_finite += t.non_finite;
         for ty in 0..t.h {
             let y = t.y0 + ty;
             if y < 0 || y >= self.height as i32 {
@@ -120,14 +133,48 @@ fn linear_to_srgb(c: f32) -> f32 {
     }
 }
 
-/// Writes linear RGB `pixels` to `path`; the extension picks the format.
-pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
-    let ext = path
-        .extension()
+const OUTPUT_FORMATS: [&str; 8] = ["exr", "hdr", "png", "jpg", "jpeg", "tga", "tif", "tiff"];
+
+fn output_extension(path: &Path) -> String {
+    path.extension()
         .and_then(|e| e.to_str())
         .unwrap_or("")
-        .to_ascii_lowercase();
-    let io = |msg: String| Error::Image {
+        .to_ascii_lowercase()
+}
+
+/// Checks before rendering that [`write_image`] can take `path` (a known extension, an existing
+/// directory to write into, not a directory itself), so that a long render is not lost at the end.
+pub fn check_output_path(path: &Path) -> Result<()> {
+    let fail = |msg: String| {
+        Err(Error::ImageWrite {
+            path: path.into(),
+            msg,
+        })
+    };
+    let ext = output_extension(path);
+    if !OUTPUT_FORMATS.contains(&ext.as_str()) {
+        return fail(format!(
+            "unknown output format '.{ext}' (use .exr, .png or .hdr)"
+        ));
+    }
+    if path.is_dir() {
+        return fail("is a directory".into());
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() && !m.permissions().readonly() => Ok(()),
+        Ok(m) if m.is_dir() => fail(format!("directory '{}' is read-only", dir.display())),
+        _ => fail(format!("directory '{}' does not exist", dir.display())),
+    }
+}
+
+/// Writes linear RGB `pixels` to `path`; the extension picks the format.
+pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
+    let ext = output_extension(path);
+    let io = |msg: String| Error::ImageWrite {
         path: path.into(),
         msg,
     };

@@ -249,6 +249,18 @@ pub struct PhotonIntegrator<'a> {
 /// Camera samples per gather batch (bounds the memory of the recorded points: ~80 bytes each).
 pub const BATCH_SAMPLES: usize = 1 << 18;
 
+/// What one slice of tiles (eye pass and gather) should take: how long a Ctrl-C waits at most,
+/// give or take one slice's misjudged cost.
+pub const SLICE_SECONDS: f64 = 0.5;
+
+/// The next slice's tile count after `tiles` took `seconds`: sized to [`SLICE_SECONDS`] by that
+/// rate, at most doubled (cheap tiles, e.g. sky, would otherwise announce a huge slice of
+/// expensive ones) and never below one tile.
+pub fn next_slice(current: usize, tiles: usize, seconds: f64) -> usize {
+    let by_rate = (tiles as f64 * SLICE_SECONDS / seconds.max(1e-6)) as usize;
+    by_rate.clamp(1, current.max(tiles) * 2)
+}
+
 struct SampleRec {
     film: Vec2,
     l: Rgb,
@@ -470,10 +482,19 @@ impl<'a> PhotonIntegrator<'a> {
         };
         let mut eye = EyeStats::default();
         let mut done: Vec<FilmTile> = Vec::with_capacity(rects.len());
-        for batch in rects.chunks(tiles_per_batch) {
+        // Tiles go through the eye pass and the gather in slices paced to about
+        // SLICE_SECONDS each, so that a Ctrl-C is honoured within a slice: a whole batch can
+        // take minutes on an OpenCL CPU device. A fast GPU soon gets whole batches. Gather
+        // results depend on each point alone, so the slicing does not change the image.
+        let mut slice = 1usize;
+        let mut next = 0usize;
+        while next < rects.len() {
             if cancelled() {
                 break;
             }
+            let batch = &rects[next..(next + slice).min(rects.len())];
+            next += batch.len();
+            let t_slice = Instant::now();
             let work: Vec<TileWork> = batch
                 .par_iter()
                 .map(|r| self.trace_tile(r, width, height, spp, seed))
@@ -514,6 +535,8 @@ impl<'a> PhotonIntegrator<'a> {
                 .collect();
             eye.camera_samples += work.iter().map(|w| w.samples.len() as u64).sum::<u64>();
             done.extend(films);
+            slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64())
+                .min(tiles_per_batch);
         }
         progress.finish();
         let mut film = Film::new(width, height, filter);
