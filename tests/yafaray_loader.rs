@@ -165,7 +165,16 @@ fn test02_v4_loads_instances_and_photon_settings() {
     assert_eq!(param("caustic_radius"), Some("1"));
     assert_eq!(param("diffuse"), Some("false"));
     assert_eq!(param("fg_samples"), Some("16"));
-    assert_eq!(param("type"), Some("photonmapping"));
+    // `type` chose the integrator; it is not one of its parameters (no "not implemented").
+    assert_eq!(param("type"), None);
+    assert!(
+        !pp.warnings.iter().any(|w| w.contains("'type'")),
+        "{:?}",
+        pp.warnings
+    );
+    // A v4 file keeps v4's defaults: no caustic map unless asked for.
+    assert_eq!(param("caustics"), None);
+    assert!(!pp.get_bool("caustics"));
     assert!(
         sc.materials
             .iter()
@@ -593,4 +602,38 @@ fn overflowing_light_power_is_an_error_not_nan() {
     ));
     let (msg, _) = scene_err(load_str(&text));
     assert!(msg.contains("non-finite"), "{msg}");
+}
+
+/// A v3 file that leaves photon-mapping parameters out gets v3's defaults (caustics on, causticRadius
+/// 0.01, 5 bounces, fg_min_pathlen = its diffuseRadius, caustic_mix = its search), and what the
+/// file sets wins over them.
+#[test]
+fn v3_photonmapping_takes_v3_defaults() {
+    let integ = |params: &str| {
+        v3(&format!(
+            "{V3_QUAD}{V3_LIGHT}<integrator name=\"default\"><type sval=\"photonmapping\"/>{params}</integrator>\n\
+             <render><integrator_name sval=\"default\"/><camera_name sval=\"cam\"/></render>"
+        ))
+    };
+    let params_of = |text: &str| {
+        let sc = load_str(text).unwrap();
+        let mut pp = Params::defaults("photon").unwrap();
+        pp.set_all(&sc.integrator.params, "scene").unwrap();
+        pp
+    };
+    let pp = params_of(&integ(r#"<diffuseRadius fval="0.5"/><search ival="80"/>"#));
+    assert!(pp.get_bool("caustics"));
+    assert_eq!(pp.get_f32("caustic_radius"), 0.01);
+    assert_eq!(pp.get_i64("bounces"), 5);
+    assert_eq!(pp.get_i64("caustic_depth"), 5);
+    assert_eq!(pp.get_f32("fg_min_pathlen"), 0.5);
+    assert_eq!(pp.get_i64("caustic_mix"), 80);
+    let pp = params_of(&integ(
+        r#"<caustics bval="false"/><bounces ival="7"/><fg_min_pathlen fval="2"/>"#,
+    ));
+    assert!(!pp.get_bool("caustics"));
+    assert_eq!(pp.get_i64("bounces"), 7);
+    assert_eq!(pp.get_i64("caustic_depth"), 7);
+    assert_eq!(pp.get_f32("fg_min_pathlen"), 2.0);
+    assert_eq!(pp.get_f32("diffuse_radius"), 0.1);
 }

@@ -283,12 +283,21 @@ impl Builder<'_> {
             // the render.
             "photonmapping" => {
                 it.kind = Some("photon".into());
-                it.params = sec
+                // `type` chose the integrator (and `name` is the section's); neither is a
+                // parameter of it.
+                let given: Vec<(String, String)> = sec
                     .params
                     .params
                     .iter()
+                    .filter(|p| p.name != "type" && p.name != "name")
                     .map(|p| (p.name.clone(), p.raw.clone()))
                     .collect();
+                it.params = if doc.version == 3 {
+                    v3_photon_defaults(&given)
+                } else {
+                    vec![]
+                };
+                it.params.extend(given);
             }
             "pathtracing" => {
                 it.kind = Some("path".into());
@@ -428,4 +437,35 @@ pub fn load(path: &Path, _opts: &LoadOptions) -> Result<Scene> {
         )
     })?;
     load_str(path, &text)
+}
+
+/// YafaRay v3's photon-mapping defaults where they differ from v4's (which are ours), for the
+/// parameters a v3 file leaves out (`../shared/design/YAFARAY.md`): caustics on, a 0.01 caustic
+/// radius, 5 bounces (the caustic depth too), and the caustic mix and minimum gather path length following the file's
+/// search count and diffuse radius. They go first, so that the file's own values override them.
+fn v3_photon_defaults(given: &[(String, String)]) -> Vec<(String, String)> {
+    use crate::params::{PHOTON, find};
+    let value_of = |name: &str| {
+        let i = find(PHOTON, name)?;
+        given
+            .iter()
+            .rev()
+            .find(|(n, _)| find(PHOTON, n) == Some(i))
+            .map(|(_, v)| v.clone())
+    };
+    let mut out = vec![];
+    let mut default = |name: &str, v3: Option<String>| {
+        if let Some(v) = v3
+            && value_of(name).is_none()
+        {
+            out.push((name.to_string(), v));
+        }
+    };
+    default("caustics", Some("true".into()));
+    default("caustic_radius", Some("0.01".into()));
+    default("bounces", Some("5".into()));
+    default("caustic_depth", value_of("bounces").or(Some("5".into())));
+    default("caustic_mix", value_of("diffuse_search").or(Some("50".into())));
+    default("fg_min_pathlen", value_of("diffuse_radius").or(Some("0.1".into())));
+    out
 }
