@@ -201,7 +201,8 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         } else {
             vec![]
         };
-        let (settings, _) = PhotonSettings::resolve(&file_params, "scene", &cfg.params)?;
+        let (settings, _) =
+            PhotonSettings::resolve_for(&scene, &file_params, "scene", &cfg.params)?;
         let t2 = Instant::now();
         let maps = PhotonMaps::build(&sc, &settings, cfg.seed, true);
         let photons_s = t2.elapsed().as_secs_f64();
@@ -278,8 +279,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 ..settings.micro.params.points
             };
             let th = Instant::now();
-            let h: Hierarchy =
-                build_hierarchy(&scene, &pp, |p| shade_from_photons(&scene, &maps, p));
+            let h: Hierarchy = build_hierarchy(&scene, &pp, |p| shade_from_photons(&gctx, p));
             let hierarchy_s = th.elapsed().as_secs_f64();
             let mib = h.bytes() as f64 / 1048576.0;
             log(&format!(

@@ -54,7 +54,7 @@ pub const PHOTON: &[ParamDef] = &[
         aliases: &["diffuseRadius"],
         default: "0.1",
         kind: float(0.0, f64::INFINITY),
-        help: "largest search radius of a diffuse-map density estimate (scene units)",
+        help: "largest search radius of a diffuse-map density estimate (scene units; left out by a non-YafaRay file: √(search·area/(π·photons)))",
     },
     ParamDef {
         name: "diffuse_search",
@@ -82,7 +82,7 @@ pub const PHOTON: &[ParamDef] = &[
         aliases: &["causticRadius"],
         default: "0.25",
         kind: float(0.0, f64::INFINITY),
-        help: "largest search radius of a caustic-map density estimate (scene units)",
+        help: "largest search radius of a caustic-map density estimate (scene units; left out by a non-YafaRay file: 2.5 × the scaled diffuse_radius)",
     },
     ParamDef {
         name: "caustic_mix",
@@ -138,7 +138,7 @@ pub const PHOTON: &[ParamDef] = &[
         aliases: &[],
         default: "0.2",
         kind: float(0.0, f64::INFINITY),
-        help: "gather paths shorter than this continue instead of reading the radiance map (scene units)",
+        help: "gather paths shorter than this continue instead of reading the radiance map (scene units; left out by a non-YafaRay file: 2 × the scaled diffuse_radius)",
     },
     ParamDef {
         name: "show_map",
@@ -453,6 +453,11 @@ impl Params {
         self.raw(name)
     }
 
+    /// Whether `name` was left at its built-in default.
+    pub fn is_default(&self, name: &str) -> bool {
+        find(self.defs, name).is_some_and(|i| self.origin[i] == "default")
+    }
+
     /// `name=value (origin)` for the parameters not at their default, in table order.
     pub fn changed(&self) -> String {
         self.defs
@@ -461,7 +466,11 @@ impl Params {
             .zip(&self.origin)
             .filter(|(_, o)| o.as_str() != "default")
             .map(|((d, v), o)| {
-                let o = if o == "--param" { "cli" } else { "scene" };
+                let o = match o.as_str() {
+                    "--param" => "cli",
+                    crate::photon::SCALED_ORIGIN => o,
+                    _ => "scene",
+                };
                 format!("{}={v} ({o})", d.name)
             })
             .collect::<Vec<_>>()

@@ -708,12 +708,17 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
         }
         sum_leaf / sum_hit
     };
-    let along_shading = ratio(&build_hierarchy(&s, &pp, |p| {
-        shade_from_photons(&s, &maps, p)
-    }));
+    let stats = microrender::gather::GatherStats::default();
+    let gctx = microrender::gather::GatherContext {
+        sc: &sc,
+        maps: &maps,
+        settings: &settings,
+        stats: &stats,
+    };
+    let along_shading = ratio(&build_hierarchy(&s, &pp, |p| shade_from_photons(&gctx, p)));
     let along_geometric = ratio(&build_hierarchy(&s, &pp, |p| {
         let faceted = microrender::micro::points::SurfacePoint { ns: p.n, ..*p };
-        shade_from_photons(&s, &maps, &faceted)
+        shade_from_photons(&gctx, &faceted)
     }));
     eprintln!(
         "leaf radiance / ray-traced lookup at the same place: shading normals {along_shading:.4}, geometric {along_geometric:.4}"

@@ -71,7 +71,7 @@ fn render_photon(
 ) -> (Vec<Rgb>, EyeStats) {
     let accel = Accel::build(scene);
     let sc = SceneContext::new(scene, &accel);
-    let gather = FinalGather::new(s, scene, maps, &mut vec![]).unwrap();
+    let gather = FinalGather::new(s, &sc, maps, &mut vec![]).unwrap();
     let pi = PhotonIntegrator {
         sc: &sc,
         maps,
@@ -839,4 +839,134 @@ fn render_slices_are_paced_by_time() {
     assert_eq!(next_slice(8, 8, 100.0), 1);
     // A short last slice still grows from the current size.
     assert_eq!(next_slice(16, 3, 1e-4), 32);
+}
+
+/// Lengths the file leaves to the defaults follow the scene's size unless the format defines
+/// its units (YafaRay), and explicit values win.
+#[test]
+fn length_defaults_follow_the_scene_scale() {
+    let mut scene = cornell_box();
+    scene.integrator.params.clear();
+    let lengths = |scene: &Scene, cli: &[(&str, &str)]| {
+        let (s, _) =
+            PhotonSettings::resolve_for(scene, &scene.integrator.params, "scene", &kv(cli))
+                .unwrap();
+        (s.diffuse_radius, s.caustic_radius, s.fg_min_pathlen)
+    };
+    let (r, c, m) = lengths(&scene, &[]);
+    // √(50 · A / (π · 10⁵)) for the box's ≈ 1.9 · 10⁶ mm² of surface.
+    assert!(r > 10.0 && r < 30.0, "{r}");
+    assert!((c / r - 2.5).abs() < 1e-2 && (m / r - 2.0).abs() < 1e-2);
+    // Four times the photons: half the radius.
+    let (r4, _, _) = lengths(&scene, &[("diffuse_photons", "400000")]);
+    assert!((r4 / r - 0.5).abs() < 1e-2, "{r4} {r}");
+    // Explicit values stay, and the others follow an explicit diffuse radius.
+    assert_eq!(lengths(&scene, &[("diffuse_radius", "3")]), (3.0, 7.5, 6.0));
+    let (_, ce, me) = lengths(&scene, &[("fg_min_pathlen", "1")]);
+    assert_eq!(me, 1.0);
+    assert!((ce - c).abs() < 1e-2 * c);
+    // The same box in metres: a thousandth of the radius.
+    let mut metres = scene.clone();
+    for p in &mut metres.positions {
+        *p *= 1e-3;
+    }
+    let (rm, _, _) = lengths(&metres, &[]);
+    assert!((rm / r - 1e-3).abs() < 1e-5, "{rm} {r}");
+    // A YafaRay file keeps YafaRay's absolute defaults.
+    scene.integrator.absolute_lengths = true;
+    assert_eq!(lengths(&scene, &[]), (0.1, 0.25, 0.2));
+}
+
+/// Mitsuba's Cornell box (556 units wide) with the photon integrator's defaults matches the path
+/// tracer: with YafaRay's absolute 0.1 radius it came out 18 % bright and blotchy.
+#[test]
+fn mitsuba_cornell_box_with_default_photon_parameters_matches_the_path_tracer() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/scenes/cornell-box-mitsuba/cbox.xml");
+    if !p.exists() {
+        assert_ne!(
+            std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref(),
+            Ok("1"),
+            "shared data {} is missing",
+            p.display()
+        );
+        eprintln!("note: {} not found; test skipped", p.display());
+        return;
+    }
+    let mut scene =
+        microrender::scene::load::load(&p, &microrender::scene::load::LoadOptions::default())
+            .unwrap();
+    (scene.film.width, scene.film.height, scene.spp) = (48, 48, 4);
+    let reference = render_path(&scene, 256, 5);
+    let (s, _) =
+        PhotonSettings::resolve_for(&scene, &[], "scene", &kv(&[("bounces", "16")])).unwrap();
+    let maps = build_maps(&scene, &s, 6);
+    let (img, _) = render_photon(&scene, &s, &maps, 7);
+    let mask = off_light(&reference);
+    let (rel, ratio) = masked(&reference, &img, &mask);
+    eprintln!(
+        "cbox defaults: radius {} relMSE {rel:.4} ratio {ratio:.4}",
+        s.diffuse_radius
+    );
+    assert!((ratio - 1.0).abs() < 0.04, "mean ratio {ratio}");
+}
+
+/// Light that reaches a gather point by way of a surface without a diffuse part: the Cornell
+/// box with a rough aluminium floor (and, second, a mirror floor). The ray-traced gather carries
+/// its paths on through the floor; the micro gather's floor leaves used to be black and lost
+/// that light (its image read 0.92 of the ray-traced one with the rough floor).
+#[test]
+fn micro_gather_keeps_light_by_way_of_metal() {
+    use microrender::material::Microfacet;
+    for (name, bsdf) in [
+        (
+            "rough aluminium",
+            Bsdf::Conductor {
+                eta: Rgb::new(1.66, 0.88, 0.52),
+                k: Rgb::new(9.22, 6.27, 4.84),
+                specular: Rgb::ONE,
+                alpha: 0.3,
+                distribution: Microfacet::Ggx,
+            },
+        ),
+        (
+            "mirror",
+            Bsdf::Mirror {
+                color: Rgb::splat(0.9),
+            },
+        ),
+    ] {
+        let mut scene = small_cornell(32, 4);
+        let mut metal = Material::diffuse("metal", Rgb::ZERO);
+        metal.bsdf = bsdf;
+        scene.materials.push(metal);
+        let id = scene.materials.len() as u32 - 1;
+        for t in 0..scene.triangles.len() {
+            let v = scene.triangles[t].v.map(|k| scene.positions[k as usize]);
+            if v.iter().all(|p| p.y.abs() < 1e-3) {
+                scene.triangles[t].material = id;
+            }
+        }
+        let common = [
+            ("diffuse_photons", "100000"),
+            ("bounces", "8"),
+            ("fg_samples", "64"),
+        ];
+        let s_rt = settings(&scene, &common);
+        let maps = build_maps(&scene, &s_rt, 5);
+        let (rt, _) = render_photon(&scene, &s_rt, &maps, 6);
+        let mut micro = common.to_vec();
+        micro.extend([
+            ("final_gather_method", "micro"),
+            ("device", "cpu"),
+            ("micro_points", "60000"),
+            ("micro_resolution", "8"),
+        ]);
+        let s_mi = settings(&scene, &micro);
+        let (mi, _) = render_photon(&scene, &s_mi, &maps, 6);
+        let mask = off_light(&rt);
+        let (rel, ratio) = masked(&rt, &mi, &mask);
+        eprintln!("{name} floor: micro against ray-traced gather relMSE {rel:.4} mean {ratio:.4}");
+        assert!((ratio - 1.0).abs() < 0.04, "{name}: mean ratio {ratio}");
+    }
 }

@@ -536,7 +536,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 .set_all(&cli_params, "--param")
                 .map_err(|e| Usage(e.to_string()))?;
             let (settings, params) =
-                PhotonSettings::resolve(scene_params, &scene_origin, &cli_params)?;
+                PhotonSettings::resolve_for(&sc, scene_params, &scene_origin, &cli_params)?;
             for w in &params.warnings {
                 eprintln!("warning: {w}");
             }
@@ -582,13 +582,15 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                     );
                     let cached = cache::load(file, &key)?;
                     let loaded = cached.is_some();
-                    let g = microrender::gather::micro::MicroGather::new(
-                        &sc,
-                        &maps,
-                        &settings.micro,
-                        cached,
-                        &mut notes,
-                    )?;
+                    let stats = microrender::gather::GatherStats::default();
+                    let gctx = microrender::gather::GatherContext {
+                        sc: &ctx,
+                        maps: &maps,
+                        settings: &settings,
+                        stats: &stats,
+                    };
+                    let g =
+                        microrender::gather::micro::MicroGather::new(&gctx, cached, &mut notes)?;
                     if loaded {
                         eprintln!("micro cache: loaded {}", file.display());
                     } else {
@@ -600,7 +602,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 (Some(_), _) => {
                     bail!("--micro-cache applies to the micro final gather (--gather micro)")
                 }
-                _ => FinalGather::new(&settings, &sc, &maps, &mut notes)?,
+                _ => FinalGather::new(&settings, &ctx, &maps, &mut notes)?,
             };
             for n in notes {
                 eprintln!("warning: {n}");

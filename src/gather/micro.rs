@@ -2,6 +2,7 @@
 //! one micro-buffer per gather point and lobe, rendered by the pure-Rust traversal (rayon) or by
 //! the OpenCL kernels (GPU, or an OpenCL CPU device such as PoCL).
 
+use super::raytrace::RayTracedGather;
 use super::{GatherContext, GatherPoint};
 use crate::cl::micro::{Mapping, MicroGatherCl};
 use crate::cl::{ClError, DeviceChoice};
@@ -14,7 +15,7 @@ use crate::micro::points::{PointParams, SurfacePoint};
 use crate::micro::task::make_tasks;
 use crate::micro::{MicroParams, MicroQuery, accumulate, gather_tasks};
 use crate::params::Params;
-use crate::photon::PhotonMaps;
+use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
 use std::sync::Mutex;
 
@@ -62,40 +63,49 @@ impl MicroSettings {
     }
 }
 
-/// Leaf shading from the photon maps: outgoing diffuse radiance `ρ/π · E` on each side a disc
-/// shows (the back of a one-sided surface, and any surface without diffuse reflection, is black),
-/// read as the ray-traced gather reads it at its hits ([`PhotonMaps::gathered_radiance`]: the
-/// radiance map, else the density estimate), along the point's shading normal as the ray-traced
-/// gather's lookups go. Density estimates at the discs were 4–5 % darker in Sponza than the
-/// radiance map at the same places, and lookups along the faceted geometric normal failed the
-/// map's normal test on smooth-shaded geometry: each made the two gathers disagree (Sponza's micro
-/// gather read 0.974 / 0.963 of the ray-traced one at R = 8 / 16 before the second fix, 0.997 /
-/// 0.987 after, dev machine, 3·10⁵ points).
-pub fn shade_from_photons(scene: &Scene, maps: &PhotonMaps, p: &SurfacePoint) -> LeafShade {
+/// Leaf shading: outgoing radiance on each side a disc shows (the back of a one-sided surface is
+/// black). Diffuse surfaces give `ρ/π · E` from the photon maps, read as the ray-traced gather
+/// reads it at its hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the density
+/// estimate), along the point's shading normal as the ray-traced gather's lookups go. Density
+/// estimates at the discs were 4–5 % darker in Sponza than the radiance map at the same places,
+/// and lookups along the faceted geometric normal failed the map's normal test on smooth-shaded
+/// geometry: each made the two gathers disagree (Sponza's micro gather read 0.974 / 0.963 of the
+/// ray-traced one at R = 8 / 16 before the second fix, 0.997 / 0.987 after, dev machine, 3·10⁵
+/// points). Surfaces without a diffuse part (metal, mirror, glass) take the light that
+/// ray-traced gather paths carry on from them, averaged over viewers
+/// ([`RayTracedGather::mean_leaving_radiance`](super::raytrace::RayTracedGather::mean_leaving_radiance),
+/// [`LEAF_VIEWS`] paths).
+pub fn shade_from_photons(ctx: &GatherContext, p: &SurfacePoint) -> LeafShade {
+    let scene = ctx.sc.scene;
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
-    let rho = m.diffuse_reflectance(&BsdfCtx {
+    let bctx = BsdfCtx {
         images: &scene.images,
         uv: p.uv,
-    });
-    // A surface without diffuse reflection (metal, glass, mirror) shows nothing: the radiance map
-    // holds its neighbours' light, which the ray-traced gather never reads there either.
-    let diffuse = rho.max_element() > 0.0;
-    let front = if diffuse {
-        maps.gathered_radiance(p.p, p.ns, rho)
-    } else {
-        Rgb::ZERO
     };
-    let back = if m.two_sided && diffuse {
-        maps.gathered_radiance(p.p, -p.ns, rho)
-    } else {
-        Rgb::ZERO
+    let rho = m.diffuse_reflectance(&bctx);
+    let side = |back: bool| {
+        if back && !m.two_sided {
+            return Rgb::ZERO;
+        }
+        if rho.max_element() > 0.0 {
+            let n = if back { -p.ns } else { p.ns };
+            return ctx.maps.gathered_radiance(p.p, n, rho);
+        }
+        let bits = p.p.to_array().map(|x| x.to_bits() as u64);
+        let seed = hash_u64(bits[0] ^ hash_u64(bits[1] ^ hash_u64(bits[2] ^ p.tri as u64)));
+        let mut rng = Pcg32::new(seed, back as u64);
+        let gather = RayTracedGather::new(ctx.settings);
+        gather.mean_leaving_radiance(ctx, p.p, p.n, p.ns, m, &bctx, back, LEAF_VIEWS, &mut rng)
     };
     LeafShade {
-        front,
-        back,
+        front: side(false),
+        back: side(true),
         two_sided: m.two_sided,
     }
 }
+
+/// Gather paths per side of a leaf without a diffuse part (see [`shade_from_photons`]).
+pub const LEAF_VIEWS: u32 = 16;
 
 pub enum Backend {
     Cpu,
@@ -115,17 +125,16 @@ impl MicroGather {
     /// OpenCL failure (no runtime, no device, a material without snippet, a failed build, too
     /// little memory) falls back to the CPU strategy with a warning; an explicit device errors.
     pub fn new(
-        scene: &Scene,
-        maps: &PhotonMaps,
-        settings: &MicroSettings,
+        ctx: &GatherContext,
         hierarchy: Option<Hierarchy>,
         warnings: &mut Vec<String>,
     ) -> Result<Self> {
+        let (scene, settings) = (ctx.sc.scene, &ctx.settings.micro);
         let t0 = std::time::Instant::now();
         let hierarchy = match hierarchy {
             Some(h) => h,
             None => crate::micro::build_hierarchy(scene, &settings.params.points, |p| {
-                shade_from_photons(scene, maps, p)
+                shade_from_photons(ctx, p)
             }),
         };
         let build_seconds = t0.elapsed().as_secs_f64();

@@ -76,15 +76,24 @@ impl FinalGather {
     /// (microrendering builds its point hierarchy here). Fallback notes go to `warnings`.
     pub fn new(
         s: &PhotonSettings,
-        scene: &crate::scene::Scene,
+        sc: &SceneContext,
         maps: &PhotonMaps,
         warnings: &mut Vec<String>,
     ) -> Result<Self> {
         match s.final_gather_method {
             GatherMethod::RayTrace => Ok(FinalGather::RayTraced(RayTracedGather::new(s))),
-            GatherMethod::Micro => Ok(FinalGather::Micro(Box::new(micro::MicroGather::new(
-                scene, maps, &s.micro, None, warnings,
-            )?))),
+            GatherMethod::Micro => {
+                let stats = GatherStats::default();
+                let ctx = GatherContext {
+                    sc,
+                    maps,
+                    settings: s,
+                    stats: &stats,
+                };
+                Ok(FinalGather::Micro(Box::new(micro::MicroGather::new(
+                    &ctx, None, warnings,
+                )?)))
+            }
         }
     }
 

@@ -15,10 +15,10 @@ use super::{GatherContext, GatherPoint};
 use crate::accel::SurfaceHit;
 use crate::integrator::photon::{Shadows, direct_light, face_forward};
 use crate::integrator::{Interaction, passes_through};
-use crate::material::BsdfCtx;
-use crate::math::{Frame, Ray, Rgb, Vec2};
+use crate::material::{BsdfCtx, Material};
+use crate::math::{Frame, Ray, Rgb, Vec2, Vec3};
 use crate::photon::PhotonSettings;
-use crate::sampling::{Pcg32, radical_inverse};
+use crate::sampling::{Pcg32, radical_inverse, square_to_cosine_hemisphere};
 use crate::scene::NO_LIGHT;
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
@@ -125,20 +125,89 @@ impl RayTracedGather {
                 continue;
             }
             let ray = Ray::spawn(gp.p, gp.ng, wi_w);
-            let l = self.trace(ctx, ray, &mut rng, rays, lookups);
+            let l = self.trace(
+                ctx,
+                ray,
+                &mut rng,
+                (rays, lookups),
+                Emit::Skip,
+                self.bounces,
+                0.0,
+            );
             sum += f / pdf * l;
         }
         sum / n as f32
     }
 
-    /// Radiance arriving along `ray` from a gather point, by the rules of the module comment.
+    /// Light leaving a point of a surface without a diffuse part (metal, mirror, glass: the
+    /// radiance map holds nothing there), on the side its shading normal `ns` faces (`back`: the
+    /// other side), averaged over viewers spread cosine-weighted over that side. A point
+    /// hierarchy's leaf can only store a value that does not depend on the viewer, and a black
+    /// one lost the light that the ray-traced gather carries on through such surfaces (half of
+    /// it in rooms lit through a metal floor). Each of `views` views takes one BSDF sample and
+    /// traces it on as a gather path continuing there: `fg_bounces` − 1 bounces left, lights met
+    /// counted unless a caustic map holds them, the radiance map read at the next diffuse hit.
+    #[allow(clippy::too_many_arguments)]
+    pub fn mean_leaving_radiance(
+        &self,
+        ctx: &GatherContext,
+        p: Vec3,
+        ng: Vec3,
+        ns: Vec3,
+        material: &Material,
+        bctx: &BsdfCtx,
+        back: bool,
+        views: u32,
+        rng: &mut Pcg32,
+    ) -> Rgb {
+        if self.bounces == 0 || views == 0 {
+            return Rgb::ZERO;
+        }
+        let frame = Frame::from_normal(ns);
+        let mut sum = Rgb::ZERO;
+        let (mut rays, mut lookups) = (0u64, 0u64);
+        for _ in 0..views {
+            let mut wo = square_to_cosine_hemisphere(rng.next_2d());
+            if back {
+                wo.z = -wo.z;
+            }
+            let u_lobe = rng.next_f32();
+            let Some(bs) = material.sample(bctx, wo, u_lobe, rng.next_2d()) else {
+                continue;
+            };
+            let (wo_w, wi_w) = (frame.to_world(wo), frame.to_world(bs.wi));
+            let transmit = bs.wi.z * wo.z < 0.0;
+            if ((wi_w.dot(ng) * wo_w.dot(ng)) < 0.0) != transmit {
+                continue;
+            }
+            let ray = Ray::spawn(p, ng, wi_w);
+            let l = self.trace(
+                ctx,
+                ray,
+                rng,
+                (&mut rays, &mut lookups),
+                Emit::UnlessCaustics,
+                self.bounces - 1,
+                self.min_pathlen,
+            );
+            sum += bs.weight * l;
+        }
+        sum / views as f32
+    }
+
+    /// Radiance arriving along `ray`, by the rules of the module comment: `emit` says whether
+    /// the first light met counts, `left` how many bounces the path may still take, `path_len`
+    /// how long it is already.
+    #[allow(clippy::too_many_arguments)]
     fn trace(
         &self,
         ctx: &GatherContext,
         mut ray: Ray,
         rng: &mut Pcg32,
-        rays: &mut u64,
-        lookups: &mut u64,
+        (rays, lookups): (&mut u64, &mut u64),
+        mut emit: Emit,
+        mut left: u32,
+        mut path_len: f32,
     ) -> Rgb {
         let sc = ctx.sc;
         let scene = sc.scene;
@@ -151,11 +220,8 @@ impl RayTracedGather {
             Emit::Add => true,
             Emit::UnlessCaustics => !caustics,
         };
-        let mut emit = Emit::Skip;
         let mut beta = Rgb::ONE;
         let mut l = Rgb::ZERO;
-        let mut path_len = 0.0f32;
-        let mut left = self.bounces;
         let mut hops = 0;
         loop {
             *rays += 1;

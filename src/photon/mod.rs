@@ -13,6 +13,7 @@ use crate::integrator::SceneContext;
 use crate::math::{INV_PI, Rgb, Vec3};
 use crate::params::Params;
 use crate::render::Progress;
+use crate::scene::Scene;
 pub use map::{Photon, PhotonMap};
 pub use radiance_map::{RadianceMap, RadiancePoint};
 use std::time::Instant;
@@ -101,6 +102,30 @@ impl PhotonSettings {
         let mut p = Params::defaults("photon")?;
         p.set_all(scene, scene_origin)?;
         p.set_all(cli, "--param")?;
+        Ok((Self::from_params(&p)?, p))
+    }
+
+    /// [`resolve`](Self::resolve) for rendering `scene`: defaults, the scene file's parameters
+    /// (`scene_params`: none when the file asks for another integrator), the command line's, and
+    /// then, unless the format defines its own units
+    /// ([`IntegratorSettings::absolute_lengths`](crate::scene::IntegratorSettings)), the lengths
+    /// left at their defaults scaled to the scene ([`scaled_lengths`]).
+    pub fn resolve_for(
+        scene: &Scene,
+        scene_params: &[(String, String)],
+        scene_origin: &str,
+        cli: &[(String, String)],
+    ) -> Result<(Self, Params)> {
+        let mut p = Params::defaults("photon")?;
+        p.set_all(scene_params, scene_origin)?;
+        p.set_all(cli, "--param")?;
+        if !scene.integrator.absolute_lengths {
+            for (name, value) in scaled_lengths(scene, &p) {
+                // Four significant digits: what a user would type, and a stable cache key.
+                let digits = (3 - value.log10().floor() as i32).max(0) as usize;
+                p.set(name, &format!("{value:.digits$}"), SCALED_ORIGIN)?;
+            }
+        }
         Ok((Self::from_params(&p)?, p))
     }
 
@@ -282,4 +307,43 @@ impl PhotonMaps {
         self.radiance_lookup(p, n)
             .unwrap_or_else(|| self.diffuse_radiance(p, n, rho))
     }
+}
+
+/// Where [`scaled_lengths`] values come from, in [`Params::changed`].
+pub const SCALED_ORIGIN: &str = "scaled to the scene";
+
+/// YafaRay's length defaults (`diffuse_radius` 0.1, `caustic_radius` 0.25, `fg_min_pathlen` 0.2)
+/// assume its scenes' units, a room a few units across. Files of other formats never set them
+/// and come in any unit: in Mitsuba's Cornell box (556 units wide) a 0.1 radius finds about one
+/// photon, and since the radiance map is estimated at photon positions, that photon is always
+/// found: the image came out 18 % bright and blotchy. For such files, the lengths still at their
+/// defaults follow the scene: the diffuse radius that would hold `diffuse_search` photons if the
+/// `diffuse_photons` paths each left one photon spread evenly over the surface
+/// (`√(k·A / (π·N))`; paths leave more than one, so real estimates find their k photons
+/// inside it), and the other two in YafaRay's proportions to it (or to the diffuse radius the
+/// file or command line gives).
+pub fn scaled_lengths(scene: &Scene, p: &Params) -> Vec<(&'static str, f32)> {
+    let area: f64 = (0..scene.triangles.len() as u32)
+        .filter(|&t| crate::micro::points::holds_points(scene, t))
+        .map(|t| scene.tri_area(t) as f64)
+        .sum();
+    let paths = p.get_i64("diffuse_photons").max(1) as f64;
+    let k = p.get_i64("diffuse_search") as f64;
+    let radius = if p.is_default("diffuse_radius") {
+        (k * area / (std::f64::consts::PI * paths)).sqrt() as f32
+    } else {
+        p.get_f32("diffuse_radius")
+    };
+    if !(radius.is_finite() && radius > 0.0) {
+        return vec![];
+    }
+    [
+        ("diffuse_radius", 1.0),
+        ("caustic_radius", 2.5),
+        ("fg_min_pathlen", 2.0),
+    ]
+    .into_iter()
+    .filter(|(name, _)| p.is_default(name))
+    .map(|(name, ratio)| (name, radius * ratio))
+    .collect()
 }

@@ -83,6 +83,10 @@ pub struct IntegratorSettings {
     /// Mitsuba `rr_depth`: depth at which Russian roulette starts.
     pub rr_depth: i32,
     pub params: Vec<(String, String)>,
+    /// The file's format defines the photon integrator's defaults in its own units (YafaRay), so
+    /// lengths it leaves out keep them; other formats get them scaled to the scene
+    /// (`PhotonSettings::resolve_for`).
+    pub absolute_lengths: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -130,6 +134,7 @@ impl Scene {
                 max_depth: -1,
                 rr_depth: 5,
                 params: vec![],
+                absolute_lengths: false,
             },
             warnings: vec![],
             backdrop: None,

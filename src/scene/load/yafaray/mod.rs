@@ -283,6 +283,7 @@ impl Builder<'_> {
             // the render.
             "photonmapping" => {
                 it.kind = Some("photon".into());
+                it.absolute_lengths = true;
                 // `type` chose the integrator (and `name` is the section's); neither is a
                 // parameter of it.
                 let given: Vec<(String, String)> = sec
@@ -465,7 +466,13 @@ fn v3_photon_defaults(given: &[(String, String)]) -> Vec<(String, String)> {
     default("caustic_radius", Some("0.01".into()));
     default("bounces", Some("5".into()));
     default("caustic_depth", value_of("bounces").or(Some("5".into())));
-    default("caustic_mix", value_of("diffuse_search").or(Some("50".into())));
-    default("fg_min_pathlen", value_of("diffuse_radius").or(Some("0.1".into())));
+    default(
+        "caustic_mix",
+        value_of("diffuse_search").or(Some("50".into())),
+    );
+    default(
+        "fg_min_pathlen",
+        value_of("diffuse_radius").or(Some("0.1".into())),
+    );
     out
 }
