@@ -1,5 +1,6 @@
 //! Cache files (photon maps, point hierarchies): 8 raw header bytes, so that a foreign file is
-//! refused before decoding, then a bincode body whose decoding is bounded by the file's size.
+//! refused before decoding, a CRC-32 of the body, so that a damaged one is refused rather than
+//! rendered from, then the bincode body, whose decoding is bounded by the file's size.
 
 use crate::error::{Error, Result};
 use bincode::Options;
@@ -19,40 +20,47 @@ pub fn write<T: serde::Serialize>(
     value: &T,
     what: &str,
 ) -> Result<()> {
+    let body = options()
+        .serialize(value)
+        .map_err(|e| Error::Other(format!("{}: cannot write {what}: {e}", path.display())))?;
     let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
     let mut w = std::io::BufWriter::new(file);
     w.write_all(header).map_err(|e| Error::io(path, e))?;
-    options()
-        .serialize_into(&mut w, value)
-        .map_err(|e| Error::Other(format!("{}: cannot write {what}: {e}", path.display())))?;
+    w.write_all(&crc32fast::hash(&body).to_le_bytes())
+        .map_err(|e| Error::io(path, e))?;
+    w.write_all(&body).map_err(|e| Error::io(path, e))?;
     w.flush().map_err(|e| Error::io(path, e))
 }
 
 /// `Ok(None)` when `path` does not exist; an error naming the file when it is not a `what` (wrong
-/// header) or is damaged.
+/// header) or is damaged (checksum, decoding).
 pub fn read<T: serde::de::DeserializeOwned>(
     path: &Path,
     header: &[u8; 8],
     what: &str,
 ) -> Result<Option<T>> {
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(Error::io(path, e)),
     };
     let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
-    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut r = std::io::BufReader::new(file);
-    let mut head = [0u8; 8];
-    if std::io::Read::read_exact(&mut r, &mut head).is_err() || head != *header {
+    if bytes.len() < 12 || bytes[..8] != header[..] {
         return Err(bad(format!(
             "not a {what} of this version (wrong header); delete it or choose another file"
         )));
     }
+    let crc = u32::from_le_bytes(bytes[8..12].try_into().expect("four bytes"));
+    let body = &bytes[12..];
+    if crc32fast::hash(body) != crc {
+        return Err(bad(format!(
+            "damaged {what} (checksum mismatch); delete it or choose another file"
+        )));
+    }
     // The size limit keeps a damaged length field from asking for an absurd allocation.
     options()
-        .with_limit(len)
-        .deserialize_from(r)
+        .with_limit(body.len() as u64)
+        .deserialize(body)
         .map(Some)
         .map_err(|e| {
             bad(format!(

@@ -686,6 +686,18 @@ fn photon_cache_round_trip_and_invalidation() {
             .all(|(x, y)| x.to_array().map(f32::to_bits) == y.to_array().map(f32::to_bits)),
         "cached maps must render the identical image"
     );
+    // A damaged body (one photon's flux changed) is refused, not rendered from.
+    let good = std::fs::read(&file).unwrap();
+    let mut damaged = good.clone();
+    let mid = damaged.len() / 2;
+    damaged[mid] ^= 0x40;
+    std::fs::write(&file, &damaged).unwrap();
+    let err = cache::load(&file, &key, &s)
+        .err()
+        .expect("damage refused")
+        .to_string();
+    assert!(err.contains("damaged"), "{err}");
+    std::fs::write(&file, &good).unwrap();
     // A changed parameter.
     let s2 = settings(&scene, &[("diffuse_photons", "20001"), ("fg_samples", "8")]);
     let key2 = cache::CacheKey::new(&scene, &s2, 11);

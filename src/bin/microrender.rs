@@ -78,7 +78,9 @@ struct RenderArgs {
     /// traced, to OUT with `-microbuffer-X-Y` added to its name (needs --gather micro).
     #[arg(long, value_name = "X,Y")]
     debug_microbuffer: Option<String>,
-    /// Point hierarchy cache for the micro gather: loaded when it matches, else written.
+    /// Point hierarchy cache for the micro gather: loaded when it was made for this scene and
+    /// these settings, written when the file does not exist; another run's cache is refused
+    /// (delete it), since a cache shared across an animation's frames must not be overwritten.
     #[arg(long, value_name = "FILE")]
     micro_cache: Option<PathBuf>,
     /// Camera position for scenes without a camera (standalone OBJ): X,Y,Z.
@@ -90,7 +92,8 @@ struct RenderArgs {
     /// Horizontal field of view in degrees for scenes without a camera.
     #[arg(long)]
     fov: Option<f32>,
-    /// Photon maps cache: loaded when it matches the scene and photon parameters, else written.
+    /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
+    /// written when the file does not exist; another run's cache is refused (delete it).
     #[arg(long, value_name = "FILE")]
     photon_cache: Option<PathBuf>,
     #[arg(long)]
@@ -557,8 +560,12 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                             let m = PhotonMaps::build(&ctx, &settings, a.seed, a.quiet);
                             // Incomplete maps (interrupted) must not be cached.
                             if !render::cancelled() {
-                                cache::save(file, &key, &m)?;
-                                eprintln!("photon cache: wrote {}", file.display());
+                                // A cache that cannot be written costs the next run time,
+                                // not this run its image.
+                                match cache::save(file, &key, &m) {
+                                    Ok(()) => eprintln!("photon cache: wrote {}", file.display()),
+                                    Err(e) => eprintln!("warning: photon cache not written: {e}"),
+                                }
                             }
                             m
                         }
@@ -594,8 +601,10 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                     if loaded {
                         eprintln!("micro cache: loaded {}", file.display());
                     } else {
-                        cache::save(file, &key, &g.hierarchy)?;
-                        eprintln!("micro cache: wrote {}", file.display());
+                        match cache::save(file, &key, &g.hierarchy) {
+                            Ok(()) => eprintln!("micro cache: wrote {}", file.display()),
+                            Err(e) => eprintln!("warning: micro cache not written: {e}"),
+                        }
                     }
                     FinalGather::Micro(Box::new(g))
                 }

@@ -11,7 +11,7 @@ use std::path::Path;
 /// Bumped when what the file holds changes meaning (2: inner nodes average facing leaves, leaves
 /// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
 /// edges; 6: leaves lit along their shading normals; 7: points thinned by opacity masks, none on
-/// null surfaces; 8: leaves without a diffuse part lit by gather paths), so an older cache is
+/// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed), so an older cache is
 /// refused rather than silently reused.
 const HEADER: &[u8; 8] = b"MRMICRO8";
 

@@ -18,7 +18,8 @@ use std::path::Path;
 const MAGIC: &str = "microrender-photon-cache";
 const VERSION: u32 = 1;
 /// Raw bytes in front of the bincode body, so foreign files are refused before decoding.
-const HEADER: &[u8; 8] = b"MRPHOTON";
+/// (2: the body carries a checksum.)
+const HEADER: &[u8; 8] = b"MRPHOTO2";
 
 /// The photon parameters that change the maps (not the eye pass), plus the seed.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
