@@ -602,3 +602,24 @@ fn overflowing_light_intensity_is_an_error() {
     );
     assert!(err_msg(load_doc(&doc, "inf")).contains("non-finite"));
 }
+
+/// Negative emission and an IOR below 1 are errors naming the material, not a lamp quietly gone.
+#[test]
+fn negative_emission_and_small_ior_are_errors() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["materials"][0]["emissiveFactor"] = json!([-1.0, -1.0, -1.0]);
+    });
+    assert!(err_msg(load_doc(&doc, "negemis")).contains("emissiveFactor"));
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_emissive_strength"]);
+        d["materials"][0]["emissiveFactor"] = json!([1.0, 1.0, 1.0]);
+        d["materials"][0]["extensions"] =
+            json!({"KHR_materials_emissive_strength": {"emissiveStrength": -10.0}});
+    });
+    assert!(err_msg(load_doc(&doc, "negstrength")).contains("emissiveStrength"));
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_ior"]);
+        d["materials"][0]["extensions"] = json!({"KHR_materials_ior": {"ior": 0.5}});
+    });
+    assert!(err_msg(load_doc(&doc, "smallior")).contains("ior"));
+}

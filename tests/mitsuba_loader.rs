@@ -883,6 +883,51 @@ fn standalone_obj_emissive_mtl() {
             .iter()
             .any(|m| matches!(m.bsdf, Bsdf::Dielectric { eta, .. } if (eta - 1.33).abs() < 1e-6))
     );
+    // OBJ has no sides: opaque materials are two-sided, glass keeps its inside.
+    for m in &sc.materials {
+        let glass = matches!(m.bsdf, Bsdf::Dielectric { .. });
+        assert_eq!(m.two_sided, !glass, "{}", m.name);
+    }
+}
+
+/// NaN, infinite or negative MTL colours are errors naming the MTL file, the material and the key:
+/// a `Ke nan` used to be dropped and the lamp replaced by a white background.
+#[test]
+fn invalid_mtl_colours_are_errors() {
+    for (line, key) in [
+        ("Ke nan 10 10", "Ke"),
+        ("Ke -1 -1 -1", "Ke"),
+        ("Kd -5 -5 -5", "Kd"),
+    ] {
+        let dir = tmpdir(&format!("badmtl-{key}-{}", line.len()));
+        let mtl = write(&dir, "s.mtl", &format!("newmtl lamp\n{line}\n"));
+        let p = write(
+            &dir,
+            "s.obj",
+            "mtllib s.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nusemtl lamp\nf 1 2 3\n",
+        );
+        let e = load(&p, &LoadOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{line}: loaded"))
+            .to_string();
+        assert!(
+            e.contains(&mtl.display().to_string()) && e.contains("'lamp'") && e.contains(key),
+            "{line}: {e}"
+        );
+    }
+}
+
+/// Values no surface or light can have fail the scene's validation, naming the material.
+#[test]
+fn negative_reflectance_fails_validation() {
+    let (e, _) = load_err(
+        "negrefl",
+        &scene_xml(
+            r#"<shape type="rectangle"><bsdf type="diffuse" id="paint"><rgb name="reflectance" value="-5"/></bsdf></shape>"#,
+        ),
+        &[],
+    );
+    assert!(e.contains("'paint'") && e.contains("reflectance"), "{e}");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -147,6 +147,24 @@ pub struct EmissionSample {
 }
 
 impl Light {
+    /// Why the light's emission is not one a light can have (NaN, infinite, negative), if so.
+    pub fn invalid_value(&self) -> Option<String> {
+        let (what, c) = match self {
+            Light::Area { radiance, .. } | Light::Constant { radiance } => ("radiance", *radiance),
+            Light::Point { intensity, .. } | Light::Spot { intensity, .. } => {
+                ("intensity", *intensity)
+            }
+            Light::Directional { irradiance, .. } => ("irradiance", *irradiance),
+            Light::Env(_) => return None,
+        };
+        (!c.is_finite() || c.min_element() < 0.0).then(|| {
+            format!(
+                "{what} ({}, {}, {}) must be finite and not negative",
+                c.x, c.y, c.z
+            )
+        })
+    }
+
     pub fn is_infinite(&self) -> bool {
         matches!(
             self,

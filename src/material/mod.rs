@@ -122,6 +122,89 @@ pub struct BsdfSample {
     pub eta: f32,
 }
 
+/// Why `c` is not a colour a surface can have: NaN, infinite or negative.
+fn bad_colour(what: &str, c: Rgb) -> Option<String> {
+    (!c.is_finite() || c.min_element() < 0.0).then(|| {
+        format!(
+            "{what} ({}, {}, {}) must be finite and not negative",
+            c.x, c.y, c.z
+        )
+    })
+}
+
+fn bad_tex(what: &str, t: &Tex) -> Option<String> {
+    match t {
+        Tex::Const(c) => bad_colour(what, *c),
+        Tex::Image { scale, .. } => bad_colour(&format!("{what} scale"), *scale),
+        Tex::Alpha { .. } => None,
+    }
+}
+
+fn bad_number(what: &str, x: f32, positive: bool) -> Option<String> {
+    let ok = x.is_finite() && if positive { x > 0.0 } else { x >= 0.0 };
+    (!ok).then(|| {
+        format!(
+            "{what} {x} must be finite and {}",
+            if positive { "positive" } else { "not negative" }
+        )
+    })
+}
+
+impl Bsdf {
+    /// The first value that no surface can have (a negative reflectance, a NaN roughness, a zero
+    /// IOR): loaders pass numbers through, and such a value renders black or NaN silently.
+    pub fn invalid_value(&self) -> Option<String> {
+        match self {
+            Bsdf::Diffuse { reflectance } => bad_tex("reflectance", reflectance),
+            Bsdf::OrenNayar { reflectance, sigma } => bad_tex("reflectance", reflectance)
+                .or_else(|| bad_number("roughness sigma", *sigma, false)),
+            Bsdf::Conductor {
+                eta,
+                k,
+                specular,
+                alpha,
+                ..
+            } => bad_colour("eta", *eta)
+                .or_else(|| bad_colour("k", *k))
+                .or_else(|| bad_colour("specular reflectance", *specular))
+                .or_else(|| bad_number("roughness alpha", *alpha, false)),
+            Bsdf::Mirror { color } => bad_colour("mirror colour", *color),
+            Bsdf::Plastic {
+                diffuse,
+                specular,
+                eta,
+                alpha,
+                ..
+            } => bad_tex("diffuse reflectance", diffuse)
+                .or_else(|| bad_colour("specular reflectance", *specular))
+                .or_else(|| bad_number("IOR", *eta, true))
+                .or_else(|| bad_number("roughness alpha", *alpha, false)),
+            Bsdf::Dielectric {
+                eta,
+                alpha,
+                reflect,
+                transmit,
+                ..
+            } => bad_number("IOR", *eta, true)
+                .or_else(|| bad_number("roughness alpha", *alpha, false))
+                .or_else(|| bad_colour("specular reflectance", *reflect))
+                .or_else(|| bad_colour("specular transmittance", *transmit)),
+            Bsdf::ThinDielectric {
+                eta,
+                reflect,
+                transmit,
+            } => bad_number("IOR", *eta, true)
+                .or_else(|| bad_colour("specular reflectance", *reflect))
+                .or_else(|| bad_colour("specular transmittance", *transmit)),
+            Bsdf::Null => None,
+            Bsdf::Blend { a, b, weight } => a
+                .invalid_value()
+                .or_else(|| b.invalid_value())
+                .or_else(|| bad_tex("blend weight", weight)),
+        }
+    }
+}
+
 impl Material {
     pub fn diffuse(name: &str, reflectance: Rgb) -> Self {
         Material {

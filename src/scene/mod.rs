@@ -311,6 +311,36 @@ impl Scene {
         if !self.camera.to_world.is_finite() {
             return Err(err("camera transform is not finite".into()));
         }
+        for m in &self.materials {
+            if let Some(why) = m.bsdf.invalid_value() {
+                return Err(err(format!("material '{}': {why}", m.name)));
+            }
+        }
+        for (i, l) in self.lights.iter().enumerate() {
+            let name = match l {
+                Light::Area { tri, .. } => format!(
+                    "emitter of material '{}'",
+                    self.materials[self.triangles[*tri as usize].material as usize].name
+                ),
+                _ => format!("light {i}"),
+            };
+            if let Some(why) = l.invalid_value() {
+                return Err(err(format!("{name}: {why}")));
+            }
+            // Finite but absurd: the photons' power overflows and every photon is lost.
+            if let Light::Area { tri, radiance, .. } = l {
+                let power = radiance.max_element() as f64
+                    * self.tri_area(*tri) as f64
+                    * std::f64::consts::PI
+                    * self.triangles.len() as f64;
+                if power > f32::MAX as f64 * 1e-3 {
+                    return Err(err(format!(
+                        "{name}: radiance {} is too large to compute with",
+                        radiance.max_element()
+                    )));
+                }
+            }
+        }
         Ok(())
     }
 }

@@ -321,7 +321,13 @@ impl Ctx<'_> {
             self.warn(format!("material '{name}': the metallic-roughness texture is ignored (its factors are used)"));
         }
         let alpha = (rough * rough).max(1e-3);
-        let eta = m.ior().unwrap_or(1.5).max(1.0001);
+        let ior = m.ior().unwrap_or(1.5);
+        if !(ior.is_finite() && ior >= 1.0) {
+            return Err(self.err(format!(
+                "material '{name}': KHR_materials_ior ior {ior} must be at least 1"
+            )));
+        }
+        let eta = ior.max(1.0001);
         let ggx = Microfacet::Ggx;
         let coat = m
             .specular()
@@ -410,8 +416,20 @@ impl Ctx<'_> {
                 }
             }
         };
-        let strength = m.emissive_strength().unwrap_or(1.0).max(0.0);
-        let mut emission = Rgb::from_array(m.emissive_factor()) * strength;
+        let strength = m.emissive_strength().unwrap_or(1.0);
+        let factor = Rgb::from_array(m.emissive_factor());
+        if !(strength.is_finite() && strength >= 0.0) {
+            return Err(self.err(format!(
+                "material '{name}': emissiveStrength {strength} must be finite and not negative"
+            )));
+        }
+        if !factor.is_finite() || factor.min_element() < 0.0 {
+            return Err(self.err(format!(
+                "material '{name}': emissiveFactor {:?} must be finite and not negative",
+                m.emissive_factor()
+            )));
+        }
+        let mut emission = factor * strength;
         if let Some(info) = m.emissive_texture() {
             let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
             emission *= self.scene.images[id as usize].mean();

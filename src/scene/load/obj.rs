@@ -232,9 +232,29 @@ struct MtlOut {
     emission: Option<Rgb>,
 }
 
-fn rgb3(a: Option<[f32; 3]>) -> Option<Rgb> {
-    a.map(|c| Rgb::new(c[0], c[1], c[2]))
-        .filter(|c| c.is_finite())
+/// An MTL colour (`Kd`, `Ks`, `Ke`): NaN, infinite or negative values are an error naming the
+/// file, the material and the key, not a colour quietly dropped (a dropped `Ke` turned a lamp into
+/// a white background).
+fn mtl_colour(
+    value: Option<[f32; 3]>,
+    key: &str,
+    m: &tobj::Material,
+    mtl_file: &Path,
+) -> Result<Option<Rgb>> {
+    let Some(c) = value.map(Rgb::from_array) else {
+        return Ok(None);
+    };
+    if !c.is_finite() || c.min_element() < 0.0 {
+        return Err(Error::scene(
+            mtl_file,
+            None,
+            format!(
+                "material '{}': {key} {} {} {} must be finite and not negative",
+                m.name, c.x, c.y, c.z
+            ),
+        ));
+    }
+    Ok(Some(c))
 }
 
 fn convert_mtl(
@@ -245,9 +265,9 @@ fn convert_mtl(
     warnings: &mut Vec<String>,
     mtl_file: &Path,
 ) -> Result<MtlOut> {
-    let kd = rgb3(m.diffuse).unwrap_or(Rgb::splat(0.8)).max(Rgb::ZERO);
-    let ks = rgb3(m.specular).unwrap_or(Rgb::ZERO).max(Rgb::ZERO);
-    let ke = rgb3(m.emissive).unwrap_or(Rgb::ZERO).max(Rgb::ZERO);
+    let kd = mtl_colour(m.diffuse, "Kd", m, mtl_file)?.unwrap_or(Rgb::splat(0.8));
+    let ks = mtl_colour(m.specular, "Ks", m, mtl_file)?.unwrap_or(Rgb::ZERO);
+    let ke = mtl_colour(m.emissive, "Ke", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let illum = m.illumination_model.unwrap_or(2);
     let d = m.dissolve.unwrap_or(1.0);
     let diffuse = match &m.diffuse_texture {
@@ -317,11 +337,26 @@ fn convert_mtl(
     Ok(MtlOut {
         material: Material {
             name: m.name.clone(),
+            // OBJ has no notion of sides, and its exporters do not orient faces consistently
+            // (MNRT's closed rooms face outwards): opaque surfaces look the same from both sides,
+            // as in Blender. Glass keeps its inside for refraction.
+            two_sided: !glass,
             bsdf,
-            two_sided: false,
             opacity,
         },
         emission: (ke.max_element() > 0.0).then_some(ke),
+    })
+}
+
+/// The material library an OBJ file names (`mtllib`), for messages: tobj does not say which file
+/// it failed to open.
+fn mtllib(path: &Path) -> Option<String> {
+    use std::io::BufRead;
+    let f = std::io::BufReader::new(std::fs::File::open(path).ok()?);
+    f.lines().map_while(|l| l.ok()).find_map(|l| {
+        l.trim()
+            .strip_prefix("mtllib ")
+            .map(|n| n.trim().to_string())
     })
 }
 
@@ -331,13 +366,16 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let (models, mtl) = tobj::load_obj(path, &tobj_options()).map_err(|e| tobj_error(path, e))?;
     let mut scene = Scene::empty(path);
-    let mtl_file = path.with_extension("mtl");
+    let mtl_file = mtllib(path)
+        .map(|name| dir.join(name))
+        .unwrap_or_else(|| path.with_extension("mtl"));
     let materials = match mtl {
         Ok(m) => m,
         Err(e) => {
             scene.warnings.push(format!(
-                "{}: no usable MTL ({e}); all surfaces are grey diffuse",
-                path.display()
+                "{}: no usable MTL ({}: {e}); all surfaces are grey diffuse",
+                path.display(),
+                mtl_file.display()
             ));
             vec![]
         }

@@ -530,7 +530,7 @@ impl Builder<'_> {
                 let glossy = self.color_slot(&l, nodes, "glossy_shader", "color", Rgb::ONE)?;
                 let dr = l.float("diffuse_reflect", 0.0)?.clamp(0.0, 1.0);
                 let gr = l.float("glossy_reflect", 1.0)?.clamp(0.0, 1.0);
-                let mut exponent = l.float("exponent", 50.0)?;
+                let mut exponent = l.float_at_least("exponent", 50.0, 0.0)?;
                 if l.bool("anisotropic", false)? {
                     exponent = (l.float("exp_u", 50.0)? * l.float("exp_v", 50.0)?)
                         .max(0.0)
@@ -543,7 +543,7 @@ impl Builder<'_> {
                     );
                 }
                 let eta = if ty == "coated_glossy" {
-                    l.float("IOR", 1.4)?
+                    l.float_at_least("IOR", 1.4, 1.0)?
                 } else {
                     1.5
                 };
@@ -613,7 +613,7 @@ impl Builder<'_> {
                 };
                 MatParts {
                     bsdf: Bsdf::Dielectric {
-                        eta: l.float("IOR", 1.4)?.max(1.0001),
+                        eta: l.float_at_least("IOR", 1.4, 1.0)?.max(1.0001),
                         alpha,
                         reflect,
                         transmit,

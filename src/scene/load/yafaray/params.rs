@@ -221,6 +221,24 @@ impl<'a> Lookup<'a> {
         Ok(self.float_opt(name)?.unwrap_or(default))
     }
 
+    /// [`float`](Self::float) that must be at least `min` (an IOR, an exponent): an error at
+    /// the parameter's line, not a value clamped in silence.
+    pub fn float_at_least(&self, name: &str, default: f32, min: f32) -> Result<f32> {
+        let v = self.float(name, default)?;
+        if v < min {
+            let line = self.map.get(name).map(|p| p.line);
+            return Err(Error::scene(
+                self.file,
+                line,
+                format!(
+                    "parameter <{name}> of {} is {v}, must be at least {min}",
+                    self.map.what
+                ),
+            ));
+        }
+        Ok(v)
+    }
+
     pub fn int(&self, name: &str, default: i64) -> Result<i64> {
         match self.map.get(name) {
             None => Ok(default),
