@@ -411,6 +411,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             return Err(Usage(format!("{flag} {} is out of range (1..={max})", v.unwrap())).into());
         }
     }
+    if a.fov.is_some_and(|f| !(f > 0.0 && f < 180.0)) {
+        return Err(Usage(format!(
+            "--fov {} is out of range (degrees, between 0 and 180)",
+            a.fov.unwrap()
+        ))
+        .into());
+    }
     if a.threads.is_some_and(|n| n == 0 || n > 4096) {
         return Err(Usage(format!(
             "--threads {} is out of range (1..=4096)",
@@ -447,7 +454,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     };
     let mut sc = match &a.scene {
         Some(p) => scene::load::load(p, &opts)?,
-        None => scene::cornell::cornell_box(),
+        None => {
+            if !a.define.is_empty() {
+                eprintln!(
+                    "warning: -D substitutes Mitsuba <default> parameters; the built-in scene has none"
+                );
+            }
+            scene::cornell::cornell_box()
+        }
     };
     for w in &sc.warnings {
         eprintln!("warning: {w}");
@@ -726,6 +740,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
 }
 
 fn run_compare(reference: &Path, test: &Path, max: Option<f64>) -> Result<i32> {
+    if max.is_some_and(|x| !(x >= 0.0)) {
+        return Err(Usage(format!(
+            "--max-relmse {} must be a number ≥ 0",
+            max.unwrap()
+        ))
+        .into());
+    }
     let (rw, rh, r) = film::read_image(reference)?;
     let (tw, th, t) = film::read_image(test)?;
     if (rw, rh) != (tw, th) {

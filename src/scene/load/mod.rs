@@ -88,12 +88,19 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             std::io::Error::new(std::io::ErrorKind::NotFound, "scene file not found"),
         ));
     }
-    let scene = match detect(path)? {
+    let format = detect(path)?;
+    let mut scene = match format {
         Format::Mitsuba => mitsuba::load(path, opts)?,
         Format::YafaRay => yafaray::load(path, opts)?,
         Format::Gltf => gltf::load(path, opts)?,
         Format::Obj => obj::load_standalone(path, opts)?,
     };
+    if format != Format::Mitsuba && !opts.defines.is_empty() {
+        scene.warnings.push(format!(
+            "-D substitutes Mitsuba <default> parameters; {} is not a Mitsuba file, so it is ignored",
+            path.display()
+        ));
+    }
     scene.validate()?;
     Ok(scene)
 }
