@@ -23,13 +23,24 @@ pub fn write<T: serde::Serialize>(
     let body = options()
         .serialize(value)
         .map_err(|e| Error::Other(format!("{}: cannot write {what}: {e}", path.display())))?;
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut w = std::io::BufWriter::new(file);
-    w.write_all(header).map_err(|e| Error::io(path, e))?;
-    w.write_all(&crc32fast::hash(&body).to_le_bytes())
-        .map_err(|e| Error::io(path, e))?;
-    w.write_all(&body).map_err(|e| Error::io(path, e))?;
-    w.flush().map_err(|e| Error::io(path, e))
+    // Written beside the target and renamed into place: a full disk or a kill mid-write must not
+    // leave a truncated cache for the next run to trip over.
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let written = (|| {
+        let file = std::fs::File::create(&partial)?;
+        let mut w = std::io::BufWriter::new(file);
+        w.write_all(header)?;
+        w.write_all(&crc32fast::hash(&body).to_le_bytes())?;
+        w.write_all(&body)?;
+        w.flush()?;
+        std::fs::rename(&partial, path)
+    })();
+    written.map_err(|e| {
+        let _ = std::fs::remove_file(&partial);
+        Error::io(path, e)
+    })
 }
 
 /// `Ok(None)` when `path` does not exist; an error naming the file when it is not a `what` (wrong

@@ -622,4 +622,15 @@ fn negative_emission_and_small_ior_are_errors() {
         d["materials"][0]["extensions"] = json!({"KHR_materials_ior": {"ior": 0.5}});
     });
     assert!(err_msg(load_doc(&doc, "smallior")).contains("ior"));
+    // 0 is the extension's full-specular value: loaded, with a warning.
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_ior"]);
+        d["materials"][0]["extensions"] = json!({"KHR_materials_ior": {"ior": 0.0}});
+    });
+    let sc = load_doc(&doc, "zeroior").expect("ior 0 is valid glTF");
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("ior 0")),
+        "{:?}",
+        sc.warnings
+    );
 }

@@ -459,7 +459,7 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("h.bin");
     let s = PhotonSettings::default();
-    let key = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp);
+    let key = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, 2);
     assert!(load(&file, &key).unwrap().is_none(), "no file yet");
     save(&file, &key, &h).unwrap();
     let back = load(&file, &key).unwrap().expect("cache hit");
@@ -470,10 +470,15 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
             points: 6_000,
             ..pp
         },
+        2,
     );
     let e = load(&file, &other).unwrap_err().to_string();
     assert!(e.contains("point parameters differ"), "{e}");
-    let reseeded = MicroKey::new(CacheKey::new(&scene, &s, 1), &pp);
+    // Leaves on non-diffuse surfaces depend on the gather paths' bounces.
+    let bounces = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, 3);
+    let e = load(&file, &bounces).unwrap_err().to_string();
+    assert!(e.contains("fg_bounces"), "{e}");
+    let reseeded = MicroKey::new(CacheKey::new(&scene, &s, 1), &pp, 2);
     assert!(
         load(&file, &reseeded)
             .unwrap_err()

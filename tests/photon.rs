@@ -838,19 +838,21 @@ fn micro_gather_image_matches_path_tracer() {
 }
 
 /// Slices of the photon integrator's eye pass follow the measured rate towards
-/// `SLICE_SECONDS`, but grow at most twofold and never vanish.
+/// `SLICE_SECONDS`, but grow at most twofold and never fall below a tile per thread.
 #[test]
 fn render_slices_are_paced_by_time() {
     use microrender::integrator::photon::{SLICE_SECONDS, next_slice};
     // Cheap tiles: doubling, not a jump to the rate's thousands.
-    assert_eq!(next_slice(4, 4, 1e-4), 8);
+    assert_eq!(next_slice(4, 4, 1e-4, 1), 8);
     // On pace: stays.
-    assert_eq!(next_slice(8, 8, SLICE_SECONDS), 8);
-    // Slow: shrinks to the rate, down to one tile.
-    assert_eq!(next_slice(8, 8, 4.0 * SLICE_SECONDS), 2);
-    assert_eq!(next_slice(8, 8, 100.0), 1);
+    assert_eq!(next_slice(8, 8, SLICE_SECONDS, 1), 8);
+    // Slow: shrinks to the rate, down to the floor (a tile per thread).
+    assert_eq!(next_slice(8, 8, 4.0 * SLICE_SECONDS, 1), 2);
+    assert_eq!(next_slice(8, 8, 100.0, 1), 1);
+    assert_eq!(next_slice(8, 8, 100.0, 4), 4);
+    assert_eq!(next_slice(2, 2, 100.0, 16), 16);
     // A short last slice still grows from the current size.
-    assert_eq!(next_slice(16, 3, 1e-4), 32);
+    assert_eq!(next_slice(16, 3, 1e-4, 1), 32);
 }
 
 /// Lengths the file leaves to the defaults follow the scene's size unless the format defines

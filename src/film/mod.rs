@@ -38,12 +38,10 @@ impl FilmTile {
 
     /// Splats radiance `l` sampled at film position `p` (pixels, continuous) with the filter.
     pub fn add(&mut self, p: Vec2, l: Rgb, filter: &Filter) {
-        let l = if l.is_finite() {
-            l
-        } else {
+        if !l.is_finite() {
             self.non_finite += 1;
-            Rgb::ZERO
-        };
+            return;
+        }
         let r = filter.radius();
         let (xa, xb) = (
             (p.x - r - 0.5).ceil() as i32,
@@ -164,10 +162,17 @@ pub fn check_output_path(path: &Path) -> Result<()> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    match std::fs::metadata(dir) {
-        Ok(m) if m.is_dir() && !m.permissions().readonly() => Ok(()),
-        Ok(m) if m.is_dir() => fail(format!("directory '{}' is read-only", dir.display())),
-        _ => fail(format!("directory '{}' does not exist", dir.display())),
+    if !dir.is_dir() {
+        return fail(format!("directory '{}' does not exist", dir.display()));
+    }
+    // Permission bits say little (root, ACLs, read-only mounts): try it.
+    let probe = dir.join(format!(".microrender-write-check-{}", std::process::id()));
+    match std::fs::File::create(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => fail(format!("cannot write into '{}': {e}", dir.display())),
     }
 }
 

@@ -255,10 +255,12 @@ pub const SLICE_SECONDS: f64 = 0.5;
 
 /// The next slice's tile count after `tiles` took `seconds`: sized to [`SLICE_SECONDS`] by that
 /// rate, at most doubled (cheap tiles, e.g. sky, would otherwise announce a huge slice of
-/// expensive ones) and never below one tile.
-pub fn next_slice(current: usize, tiles: usize, seconds: f64) -> usize {
+/// expensive ones) and never below `floor` (a tile per thread: fewer tiles than threads leave
+/// cores idle, the rate measured then is too low, and the slices would stay that small).
+pub fn next_slice(current: usize, tiles: usize, seconds: f64, floor: usize) -> usize {
     let by_rate = (tiles as f64 * SLICE_SECONDS / seconds.max(1e-6)) as usize;
-    by_rate.clamp(1, current.max(tiles) * 2)
+    let floor = floor.max(1);
+    by_rate.clamp(floor, (current.max(tiles) * 2).max(floor))
 }
 
 struct SampleRec {
@@ -486,7 +488,8 @@ impl<'a> PhotonIntegrator<'a> {
         // SLICE_SECONDS each, so that a Ctrl-C is honoured within a slice: a whole batch can
         // take minutes on an OpenCL CPU device. A fast GPU soon gets whole batches. Gather
         // results depend on each point alone, so the slicing does not change the image.
-        let mut slice = 1usize;
+        let threads = rayon::current_num_threads();
+        let mut slice = threads.min(tiles_per_batch);
         let mut next = 0usize;
         while next < rects.len() {
             if cancelled() {
@@ -535,7 +538,7 @@ impl<'a> PhotonIntegrator<'a> {
                 .collect();
             eye.camera_samples += work.iter().map(|w| w.samples.len() as u64).sum::<u64>();
             done.extend(films);
-            slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64())
+            slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), threads)
                 .min(tiles_per_batch);
         }
         progress.finish();

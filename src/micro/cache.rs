@@ -23,12 +23,15 @@ pub struct MicroKey {
     pub density: Option<f32>,
     pub candidates: u32,
     pub radius_factor: f32,
+    /// Leaves without a diffuse part are lit by gather paths of this many bounces.
+    pub fg_bounces: u32,
 }
 
 impl MicroKey {
-    pub fn new(photons: CacheKey, p: &PointParams) -> Self {
+    pub fn new(photons: CacheKey, p: &PointParams, fg_bounces: u32) -> Self {
         MicroKey {
             photons,
+            fg_bounces,
             points: p.points,
             density: p.density,
             candidates: p.candidates,
@@ -61,6 +64,12 @@ pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
             what.push(format!(
                 "point parameters differ (cache: {} points, density {:?}, {} candidates, radius factor {}; now: {} points, density {:?}, {} candidates, radius factor {})",
                 k.points, k.density, k.candidates, k.radius_factor, key.points, key.density, key.candidates, key.radius_factor
+            ));
+        }
+        if k.fg_bounces != key.fg_bounces {
+            what.push(format!(
+                "fg_bounces differs (cache: {}, now: {})",
+                k.fg_bounces, key.fg_bounces
             ));
         }
         return Err(bad(format!(

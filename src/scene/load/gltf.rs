@@ -321,10 +321,17 @@ impl Ctx<'_> {
             self.warn(format!("material '{name}': the metallic-roughness texture is ignored (its factors are used)"));
         }
         let alpha = (rough * rough).max(1e-3);
-        let ior = m.ior().unwrap_or(1.5);
+        let mut ior = m.ior().unwrap_or(1.5);
+        // The extension allows 0 (F0 = 1, a full mirror) besides values of at least 1.
+        if ior == 0.0 {
+            self.warn(format!(
+                "material '{name}': KHR_materials_ior ior 0 (full specular reflection) is approximated by ior 1.5"
+            ));
+            ior = 1.5;
+        }
         if !(ior.is_finite() && ior >= 1.0) {
             return Err(self.err(format!(
-                "material '{name}': KHR_materials_ior ior {ior} must be at least 1"
+                "material '{name}': KHR_materials_ior ior {ior} must be 0 or at least 1"
             )));
         }
         let eta = ior.max(1.0001);

@@ -613,7 +613,12 @@ impl Builder<'_> {
                 };
                 MatParts {
                     bsdf: Bsdf::Dielectric {
-                        eta: l.float_at_least("IOR", 1.4, 1.0)?.max(1.0001),
+                        // Below 1 is a real case (a bubble in water); exactly 1 would
+                        // make refraction degenerate.
+                        eta: match l.float_above("IOR", 1.4, 0.0)? {
+                            e if (e - 1.0).abs() < 1e-4 => 1.0001,
+                            e => e,
+                        },
                         alpha,
                         reflect,
                         transmit,

@@ -283,7 +283,6 @@ impl Builder<'_> {
             // the render.
             "photonmapping" => {
                 it.kind = Some("photon".into());
-                it.absolute_lengths = true;
                 // `type` chose the integrator (and `name` is the section's); neither is a
                 // parameter of it.
                 let given: Vec<(String, String)> = sec
@@ -389,7 +388,13 @@ fn build(file: &Path, doc: &Doc, input_bytes: usize) -> Result<Scene> {
         file,
         dir: file.parent().map(Path::to_path_buf).unwrap_or_default(),
         doc,
-        scene: Scene::empty(file),
+        scene: {
+            // YafaRay's photon-mapping defaults are in YafaRay's units, whichever integrator
+            // the file names (`--integrator photon` may override it).
+            let mut s = Scene::empty(file);
+            s.integrator.absolute_lengths = true;
+            s
+        },
         tex_cache: HashMap::new(),
         image_cache: HashMap::new(),
         mat_cache: HashMap::new(),
@@ -441,7 +446,8 @@ pub fn load(path: &Path, _opts: &LoadOptions) -> Result<Scene> {
 }
 
 /// YafaRay v3's photon-mapping defaults where they differ from v4's (which are ours), for the
-/// parameters a v3 file leaves out (`../shared/design/YAFARAY.md`): caustics on, a 0.01 caustic
+/// parameters a v3 file leaves out (`../shared/design/YAFARAY.md`): caustics on, a shadow depth of
+/// 5, a 0.01 caustic
 /// radius, 5 bounces (the caustic depth too), and the caustic mix and minimum gather path length following the file's
 /// search count and diffuse radius. They go first, so that the file's own values override them.
 fn v3_photon_defaults(given: &[(String, String)]) -> Vec<(String, String)> {
@@ -463,6 +469,7 @@ fn v3_photon_defaults(given: &[(String, String)]) -> Vec<(String, String)> {
         }
     };
     default("caustics", Some("true".into()));
+    default("shadow_depth", Some("5".into()));
     default("caustic_radius", Some("0.01".into()));
     default("bounces", Some("5".into()));
     default("caustic_depth", value_of("bounces").or(Some("5".into())));

@@ -224,14 +224,28 @@ impl<'a> Lookup<'a> {
     /// [`float`](Self::float) that must be at least `min` (an IOR, an exponent): an error at
     /// the parameter's line, not a value clamped in silence.
     pub fn float_at_least(&self, name: &str, default: f32, min: f32) -> Result<f32> {
+        self.float_bounded(name, default, min, true)
+    }
+
+    /// [`float`](Self::float) that must be greater than `min`.
+    pub fn float_above(&self, name: &str, default: f32, min: f32) -> Result<f32> {
+        self.float_bounded(name, default, min, false)
+    }
+
+    fn float_bounded(&self, name: &str, default: f32, min: f32, inclusive: bool) -> Result<f32> {
         let v = self.float(name, default)?;
-        if v < min {
+        if !(v > min || (inclusive && v == min)) {
             let line = self.map.get(name).map(|p| p.line);
+            let bound = if inclusive {
+                "at least"
+            } else {
+                "greater than"
+            };
             return Err(Error::scene(
                 self.file,
                 line,
                 format!(
-                    "parameter <{name}> of {} is {v}, must be at least {min}",
+                    "parameter <{name}> of {} is {v}, must be {bound} {min}",
                     self.map.what
                 ),
             ));
