@@ -799,6 +799,28 @@ fn no_final_gather_and_show_map_modes() {
     }
 }
 
+/// `scene` rendered with the ray-traced and then the micro gather (CPU, R = 8, `points` points)
+/// from the same photon maps, both with the parameters `common`.
+fn ray_traced_and_micro(
+    scene: &Scene,
+    common: &[(&str, &str)],
+    points: &str,
+) -> (Vec<Rgb>, Vec<Rgb>, EyeStats) {
+    let s_rt = settings(scene, common);
+    let maps = build_maps(scene, &s_rt, 5);
+    let (rt, _) = render_photon(scene, &s_rt, &maps, 6);
+    let mut micro = common.to_vec();
+    micro.extend([
+        ("final_gather_method", "micro"),
+        ("device", "cpu"),
+        ("micro_points", points),
+        ("micro_resolution", "8"),
+    ]);
+    let s_mi = settings(scene, &micro);
+    let (mi, eye) = render_photon(scene, &s_mi, &maps, 6);
+    (rt, mi, eye)
+}
+
 /// The micro final gather (CPU) renders the Cornell box within a stated relMSE of the path
 /// tracer, and close to the ray-traced gather with the same photon maps.
 #[test]
@@ -812,18 +834,7 @@ fn micro_gather_image_matches_path_tracer() {
         ("bounces", "16"),
         ("fg_samples", "64"),
     ];
-    let s_rt = settings(&scene, &common);
-    let maps = build_maps(&scene, &s_rt, 5);
-    let (rt, _) = render_photon(&scene, &s_rt, &maps, 6);
-    let mut micro = common.to_vec();
-    micro.extend([
-        ("final_gather_method", "micro"),
-        ("device", "cpu"),
-        ("micro_points", "100000"),
-        ("micro_resolution", "8"),
-    ]);
-    let s_mi = settings(&scene, &micro);
-    let (mi, eye) = render_photon(&scene, &s_mi, &maps, 6);
+    let (rt, mi, eye) = ray_traced_and_micro(&scene, &common, "100000");
     assert!(eye.gather_points > 0 && mi.iter().all(|c| c.is_finite()));
     let (rel_rt, ratio_rt) = masked(&reference, &rt, &mask);
     let (rel_mi, ratio_mi) = masked(&reference, &mi, &mask);
@@ -966,18 +977,7 @@ fn micro_gather_keeps_light_by_way_of_metal() {
             ("bounces", "8"),
             ("fg_samples", "64"),
         ];
-        let s_rt = settings(&scene, &common);
-        let maps = build_maps(&scene, &s_rt, 5);
-        let (rt, _) = render_photon(&scene, &s_rt, &maps, 6);
-        let mut micro = common.to_vec();
-        micro.extend([
-            ("final_gather_method", "micro"),
-            ("device", "cpu"),
-            ("micro_points", "60000"),
-            ("micro_resolution", "8"),
-        ]);
-        let s_mi = settings(&scene, &micro);
-        let (mi, _) = render_photon(&scene, &s_mi, &maps, 6);
+        let (rt, mi, _) = ray_traced_and_micro(&scene, &common, "60000");
         let mask = off_light(&rt);
         let (rel, ratio) = masked(&rt, &mi, &mask);
         eprintln!("{name} floor: micro against ray-traced gather relMSE {rel:.4} mean {ratio:.4}");

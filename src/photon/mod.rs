@@ -99,10 +99,19 @@ impl PhotonSettings {
         scene_origin: &str,
         cli: &[(String, String)],
     ) -> Result<(Self, Params)> {
+        let p = Self::layered(scene, scene_origin, cli)?;
+        Ok((Self::from_params(&p)?, p))
+    }
+
+    fn layered(
+        scene: &[(String, String)],
+        scene_origin: &str,
+        cli: &[(String, String)],
+    ) -> Result<Params> {
         let mut p = Params::defaults("photon")?;
         p.set_all(scene, scene_origin)?;
         p.set_all(cli, "--param")?;
-        Ok((Self::from_params(&p)?, p))
+        Ok(p)
     }
 
     /// [`resolve`](Self::resolve) for rendering `scene`: defaults, the scene file's parameters
@@ -116,9 +125,7 @@ impl PhotonSettings {
         scene_origin: &str,
         cli: &[(String, String)],
     ) -> Result<(Self, Params)> {
-        let mut p = Params::defaults("photon")?;
-        p.set_all(scene_params, scene_origin)?;
-        p.set_all(cli, "--param")?;
+        let mut p = Self::layered(scene_params, scene_origin, cli)?;
         if !scene.integrator.absolute_lengths {
             for (name, value) in scaled_lengths(scene, &p) {
                 // Four significant digits: what a user would type, and a stable cache key.
