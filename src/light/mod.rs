@@ -157,12 +157,7 @@ impl Light {
             Light::Directional { irradiance, .. } => ("irradiance", *irradiance),
             Light::Env(_) => return None,
         };
-        (!c.is_finite() || c.min_element() < 0.0).then(|| {
-            format!(
-                "{what} ({}, {}, {}) must be finite and not negative",
-                c.x, c.y, c.z
-            )
-        })
+        crate::material::bad_colour(what, c)
     }
 
     pub fn is_infinite(&self) -> bool {

@@ -122,8 +122,8 @@ pub struct BsdfSample {
     pub eta: f32,
 }
 
-/// Why `c` is not a colour a surface can have: NaN, infinite or negative.
-fn bad_colour(what: &str, c: Rgb) -> Option<String> {
+/// Why `c` is not a colour a surface or light can have: NaN, infinite or negative.
+pub(crate) fn bad_colour(what: &str, c: Rgb) -> Option<String> {
     (!c.is_finite() || c.min_element() < 0.0).then(|| {
         format!(
             "{what} ({}, {}, {}) must be finite and not negative",
