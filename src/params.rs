@@ -82,7 +82,7 @@ pub const PHOTON: &[ParamDef] = &[
         aliases: &["causticRadius"],
         default: "0.25",
         kind: float(0.0, f64::INFINITY),
-        help: "largest search radius of a caustic-map density estimate (scene units; left out by a non-YafaRay file: 2.5 × the scaled diffuse_radius)",
+        help: "largest search radius of a caustic-map density estimate (scene units; left out by a non-YafaRay file: 2.5 × diffuse_radius, given or scaled)",
     },
     ParamDef {
         name: "caustic_mix",
@@ -138,7 +138,7 @@ pub const PHOTON: &[ParamDef] = &[
         aliases: &[],
         default: "0.2",
         kind: float(0.0, f64::INFINITY),
-        help: "gather paths shorter than this continue instead of reading the radiance map (scene units; left out by a non-YafaRay file: 2 × the scaled diffuse_radius)",
+        help: "gather paths shorter than this continue instead of reading the radiance map (scene units; left out by a non-YafaRay file: 2 × diffuse_radius, given or scaled)",
     },
     ParamDef {
         name: "show_map",

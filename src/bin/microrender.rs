@@ -710,8 +710,8 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     film::write_image(&out, w, h, &result.film.pixels())?;
     if result.film.non_finite > 0 {
         eprintln!(
-            "warning: {} of {} samples were NaN or infinite and were dropped (black where they \
-             fell): a value in the scene overflows (e.g. a radiance or reflectance near the \
+            "warning: {} of {} samples were NaN or infinite and were dropped (their pixels keep \
+             the other samples): a value in the scene overflows (e.g. a radiance or reflectance near the \
              largest float) or a material misbehaves",
             result.film.non_finite, result.samples
         );

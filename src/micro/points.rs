@@ -146,18 +146,20 @@ pub fn holds_points(scene: &Scene, t: u32) -> bool {
     !m.is_some_and(|m| matches!(m.bsdf, crate::material::Bsdf::Null))
 }
 
+/// Total area of the triangles that [`holds_points`]: the surface a ray can meet.
+pub fn surface_area(scene: &Scene) -> f64 {
+    (0..scene.triangles.len() as u32)
+        .filter(|&t| holds_points(scene, t))
+        .map(|t| scene.tri_area(t) as f64)
+        .sum()
+}
+
 /// The density (points per unit area) that `params` asks for on `scene`, spread over the
 /// triangles that [`holds_points`].
 pub fn density(scene: &Scene, params: &PointParams) -> f32 {
     match params.density {
         Some(d) => d,
-        None => {
-            let total: f64 = (0..scene.triangles.len() as u32)
-                .filter(|&t| holds_points(scene, t))
-                .map(|t| scene.tri_area(t) as f64)
-                .sum();
-            (params.points as f64 / total.max(1e-12)) as f32
-        }
+        None => (params.points as f64 / surface_area(scene).max(1e-12)) as f32,
     }
 }
 

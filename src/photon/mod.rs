@@ -330,10 +330,7 @@ pub const SCALED_ORIGIN: &str = "scaled to the scene";
 /// inside it), and the other two in YafaRay's proportions to it (or to the diffuse radius the
 /// file or command line gives).
 pub fn scaled_lengths(scene: &Scene, p: &Params) -> Vec<(&'static str, f32)> {
-    let area: f64 = (0..scene.triangles.len() as u32)
-        .filter(|&t| crate::micro::points::holds_points(scene, t))
-        .map(|t| scene.tri_area(t) as f64)
-        .sum();
+    let area = crate::micro::points::surface_area(scene);
     let paths = p.get_i64("diffuse_photons").max(1) as f64;
     let k = p.get_i64("diffuse_search") as f64;
     let radius = if p.is_default("diffuse_radius") {

@@ -366,9 +366,13 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let (models, mtl) = tobj::load_obj(path, &tobj_options()).map_err(|e| tobj_error(path, e))?;
     let mut scene = Scene::empty(path);
-    let mtl_file = mtllib(path)
-        .map(|name| dir.join(name))
-        .unwrap_or_else(|| path.with_extension("mtl"));
+    // Only looked up when an MTL was read or failed: without one, the scan would read the whole
+    // OBJ again for nothing.
+    let mtl_file = match &mtl {
+        Ok(m) if m.is_empty() => None,
+        _ => mtllib(path).map(|name| dir.join(name)),
+    }
+    .unwrap_or_else(|| path.with_extension("mtl"));
     let materials = match mtl {
         Ok(m) => m,
         Err(e) => {
