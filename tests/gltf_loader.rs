@@ -634,3 +634,13 @@ fn negative_emission_and_small_ior_are_errors() {
         sc.warnings
     );
 }
+
+/// A camera node scaled to zero would cast every ray along one line: an error, not a black image.
+#[test]
+fn zero_scaled_camera_is_an_error() {
+    let (doc, _) = minimal(json!([{"scale": [0.0, 0.0, 0.0], "camera": 0}]), |d| {
+        d["cameras"] = json!([{"type": "perspective", "perspective": {"yfov": 0.8, "znear": 0.1}}]);
+    });
+    let m = err_msg(load_doc(&doc, "zerocam"));
+    assert!(m.contains("camera transform is singular"), "{m}");
+}

@@ -855,6 +855,35 @@ fn standalone_obj_scenes() {
     assert!(sc.images.len() >= 10, "textures from map_Kd");
 }
 
+/// OBJ counts from 1: a 0 index (which tobj reads as "absent") is malformed in a standalone OBJ
+/// and in one that a Mitsuba file refers to.
+#[test]
+fn zero_obj_indices_name_the_line() {
+    for (i, face) in ["f 1/0 2/1 3/1", "f 1//0 2//1 3//1", "f 0 1 2"]
+        .iter()
+        .enumerate()
+    {
+        let dir = tmpdir(&format!("objzero{i}"));
+        let obj = write(
+            &dir,
+            "z.obj",
+            &format!("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\n{face}\n"),
+        );
+        let e = load(&obj, &LoadOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{face}: loaded"))
+            .to_string();
+        assert_err_at(&e, &obj, 6, "malformed OBJ");
+        let p = write(
+            &dir,
+            "scene.xml",
+            &scene_xml("<shape type=\"obj\"><string name=\"filename\" value=\"z.obj\"/></shape>"),
+        );
+        let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+        assert_err_at(&e, &obj, 6, "malformed OBJ");
+    }
+}
+
 #[test]
 fn standalone_obj_emissive_mtl() {
     let dir = tmpdir("ke");

@@ -39,6 +39,15 @@ enum Cmd {
         /// Exit with status 1 when the relative MSE exceeds this.
         #[arg(long)]
         max_relmse: Option<f64>,
+        /// Also compute ꟻLIP (HDR-FLIP when either image is EXR or HDR, else LDR-FLIP).
+        #[arg(long)]
+        flip: bool,
+        /// Write FLIP's error map (magma colours) to this image; implies --flip.
+        #[arg(long, value_name = "FILE")]
+        flip_map: Option<PathBuf>,
+        /// Exit with status 1 when the mean FLIP exceeds this; implies --flip.
+        #[arg(long)]
+        max_flip: Option<f32>,
     },
     /// Benchmark matrix: scenes × gather strategy × device × buffer resolution × point count.
     Bench(BenchArgs),
@@ -740,13 +749,25 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     Ok(0)
 }
 
-fn run_compare(reference: &Path, test: &Path, max: Option<f64>) -> Result<i32> {
+struct FlipArgs {
+    wanted: bool,
+    map: Option<PathBuf>,
+    max: Option<f32>,
+}
+
+fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) -> Result<i32> {
     if max.is_some_and(|x| !(x >= 0.0)) {
         return Err(Usage(format!(
             "--max-relmse {} must be a number ≥ 0",
             max.unwrap()
         ))
         .into());
+    }
+    if let Some(x) = flip.max.filter(|x| !(0.0..=1.0).contains(x)) {
+        return Err(Usage(format!("--max-flip {x} must be a number in [0, 1]")).into());
+    }
+    if let Some(p) = &flip.map {
+        film::check_output_path(p)?;
     }
     let (rw, rh, r) = film::read_image(reference)?;
     let (tw, th, t) = film::read_image(test)?;
@@ -774,13 +795,39 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>) -> Result<i32> {
             String::new()
         }
     );
+    let mut code = 0;
     if let Some(x) = max {
         if m.relmse > x {
             eprintln!("relMSE {:.6} exceeds --max-relmse {x}", m.relmse);
-            return Ok(1);
+            code = 1;
         }
     }
-    Ok(0)
+    if flip.wanted {
+        let is_hdr = |p: &Path| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "exr" | "hdr"))
+        };
+        let hdr = is_hdr(reference) || is_hdr(test);
+        let f = compare::flip(&r, &t, rw, rh, hdr);
+        match f.exposures {
+            Some((start, stop, n)) => println!(
+                "FLIP {:.6}  (HDR-FLIP: {n} exposures from {start:+.2} to {stop:+.2} stops)",
+                f.mean
+            ),
+            None => println!("FLIP {:.6}  (LDR-FLIP)", f.mean),
+        }
+        if let Some(p) = &flip.map {
+            film::write_image(p, rw, rh, &compare::flip_magma(&f.map, rw, rh))?;
+        }
+        if let Some(x) = flip.max {
+            if f.mean > x {
+                eprintln!("FLIP {:.6} exceeds --max-flip {x}", f.mean);
+                code = 1;
+            }
+        }
+    }
+    Ok(code)
 }
 
 fn main() {
@@ -810,7 +857,19 @@ fn main() {
             reference,
             test,
             max_relmse,
-        } => run_compare(&reference, &test, max_relmse),
+            flip,
+            flip_map,
+            max_flip,
+        } => run_compare(
+            &reference,
+            &test,
+            max_relmse,
+            FlipArgs {
+                wanted: flip || flip_map.is_some() || max_flip.is_some(),
+                map: flip_map,
+                max: max_flip,
+            },
+        ),
         Cmd::Params { integrator } => match microrender::params::describe(&integrator) {
             Some(text) => {
                 print!("{text}");

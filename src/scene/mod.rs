@@ -311,6 +311,18 @@ impl Scene {
         if !self.camera.to_world.is_finite() {
             return Err(err("camera transform is not finite".into()));
         }
+        // A zero scale collapses every camera ray onto a line or a point: nothing to render.
+        let basis = crate::math::Mat3::from_mat4(self.camera.to_world);
+        let longest = basis
+            .x_axis
+            .length()
+            .max(basis.y_axis.length())
+            .max(basis.z_axis.length());
+        if !(basis.determinant().abs() > 1e-9 * longest.powi(3)) {
+            return Err(err(
+                "camera transform is singular (a zero scale?): its rays have no direction".into(),
+            ));
+        }
         for m in &self.materials {
             if let Some(why) = m.bsdf.invalid_value() {
                 return Err(err(format!("material '{}': {why}", m.name)));

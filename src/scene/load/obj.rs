@@ -121,6 +121,19 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
     None
 }
 
+/// tobj reads a 0 index as "absent" (OBJ counts from 1, so 0 is malformed) and lets some
+/// out-of-range texture and normal indices through; one more pass over the text catches them.
+fn reject_bad_faces(path: &Path) -> Result<()> {
+    match find_bad_face(path) {
+        Some((line, msg)) => Err(Error::scene(
+            path,
+            Some(line),
+            format!("malformed OBJ: {msg}"),
+        )),
+        None => Ok(()),
+    }
+}
+
 fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
     if e == tobj::LoadError::OpenFileFailed {
         return Error::io(
@@ -197,6 +210,7 @@ pub fn load_mesh(path: &Path) -> Result<MeshData> {
         Err(tobj::LoadError::OpenFileFailed)
     })
     .map_err(|e| tobj_error(path, e))?;
+    reject_bad_faces(path)?;
     let mut mesh = MeshData::default();
     let mut dropped = 0;
     for m in &models {
@@ -365,6 +379,7 @@ fn mtllib(path: &Path) -> Option<String> {
 pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let (models, mtl) = tobj::load_obj(path, &tobj_options()).map_err(|e| tobj_error(path, e))?;
+    reject_bad_faces(path)?;
     let mut scene = Scene::empty(path);
     // Only looked up when an MTL was read or failed: without one, the scan would read the whole
     // OBJ again for nothing.
