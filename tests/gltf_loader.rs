@@ -644,3 +644,44 @@ fn zero_scaled_camera_is_an_error() {
     let m = err_msg(load_doc(&doc, "zerocam"));
     assert!(m.contains("camera transform is singular"), "{m}");
 }
+
+/// `normalTexture` tilts the shading normal in the tangent frame of the UVs (green along +v):
+/// a constant map encoding (0.6, 0, 0.8) under a light straight above leaves 0.8 of the flat
+/// plane's light; `scale` 0 flattens it again.
+#[test]
+fn normal_textures_tilt_the_shading_normal() {
+    // 1×1 PNG of the normal (0.6, 0, 0.8), stored as (n + 1) / 2 without the sRGB curve.
+    let enc = |x: f32| ((x + 1.0) * 0.5 * 255.0).round() as u8;
+    let px = image::RgbImage::from_raw(1, 1, vec![enc(0.6), enc(0.0), enc(0.8)]).unwrap();
+    let mut png = std::io::Cursor::new(vec![]);
+    px.write_to(&mut png, image::ImageFormat::Png).unwrap();
+    let png = png.into_inner();
+    let light = json!([{"translation": [0.2, 0.2, 3.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}]);
+    let scene_with = |scale: f32| {
+        let (doc, _) = minimal(light.clone(), |d| {
+            d["extensions"] = json!({"KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 683.0}]}});
+            d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&png))}]);
+            d["textures"] = json!([{"source": 0}]);
+            // Diffuse alone: a glossy lobe's highlight would move with the normal.
+            d["materials"][0] = json!({"pbrMetallicRoughness": {"metallicFactor": 0.0},
+                "extensions": {"KHR_materials_specular": {"specularFactor": 0.0}},
+                "normalTexture": {"index": 0, "scale": scale}});
+            d["extensionsUsed"] = json!(["KHR_lights_punctual", "KHR_materials_specular"]);
+        });
+        load_doc(&doc, &format!("normalmap{scale}")).unwrap()
+    };
+    let tilted = scene_with(1.0);
+    assert!(tilted.materials[0].normal_detail.is_some());
+    let accel = Accel::build(&tilted);
+    let ray = microrender::math::Ray::new(Vec3::new(0.2, 0.2, 1.0), -Vec3::Z);
+    let hit = accel.intersect(&ray).expect("the ray meets the triangle");
+    let ns = microrender::accel::SurfaceHit::new(&tilted, &ray, &hit).ns;
+    assert!((ns - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01, "{ns}");
+    let flat = scene_with(0.0);
+    let mean = |sc: &Scene| {
+        let px = render_img(sc, 4, 1);
+        px.iter().map(|c| c.y as f64).sum::<f64>() / px.len() as f64
+    };
+    let ratio = mean(&tilted) / mean(&flat);
+    assert!((ratio - 0.8).abs() < 0.01, "{ratio}");
+}

@@ -20,6 +20,7 @@ fn mat(bsdf: Bsdf) -> Material {
         bsdf,
         two_sided: false,
         opacity: None,
+        normal_detail: None,
     }
 }
 

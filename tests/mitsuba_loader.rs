@@ -484,12 +484,10 @@ fn include_and_bsdf_zoo() {
              <shape type=\"cube\"><bsdf type=\"conductor\"/></shape>\n\
              <shape type=\"cube\"><bsdf type=\"roughdielectric\"><float name=\"alpha\" value=\"0.2\"/>\
                <string name=\"distribution\" value=\"ggx\"/></bsdf></shape>\n\
-             <shape type=\"cube\"><bsdf type=\"normalmap\"><texture name=\"normalmap\" type=\"bitmap\">\
-               <string name=\"filename\" value=\"n.png\"/><boolean name=\"raw\" value=\"true\"/></texture>\
-               <bsdf type=\"null\"/></bsdf></shape>\n\
+             <shape type=\"cube\"><bsdf type=\"null\"/></shape>\n\
              <shape type=\"cube\"/>",
         ),
-        &[("mats.xml", inc), ("n.png", "")],
+        &[("mats.xml", inc)],
     );
     let mat = |i: usize| &sc.materials[sc.triangles[12 * i].material as usize];
     assert!(matches!(mat(0).bsdf, Bsdf::OrenNayar { sigma, .. } if (sigma - 0.3).abs() < 1e-6));
@@ -502,7 +500,6 @@ fn include_and_bsdf_zoo() {
         matches!(mat(3).bsdf, Bsdf::Dielectric { alpha, distribution: microrender::material::Microfacet::Ggx, .. } if (alpha - 0.2).abs() < 1e-6)
     );
     assert!(matches!(mat(4).bsdf, Bsdf::Null));
-    assert!(sc.warnings.iter().any(|w| w.contains("normalmap")));
     // No bsdf: Mitsuba's default, diffuse 0.5.
     assert_eq!(
         mat(5).bsdf,
@@ -1081,5 +1078,88 @@ fn coatings_over_diffuse_become_plastic() {
         sc.warnings
             .iter()
             .any(|w| w.contains("using its nested bsdf"))
+    );
+}
+
+fn write_png(dir: &Path, name: &str, rgb: [u8; 3]) {
+    let img = image::RgbImage::from_raw(2, 2, rgb.repeat(4)).unwrap();
+    img.save(dir.join(name)).unwrap();
+}
+
+/// Mitsuba's `normalmap` and `bumpmap` and MTL's `norm`, `bump` and `map_Bump` become the
+/// material's normal detail: heights in scene units for Mitsuba, in texels for MTL, whose unit is
+/// open; a bluish `map_Bump` (as Blender writes normal maps) is read as a normal map.
+#[test]
+fn normal_and_bump_maps_load_from_mitsuba_and_mtl() {
+    use microrender::material::NormalDetail;
+    let dir = tmpdir("normalmaps");
+    write_png(&dir, "n.png", [204, 128, 230]);
+    write_png(&dir, "h.png", [100, 100, 100]);
+    write_png(&dir, "n2.png", [140, 120, 240]);
+    let quad = "<shape type=\"rectangle\">";
+    let p = write(
+        &dir,
+        "scene.xml",
+        &scene_xml(&format!(
+            "{quad}<bsdf type=\"normalmap\"><texture name=\"normalmap\" type=\"bitmap\">\
+             <boolean name=\"raw\" value=\"true\"/><string name=\"filename\" value=\"n.png\"/></texture>\
+             <bsdf type=\"diffuse\"/></bsdf></shape>\
+             {quad}<bsdf type=\"bumpmap\"><texture type=\"bitmap\"><string name=\"filename\" value=\"h.png\"/>\
+             <boolean name=\"raw\" value=\"true\"/></texture><float name=\"scale\" value=\"0.5\"/>\
+             <bsdf type=\"diffuse\"/></bsdf></shape>"
+        )),
+    );
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    let details: Vec<_> = sc
+        .materials
+        .iter()
+        .filter_map(|m| m.normal_detail)
+        .collect();
+    assert!(
+        matches!(
+            details[..],
+            [
+                NormalDetail::NormalMap { scale: 1.0, .. },
+                NormalDetail::Bump {
+                    scale: 0.5,
+                    in_texels: false,
+                    ..
+                }
+            ]
+        ),
+        "{details:?}"
+    );
+    let NormalDetail::NormalMap { image, .. } = details[0] else {
+        unreachable!()
+    };
+    // raw: no sRGB curve.
+    assert!((sc.images[image as usize].rgb[0].x - 0.8).abs() < 1e-6);
+    write(
+        &dir,
+        "s.mtl",
+        "newmtl a\nnorm n.png\nnewmtl b\nbump -bm 0.5 h.png\nnewmtl c\nmap_Bump -bm 2 n2.png\n",
+    );
+    let obj = write(
+        &dir,
+        "s.obj",
+        "mtllib s.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n\
+         usemtl a\nf 1/1 2/2 3/3\nusemtl b\nf 1/1 3/3 2/2\nusemtl c\nf 2/2 1/1 3/3\n",
+    );
+    let sc = load(&obj, &LoadOptions::default()).unwrap();
+    let details: Vec<_> = sc.materials.iter().map(|m| m.normal_detail).collect();
+    assert!(
+        matches!(
+            details[..],
+            [
+                Some(NormalDetail::NormalMap { scale: 1.0, .. }),
+                Some(NormalDetail::Bump {
+                    scale: 0.5,
+                    in_texels: true,
+                    ..
+                }),
+                Some(NormalDetail::NormalMap { scale: 2.0, .. })
+            ]
+        ),
+        "{details:?}"
     );
 }

@@ -243,6 +243,7 @@ fn material(name: &str, bsdf: Bsdf, two_sided: bool) -> Material {
         bsdf,
         two_sided,
         opacity: None,
+        normal_detail: None,
     }
 }
 

@@ -230,6 +230,7 @@ fn direct_light_through_an_opening_matches_the_form_factor() {
             bsdf: Bsdf::Null,
             two_sided: false,
             opacity: None,
+            normal_detail: None,
         });
         let down = Vec3::new(0.0, -10.0, 0.0);
         square(&mut scene, h, 0.0, 0, Vec3::Y * 10.0);
@@ -527,6 +528,7 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
         },
         two_sided: false,
         opacity: None,
+        normal_detail: None,
     };
     let probe = mirror.sample(
         &BsdfCtx {
@@ -655,6 +657,7 @@ fn scene_mirror() -> Material {
         },
         two_sided: false,
         opacity: None,
+        normal_detail: None,
     }
 }
 

@@ -1,6 +1,7 @@
 //! Triangle BVH for closest-hit and occlusion queries: obvhs' compressed wide BVH (CWBVH, 8-wide)
 //! built with PLOC, traversed on the CPU with its SIMD node tests.
 
+use crate::material::normal_detail::uv_derivatives;
 use crate::math::{Ray, Vec3};
 use crate::scene::Scene;
 use glam::Vec3A;
@@ -152,12 +153,27 @@ impl SurfaceHit {
         if ns.dot(ng) < 0.0 {
             ns = -ns;
         }
-        let _ = ray;
+        let uv = scene.tri_uv(h.tri, h.b1, h.b2);
+        let tri = &scene.triangles[h.tri as usize];
+        if let Some(detail) = &scene.materials[tri.material as usize].normal_detail {
+            if tri.flags & crate::scene::TRI_UV != 0 {
+                let uvs = tri.v.map(|i| scene.uvs[i as usize]);
+                if let Some((dpdu, dpdv)) = uv_derivatives([a, b, c], uvs) {
+                    let m = detail.apply(&scene.images, ns, dpdu, dpdv, uv);
+                    // A detail normal that faces away from the viewer where the surface's own
+                    // does not would turn the surface black there: keep the surface's.
+                    let wo = -ray.d;
+                    if (m.dot(wo) > 0.0) == (ns.dot(wo) > 0.0) {
+                        ns = m;
+                    }
+                }
+            }
+        }
         SurfaceHit {
             p,
             ng,
             ns,
-            uv: scene.tri_uv(h.tri, h.b1, h.b2),
+            uv,
             tri: h.tri,
             t: h.t,
         }

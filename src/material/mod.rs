@@ -18,9 +18,11 @@ pub mod gpu;
 mod lambert;
 pub mod microfacet;
 mod mirror;
+pub mod normal_detail;
 pub mod oren_nayar;
 pub mod plastic;
 mod thin_dielectric;
+pub use normal_detail::NormalDetail;
 
 use crate::math::{PI, Rgb, Vec2, Vec3, avg};
 use crate::sampling::polar_to_cosine_hemisphere;
@@ -98,6 +100,8 @@ pub struct Material {
     pub two_sided: bool,
     /// Mitsuba `mask`: probability that a ray hitting the surface interacts with it (else passes).
     pub opacity: Option<Tex>,
+    /// Shading-normal detail from a normal or height map.
+    pub normal_detail: Option<NormalDetail>,
 }
 
 /// What kind of scattering a sample took.
@@ -214,6 +218,7 @@ impl Material {
             },
             two_sided: false,
             opacity: None,
+            normal_detail: None,
         }
     }
 

@@ -26,7 +26,7 @@ use super::LoadOptions;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Bsdf, Material, Microfacet};
+use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::texture::{ColorSpace, Image, Tex};
@@ -444,12 +444,29 @@ impl Ctx<'_> {
                 "material '{name}': an emissive texture is reduced to its mean colour"
             ));
         }
+        let normal_detail = match m.normal_texture() {
+            Some(info) => {
+                if info.tex_coord() != 0 {
+                    self.warn(format!(
+                        "material '{name}': normal texture uses TEXCOORD_{}; TEXCOORD_0 is read",
+                        info.tex_coord()
+                    ));
+                }
+                let image = self.image(info.texture().source(), ColorSpace::Linear)?;
+                Some(NormalDetail::NormalMap {
+                    image,
+                    scale: info.scale(),
+                })
+            }
+            None => None,
+        };
         let id = self.scene.materials.len() as u32;
         self.scene.materials.push(Material {
             name,
             bsdf,
             two_sided: !transmissive,
             opacity,
+            normal_detail,
         });
         // Single-sided materials emit from the front only (back faces are culled in glTF).
         let e = (emission.max_element() > 0.0 && emission.is_finite())

@@ -7,9 +7,9 @@
 //! Plugins: shapes `obj` `ply` `rectangle` `cube` `sphere` `disk` `cylinder` (with `face_normals`,
 //! `flip_normals`, nested or referenced bsdf, nested `area` emitter); bsdfs `diffuse` `roughdiffuse`
 //! `conductor` `roughconductor` `plastic` `roughplastic` `dielectric` `roughdielectric`
-//! `thindielectric` `twosided` `mask` `blendbsdf` `null` (and `bumpmap` / `normalmap` / `coating`
-//! reduced to their inner bsdf with a warning); textures `bitmap`; emitters `area` `point` `spot`
-//! `directional` `constant` `envmap`; sensors `perspective` `thinlens` `orthographic`; `hdrfilm`
+//! `thindielectric` `twosided` `mask` `blendbsdf` `null` `bumpmap` `normalmap` (`coating` over
+//! a diffuse bsdf as `plastic`, else reduced to its inner bsdf with a warning); textures
+//! `bitmap`; emitters `area` `point` `spot` `directional` `constant` `envmap`; sensors `perspective` `thinlens` `orthographic`; `hdrfilm`
 //! with `box` / `tent` / `gaussian`; any sampler (its `sample_count`); any integrator (its type, and
 //! its parameters as strings; `path` / `volpath` map to our path tracer).
 //!
@@ -23,7 +23,7 @@ use super::obj::{MeshData, compute_vertex_normals, frame_camera};
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::{EnvMap, Light};
-use crate::material::{Bsdf, Material, Microfacet};
+use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat3, Mat4, PI, Rgb, Vec2, Vec3, luminance};
 use crate::scene::{Filter, Scene};
 use crate::texture::{ColorSpace, Image, Tex};
@@ -75,6 +75,7 @@ struct MatDesc {
     bsdf: Bsdf,
     two_sided: bool,
     opacity: Option<Tex>,
+    normal_detail: Option<NormalDetail>,
 }
 
 /// A texture before we know whether it is read as a colour or as a scalar (opacity, roughness).
@@ -449,6 +450,7 @@ impl State {
             bsdf: m.bsdf.clone(),
             two_sided: m.two_sided,
             opacity: m.opacity,
+            normal_detail: m.normal_detail,
         });
         self.scene.materials.len() as u32 - 1
     }
@@ -1188,6 +1190,7 @@ impl State {
             bsdf,
             two_sided: false,
             opacity: None,
+            normal_detail: None,
         };
         let desc = match p.kind.as_str() {
             "diffuse" => {
@@ -1344,9 +1347,52 @@ impl State {
                     },
                     two_sided: inner[0].two_sided,
                     opacity: inner[0].opacity,
+                    normal_detail: inner[0].normal_detail,
                 }
             }
-            "bumpmap" | "normalmap" | "coating" | "roughcoating" => {
+            "bumpmap" | "normalmap" => {
+                let inner = self.nested_bsdfs(d, &p)?;
+                let Some(first) = inner.first() else {
+                    return Err(d.err(n, format!("{} needs a nested bsdf", p.kind)));
+                };
+                let textures = p.objects(d, &self.named, "texture");
+                let Some(x) = textures.first().copied() else {
+                    return Err(d.err(n, format!("{} needs a nested texture", p.kind)));
+                };
+                let src = self.tex_src(d, &p, x)?;
+                let usage = if p.kind == "bumpmap" {
+                    ImageUse::Luminance
+                } else {
+                    ImageUse::Color
+                };
+                let image = match self.tex(d, p.node(d, x), &src, usage)? {
+                    Tex::Image { id, .. } => Some(id),
+                    // A constant height or normal: no detail at all.
+                    _ => None,
+                };
+                let detail = match (p.kind.as_str(), image) {
+                    (_, None) => None,
+                    ("bumpmap", Some(image)) => Some(NormalDetail::Bump {
+                        image,
+                        scale: self.get_f32(d, &p, "scale", 1.0)?,
+                        in_texels: false,
+                    }),
+                    (_, Some(image)) => Some(NormalDetail::NormalMap { image, scale: 1.0 }),
+                };
+                if first.normal_detail.is_some() {
+                    d.warn(
+                        self,
+                        n,
+                        format!("nested '{}': only the outer normal detail is kept", p.kind),
+                    );
+                }
+                MatDesc {
+                    name: name.clone(),
+                    normal_detail: detail,
+                    ..first.clone()
+                }
+            }
+            "coating" | "roughcoating" => {
                 let inner = self.nested_bsdfs(d, &p)?;
                 let Some(first) = inner.first() else {
                     return Err(d.err(n, format!("{} needs a nested bsdf", p.kind)));

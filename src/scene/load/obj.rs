@@ -8,7 +8,7 @@ use super::LoadOptions;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Bsdf, Material, Microfacet};
+use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::texture::{ColorSpace, Image, Tex};
@@ -271,12 +271,46 @@ fn mtl_colour(
     Ok(Some(c))
 }
 
+/// A tangent-space normal map is bluish with red and green about ½ on average; a height map
+/// is grey.
+fn looks_like_normal_map(im: &Image) -> bool {
+    let m = im.mean();
+    m.z > 0.6 && (m.x - 0.5).abs() < 0.15 && (m.y - 0.5).abs() < 0.15 && m.z - m.x.max(m.y) > 0.2
+}
+
+/// A texture statement's file name and its `-bm` multiplier (1 when absent); the other options
+/// (`-clamp on`, `-o u v w`, …) are skipped with their arguments.
+fn map_options(spec: &str) -> (String, f32) {
+    let words: Vec<&str> = spec.split_whitespace().collect();
+    let mut bm = 1.0;
+    let mut i = 0;
+    while i + 1 < words.len() && words[i].starts_with('-') {
+        let option = words[i];
+        i += 1;
+        // `-o`, `-s` and `-t` take one to three numbers, `-mm` two, every other option one.
+        let (min, max) = match option {
+            "-o" | "-s" | "-t" => (1, 3),
+            "-mm" => (2, 2),
+            _ => (1, 1),
+        };
+        if option == "-bm" {
+            bm = words[i].parse().unwrap_or(1.0);
+        }
+        let mut taken = 0;
+        while taken < max && i + 1 < words.len() && (taken < min || words[i].parse::<f32>().is_ok())
+        {
+            i += 1;
+            taken += 1;
+        }
+    }
+    (words[i.min(words.len())..].join(" "), bm)
+}
+
 fn convert_mtl(
     m: &tobj::Material,
     dir: &Path,
     images: &mut Vec<Image>,
-    image_ids: &mut HashMap<PathBuf, u32>,
-    warnings: &mut Vec<String>,
+    image_ids: &mut HashMap<(PathBuf, bool), u32>,
     mtl_file: &Path,
 ) -> Result<MtlOut> {
     let kd = mtl_colour(m.diffuse, "Kd", m, mtl_file)?.unwrap_or(Rgb::splat(0.8));
@@ -284,25 +318,23 @@ fn convert_mtl(
     let ke = mtl_colour(m.emissive, "Ke", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let illum = m.illumination_model.unwrap_or(2);
     let d = m.dissolve.unwrap_or(1.0);
+    let mut image = |key: &str, name: &str, cs: ColorSpace| -> Result<u32> {
+        let p = dir.join(name.replace('\\', "/"));
+        let k = (p, cs == ColorSpace::Srgb);
+        if let Some(&id) = image_ids.get(&k) {
+            return Ok(id);
+        }
+        let img = Image::load(&k.0, cs).map_err(|e| {
+            Error::scene(mtl_file, None, format!("material '{}': {key}: {e}", m.name))
+        })?;
+        images.push(img);
+        let id = images.len() as u32 - 1;
+        image_ids.insert(k, id);
+        Ok(id)
+    };
     let diffuse = match &m.diffuse_texture {
         Some(name) => {
-            let p = dir.join(name.replace('\\', "/"));
-            let id = match image_ids.get(&p) {
-                Some(&id) => id,
-                None => {
-                    let img = Image::load(&p, ColorSpace::Srgb).map_err(|e| {
-                        Error::scene(
-                            mtl_file,
-                            None,
-                            format!("material '{}': map_Kd: {e}", m.name),
-                        )
-                    })?;
-                    images.push(img);
-                    let id = images.len() as u32 - 1;
-                    image_ids.insert(p, id);
-                    id
-                }
-            };
+            let id = image("map_Kd", name, ColorSpace::Srgb)?;
             // MTL multiplies map_Kd by Kd only in some exporters; most (Blender, assimp) write Kd
             // as a preview colour, so the map alone is the albedo.
             Tex::Image {
@@ -341,13 +373,35 @@ fn convert_mtl(
             }
         }
     };
-    if m.normal_texture.is_some() || m.unknown_param.contains_key("map_bump") {
-        warnings.push(format!(
-            "{}: material '{}': bump/normal maps are ignored",
-            mtl_file.display(),
-            m.name
-        ));
-    }
+    // `norm` is a tangent-space normal map; `bump` / `map_Bump` a height map scaled by `-bm`.
+    let normal_detail = match (m.unknown_param.get("norm"), &m.normal_texture) {
+        (Some(spec), _) => {
+            let (file, _) = map_options(spec);
+            Some(NormalDetail::NormalMap {
+                image: image("norm", &file, ColorSpace::Linear)?,
+                scale: 1.0,
+            })
+        }
+        (None, Some(spec)) => {
+            let (file, bm) = map_options(spec);
+            let id = image("bump", &file, ColorSpace::Linear)?;
+            // Blender writes its normal maps as `map_Bump` (and reads them back so); older
+            // exporters wrote grey height maps there.
+            Some(if looks_like_normal_map(&images[id as usize]) {
+                NormalDetail::NormalMap {
+                    image: id,
+                    scale: bm,
+                }
+            } else {
+                NormalDetail::Bump {
+                    image: id,
+                    scale: bm,
+                    in_texels: true,
+                }
+            })
+        }
+        (None, None) => None,
+    };
     Ok(MtlOut {
         material: Material {
             name: m.name.clone(),
@@ -357,6 +411,7 @@ fn convert_mtl(
             two_sided: !glass,
             bsdf,
             opacity,
+            normal_detail,
         },
         emission: (ke.max_element() > 0.0).then_some(ke),
     })
@@ -414,7 +469,6 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
                         &dir,
                         &mut scene.images,
                         &mut image_ids,
-                        &mut scene.warnings,
                         &mtl_file,
                     )?;
                     scene.materials.push(out.material);
@@ -504,5 +558,23 @@ pub fn frame_camera(scene: &Scene, opts: &LoadOptions) -> Camera {
         far_clip: (dist + 4.0 * r) * 2.0,
         aperture_radius: 0.0,
         focus_distance: dist,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn map_options_find_the_file_and_the_bump_multiplier() {
+        use super::map_options;
+        assert_eq!(map_options("wall.jpg"), ("wall.jpg".into(), 1.0));
+        assert_eq!(
+            map_options("-bm 0.25 wall bump.png"),
+            ("wall bump.png".into(), 0.25)
+        );
+        assert_eq!(
+            map_options("-clamp on -o 0.5 0.5 -bm 2 -imfchan l h.tga"),
+            ("h.tga".into(), 2.0)
+        );
+        assert_eq!(map_options("-s 2 2 1 -mm 0 1 n.png"), ("n.png".into(), 1.0));
     }
 }

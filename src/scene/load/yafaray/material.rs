@@ -760,6 +760,7 @@ impl Builder<'_> {
                 bsdf: parts.bsdf,
                 two_sided: parts.two_sided,
                 opacity: None,
+                normal_detail: None,
             });
             self.mat_cache.insert(
                 name.to_string(),
