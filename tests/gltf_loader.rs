@@ -685,3 +685,44 @@ fn normal_textures_tilt_the_shading_normal() {
     let ratio = mean(&tilted) / mean(&flat);
     assert!((ratio - 0.8).abs() < 0.01, "{ratio}");
 }
+
+/// The metallic-roughness texture: its blue channel (times `metallicFactor`) weights the metal
+/// lobe texel by texel, its green channel (times `roughnessFactor`) gives both lobes the mean α.
+#[test]
+fn metallic_roughness_textures_weight_the_metal_and_set_the_roughness() {
+    // Texels (row-major from the top): G = 0, 1, 0, 1 and B = 1, 0, 0, 1.
+    let img =
+        image::RgbImage::from_raw(2, 2, vec![0, 0, 255, 0, 255, 0, 0, 0, 0, 0, 255, 255]).unwrap();
+    let mut png = std::io::Cursor::new(vec![]);
+    img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+    let png = png.into_inner();
+    let (doc, _) = minimal(json!([]), |d| {
+        d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&png))}]);
+        d["textures"] = json!([{"source": 0}]);
+        d["materials"][0] =
+            json!({"pbrMetallicRoughness": {"metallicRoughnessTexture": {"index": 0}}});
+    });
+    let sc = load_doc(&doc, "metalrough").unwrap();
+    let Bsdf::Blend { a, b, weight } = &sc.materials[0].bsdf else {
+        panic!("{:?}", sc.materials[0].bsdf)
+    };
+    let Tex::Image { id, .. } = weight else {
+        panic!("{weight:?}")
+    };
+    let metal: Vec<f32> = sc.images[*id as usize].rgb.iter().map(|c| c.x).collect();
+    assert_eq!(metal, vec![1.0, 0.0, 0.0, 1.0]);
+    // Mean α of roughness 0, 1, 0, 1.
+    assert!(
+        matches!(**a, Bsdf::Plastic { alpha, .. } if (alpha - 0.5).abs() < 1e-6),
+        "{a:?}"
+    );
+    assert!(
+        matches!(**b, Bsdf::Conductor { alpha, .. } if (alpha - 0.5).abs() < 1e-6),
+        "{b:?}"
+    );
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("roughness texture")),
+        "{:?}",
+        sc.warnings
+    );
+}

@@ -315,12 +315,57 @@ impl Ctx<'_> {
             }
             None => Tex::Const(base_rgb),
         };
-        let metallic = pbr.metallic_factor().clamp(0.0, 1.0);
-        let rough = pbr.roughness_factor().clamp(0.0, 1.0);
-        if pbr.metallic_roughness_texture().is_some() {
-            self.warn(format!("material '{name}': the metallic-roughness texture is ignored (its factors are used)"));
+        let mut metallic = pbr.metallic_factor().clamp(0.0, 1.0);
+        let mut rough = pbr.roughness_factor().clamp(0.0, 1.0);
+        let mut alpha = (rough * rough).max(1e-3);
+        // Metalness textured (blue channel, the weight of the metal lobe); roughness (green) as the
+        // mean α over the texture, since lobes keep one roughness.
+        let mut metal_weight = None;
+        if let Some(info) = pbr.metallic_roughness_texture() {
+            if info.tex_coord() != 0 || info.texture_transform().is_some() {
+                self.warn(format!(
+                    "material '{name}': the metallic-roughness texture's TEXCOORD_{} / transform is ignored",
+                    info.tex_coord()
+                ));
+            }
+            let id = self.image(info.texture().source(), ColorSpace::Linear)?;
+            let im = &self.scene.images[id as usize];
+            let texels = im.rgb.len().max(1) as f32;
+            let metal: Vec<Rgb> = im
+                .rgb
+                .iter()
+                .map(|c| Rgb::splat((c.z * metallic).clamp(0.0, 1.0)))
+                .collect();
+            alpha = (im
+                .rgb
+                .iter()
+                .map(|c| (c.y * rough).clamp(0.0, 1.0).powi(2))
+                .sum::<f32>()
+                / texels)
+                .max(1e-3);
+            rough = alpha.sqrt();
+            metallic = metal.iter().map(|c| c.x).sum::<f32>() / texels;
+            let uniform = metal.iter().all(|c| c.x == metal[0].x);
+            let varies = im.rgb.iter().any(|c| (c.y - im.rgb[0].y).abs() > 1e-3);
+            if !uniform {
+                let (width, height) = (im.width, im.height);
+                self.scene.images.push(Image {
+                    width,
+                    height,
+                    rgb: metal,
+                    alpha: None,
+                });
+                metal_weight = Some(Tex::Image {
+                    id: self.scene.images.len() as u32 - 1,
+                    scale: Rgb::ONE,
+                });
+            }
+            if varies {
+                self.warn(format!(
+                    "material '{name}': the roughness texture is reduced to its mean (roughness {rough:.3})"
+                ));
+            }
         }
-        let alpha = (rough * rough).max(1e-3);
         let mut ior = m.ior().unwrap_or(1.5);
         // The extension allows 0 (F0 = 1, a full mirror) besides values of at least 1.
         if ior == 0.0 {
@@ -363,16 +408,19 @@ impl Ctx<'_> {
                 distribution: ggx,
             }
         };
-        let mut bsdf = if metallic >= 1.0 {
-            metal()
-        } else if metallic <= 0.0 {
-            dielectric_base
-        } else {
-            Bsdf::Blend {
+        let mut bsdf = match metal_weight {
+            Some(weight) => Bsdf::Blend {
+                a: Box::new(dielectric_base),
+                b: Box::new(metal()),
+                weight,
+            },
+            None if metallic >= 1.0 => metal(),
+            None if metallic <= 0.0 => dielectric_base,
+            None => Bsdf::Blend {
                 a: Box::new(dielectric_base),
                 b: Box::new(metal()),
                 weight: Tex::Const(Rgb::splat(metallic)),
-            }
+            },
         };
         if pbr.base_color_texture().is_some() && metallic > 0.0 {
             self.warn(format!(
