@@ -726,3 +726,34 @@ fn metallic_roughness_textures_weight_the_metal_and_set_the_roughness() {
         sc.warnings
     );
 }
+
+/// KHR_texture_transform (as Blender writes a mapping node's tiling) moves the mesh's UVs.
+#[test]
+fn texture_transforms_apply_to_the_uvs() {
+    let png = png_2x2();
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_texture_transform"]);
+        d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&png))}]);
+        d["textures"] = json!([{"source": 0}]);
+        d["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0,
+            "extensions": {"KHR_texture_transform": {"scale": [2.0, 2.0], "offset": [0.5, 0.0]}}});
+    });
+    let sc = load_doc(&doc, "uvxform").unwrap();
+    // glTF UVs (0, 0), (1, 0), (0, 0.25) → scaled and offset (0.5, 0), (2.5, 0), (0.5, 0.5),
+    // then v flipped to the scene's bottom-up convention.
+    let want = [(0.5, 1.0), (2.5, 1.0), (0.5, 0.5)];
+    for (k, &(u, v)) in want.iter().enumerate() {
+        let uv = sc.uvs[sc.triangles[0].v[k] as usize];
+        assert!(
+            (uv.x - u).abs() < 1e-6 && (uv.y - v).abs() < 1e-6,
+            "{k}: {uv}"
+        );
+    }
+    assert!(
+        !sc.warnings
+            .iter()
+            .any(|w| w.contains("KHR_texture_transform")),
+        "{:?}",
+        sc.warnings
+    );
+}

@@ -30,6 +30,7 @@ use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::texture::{ColorSpace, Image, Tex};
+use glam::Affine2;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -55,6 +56,9 @@ struct Ctx<'a> {
     scene: Scene,
     /// glTF material index (or `None`: the default material) → (scene material id, emission).
     materials: HashMap<Option<usize>, (u32, Option<(Rgb, bool)>)>,
+    /// glTF material index → its KHR_texture_transform, applied to the UVs of the primitives
+    /// that use the material (the scene's textures have no transform of their own).
+    uv_transforms: HashMap<Option<usize>, Affine2>,
     /// glTF image index, colour space → scene image id.
     images: HashMap<(usize, bool), u32>,
     camera: Option<Camera>,
@@ -298,11 +302,6 @@ impl Ctx<'_> {
                         info.tex_coord()
                     ));
                 }
-                if info.texture_transform().is_some() {
-                    self.warn(format!(
-                        "material '{name}': KHR_texture_transform is ignored"
-                    ));
-                }
                 let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
                 base_mean = self.scene.images[id as usize].mean() * base_rgb;
                 if self.scene.images[id as usize].alpha.is_some() {
@@ -322,9 +321,9 @@ impl Ctx<'_> {
         // mean α over the texture, since lobes keep one roughness.
         let mut metal_weight = None;
         if let Some(info) = pbr.metallic_roughness_texture() {
-            if info.tex_coord() != 0 || info.texture_transform().is_some() {
+            if info.tex_coord() != 0 {
                 self.warn(format!(
-                    "material '{name}': the metallic-roughness texture's TEXCOORD_{} / transform is ignored",
+                    "material '{name}': the metallic-roughness texture uses TEXCOORD_{}; TEXCOORD_0 is read",
                     info.tex_coord()
                 ));
             }
@@ -492,6 +491,22 @@ impl Ctx<'_> {
                 "material '{name}': an emissive texture is reduced to its mean colour"
             ));
         }
+        // One UV transform for the whole material, as Blender writes it (a mapping node feeding
+        // every texture); glTF's normalTexture cannot carry one in this crate's reading.
+        let transforms: Vec<Affine2> = [pbr.base_color_texture(), pbr.metallic_roughness_texture()]
+            .into_iter()
+            .flatten()
+            .filter_map(|info| info.texture_transform())
+            .map(|t| uv_transform(t.offset(), t.rotation(), t.scale()))
+            .collect();
+        if let Some(&t) = transforms.first() {
+            if transforms.iter().any(|u| !u.abs_diff_eq(t, 1e-6)) {
+                self.warn(format!(
+                    "material '{name}': its textures' KHR_texture_transforms differ; the base colour's is used for all"
+                ));
+            }
+            self.uv_transforms.insert(key, t);
+        }
         let normal_detail = match m.normal_texture() {
             Some(info) => {
                 if info.tex_coord() != 0 {
@@ -562,6 +577,7 @@ impl Ctx<'_> {
             }
             None => vec![],
         };
+        let (mat, emission) = self.material(prim.material())?;
         let uvs: Vec<Vec2> = match prim.get(&Semantic::TexCoords(0)) {
             Some(acc) => {
                 let t = self.read_f32(&acc, 2, &format!("{what} TEXCOORD_0"))?;
@@ -571,8 +587,16 @@ impl Ctx<'_> {
                         t.len() / 2
                     )));
                 }
+                let transform = self
+                    .uv_transforms
+                    .get(&prim.material().index())
+                    .copied()
+                    .unwrap_or(Affine2::IDENTITY);
                 t.chunks_exact(2)
-                    .map(|c| Vec2::new(c[0], 1.0 - c[1]))
+                    .map(|c| {
+                        let uv = transform.transform_point2(Vec2::new(c[0], c[1]));
+                        Vec2::new(uv.x, 1.0 - uv.y)
+                    })
                     .collect()
             }
             None => vec![],
@@ -607,7 +631,6 @@ impl Ctx<'_> {
                 self.max_triangles
             )));
         }
-        let (mat, emission) = self.material(prim.material())?;
         let first = self.scene.triangles.len();
         self.scene
             .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
@@ -738,6 +761,18 @@ impl Ctx<'_> {
 }
 
 /// URIs are percent-encoded (`my%20texture.png`).
+/// KHR_texture_transform in glTF's UV space (origin top left): scale, then rotation, then
+/// offset. The rotation's sign is the one the extension's example (and three.js) gives: offset
+/// (0, 1), rotation π/2, scale ½ maps the unit square onto the lower left quadrant.
+fn uv_transform(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> Affine2 {
+    let (sin, cos) = rotation.sin_cos();
+    Affine2::from_cols(
+        Vec2::new(cos, -sin) * scale[0],
+        Vec2::new(sin, cos) * scale[1],
+        Vec2::from(offset),
+    )
+}
+
 fn percent_decode(s: &str) -> String {
     let b = s.as_bytes();
     let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
@@ -854,6 +889,7 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         buffers,
         scene: Scene::empty(file),
         materials: HashMap::new(),
+        uv_transforms: HashMap::new(),
         images: HashMap::new(),
         camera: None,
         aspect: None,
@@ -941,5 +977,27 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             path,
             "internal error while reading the glTF file (malformed input)",
         )),
+    }
+}
+
+#[cfg(test)]
+mod uv_transform_tests {
+    use super::*;
+
+    #[test]
+    fn the_extensions_example_selects_the_lower_left_quadrant() {
+        let t = uv_transform([0.0, 1.0], std::f32::consts::FRAC_PI_2, [0.5, 0.5]);
+        for (uv, want) in [
+            ((0.0, 0.0), (0.0, 1.0)),
+            ((1.0, 0.0), (0.0, 0.5)),
+            ((0.0, 1.0), (0.5, 1.0)),
+            ((1.0, 1.0), (0.5, 0.5)),
+        ] {
+            let got = t.transform_point2(Vec2::new(uv.0, uv.1));
+            assert!(
+                (got - Vec2::new(want.0, want.1)).length() < 1e-6,
+                "{uv:?} → {got}"
+            );
+        }
     }
 }
