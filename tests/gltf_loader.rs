@@ -757,3 +757,24 @@ fn texture_transforms_apply_to_the_uvs() {
         sc.warnings
     );
 }
+
+/// Unread optional extensions are named in a warning; unread required ones are an error.
+#[test]
+fn unread_extensions_are_named() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_volume", "KHR_materials_ior"]);
+    });
+    let sc = load_doc(&doc, "volume").unwrap();
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("not read")
+            && w.contains("KHR_materials_volume")
+            && !w.contains("ior")),
+        "{:?}",
+        sc.warnings
+    );
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
+        d["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
+    });
+    assert!(err_msg(load_doc(&doc, "draco")).contains("KHR_draco_mesh_compression"));
+}

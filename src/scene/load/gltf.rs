@@ -761,6 +761,16 @@ impl Ctx<'_> {
 }
 
 /// URIs are percent-encoded (`my%20texture.png`).
+/// The extensions this loader reads (each as far as its warnings say).
+const READ_EXTENSIONS: [&str; 6] = [
+    "KHR_lights_punctual",
+    "KHR_materials_emissive_strength",
+    "KHR_materials_ior",
+    "KHR_materials_specular",
+    "KHR_materials_transmission",
+    "KHR_texture_transform",
+];
+
 /// KHR_texture_transform in glTF's UV space (origin top left): scale, then rotation, then
 /// offset. The rotation's sign is the one the extension's example (and three.js) gives: offset
 /// (0, 1), rotation π/2, scale ½ maps the unit square onto the lower left quadrant.
@@ -907,6 +917,19 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             ctx.doc.nodes().filter(|n| !child[n.index()]).collect()
         }
     };
+    // Required extensions we lack are refused by the gltf crate; used ones are optional by
+    // definition, but the image will differ from the author's, so say which.
+    let unread: Vec<&str> = ctx
+        .doc
+        .extensions_used()
+        .filter(|e| !READ_EXTENSIONS.contains(e))
+        .collect();
+    if !unread.is_empty() {
+        ctx.warn(format!(
+            "extensions not read (rendered without them): {}",
+            unread.join(", ")
+        ));
+    }
     let mut seen = vec![false; ctx.doc.nodes().len()];
     for n in roots {
         ctx.node(n, Mat4::IDENTITY, 0, &mut seen)?;
