@@ -113,21 +113,27 @@ pub fn flip_exposures(reference: &[Rgb]) -> (f32, f32, usize) {
     if !(y_max > 0.0) {
         return (0.0, 0.0, 1);
     }
-    let mid = lum.len() / 2;
-    let mut y_median = if lum.len() % 2 == 0 {
-        0.5 * (lum[mid.saturating_sub(1)] + lum[mid])
-    } else {
-        lum[mid]
-    };
-    // A mostly black reference: sweep down to its dimmest lit pixel instead of to infinity.
+    let median = |v: &[f32]| 0.5 * (v[(v.len() / 2).saturating_sub(1)] + v[v.len() / 2]);
+    let mut y_median = median(&lum);
+    // A mostly black reference (FLIP's median would be 0, its sweep endless): the median of its
+    // lit pixels.
     if !(y_median > 0.0) {
-        y_median = lum.iter().copied().find(|&y| y > 0.0).unwrap_or(y_max);
+        let first_lit = lum.partition_point(|&y| !(y > 0.0));
+        y_median = median(&lum[first_lit..]);
     }
     let start = (x_max / y_max).log2();
-    let stop = (x_max / y_median).log2();
+    let stop = (x_max / y_median).log2().min(start + MAX_FLIP_STOPS);
     let count = ((stop - start).ceil() as usize).max(2);
     (start, stop, count)
 }
+
+/// Longest HDR-FLIP sweep: 24 stops cover any rendered image's useful range; a reference whose
+/// median lies deeper (a few lit pixels on black) would otherwise cost one exposure per stop.
+pub const MAX_FLIP_STOPS: f32 = 24.0;
+
+/// Exposures evaluated at once: each holds several float copies of the image (about 450 MB at
+/// 4K), so a many-core machine must not run them all together.
+const FLIP_EXPOSURES_AT_ONCE: usize = 4;
 
 fn srgb8(c: Rgb, scale: f32, tone_map: bool) -> [u8; 3] {
     let q = |v: f32| {
@@ -170,20 +176,22 @@ pub fn flip(reference: &[Rgb], test: &[Rgb], w: u32, h: u32, hdr: bool) -> Flip 
             0.0
         };
         use rayon::prelude::*;
-        let map = (0..count)
-            .into_par_iter()
-            .map(|i| {
-                flip_ldr_at(
-                    reference,
-                    test,
-                    w,
-                    h,
-                    (start + step * i as f32).exp2(),
-                    true,
-                )
-            })
-            .reduce_with(|a, b| a.iter().zip(&b).map(|(x, y)| x.max(*y)).collect())
-            .unwrap_or_default();
+        let mut map = vec![0.0f32; reference.len()];
+        let exposures: Vec<usize> = (0..count).collect();
+        for batch in exposures.chunks(FLIP_EXPOSURES_AT_ONCE) {
+            let maps: Vec<Vec<f32>> = batch
+                .par_iter()
+                .map(|&i| {
+                    let scale = (start + step * i as f32).exp2();
+                    flip_ldr_at(reference, test, w, h, scale, true)
+                })
+                .collect();
+            for m in maps {
+                for (acc, x) in map.iter_mut().zip(m) {
+                    *acc = acc.max(x);
+                }
+            }
+        }
         (map, Some((start, stop, count)))
     } else {
         (flip_ldr_at(reference, test, w, h, 1.0, false), None)
@@ -241,6 +249,20 @@ mod flip_tests {
         assert!((start - (x_max / 8.0).log2()).abs() < 1e-5);
         assert_eq!(count, 3);
         assert_eq!(flip_exposures(&[Rgb::ZERO; 4]), (0.0, 0.0, 1));
+        // Mostly black: the median of the lit pixels (1 and 4 → 2.5), log2(4 / 2.5) below the top.
+        let mut dark = vec![Rgb::ZERO; 10];
+        dark[0] = Rgb::splat(1.0);
+        dark[1] = Rgb::splat(4.0);
+        let (start, stop, _) = flip_exposures(&dark);
+        assert!(
+            (stop - start - (4.0f32 / 2.5).log2()).abs() < 1e-5,
+            "{start} {stop}"
+        );
+        // A median far below the top: the sweep stops at MAX_FLIP_STOPS.
+        let mut deep = vec![Rgb::splat(1e-12); 10];
+        deep[0] = Rgb::splat(1.0);
+        let (start, stop, count) = flip_exposures(&deep);
+        assert_eq!((stop - start, count), (MAX_FLIP_STOPS, 24));
     }
 
     /// A 64×48 HDR pair: a gradient with a bright window (reference) and the same with

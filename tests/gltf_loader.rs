@@ -675,8 +675,14 @@ fn normal_textures_tilt_the_shading_normal() {
     let accel = Accel::build(&tilted);
     let ray = microrender::math::Ray::new(Vec3::new(0.2, 0.2, 1.0), -Vec3::Z);
     let hit = accel.intersect(&ray).expect("the ray meets the triangle");
-    let ns = microrender::accel::SurfaceHit::new(&tilted, &ray, &hit).ns;
-    assert!((ns - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01, "{ns}");
+    let sh = microrender::accel::SurfaceHit::new(&tilted, &ray, &hit);
+    assert!(
+        (sh.ns - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01,
+        "{}",
+        sh.ns
+    );
+    // Photon maps keep the mesh's normal.
+    assert!((sh.ns_mesh - Vec3::Z).length() < 1e-6, "{}", sh.ns_mesh);
     let flat = scene_with(0.0);
     let mean = |sc: &Scene| {
         let px = render_img(sc, 4, 1);

@@ -1137,13 +1137,15 @@ fn normal_and_bump_maps_load_from_mitsuba_and_mtl() {
     write(
         &dir,
         "s.mtl",
-        "newmtl a\nnorm n.png\nnewmtl b\nbump -bm 0.5 h.png\nnewmtl c\nmap_Bump -bm 2 n2.png\n",
+        "newmtl a\nnorm n.png\nnewmtl b\nbump -bm 0.5 h.png\nnewmtl c\nmap_Bump -bm 2 n2.png\n\
+         newmtl d\nnorm n.png\n",
     );
     let obj = write(
         &dir,
         "s.obj",
         "mtllib s.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n\
-         usemtl a\nf 1/1 2/2 3/3\nusemtl b\nf 1/1 3/3 2/2\nusemtl c\nf 2/2 1/1 3/3\n",
+         usemtl a\nf 1/1 2/2 3/3\nusemtl b\nf 1/1 3/3 2/2\nusemtl c\nf 2/2 1/1 3/3\n\
+         usemtl d\nf 3 2 1\n",
     );
     let sc = load(&obj, &LoadOptions::default()).unwrap();
     let details: Vec<_> = sc.materials.iter().map(|m| m.normal_detail).collect();
@@ -1157,9 +1159,21 @@ fn normal_and_bump_maps_load_from_mitsuba_and_mtl() {
                     in_texels: true,
                     ..
                 }),
-                Some(NormalDetail::NormalMap { scale: 2.0, .. })
+                Some(NormalDetail::NormalMap { scale: 2.0, .. }),
+                Some(NormalDetail::NormalMap { .. })
             ]
         ),
         "{details:?}"
+    );
+    // Material d's face has no UVs: its map cannot apply.
+    let no_uv: Vec<_> = sc
+        .warnings
+        .iter()
+        .filter(|w| w.contains("no UVs"))
+        .collect();
+    assert!(
+        no_uv.len() == 1 && no_uv[0].contains("'d'"),
+        "{:?}",
+        sc.warnings
     );
 }

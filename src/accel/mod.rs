@@ -137,8 +137,13 @@ pub struct SurfaceHit {
     pub p: Vec3,
     /// Geometric normal (winding order), not flipped towards the ray.
     pub ng: Vec3,
-    /// Shading frame normal (interpolated), on the same side as `ng`.
+    /// Shading frame normal (interpolated, then moved by the material's normal or bump map), on
+    /// the same side as `ng`.
     pub ns: Vec3,
+    /// The interpolated normal without the map's detail, on the same side as `ng`: photon maps
+    /// store and compare this one, since a map's texel-to-texel swings would make neighbouring
+    /// photons disagree.
+    pub ns_mesh: Vec3,
     pub uv: glam::Vec2,
     pub tri: u32,
     pub t: f32,
@@ -153,6 +158,7 @@ impl SurfaceHit {
         if ns.dot(ng) < 0.0 {
             ns = -ns;
         }
+        let ns_mesh = ns;
         let uv = scene.tri_uv(h.tri, h.b1, h.b2);
         let tri = &scene.triangles[h.tri as usize];
         if let Some(detail) = &scene.materials[tri.material as usize].normal_detail {
@@ -160,10 +166,11 @@ impl SurfaceHit {
                 let uvs = tri.v.map(|i| scene.uvs[i as usize]);
                 if let Some((dpdu, dpdv)) = uv_derivatives([a, b, c], uvs) {
                     let m = detail.apply(&scene.images, ns, dpdu, dpdv, uv);
-                    // A detail normal that faces away from the viewer where the surface's own
-                    // does not would turn the surface black there: keep the surface's.
+                    // A detail normal past the surface's plane, or one that turns the side the
+                    // viewer is on away from it, would make the surface black there: keep the
+                    // interpolated one.
                     let wo = -ray.d;
-                    if (m.dot(wo) > 0.0) == (ns.dot(wo) > 0.0) {
+                    if m.dot(ng) > 0.0 && (m.dot(wo) > 0.0) == (ng.dot(wo) > 0.0) {
                         ns = m;
                     }
                 }
@@ -173,6 +180,7 @@ impl SurfaceHit {
             p,
             ng,
             ns,
+            ns_mesh,
             uv,
             tri: h.tri,
             t: h.t,

@@ -255,7 +255,7 @@ impl RayTracedGather {
             let rho = mat.diffuse_reflectance(&it.ctx);
             let diffuse = rho.max_element() > 0.0 && (mat.two_sided || it.wo.z > 0.0);
             if diffuse && (path_len >= self.min_pathlen || left == 0) {
-                let n = face_forward(hit.ng, hit.ns, -ray.d);
+                let n = face_forward(hit.ng, hit.ns_mesh, -ray.d);
                 *lookups += 1;
                 let lo = maps.gathered_radiance(hit.p, n, rho);
                 return l + beta * lo;
@@ -268,7 +268,7 @@ impl RayTracedGather {
                 // Close hit: light it here, then continue.
                 l += beta * direct_light(sc, &it, rng, &shadows);
                 if caustics {
-                    let n = face_forward(hit.ng, hit.ns, -ray.d);
+                    let n = face_forward(hit.ng, hit.ns_mesh, -ray.d);
                     l += beta * maps.caustic_radiance(hit.p, n, rho);
                 }
             }

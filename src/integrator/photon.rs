@@ -345,7 +345,7 @@ impl<'a> PhotonIntegrator<'a> {
             let rho = mat.diffuse_reflectance(&it.ctx);
             let diffuse = rho.max_element() > 0.0 && (mat.two_sided || it.wo.z > 0.0);
             if diffuse {
-                let n = face_forward(hit.ng, hit.ns, -ray.d);
+                let n = face_forward(hit.ng, hit.ns_mesh, -ray.d);
                 if s.show_map {
                     l += beta * maps.radiance_lookup(hit.p, n).unwrap_or(Rgb::ZERO);
                     break;

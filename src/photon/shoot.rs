@@ -205,9 +205,9 @@ fn trace_photon(
         if diffuse {
             let wi = -ray.d;
             let n = if hit.ng.dot(wi) >= 0.0 {
-                hit.ns
+                hit.ns_mesh
             } else {
-                -hit.ns
+                -hit.ns_mesh
             };
             let store = match s.pass {
                 Pass::Diffuse => !caustic || !s.caustic_map,

@@ -1331,11 +1331,12 @@ impl State {
                 if inner[0].two_sided != inner[1].two_sided
                     || inner[0].opacity.is_some()
                     || inner[1].opacity.is_some()
+                    || inner[0].normal_detail != inner[1].normal_detail
                 {
                     d.warn(
                         self,
                         n,
-                        "blendbsdf of bsdfs with different sidedness or masks: using the first's",
+                        "blendbsdf of bsdfs with different sidedness, masks or normal maps: using the first's",
                     );
                 }
                 MatDesc {

@@ -101,8 +101,33 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             path.display()
         ));
     }
+    warn_details_without_uvs(&mut scene);
     scene.validate()?;
     Ok(scene)
+}
+
+/// Normal and bump maps live in UV space: on a mesh without UVs they do nothing, which the user
+/// should hear about.
+fn warn_details_without_uvs(scene: &mut Scene) {
+    let mut without = vec![false; scene.materials.len()];
+    for t in &scene.triangles {
+        if t.flags & crate::scene::TRI_UV == 0 {
+            if let Some(w) = without.get_mut(t.material as usize) {
+                *w = true;
+            }
+        }
+    }
+    for (m, _) in scene
+        .materials
+        .iter()
+        .zip(&without)
+        .filter(|(m, w)| **w && m.normal_detail.is_some())
+    {
+        scene.warnings.push(format!(
+            "material '{}': its normal or bump map is not applied where the mesh has no UVs",
+            m.name
+        ));
+    }
 }
 
 /// Index of the first light with a non-finite parameter (an overflow such as colour × power in a

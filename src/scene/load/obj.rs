@@ -85,9 +85,10 @@ fn tobj_options() -> tobj::LoadOptions {
 /// Finds the first face line whose index is out of range (tobj only says that one is), so the
 /// error can name the line.
 fn find_bad_face(path: &Path) -> Option<(u32, String)> {
-    let text = std::fs::read_to_string(path).ok()?;
+    use std::io::BufRead;
+    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
     let (mut nv, mut nt, mut nn) = (0i64, 0i64, 0i64);
-    for (i, line) in text.lines().enumerate() {
+    for (i, line) in reader.lines().map_while(|l| l.ok()).enumerate() {
         let mut w = line.split_whitespace();
         match w.next() {
             Some("v") => nv += 1,
@@ -121,17 +122,33 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
     None
 }
 
-/// tobj reads a 0 index as "absent" (OBJ counts from 1, so 0 is malformed) and lets some
-/// out-of-range texture and normal indices through; one more pass over the text catches them.
+/// tobj reads a 0 index as "absent" (OBJ counts from 1, so 0 is malformed); one more pass over
+/// the text, streamed, finds such a face. Other bad indices tobj refuses itself.
 fn reject_bad_faces(path: &Path) -> Result<()> {
-    match find_bad_face(path) {
-        Some((line, msg)) => Err(Error::scene(
-            path,
-            Some(line),
-            format!("malformed OBJ: {msg}"),
-        )),
-        None => Ok(()),
+    use std::io::BufRead;
+    let Ok(file) = std::fs::File::open(path) else {
+        return Ok(());
+    };
+    let lines = std::io::BufReader::new(file).lines().map_while(|l| l.ok());
+    for (i, line) in lines.enumerate() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("f") {
+            continue;
+        }
+        for corner in words {
+            for (k, index) in corner.split('/').enumerate() {
+                if index.parse::<i64>() == Ok(0) {
+                    let what = ["vertex", "texture coordinate", "normal"][k.min(2)];
+                    return Err(Error::scene(
+                        path,
+                        Some(i as u32 + 1),
+                        format!("malformed OBJ: face refers to {what} 0 (OBJ counts from 1)"),
+                    ));
+                }
+            }
+        }
     }
+    Ok(())
 }
 
 fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
@@ -333,8 +350,9 @@ fn convert_mtl(
         Ok(id)
     };
     let diffuse = match &m.diffuse_texture {
-        Some(name) => {
-            let id = image("map_Kd", name, ColorSpace::Srgb)?;
+        Some(spec) => {
+            let (name, _) = map_options(spec);
+            let id = image("map_Kd", &name, ColorSpace::Srgb)?;
             // MTL multiplies map_Kd by Kd only in some exporters; most (Blender, assimp) write Kd
             // as a preview colour, so the map alone is the albedo.
             Tex::Image {
