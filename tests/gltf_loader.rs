@@ -517,13 +517,17 @@ fn gl_load_bytes_rejects_garbage_without_panicking() {
     }
 }
 
-fn png_2x2() -> Vec<u8> {
-    // Top row red, green; bottom row blue, white (8-bit sRGB).
-    let img = image::RgbImage::from_raw(2, 2, vec![255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255])
-        .unwrap();
+/// An RGB8 PNG file's bytes, texels row-major from the top.
+fn png(w: u32, h: u32, rgb: Vec<u8>) -> Vec<u8> {
+    let img = image::RgbImage::from_raw(w, h, rgb).unwrap();
     let mut out = std::io::Cursor::new(vec![]);
     img.write_to(&mut out, image::ImageFormat::Png).unwrap();
     out.into_inner()
+}
+
+fn png_2x2() -> Vec<u8> {
+    // Top row red, green; bottom row blue, white (8-bit sRGB).
+    png(2, 2, vec![255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255])
 }
 
 #[test]
@@ -652,10 +656,7 @@ fn zero_scaled_camera_is_an_error() {
 fn normal_textures_tilt_the_shading_normal() {
     // 1×1 PNG of the normal (0.6, 0, 0.8), stored as (n + 1) / 2 without the sRGB curve.
     let enc = |x: f32| ((x + 1.0) * 0.5 * 255.0).round() as u8;
-    let px = image::RgbImage::from_raw(1, 1, vec![enc(0.6), enc(0.0), enc(0.8)]).unwrap();
-    let mut png = std::io::Cursor::new(vec![]);
-    px.write_to(&mut png, image::ImageFormat::Png).unwrap();
-    let png = png.into_inner();
+    let png = png(1, 1, vec![enc(0.6), enc(0.0), enc(0.8)]);
     let light = json!([{"translation": [0.2, 0.2, 3.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}]);
     let scene_with = |scale: f32| {
         let (doc, _) = minimal(light.clone(), |d| {
@@ -697,11 +698,7 @@ fn normal_textures_tilt_the_shading_normal() {
 #[test]
 fn metallic_roughness_textures_weight_the_metal_and_set_the_roughness() {
     // Texels (row-major from the top): G = 0, 1, 0, 1 and B = 1, 0, 0, 1.
-    let img =
-        image::RgbImage::from_raw(2, 2, vec![0, 0, 255, 0, 255, 0, 0, 0, 0, 0, 255, 255]).unwrap();
-    let mut png = std::io::Cursor::new(vec![]);
-    img.write_to(&mut png, image::ImageFormat::Png).unwrap();
-    let png = png.into_inner();
+    let png = png(2, 2, vec![0, 0, 255, 0, 255, 0, 0, 0, 0, 0, 255, 255]);
     let (doc, _) = minimal(json!([]), |d| {
         d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&png))}]);
         d["textures"] = json!([{"source": 0}]);
