@@ -1,6 +1,6 @@
 //! Image comparison metrics used by tests, benchmarks and `microrender compare`.
 
-use crate::math::Rgb;
+use crate::math::{Rgb, luminance};
 
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct Metrics {
@@ -88,10 +88,6 @@ const ACES: [f32; 6] = [
 fn aces(x: f32) -> f32 {
     let [a, b, c, d, e, f] = ACES;
     ((a * x + b) * x + c) / ((d * x + e) * x + f)
-}
-
-fn luminance(c: Rgb) -> f32 {
-    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
 }
 
 /// HDR-FLIP's exposure range for a reference: the first exposure maps its brightest pixel to a

@@ -18,7 +18,7 @@
 //! does not depend on the thread count.
 
 use super::{Interaction, SceneContext, mis, passes_through};
-use crate::accel::SurfaceHit;
+use crate::accel::{Hit, SurfaceHit};
 use crate::film::{Film, FilmTile};
 use crate::gather::{FinalGather, GatherContext, GatherPoint, GatherStats};
 use crate::material::Bsdf;
@@ -55,7 +55,7 @@ pub fn face_forward(ng: Vec3, ns: Vec3, w: Vec3) -> Vec3 {
 /// What a shadow ray keeps of the light when it passes a surface (transparent shadows): null
 /// surfaces and masked-out parts let it through, glass filters it by its transmittance (YafaRay's
 /// "fake shadows"), anything else blocks it.
-fn shadow_filter(scene: &Scene, hit: &SurfaceHit) -> Rgb {
+fn shadow_filter(scene: &Scene, hit: &Hit) -> Rgb {
     let m = &scene.materials[scene.triangles[hit.tri as usize].material as usize];
     let base = match &m.bsdf {
         Bsdf::Null => Rgb::ONE,
@@ -63,7 +63,7 @@ fn shadow_filter(scene: &Scene, hit: &SurfaceHit) -> Rgb {
         _ => Rgb::ZERO,
     };
     if m.opacity.is_some() {
-        let a = m.opacity(&scene.images, hit.uv);
+        let a = m.opacity(&scene.images, scene.tri_uv(hit.tri, hit.b1, hit.b2));
         base * a + Rgb::splat(1.0 - a)
     } else {
         base
@@ -87,7 +87,7 @@ pub fn shadow_transmittance(sc: &SceneContext, ray: &Ray, shadows: &Shadows) -> 
     }
     let mut t = Rgb::ONE;
     for h in &hits {
-        t *= shadow_filter(sc.scene, &SurfaceHit::new(sc.scene, ray, h));
+        t *= shadow_filter(sc.scene, h);
         if t == Rgb::ZERO {
             break;
         }
@@ -210,7 +210,7 @@ fn bsdf_sampled_emission(
         if !shadows.transparent || crossed > shadows.depth {
             return l;
         }
-        tr *= shadow_filter(scene, &hit);
+        tr *= shadow_filter(scene, &h);
         if tr == Rgb::ZERO {
             return l;
         }

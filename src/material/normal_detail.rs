@@ -1,7 +1,7 @@
 //! Normal and bump maps: shading normals moved by an image, in the tangent frame that the
 //! surface's UV parameterisation gives.
 
-use crate::math::{Vec2, Vec3};
+use crate::math::{Rgb, Vec2, Vec3, avg};
 use crate::texture::Image;
 
 /// Shading-normal detail from an image (by id in `Scene::images`, decoded without the sRGB
@@ -37,12 +37,6 @@ pub fn uv_derivatives(p: [Vec3; 3], uv: [Vec2; 3]) -> Option<(Vec3, Vec3)> {
 }
 
 impl NormalDetail {
-    pub fn image(&self) -> u32 {
-        match *self {
-            NormalDetail::NormalMap { image, .. } | NormalDetail::Bump { image, .. } => image,
-        }
-    }
-
     /// The unit shading normal `n` moved by the detail at `uv`, given the surface's ∂p/∂u and
     /// ∂p/∂v there. Returns `n` itself where the tangent frame degenerates or the map points
     /// below the surface.
@@ -52,16 +46,15 @@ impl NormalDetail {
         let sv = dpdv - n * n.dot(dpdv);
         let m = match *self {
             NormalDetail::NormalMap { image, scale } => {
-                let c = images[image as usize].eval(uv);
                 let t = su.normalize_or_zero();
-                // The bitangent follows +v, so mirrored UVs keep their green channel's meaning.
-                let b = n.cross(t);
-                let b = if b.dot(sv) < 0.0 { -b } else { b };
-                let (x, y, z) = (2.0 * c.x - 1.0, 2.0 * c.y - 1.0, 2.0 * c.z - 1.0);
                 if t == Vec3::ZERO {
                     return n;
                 }
-                t * (x * scale) + b * (y * scale) + n * z
+                // The bitangent follows +v, so mirrored UVs keep their green channel's meaning.
+                let b = n.cross(t);
+                let b = if b.dot(sv) < 0.0 { -b } else { b };
+                let c = images[image as usize].eval(uv) * 2.0 - Rgb::ONE;
+                t * (c.x * scale) + b * (c.y * scale) + n * c.z
             }
             NormalDetail::Bump {
                 image,
@@ -74,10 +67,7 @@ impl NormalDetail {
                 } else {
                     scale
                 };
-                let h = |uv: Vec2| {
-                    let c = im.eval(uv);
-                    (c.x + c.y + c.z) / 3.0
-                };
+                let h = |uv: Vec2| avg(im.eval(uv));
                 // Central differences one texel wide: the bilinear lookup's own slope.
                 let (du, dv) = (0.5 / im.width as f32, 0.5 / im.height as f32);
                 let dhdu =
@@ -100,7 +90,6 @@ impl NormalDetail {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Rgb;
 
     fn frame() -> (Vec3, Vec3, Vec3) {
         // A surface in the xy plane with u along x and v along y, scaled 2×.

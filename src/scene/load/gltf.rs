@@ -75,6 +75,15 @@ impl Ctx<'_> {
         err(self.file, msg)
     }
 
+    /// Only TEXCOORD_0 is read: say so for a texture that asks for another set.
+    fn warn_tex_coord(&mut self, material: &str, texture: &str, set: u32) {
+        if set != 0 {
+            self.warn(format!(
+                "material '{material}': the {texture} texture uses TEXCOORD_{set}; TEXCOORD_0 is read"
+            ));
+        }
+    }
+
     fn warn(&mut self, msg: impl AsRef<str>) {
         let w = format!("{}: {}", self.file.display(), msg.as_ref());
         if !self.scene.warnings.contains(&w) {
@@ -296,12 +305,7 @@ impl Ctx<'_> {
         let mut base_alpha_tex = None;
         let base = match pbr.base_color_texture() {
             Some(info) => {
-                if info.tex_coord() != 0 {
-                    self.warn(format!(
-                        "material '{name}': base colour uses TEXCOORD_{}; TEXCOORD_0 is read",
-                        info.tex_coord()
-                    ));
-                }
+                self.warn_tex_coord(&name, "base colour", info.tex_coord());
                 let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
                 base_mean = self.scene.images[id as usize].mean() * base_rgb;
                 if self.scene.images[id as usize].alpha.is_some() {
@@ -321,12 +325,7 @@ impl Ctx<'_> {
         // mean α over the texture, since lobes keep one roughness.
         let mut metal_weight = None;
         if let Some(info) = pbr.metallic_roughness_texture() {
-            if info.tex_coord() != 0 {
-                self.warn(format!(
-                    "material '{name}': the metallic-roughness texture uses TEXCOORD_{}; TEXCOORD_0 is read",
-                    info.tex_coord()
-                ));
-            }
+            self.warn_tex_coord(&name, "metallic-roughness", info.tex_coord());
             let id = self.image(info.texture().source(), ColorSpace::Linear)?;
             let im = &self.scene.images[id as usize];
             let texels = im.rgb.len().max(1) as f32;
@@ -509,12 +508,7 @@ impl Ctx<'_> {
         }
         let normal_detail = match m.normal_texture() {
             Some(info) => {
-                if info.tex_coord() != 0 {
-                    self.warn(format!(
-                        "material '{name}': normal texture uses TEXCOORD_{}; TEXCOORD_0 is read",
-                        info.tex_coord()
-                    ));
-                }
+                self.warn_tex_coord(&name, "normal", info.tex_coord());
                 let image = self.image(info.texture().source(), ColorSpace::Linear)?;
                 Some(NormalDetail::NormalMap {
                     image,
