@@ -541,6 +541,64 @@ fn row_shows_farther(v: Vec3, d2: f32, r2: f32, dirs: &[Vec3], depth: &[f32]) ->
 /// threshold (1) 8 leaves 9 % more visits for about the same instructions, so 4 stays.
 pub const OCCLUSION_COVER: f32 = 4.0;
 
+/// What the traversal does with a node it pops, decided from the node and the lobe alone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Visit {
+    /// Culled (below the horizon, edge-on, back-facing) or an overhang leaf.
+    Skip,
+    /// Splat into the 3×3 pixels around this one.
+    Splat((i32, i32)),
+    /// Refine: descend (inner node) or put on the post-traversal list (leaf). `d` is the distance
+    /// to the node's centre; `test_occlusion`: whether an occlusion test is worth its cost.
+    Refine { d: f32, test_occlusion: bool },
+}
+
+/// The traversal's decision for node `node` with `n` leaves, one and the same for every way of
+/// walking the tree ([`traverse_with`], [`traverse_packet`]).
+#[inline(always)]
+pub fn visit(node: &Node, n: u32, q: &LobeQuery, cosine: bool, res: u32, threshold: f32) -> Visit {
+    let npix = (res * res) as f32;
+    let v = node.center() - q.x;
+    let d = v.length();
+    if culled(node, q.x, q.hemi, d) || (n == 1 && overhang(node, q.x, q.hemi, d)) {
+        return Visit::Skip;
+    }
+    if d <= node.radius {
+        // Never an occlusion test inside the sphere.
+        return Visit::Refine {
+            d,
+            test_occlusion: false,
+        };
+    }
+    let w = v / d;
+    let wl = q.frame.to_local(w);
+    let omega = sphere_solid_angle(node.radius, d);
+    let mut pdf = lobe_pdf_at(q, cosine, wl);
+    if omega * npix * pdf <= threshold && omega * npix * pdf.max(crate::math::INV_PI) > threshold {
+        // A wide node whose centre sits where the pdf is low (near the horizon, off a glossy
+        // peak) may still reach where it is high: bound it by its rim too.
+        pdf = pdf.max(rim_pdf_max(q, cosine, wl, node.radius / d));
+    }
+    let cover = omega * npix * pdf;
+    if cover > threshold {
+        Visit::Refine {
+            d,
+            test_occlusion: cover > OCCLUSION_COVER * threshold,
+        }
+    } else if let Some(sq) = lobe_inverse_square_at(q, cosine, wl) {
+        Visit::Splat(square_to_pixel(sq, res))
+    } else if omega * npix > threshold {
+        // The centre falls outside the lobe's support: only a node straddling it (large enough
+        // to reach into it) needs refining.
+        Visit::Refine {
+            d,
+            test_occlusion: true,
+        }
+    } else {
+        Visit::Skip
+    }
+}
+
 /// Traverses the hierarchy into `buf` (depth + node index). Directions must be set up.
 pub fn traverse(
     h: &Hierarchy,
@@ -567,7 +625,6 @@ pub fn traverse_with(
         return;
     }
     let res = buf.res;
-    let npix = (res * res) as f32;
     let cosine = q.material.lobe_is_cosine(q.lobe);
     let mut stack = [(0u32, 0u32); MAX_STACK];
     let mut sp = 0usize;
@@ -580,45 +637,13 @@ pub fn traverse_with(
         let (i, n) = stack[sp];
         let node = &h.nodes[i as usize];
         stats.visits += 1;
-        let v = node.center() - q.x;
-        let d = v.length();
-        if culled(node, q.x, q.hemi, d) || (n == 1 && overhang(node, q.x, q.hemi, d)) {
-            continue;
-        }
-        let refine;
-        let mut splat_px = None;
-        // Whether an occlusion test is worth its cost here (never inside the sphere).
-        let mut test_occlusion = false;
-        if d <= node.radius {
-            refine = true;
-        } else {
-            let w = v / d;
-            let wl = q.frame.to_local(w);
-            let omega = sphere_solid_angle(node.radius, d);
-            let mut pdf = lobe_pdf_at(q, cosine, wl);
-            if omega * npix * pdf <= threshold
-                && omega * npix * pdf.max(crate::math::INV_PI) > threshold
-            {
-                // A wide node whose centre sits where the pdf is low (near the horizon, off a
-                // glossy peak) may still reach where it is high: bound it by its rim too.
-                pdf = pdf.max(rim_pdf_max(q, cosine, wl, node.radius / d));
+        match visit(node, n, q, cosine, res, threshold) {
+            Visit::Skip => {}
+            Visit::Splat(px) => {
+                stats.splats += 1;
+                splat(node, i, q.x, px, buf);
             }
-            let cover = omega * npix * pdf;
-            if cover > threshold {
-                refine = true;
-                test_occlusion = cover > OCCLUSION_COVER * threshold;
-            } else if let Some(sq) = lobe_inverse_square_at(q, cosine, wl) {
-                refine = false;
-                splat_px = Some(square_to_pixel(sq, res));
-            } else {
-                // The centre falls outside the lobe's support: only a node straddling it (large
-                // enough to reach into it) needs refining.
-                refine = omega * npix > threshold;
-                test_occlusion = true;
-            }
-        }
-        if refine {
-            if n == 1 {
+            Visit::Refine { .. } if n == 1 => {
                 if npost == MAX_POST {
                     // List full: resolve it now, as the OpenCL kernel does.
                     for &leaf in &post {
@@ -629,8 +654,11 @@ pub fn traverse_with(
                 }
                 post[npost] = i;
                 npost += 1;
-                continue;
-            } else if sp + 2 <= MAX_STACK {
+            }
+            Visit::Refine { d, test_occlusion } => {
+                if sp + 2 > MAX_STACK {
+                    continue;
+                }
                 if occlusion && test_occlusion && occluded(node, q.x, d, buf) {
                     stats.occluded += 1;
                     continue;
@@ -639,12 +667,7 @@ pub fn traverse_with(
                 stack[sp] = (right_child(i, n), n - nl);
                 stack[sp + 1] = (i + 1, nl);
                 sp += 2;
-                continue;
             }
-        }
-        if let Some(px) = splat_px {
-            stats.splats += 1;
-            splat(node, i, q.x, px, buf);
         }
     }
     // Post-traversal list: leaves larger than a pixel, resolved exactly per pixel.
