@@ -781,3 +781,122 @@ fn unread_extensions_are_named() {
     });
     assert!(err_msg(load_doc(&doc, "draco")).contains("KHR_draco_mesh_compression"));
 }
+
+/// A unit quad facing +z with NORMALs, the given TEXCOORD_0 and optional TANGENTs, under a
+/// constant normal map `n` (a 1×1 PNG).
+fn normal_mapped_quad(uv: [[f32; 2]; 4], tangents: Option<[[f32; 4]; 4]>, n: Vec3) -> Scene {
+    let enc = |x: f32| ((x + 1.0) * 0.5 * 255.0).round() as u8;
+    let image = png(1, 1, vec![enc(n.x), enc(n.y), enc(n.z)]);
+    let pos: [f32; 12] = [0., 0., 0., 1., 0., 0., 1., 1., 0., 0., 1., 0.];
+    let nrm: [f32; 12] = [0., 0., 1., 0., 0., 1., 0., 0., 1., 0., 0., 1.];
+    let idx: [u16; 6] = [0, 1, 2, 0, 2, 3];
+    let mut bin: Vec<u8> = pos.iter().flat_map(|x| x.to_le_bytes()).collect();
+    bin.extend(nrm.iter().flat_map(|x| x.to_le_bytes()));
+    bin.extend(uv.iter().flatten().flat_map(|x| x.to_le_bytes()));
+    bin.extend(idx.iter().flat_map(|x| x.to_le_bytes()));
+    let tangent_offset = bin.len();
+    let mut attributes = json!({"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2});
+    let mut accessors = vec![
+        json!({"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]}),
+        json!({"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"}),
+        json!({"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"}),
+        json!({"bufferView": 3, "componentType": 5123, "count": 6, "type": "SCALAR"}),
+    ];
+    let mut views = vec![
+        json!({"buffer": 0, "byteOffset": 0, "byteLength": 48}),
+        json!({"buffer": 0, "byteOffset": 48, "byteLength": 48}),
+        json!({"buffer": 0, "byteOffset": 96, "byteLength": 32}),
+        json!({"buffer": 0, "byteOffset": 128, "byteLength": 12}),
+    ];
+    if let Some(t) = tangents {
+        bin.extend(t.iter().flatten().flat_map(|x| x.to_le_bytes()));
+        attributes["TANGENT"] = json!(4);
+        accessors.push(json!({"bufferView": 4, "componentType": 5126, "count": 4, "type": "VEC4"}));
+        views.push(json!({"buffer": 0, "byteOffset": tangent_offset, "byteLength": 64}));
+    }
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": attributes, "indices": 3, "material": 0}]}],
+        "materials": [{"normalTexture": {"index": 0}}],
+        "images": [{"uri": format!("data:image/png;base64,{}", b64(&image))}],
+        "textures": [{"source": 0}],
+        "accessors": accessors,
+        "bufferViews": views,
+        "buffers": [{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}]
+    });
+    load_doc(&doc, &format!("tangents{}", tangents.is_some())).unwrap()
+}
+
+/// The mapped shading normal where a ray straight down meets the quad at (x, y).
+fn mapped_normal(scene: &Scene, x: f32, y: f32) -> Vec3 {
+    let accel = Accel::build(scene);
+    let ray = microrender::math::Ray::new(Vec3::new(x, y, 1.0), -Vec3::Z);
+    let hit = accel.intersect(&ray).expect("the ray meets the quad");
+    microrender::accel::SurfaceHit::new(scene, &ray, &hit).ns
+}
+
+/// Without TANGENT the frame is MikkTSpace's, per vertex: a quad whose UVs are not an affine map
+/// of it has a different frame per triangle, which made the mapped normal jump at the diagonal;
+/// the interpolated MikkTSpace frame is continuous there. An affine map keeps its tangent (+u).
+#[test]
+fn normal_maps_use_mikktspace_frames_without_tangents() {
+    use microrender::material::normal_detail::uv_derivatives;
+    let tilt = Vec3::new(0.6, 0.0, 0.8);
+    let plain = normal_mapped_quad([[0., 1.], [1., 1.], [1., 0.], [0., 0.]], None, tilt);
+    assert_eq!(plain.tangents.len(), plain.positions.len());
+    assert!(
+        plain
+            .triangles
+            .iter()
+            .all(|t| t.flags & microrender::scene::TRI_TANGENT != 0)
+    );
+    let n = mapped_normal(&plain, 0.3, 0.6);
+    assert!((n - tilt).length() < 0.01, "{n}");
+    // A skewed map: the fourth corner's v moves, so the triangles' own frames disagree.
+    let skewed = normal_mapped_quad([[0., 1.], [1., 1.], [1., 0.], [0., 0.3]], None, tilt);
+    let frames: Vec<Vec3> = skewed
+        .triangles
+        .iter()
+        .map(|t| {
+            let p = t.v.map(|i| skewed.positions[i as usize]);
+            let uv = t.v.map(|i| skewed.uvs[i as usize]);
+            uv_derivatives(p, uv).unwrap().0.normalize()
+        })
+        .collect();
+    assert!(
+        frames[0].dot(frames[1]) < 0.99,
+        "the test needs triangles whose UV frames differ: {frames:?}"
+    );
+    let (below, above) = (
+        mapped_normal(&skewed, 0.51, 0.49),
+        mapped_normal(&skewed, 0.49, 0.51),
+    );
+    assert!(
+        (below - above).length() < 0.01,
+        "the frame jumps at the diagonal: {below} / {above}"
+    );
+}
+
+/// A TANGENT attribute is the frame: tangents along +y turn a red-channel tilt towards +y, and
+/// w = −1 flips the bitangent (here w · (n × t) = +x, so a green tilt leans towards +x).
+#[test]
+fn tangent_attributes_set_the_normal_map_frame() {
+    let uv = [[0., 1.], [1., 1.], [1., 0.], [0., 0.]];
+    let along_y = [[0., 1., 0., 1.]; 4];
+    let n = mapped_normal(
+        &normal_mapped_quad(uv, Some(along_y), Vec3::new(0.6, 0.0, 0.8)),
+        0.3,
+        0.6,
+    );
+    assert!((n - Vec3::new(0.0, 0.6, 0.8)).length() < 0.01, "{n}");
+    let flipped = [[0., 1., 0., -1.]; 4];
+    let n = mapped_normal(
+        &normal_mapped_quad(uv, Some(flipped), Vec3::new(0.0, 0.6, 0.8)),
+        0.3,
+        0.6,
+    );
+    assert!((n - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01, "{n}");
+}

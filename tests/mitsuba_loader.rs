@@ -1165,6 +1165,16 @@ fn normal_and_bump_maps_load_from_mitsuba_and_mtl() {
         ),
         "{details:?}"
     );
+    // Normal maps with UVs get MikkTSpace frames; heights and UV-less faces do not.
+    let with_tangents: Vec<bool> = (0..4)
+        .map(|m| {
+            sc.triangles
+                .iter()
+                .filter(|t| t.material == m)
+                .all(|t| t.flags & microrender::scene::TRI_TANGENT != 0)
+        })
+        .collect();
+    assert_eq!(with_tangents, [true, false, true, false]);
     // Material d's face has no UVs: its map cannot apply.
     let no_uv: Vec<_> = sc
         .warnings

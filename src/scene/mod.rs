@@ -3,11 +3,12 @@
 
 pub mod cornell;
 pub mod load;
+pub mod tangents;
 
 use crate::camera::Camera;
 use crate::light::Light;
 use crate::material::Material;
-use crate::math::{Mat4, Rgb, Vec2, Vec3};
+use crate::math::{Mat4, Rgb, Vec2, Vec3, Vec4};
 use crate::texture::Image;
 use std::path::PathBuf;
 
@@ -16,6 +17,7 @@ pub const NO_LIGHT: u32 = u32::MAX;
 /// Triangle flags.
 pub const TRI_SMOOTH: u32 = 1; // interpolate the vertex normals (otherwise: face normal)
 pub const TRI_UV: u32 = 2; // has texture coordinates
+pub const TRI_TANGENT: u32 = 4; // has vertex tangents (`Scene::tangents`)
 
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Triangle {
@@ -96,6 +98,10 @@ pub struct Scene {
     pub positions: Vec<Vec3>,
     pub normals: Vec<Vec3>,
     pub uvs: Vec<Vec2>,
+    /// Vertex tangents of meshes that bring their own normal-map frame (glTF `TANGENT`, or
+    /// MikkTSpace): xyz along +u, w = ±1 with `w · (n × t)` along +v. Indexed like `positions`
+    /// for the vertices of [`TRI_TANGENT`] triangles; shorter (empty) where no mesh has them.
+    pub tangents: Vec<Vec4>,
     pub triangles: Vec<Triangle>,
     pub materials: Vec<Material>,
     pub images: Vec<Image>,
@@ -118,6 +124,7 @@ impl Scene {
             positions: vec![],
             normals: vec![],
             uvs: vec![],
+            tangents: vec![],
             triangles: vec![],
             materials: vec![],
             images: vec![],
@@ -152,9 +159,38 @@ impl Scene {
         material: u32,
         face_normals: bool,
     ) -> usize {
+        self.add_mesh_with_tangents(
+            positions,
+            normals,
+            uvs,
+            &[],
+            indices,
+            material,
+            face_normals,
+        )
+    }
+
+    /// [`Scene::add_mesh`] with vertex tangents (see [`Scene::tangents`]), kept where the mesh
+    /// is smooth and has UVs.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_mesh_with_tangents(
+        &mut self,
+        positions: &[Vec3],
+        normals: &[Vec3],
+        uvs: &[Vec2],
+        tangents: &[Vec4],
+        indices: &[[u32; 3]],
+        material: u32,
+        face_normals: bool,
+    ) -> usize {
         let base = self.positions.len() as u32;
         let smooth = !face_normals && normals.len() == positions.len() && !normals.is_empty();
         let has_uv = uvs.len() == positions.len() && !uvs.is_empty();
+        let has_tangents = smooth && has_uv && tangents.len() == positions.len();
+        if has_tangents {
+            self.tangents.resize(base as usize, Vec4::ZERO);
+            self.tangents.extend_from_slice(tangents);
+        }
         self.positions.extend_from_slice(positions);
         if smooth {
             self.normals
@@ -169,7 +205,9 @@ impl Scene {
             self.uvs
                 .extend(std::iter::repeat_n(Vec2::ZERO, positions.len()));
         }
-        let flags = (if smooth { TRI_SMOOTH } else { 0 }) | (if has_uv { TRI_UV } else { 0 });
+        let flags = (if smooth { TRI_SMOOTH } else { 0 })
+            | (if has_uv { TRI_UV } else { 0 })
+            | (if has_tangents { TRI_TANGENT } else { 0 });
         let mut dropped = 0;
         for idx in indices {
             let [a, b, c] = idx.map(|i| positions[i as usize]);
@@ -226,6 +264,27 @@ impl Scene {
             }
         }
         self.tri_normal(t)
+    }
+
+    /// The normal-map frame at barycentrics (b1, b2) of a [`TRI_TANGENT`] triangle: the
+    /// interpolated tangent (along +u) and `w · (n × t)` (along +v), `n` the interpolated vertex
+    /// normal, as MikkTSpace's bakers expect them per pixel. `None` without tangents or where
+    /// they cancel.
+    pub fn tangent_frame(&self, t: u32, b1: f32, b2: f32) -> Option<(Vec3, Vec3)> {
+        let tri = &self.triangles[t as usize];
+        if tri.flags & TRI_TANGENT == 0 {
+            return None;
+        }
+        let [t0, t1, t2] = tri.v.map(|i| self.tangents[i as usize]);
+        let [n0, n1, n2] = tri.v.map(|i| self.normals[i as usize]);
+        let b0 = 1.0 - b1 - b2;
+        let tangent = t0.truncate() * b0 + t1.truncate() * b1 + t2.truncate() * b2;
+        let n = n0 * b0 + n1 * b1 + n2 * b2;
+        // The sign is the face's: MikkTSpace never mixes signs within one face.
+        let sign = if t0.w < 0.0 { -1.0 } else { 1.0 };
+        let bitangent = n.cross(tangent) * sign;
+        (tangent.length_squared() > 1e-12 && bitangent.length_squared() > 1e-12)
+            .then_some((tangent, bitangent))
     }
 
     pub fn tri_uv(&self, t: u32, b1: f32, b2: f32) -> Vec2 {

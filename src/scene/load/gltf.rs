@@ -29,6 +29,7 @@ use crate::light::Light;
 use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
+use crate::scene::tangents::{TangentMesh, mikktspace};
 use crate::texture::{ColorSpace, Image, Tex};
 use glam::Affine2;
 use std::collections::HashMap;
@@ -625,9 +626,57 @@ impl Ctx<'_> {
                 self.max_triangles
             )));
         }
+        let normal_mapped = matches!(
+            self.scene.materials[mat as usize].normal_detail,
+            Some(NormalDetail::NormalMap { .. })
+        );
         let first = self.scene.triangles.len();
-        self.scene
-            .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
+        if normal_mapped && !normals.is_empty() && !uvs.is_empty() {
+            let mesh = match prim.get(&Semantic::Tangents) {
+                Some(acc) => {
+                    let t = self.read_f32(&acc, 4, &format!("{what} TANGENT"))?;
+                    if t.len() / 4 != nv {
+                        return Err(self.err(format!(
+                            "{what}: TANGENT has {} elements, POSITION {nv}",
+                            t.len() / 4
+                        )));
+                    }
+                    // Tangents are directions on the surface: they move with the mesh. A
+                    // mirroring transform flips the handedness of the frame.
+                    let mirror = if world.determinant() < 0.0 { -1.0 } else { 1.0 };
+                    let tangents = t
+                        .chunks_exact(4)
+                        .map(|c| {
+                            let xyz = world.transform_vector3(Vec3::new(c[0], c[1], c[2]));
+                            let w = if c[3] < 0.0 { -mirror } else { mirror };
+                            xyz.normalize_or_zero().extend(w)
+                        })
+                        .collect();
+                    TangentMesh {
+                        positions,
+                        normals,
+                        uvs,
+                        tangents,
+                        tris,
+                    }
+                }
+                // glTF: without TANGENT, the frame is MikkTSpace's (the faces wind
+                // counter-clockwise in world space here, after the mirror swap above).
+                None => mikktspace(&positions, &normals, &uvs, &tris),
+            };
+            self.scene.add_mesh_with_tangents(
+                &mesh.positions,
+                &mesh.normals,
+                &mesh.uvs,
+                &mesh.tangents,
+                &mesh.tris,
+                mat,
+                false,
+            );
+        } else {
+            self.scene
+                .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
+        }
         if let Some((e, two)) = emission {
             self.scene.make_area_lights(first, e, two);
         }

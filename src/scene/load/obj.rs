@@ -11,6 +11,7 @@ use crate::light::Light;
 use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Rgb, Vec2, Vec3};
 use crate::scene::Scene;
+use crate::scene::tangents::mikktspace;
 use crate::texture::{ColorSpace, Image, Tex};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -511,14 +512,33 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             mesh.normals = compute_vertex_normals(&mesh.positions, &mesh.indices);
         }
         let first = scene.triangles.len();
-        degenerate += scene.add_mesh(
-            &mesh.positions,
-            &mesh.normals,
-            &mesh.uvs,
-            &mesh.indices,
-            mat.0,
-            false,
+        let normal_mapped = matches!(
+            scene.materials[mat.0 as usize].normal_detail,
+            Some(NormalDetail::NormalMap { .. })
         );
+        degenerate += if normal_mapped && mesh.uvs.len() == mesh.positions.len() {
+            // Blender bakes normal maps in MikkTSpace, and its OBJ export names them in `norm`
+            // or `map_Bump`.
+            let t = mikktspace(&mesh.positions, &mesh.normals, &mesh.uvs, &mesh.indices);
+            scene.add_mesh_with_tangents(
+                &t.positions,
+                &t.normals,
+                &t.uvs,
+                &t.tangents,
+                &t.tris,
+                mat.0,
+                false,
+            )
+        } else {
+            scene.add_mesh(
+                &mesh.positions,
+                &mesh.normals,
+                &mesh.uvs,
+                &mesh.indices,
+                mat.0,
+                false,
+            )
+        };
         if let Some(le) = mat.1 {
             scene.make_area_lights(first, le, false);
         }
