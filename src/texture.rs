@@ -178,9 +178,11 @@ pub enum Tex {
         id: u32,
         scale: Rgb,
     },
-    /// The image's alpha channel (Mitsuba `mask` opacity from an RGBA bitmap).
+    /// The image's alpha channel (Mitsuba `mask` opacity from an RGBA bitmap, glTF `BLEND`);
+    /// with `cutoff`, 1 where the alpha reaches it and 0 elsewhere (glTF `MASK`).
     Alpha {
         id: u32,
+        cutoff: Option<f32>,
     },
 }
 
@@ -189,7 +191,10 @@ impl Tex {
         match *self {
             Tex::Const(c) => c,
             Tex::Image { id, scale } => images[id as usize].eval(uv) * scale,
-            Tex::Alpha { id } => Rgb::splat(images[id as usize].eval_alpha(uv)),
+            Tex::Alpha { id, cutoff } => {
+                let a = images[id as usize].eval_alpha(uv);
+                Rgb::splat(cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 }))
+            }
         }
     }
     /// Mean value over the texture (power estimates, photon flux checks).
@@ -197,12 +202,13 @@ impl Tex {
         match *self {
             Tex::Const(c) => c,
             Tex::Image { id, scale } => images[id as usize].mean() * scale,
-            Tex::Alpha { id } => {
+            Tex::Alpha { id, cutoff } => {
                 let im = &images[id as usize];
+                let coverage = |a: f32| cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 });
                 Rgb::splat(
                     im.alpha
                         .as_ref()
-                        .map(|a| a.iter().sum::<f32>() / a.len() as f32)
+                        .map(|a| a.iter().map(|&x| coverage(x)).sum::<f32>() / a.len() as f32)
                         .unwrap_or(1.0),
                 )
             }

@@ -8,7 +8,7 @@ use microrender::integrator::SceneContext;
 use microrender::integrator::path::{PathSettings, radiance};
 use microrender::light::Light;
 use microrender::material::Bsdf;
-use microrender::math::{Rgb, Vec3};
+use microrender::math::{Rgb, Vec2, Vec3};
 use microrender::scene::load::{LoadOptions, gltf as gl, load};
 use microrender::scene::{Scene, cornell};
 use microrender::texture::Tex;
@@ -899,4 +899,57 @@ fn tangent_attributes_set_the_normal_map_frame() {
         0.6,
     );
     assert!((n - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01, "{n}");
+}
+
+/// Alpha modes: BLEND keeps the base colour's alpha as coverage, MASK makes it 0 or 1 at
+/// `alphaCutoff` (default 0.5), OPAQUE ignores it; a constant alpha under MASK is all or nothing.
+#[test]
+fn alpha_mask_cuts_off_and_blend_keeps_coverage() {
+    // 2×1 RGBA: alpha 0.4 on the left texel, 0.8 on the right.
+    let img =
+        image::RgbaImage::from_raw(2, 1, vec![200, 200, 200, 102, 200, 200, 200, 204]).unwrap();
+    let mut out = std::io::Cursor::new(vec![]);
+    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    let rgba = out.into_inner();
+    let opacity_with = |material: Value, name: &str| {
+        let (doc, _) = minimal(json!([]), |d| {
+            d["images"] = json!([{"uri": format!("data:image/png;base64,{}", b64(&rgba))}]);
+            d["textures"] = json!([{"source": 0}]);
+            d["materials"][0] = material;
+        });
+        let sc = load_doc(&doc, name).unwrap();
+        sc.materials[0]
+            .opacity
+            .map(|t| [0.25, 0.75].map(|u| t.eval(&sc.images, Vec2::new(u, 0.5)).x))
+    };
+    let textured = |mode: &str, cutoff: Option<f32>| {
+        let mut m =
+            json!({"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}, "alphaMode": mode});
+        if let Some(c) = cutoff {
+            m["alphaCutoff"] = json!(c);
+        }
+        m
+    };
+    let blend = opacity_with(textured("BLEND", None), "blend").unwrap();
+    assert!(
+        (blend[0] - 0.4).abs() < 0.01 && (blend[1] - 0.8).abs() < 0.01,
+        "{blend:?}"
+    );
+    assert_eq!(
+        opacity_with(textured("MASK", None), "mask"),
+        Some([0.0, 1.0])
+    );
+    assert_eq!(
+        opacity_with(textured("MASK", Some(0.3)), "mask03"),
+        Some([1.0, 1.0])
+    );
+    assert_eq!(
+        opacity_with(textured("MASK", Some(0.9)), "mask09"),
+        Some([0.0, 0.0])
+    );
+    assert_eq!(opacity_with(textured("OPAQUE", None), "opaque"), None);
+    let constant = |mode: &str| json!({"pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 0.6]}, "alphaMode": mode});
+    assert_eq!(opacity_with(constant("MASK"), "mask_const"), None);
+    let b = opacity_with(constant("BLEND"), "blend_const").unwrap();
+    assert!((b[0] - 0.6).abs() < 1e-6);
 }

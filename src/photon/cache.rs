@@ -160,6 +160,8 @@ pub fn scene_hash(scene: &Scene) -> u64 {
     put(&scene.positions);
     put(&scene.normals);
     put(&scene.uvs);
+    // Normal maps turn photons in their tangent frames.
+    put(&scene.tangents);
     put(&scene.triangles);
     put(&scene.materials);
     put(&scene.images);

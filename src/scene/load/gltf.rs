@@ -455,18 +455,20 @@ impl Ctx<'_> {
                 };
             }
         }
+        // BLEND: alpha is coverage, rendered as stochastic opacity. MASK: opaque where alpha
+        // reaches `alphaCutoff` (default 0.5), absent elsewhere, as foliage cards expect.
         let opacity = match m.alpha_mode() {
             gltf::material::AlphaMode::Opaque => None,
             mode => {
-                if mode == gltf::material::AlphaMode::Mask {
-                    self.warn(format!(
-                        "material '{name}': alpha MASK is rendered as stochastic opacity"
-                    ));
-                }
+                let cutoff = (mode == gltf::material::AlphaMode::Mask)
+                    .then(|| m.alpha_cutoff().unwrap_or(0.5));
                 match base_alpha_tex {
-                    Some(id) => Some(Tex::Alpha { id }),
-                    None if a < 1.0 => Some(Tex::Const(Rgb::splat(a.clamp(0.0, 1.0)))),
-                    None => None,
+                    Some(id) => Some(Tex::Alpha { id, cutoff }),
+                    None => {
+                        let a = a.clamp(0.0, 1.0);
+                        let a = cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 });
+                        (a < 1.0).then_some(Tex::Const(Rgb::splat(a)))
+                    }
                 }
             }
         };
