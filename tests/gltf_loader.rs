@@ -785,6 +785,15 @@ fn unread_extensions_are_named() {
 /// A unit quad facing +z with NORMALs, the given TEXCOORD_0 and optional TANGENTs, under a
 /// constant normal map `n` (a 1×1 PNG).
 fn normal_mapped_quad(uv: [[f32; 2]; 4], tangents: Option<[[f32; 4]; 4]>, n: Vec3) -> Scene {
+    normal_mapped_quad_with(uv, tangents, n, |_| {})
+}
+
+fn normal_mapped_quad_with(
+    uv: [[f32; 2]; 4],
+    tangents: Option<[[f32; 4]; 4]>,
+    n: Vec3,
+    edit: impl FnOnce(&mut Value),
+) -> Scene {
     let enc = |x: f32| ((x + 1.0) * 0.5 * 255.0).round() as u8;
     let image = png(1, 1, vec![enc(n.x), enc(n.y), enc(n.z)]);
     let pos: [f32; 12] = [0., 0., 0., 1., 0., 0., 1., 1., 0., 0., 1., 0.];
@@ -814,7 +823,7 @@ fn normal_mapped_quad(uv: [[f32; 2]; 4], tangents: Option<[[f32; 4]; 4]>, n: Vec
         accessors.push(json!({"bufferView": 4, "componentType": 5126, "count": 4, "type": "VEC4"}));
         views.push(json!({"buffer": 0, "byteOffset": tangent_offset, "byteLength": 64}));
     }
-    let doc = json!({
+    let mut doc = json!({
         "asset": {"version": "2.0"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
@@ -827,6 +836,7 @@ fn normal_mapped_quad(uv: [[f32; 2]; 4], tangents: Option<[[f32; 4]; 4]>, n: Vec
         "bufferViews": views,
         "buffers": [{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}]
     });
+    edit(&mut doc);
     load_doc(&doc, &format!("tangents{}", tangents.is_some())).unwrap()
 }
 
@@ -899,6 +909,21 @@ fn tangent_attributes_set_the_normal_map_frame() {
         0.6,
     );
     assert!((n - Vec3::new(0.6, 0.0, 0.8)).length() < 0.01, "{n}");
+    // An unreadable TANGENT (VEC3 here) is named in a warning and MikkTSpace takes over.
+    let tilt = Vec3::new(0.6, 0.0, 0.8);
+    let sc = normal_mapped_quad_with(uv, Some(along_y), tilt, |d| {
+        d["accessors"][4]["type"] = json!("VEC3");
+        d["accessors"][4]["count"] = json!(5);
+    });
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("TANGENT") && w.contains("MikkTSpace")),
+        "{:?}",
+        sc.warnings
+    );
+    let n = mapped_normal(&sc, 0.3, 0.6);
+    assert!((n - tilt).length() < 0.01, "{n}");
 }
 
 /// Alpha modes: BLEND keeps the base colour's alpha as coverage, MASK makes it 0 or 1 at

@@ -634,15 +634,26 @@ impl Ctx<'_> {
         );
         let first = self.scene.triangles.len();
         if normal_mapped && !normals.is_empty() && !uvs.is_empty() {
-            let mesh = match prim.get(&Semantic::Tangents) {
-                Some(acc) => {
-                    let t = self.read_f32(&acc, 4, &format!("{what} TANGENT"))?;
-                    if t.len() / 4 != nv {
-                        return Err(self.err(format!(
-                            "{what}: TANGENT has {} elements, POSITION {nv}",
+            // A TANGENT attribute that cannot be read costs its frame, not the scene.
+            let file_tangents = match prim.get(&Semantic::Tangents) {
+                Some(acc) => match self.read_f32(&acc, 4, &format!("{what} TANGENT")) {
+                    Ok(t) if t.len() / 4 == nv => Some(t),
+                    Ok(t) => {
+                        self.warn(format!(
+                            "{what}: TANGENT has {} elements, POSITION {nv}; MikkTSpace tangents are used",
                             t.len() / 4
-                        )));
+                        ));
+                        None
                     }
+                    Err(e) => {
+                        self.warn(format!("{e}; MikkTSpace tangents are used"));
+                        None
+                    }
+                },
+                None => None,
+            };
+            let mesh = match file_tangents {
+                Some(t) => {
                     // Tangents are directions on the surface: they move with the mesh. A
                     // mirroring transform flips the handedness of the frame.
                     let mirror = if world.determinant() < 0.0 { -1.0 } else { 1.0 };
