@@ -88,8 +88,8 @@ pub struct Node {
     /// mean over the leaves that face that side (flat nodes: of the layer on that side).
     pub front: [f32; 3],
     /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
-    /// (0 for a leaf). Other nodes: the radius of a disc of the node's surface area, which
-    /// splatting uses as the node's coverage.
+    /// (0 for a leaf). Other nodes: the radius of a disc of the node's mean projected area (half
+    /// its surface area), which splatting uses as the node's coverage.
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],
@@ -127,6 +127,27 @@ pub struct Hierarchy {
     /// The surface points in leaf order (leaf k is `points[k]`).
     pub points: Vec<SurfacePoint>,
     pub leaves: u32,
+}
+
+/// Fraction of a curved node's surface area that its coverage disc stands for. A convex cluster
+/// (normals pointing away from its centre: a column) shows about its whole area's disc, its
+/// silhouette; a concave one (normals towards the centre: a room's corner, a sofa's seat seen
+/// from the room) shows half of it, a sheet's mean projected area A·E|cos θ| = A/2, and a disc of
+/// the whole area stands in front of what the rays meet. At threshold 16 a third of the gathered
+/// light came from such pixels (BENCHMARKS, 2026-12-17). Linear in the area-weighted mean cosine
+/// between the leaves' normals and their directions from the centre, from 1/2 at −1 to 1 at +1.
+pub fn cover_fraction(center: Vec3, leaves: &[SurfacePoint]) -> f32 {
+    let (mut sum, mut weight) = (0.0f32, 0.0f32);
+    for p in leaves {
+        let d = p.p - center;
+        let len = d.length();
+        if len > 0.0 {
+            sum += p.area * p.n.dot(d) / len;
+            weight += p.area;
+        }
+    }
+    let convexity = if weight > 0.0 { sum / weight } else { 1.0 };
+    (0.75 + 0.25 * convexity).clamp(0.5, 1.0)
 }
 
 /// Number of leaves of the left child of a node with `n` leaves.
@@ -328,13 +349,13 @@ impl Hierarchy {
                     return (i, 0.0, None, 0);
                 }
                 if node.cone_cos < FLAT_CONE_COS {
-                    // Not flat: the slot holds the coverage radius instead, that of a disc with
-                    // the node's surface area (a curved or thin cluster covers far less of the
-                    // view than its bounding sphere), never more than the sphere.
-                    let coverage = (self.area[i as usize] / std::f32::consts::PI)
+                    // Not flat: the slot holds the coverage radius instead: that of a disc of the
+                    // area the node shows, never more than the sphere.
+                    let range = first as usize..(first + n) as usize;
+                    let f = cover_fraction(node.center(), &self.points[range.clone()]);
+                    let coverage = (self.area[i as usize] * f / std::f32::consts::PI)
                         .sqrt()
                         .min(node.radius);
-                    let range = first as usize..(first + n) as usize;
                     let sides = facing_radiance(
                         node.axis(),
                         range.map(|k| (&self.points[k], &self.nodes[leaf_node[k] as usize])),
@@ -527,6 +548,47 @@ pub fn shade_points(
 mod tests {
     use super::*;
     use crate::micro::points::{PointParams, generate};
+
+    /// A column's worth of outward normals keeps the whole area's disc, a corner seen from the
+    /// room (normals towards the centre) half of it, a mixed cluster in between.
+    #[test]
+    fn cover_fraction_follows_convexity() {
+        let point = |p: Vec3, n: Vec3| SurfacePoint {
+            p,
+            n,
+            ns: n,
+            radius: 0.01,
+            area: 1.0,
+            tri: 0,
+            uv: crate::math::Vec2::ZERO,
+            clip: None,
+        };
+        let sphere: Vec<Vec3> = (0..200)
+            .map(|k| {
+                let z = 1.0 - 2.0 * (k as f32 + 0.5) / 200.0;
+                let phi = k as f32 * 2.399_963;
+                let r = (1.0 - z * z).sqrt();
+                Vec3::new(r * phi.cos(), r * phi.sin(), z)
+            })
+            .collect();
+        let out: Vec<_> = sphere.iter().map(|&d| point(d, d)).collect();
+        let inward: Vec<_> = sphere.iter().map(|&d| point(d, -d)).collect();
+        assert!((cover_fraction(Vec3::ZERO, &out) - 1.0).abs() < 1e-4);
+        assert!((cover_fraction(Vec3::ZERO, &inward) - 0.5).abs() < 1e-4);
+        // A room's corner: floor and wall facing the centre of their bounding sphere.
+        let mut corner = vec![];
+        for i in 0..10 {
+            for j in 0..10 {
+                let (a, b) = ((i as f32 + 0.5) / 10.0, (j as f32 + 0.5) / 10.0);
+                corner.push(point(Vec3::new(a, b, 0.0), Vec3::Z));
+                corner.push(point(Vec3::new(a, 0.0, b), Vec3::Y));
+            }
+        }
+        let f = cover_fraction(Vec3::splat(0.5), &corner);
+        assert!(f > 0.5 && f < 0.65, "{f}");
+        let mixed: Vec<_> = out.iter().chain(&inward).copied().collect();
+        assert!((cover_fraction(Vec3::ZERO, &mixed) - 0.75).abs() < 1e-4);
+    }
 
     fn test_hierarchy(n: usize) -> Hierarchy {
         let s = crate::scene::cornell::cornell_box();
