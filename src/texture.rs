@@ -170,6 +170,12 @@ impl Image {
     }
 }
 
+/// Opacity of alpha `a`: itself, or with a `cutoff` (glTF `MASK`) 1 where it reaches the cutoff
+/// and 0 below.
+pub fn alpha_coverage(a: f32, cutoff: Option<f32>) -> f32 {
+    cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 })
+}
+
 /// A colour parameter: a constant or an image (by id in [`crate::scene::Scene::images`]), with a scale.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Tex {
@@ -192,8 +198,7 @@ impl Tex {
             Tex::Const(c) => c,
             Tex::Image { id, scale } => images[id as usize].eval(uv) * scale,
             Tex::Alpha { id, cutoff } => {
-                let a = images[id as usize].eval_alpha(uv);
-                Rgb::splat(cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 }))
+                Rgb::splat(alpha_coverage(images[id as usize].eval_alpha(uv), cutoff))
             }
         }
     }
@@ -204,11 +209,13 @@ impl Tex {
             Tex::Image { id, scale } => images[id as usize].mean() * scale,
             Tex::Alpha { id, cutoff } => {
                 let im = &images[id as usize];
-                let coverage = |a: f32| cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 });
                 Rgb::splat(
                     im.alpha
                         .as_ref()
-                        .map(|a| a.iter().map(|&x| coverage(x)).sum::<f32>() / a.len() as f32)
+                        .map(|a| {
+                            a.iter().map(|&x| alpha_coverage(x, cutoff)).sum::<f32>()
+                                / a.len() as f32
+                        })
                         .unwrap_or(1.0),
                 )
             }

@@ -553,8 +553,8 @@ pub enum Visit {
     Refine { d: f32, test_occlusion: bool },
 }
 
-/// The traversal's decision for node `node` with `n` leaves, one and the same for every way of
-/// walking the tree ([`traverse_with`], [`traverse_packet`]).
+/// The traversal's decision for node `node` with `n` leaves, from the node and the lobe alone:
+/// what [`traverse_with`] then does with it depends on its stack and the buffer.
 #[inline(always)]
 pub fn visit(node: &Node, n: u32, q: &LobeQuery, cosine: bool, res: u32, threshold: f32) -> Visit {
     let npix = (res * res) as f32;

@@ -88,8 +88,8 @@ pub struct Node {
     /// mean over the leaves that face that side (flat nodes: of the layer on that side).
     pub front: [f32; 3],
     /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
-    /// (0 for a leaf). Other nodes: the radius of a disc of the node's mean projected area (half
-    /// its surface area), which splatting uses as the node's coverage.
+    /// (0 for a leaf). Other nodes: the radius of a disc of the area the node shows (its surface
+    /// area times [`cover_fraction`]), which splatting uses as the node's coverage.
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],

@@ -266,6 +266,19 @@ impl Scene {
         self.tri_normal(t)
     }
 
+    /// Adds a mesh with its tangents ([`tangents::mikktspace`]'s result, or a file's).
+    pub fn add_tangent_mesh(&mut self, m: &tangents::TangentMesh, material: u32) -> usize {
+        self.add_mesh_with_tangents(
+            &m.positions,
+            &m.normals,
+            &m.uvs,
+            &m.tangents,
+            &m.tris,
+            material,
+            false,
+        )
+    }
+
     /// The normal-map frame at barycentrics (b1, b2) of a [`TRI_TANGENT`] triangle: the
     /// interpolated tangent (along +u) and `w · (n × t)` (along +v), `n` the interpolated vertex
     /// normal, as MikkTSpace's bakers expect them per pixel. `None` without tangents or where

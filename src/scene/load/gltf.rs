@@ -30,7 +30,7 @@ use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::{TangentMesh, mikktspace};
-use crate::texture::{ColorSpace, Image, Tex};
+use crate::texture::{ColorSpace, Image, Tex, alpha_coverage};
 use glam::Affine2;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -465,8 +465,7 @@ impl Ctx<'_> {
                 match base_alpha_tex {
                     Some(id) => Some(Tex::Alpha { id, cutoff }),
                     None => {
-                        let a = a.clamp(0.0, 1.0);
-                        let a = cutoff.map_or(a, |c| if a >= c { 1.0 } else { 0.0 });
+                        let a = alpha_coverage(a.clamp(0.0, 1.0), cutoff);
                         (a < 1.0).then_some(Tex::Const(Rgb::splat(a)))
                     }
                 }
@@ -677,15 +676,7 @@ impl Ctx<'_> {
                 // counter-clockwise in world space here, after the mirror swap above).
                 None => mikktspace(&positions, &normals, &uvs, &tris),
             };
-            self.scene.add_mesh_with_tangents(
-                &mesh.positions,
-                &mesh.normals,
-                &mesh.uvs,
-                &mesh.tangents,
-                &mesh.tris,
-                mat,
-                false,
-            );
+            self.scene.add_tangent_mesh(&mesh, mat);
         } else {
             self.scene
                 .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());

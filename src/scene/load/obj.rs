@@ -520,15 +520,7 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             // Blender bakes normal maps in MikkTSpace, and its OBJ export names them in `norm`
             // or `map_Bump`.
             let t = mikktspace(&mesh.positions, &mesh.normals, &mesh.uvs, &mesh.indices);
-            scene.add_mesh_with_tangents(
-                &t.positions,
-                &t.normals,
-                &t.uvs,
-                &t.tangents,
-                &t.tris,
-                mat.0,
-                false,
-            )
+            scene.add_tangent_mesh(&t, mat.0)
         } else {
             scene.add_mesh(
                 &mesh.positions,
