@@ -276,9 +276,9 @@ fn micro_buffers_agree_with_ray_traced_directions() {
         300,
         16,
     );
-    // Measured on this setup (200k points, R = 16, multi-jittered pixel pattern): holes 0.010,
-    // bias −0.010, median 0.012, p90 0.025 (one offset shared by all pixels: 0.009, −0.010,
-    // 0.013, 0.026). Before discs were clipped at feature edges the bias read −0.004: nodes at the
+    // Measured on this setup (200k points, R = 16, multi-jittered pixel pattern, nodes cut to
+    // their boxes): holes 0.010, bias −0.007, median 0.0085, p90 0.023 (without the boxes 0.009,
+    // −0.0105, 0.012, 0.025). Before discs were clipped at feature edges the bias read −0.004: nodes at the
     // rim of the box's open front covered +0.015 of light from rays that leave the box (now
     // +0.003), hiding the −0.02 of the rest. The bounds leave room for seed changes, not for a
     // regression.
@@ -318,9 +318,9 @@ fn micro_buffers_agree_on_sponza() {
     let Some(scene) = shared_scene("sponza-dabrovic/sponza.xml") else {
         return;
     };
-    // Measured (300k points, multi-jittered pixel pattern): R = 16 disagreement 0.055, bias
-    // −0.012, median per-point error 0.015; R = 8 0.046, −0.013, 0.014 (with one offset shared by
-    // all pixels: 0.052, −0.012, 0.016 and 0.044, −0.008, 0.013). Four fixes brought it there from −0.076 / −0.13:
+    // Measured (300k points, multi-jittered pixel pattern, nodes cut to their boxes): R = 16
+    // disagreement 0.049, bias −0.015, median per-point error 0.0175; R = 8 0.041, −0.013, 0.015
+    // (without the boxes 0.050, −0.016, 0.018 and 0.042, −0.014, 0.016). Four fixes brought it there from −0.076 / −0.13:
     // inner nodes average the leaves facing each side (Sponza's closed `twosided` meshes hid
     // their inner faces in the mean), discs lie in their triangle's plane (not tilted by the
     // shading normal), point-blank discs of neighbouring facets seen from behind are skipped
@@ -501,10 +501,54 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
 /// window pixels covered 0.069 → 0.005 at threshold 0.25 and 0.156 → 0.032 at threshold 1 (the
 /// rest: flat nodes one clip line cannot cut, such as those at the window's corners), wall holes
 /// 0.002 → 0.002 and 0 → 0.
+/// 20 000 best-candidate points on `s`, each leaf white on both sides.
+fn white_two_sided_points(
+    s: &Scene,
+    seed: u64,
+) -> (
+    Vec<microrender::micro::points::SurfacePoint>,
+    Vec<LeafShade>,
+) {
+    let pts = microrender::micro::points::generate(
+        s,
+        &PointParams {
+            points: 20_000,
+            candidates: 8,
+            radius_factor: 1.5,
+            seed,
+            density: None,
+        },
+    );
+    let shade = vec![
+        LeafShade {
+            front: Rgb::ONE,
+            back: Rgb::ONE,
+            two_sided: true,
+        };
+        pts.len()
+    ];
+    (pts, shade)
+}
+
+/// The diffuse lobe of `s`'s first material at `x`, its normal along `normal`.
+fn facing_query(s: &Scene, x: Vec3, normal: Vec3) -> LobeQuery<'_> {
+    LobeQuery {
+        x,
+        frame: Frame::from_normal(normal),
+        wo: Vec3::Z,
+        material: &s.materials[0],
+        ctx: BsdfCtx {
+            images: &s.images,
+            uv: Vec2::ZERO,
+        },
+        lobe: 0,
+        hemi: normal,
+    }
+}
+
 #[test]
 fn discs_stop_at_a_window_rim() {
     use microrender::micro::hierarchy::Hierarchy;
-    use microrender::micro::points::generate;
     let mut s = Scene::empty("window");
     s.materials.push(microrender::material::Material::diffuse(
         "wall",
@@ -529,30 +573,12 @@ fn discs_stop_at_a_window_rim() {
         })
         .collect();
     s.add_mesh(&pos, &[], &[], &tris, 0, true);
-    let pts = generate(
-        &s,
-        &PointParams {
-            points: 20_000,
-            candidates: 8,
-            radius_factor: 1.5,
-            seed: 2,
-            density: None,
-        },
-    );
-    let shade: Vec<LeafShade> = pts
-        .iter()
-        .map(|_| LeafShade {
-            front: Rgb::ONE,
-            back: Rgb::ONE,
-            two_sided: true,
-        })
-        .collect();
+    let (pts, shade) = white_two_sided_points(&s, 2);
     let unclipped: Vec<_> = pts
         .iter()
         .map(|p| microrender::micro::points::SurfacePoint { clip: None, ..*p })
         .collect();
     let measure = |h: &Hierarchy, threshold: f32| {
-        let m = &s.materials[0];
         let mut rng = Pcg32::new(5, 1);
         let mut buf = MicroBuffer::new(16);
         let mut stats = TraversalStats::default();
@@ -560,18 +586,7 @@ fn discs_stop_at_a_window_rim() {
         for _ in 0..200 {
             let u = rng.next_2d();
             let x = Vec3::new(2.0 * u.x - 1.0, 2.0 * u.y - 1.0, 0.0);
-            let lq = LobeQuery {
-                x,
-                frame: Frame::from_normal(Vec3::Z),
-                wo: Vec3::Z,
-                material: m,
-                ctx: BsdfCtx {
-                    images: &s.images,
-                    uv: Vec2::ZERO,
-                },
-                lobe: 0,
-                hemi: Vec3::Z,
-            };
+            let lq = facing_query(&s, x, Vec3::Z);
             buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
             buffer::traverse(h, &lq, threshold, &mut buf, &mut stats);
             for k in 0..256 {
@@ -615,6 +630,100 @@ fn discs_stop_at_a_window_rim() {
             "holes {holes0} → {holes1}"
         );
     }
+}
+
+/// A curved node's sphere proxy stands where its surface is not: a segment of a thin square bar
+/// (a rail, a frame, a moulding: 4 long, 0.04 thick) is a convex cluster whose coverage disc of
+/// its whole area is twice as wide as the bar. Seen from a little way off at a coarse threshold,
+/// the boxes the flags carry must keep coarse nodes from claiming rays that pass beside the bar,
+/// and must not open holes where rays meet it.
+#[test]
+fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
+    use microrender::micro::hierarchy::{Hierarchy, NODE_TWO_SIDED, has_box};
+    let mut s = Scene::empty("bar");
+    s.materials.push(microrender::material::Material::diffuse(
+        "bar",
+        Rgb::splat(0.5),
+    ));
+    let (l, w) = (2.0f32, 0.04f32);
+    // Four long faces around the x axis, corners (y, z) ∈ {0, w}².
+    let corners = [(0.0, 0.0), (w, 0.0), (w, w), (0.0, w)];
+    let mut pos = vec![];
+    for &(y, z) in &corners {
+        pos.push(Vec3::new(-l, y, z));
+        pos.push(Vec3::new(l, y, z));
+    }
+    let tris: Vec<[u32; 3]> = (0..4u32)
+        .flat_map(|k| {
+            let (a, b) = (2 * k, 2 * ((k + 1) % 4));
+            [[a, a + 1, b + 1], [a, b + 1, b]]
+        })
+        .collect();
+    s.add_mesh(&pos, &[], &[], &tris, 0, true);
+    let (pts, shade) = white_two_sided_points(&s, 4);
+    let boxed = Hierarchy::build(pts, &shade);
+    let mut unboxed = boxed.clone();
+    let mut with_box = 0;
+    for n in &mut unboxed.nodes {
+        if has_box(n.flags) {
+            n.flags &= NODE_TWO_SIDED;
+            with_box += 1;
+        }
+    }
+    assert!(with_box > 1000, "{with_box} nodes with a box");
+    // Whether the ray meets the bar widened by `pad` on every side.
+    let meets = |x: Vec3, d: Vec3, pad: f32| {
+        let (lo, hi) = (Vec3::new(-l, 0.0, 0.0) - pad, Vec3::new(l, w, w) + pad);
+        let (t0, t1) = buffer::box_span(lo, hi, x, d);
+        t0 <= t1
+    };
+    let measure = |h: &Hierarchy| {
+        let mut rng = Pcg32::new(9, 2);
+        let mut buf = MicroBuffer::new(16);
+        let mut stats = TraversalStats::default();
+        let (mut beside, mut claimed, mut on_bar, mut holes) = (0usize, 0usize, 0usize, 0usize);
+        for _ in 0..200 {
+            let u = rng.next_2d();
+            let x = Vec3::new(
+                2.0 * u.x - 1.0,
+                0.15 + 0.3 * u.y,
+                0.15 + 0.3 * rng.next_f32(),
+            );
+            let facing = (Vec3::new(x.x, 0.5 * w, 0.5 * w) - x).normalize();
+            let lq = facing_query(&s, x, facing);
+            buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
+            buffer::traverse(h, &lq, 4.0, &mut buf, &mut stats);
+            for k in 0..256 {
+                if buf.weight[k] == Rgb::ZERO {
+                    continue;
+                }
+                let (d, filled) = (buf.dir[k], buf.index[k] != NO_NODE);
+                if meets(x, d, 0.0) {
+                    on_bar += 1;
+                    holes += !filled as usize;
+                } else if meets(x, d, w) && !meets(x, d, 0.25 * w) {
+                    // Passing beside the bar, farther than a leaf disc reaches.
+                    beside += 1;
+                    claimed += filled as usize;
+                }
+            }
+        }
+        (claimed as f64 / beside as f64, holes as f64 / on_bar as f64)
+    };
+    let (claimed0, holes0) = measure(&unboxed);
+    let (claimed1, holes1) = measure(&boxed);
+    eprintln!(
+        "rays beside the bar claimed {claimed0:.4} → {claimed1:.4}, holes on it {holes0:.4} → {holes1:.4}"
+    );
+    assert!(
+        claimed0 > 0.02,
+        "without boxes coarse nodes must reach beside the bar ({claimed0})"
+    );
+    assert!(
+        claimed1 < 0.2 * claimed0,
+        "boxed nodes still claim {claimed1} of the rays beside the bar"
+    );
+    assert!(holes1 <= holes0 + 0.01, "holes {holes0} → {holes1}");
 }
 
 /// Leaves must read the photon maps as the ray-traced gather reads them at its hits: along the

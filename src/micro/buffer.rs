@@ -11,7 +11,7 @@
 
 use super::hierarchy::{
     FLAT_CONE_COS, Hierarchy, NODE_CLIPPED, NODE_TWO_SIDED, Node, clip_direction_unnormalised,
-    clip_distance, left_leaves, right_child,
+    clip_distance, has_box, left_leaves, right_child, unpack_box,
 };
 use crate::material::{BsdfCtx, Material};
 use crate::math::{Frame, PI, Rgb, Vec2, Vec3};
@@ -380,7 +380,8 @@ pub fn ray_disc(node: &Node, x: Vec3, dir: Vec3) -> f32 {
 /// outside the node's bounding sphere misses (every leaf disc lies inside it, and most rays of a
 /// splat's neighbourhood are rejected by this cheap test); otherwise a flat node is a disc of its
 /// radius in its plane (plus its slab's slack), any other node a sphere of its coverage radius,
-/// met at the ray's closest approach to the centre. Depths are distances along the pixel's ray, so
+/// met at the ray's closest approach to the centre. Both are cut to the node's box of its leaf
+/// discs where the flags hold one ([`has_box`]). Depths are distances along the pixel's ray, so
 /// a large node whose centre lies off to the side still wins against a small one behind it.
 #[inline]
 pub fn coverage_depth(node: &Node, x: Vec3, dir: Vec3) -> f32 {
@@ -406,6 +407,7 @@ pub fn coverage_depth_from(node: &Node, v: Vec3, vv: f32, x: Vec3, dir: Vec3) ->
                 let q = x + dir * t;
                 return if (q - node.center()).length_squared() <= r * r
                     && !clipped_away(node, q, slack)
+                    && !boxed_away(node, q, slack + node.slab)
                 {
                     // The slab's slack may put the plane's hit outside the sphere; the node's
                     // surface lies inside it, so no nearer than where the ray enters it.
@@ -417,11 +419,44 @@ pub fn coverage_depth_from(node: &Node, v: Vec3, vv: f32, x: Vec3, dir: Vec3) ->
         }
         return tc;
     }
-    if miss2 <= node.slab * node.slab {
-        tc
+    if miss2 > node.slab * node.slab {
+        return f32::INFINITY;
+    }
+    if !has_box(node.flags) {
+        return tc;
+    }
+    let (lo, hi) = unpack_box(node.flags, node.center(), node.radius);
+    let (t0, t1) = box_span(lo, hi, x, dir);
+    // Met inside the box: at the centre's depth, unless the box lies wholly before or after it.
+    if t0 <= t1 {
+        tc.clamp(t0, t1)
     } else {
         f32::INFINITY
     }
+}
+
+/// The part `[t0, t1]` of the ray `x + t·dir`, t ≥ 0, inside the box `lo…hi`; empty when t0 > t1.
+#[inline]
+pub fn box_span(lo: Vec3, hi: Vec3, x: Vec3, dir: Vec3) -> (f32, f32) {
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for k in 0..3 {
+        // A ray along a face: a huge finite inverse keeps 0·∞ from making a NaN.
+        let dk = if dir[k].abs() < 1e-30 { 1e-30 } else { dir[k] };
+        let (a, b) = ((lo[k] - x[k]) / dk, (hi[k] - x[k]) / dk);
+        t0 = t0.max(a.min(b));
+        t1 = t1.min(a.max(b));
+    }
+    (t0, t1)
+}
+
+/// True when point `q` (on a flat node's plane) lies outside the node's box widened by `pad`.
+#[inline]
+pub fn boxed_away(node: &Node, q: Vec3, pad: f32) -> bool {
+    if !has_box(node.flags) {
+        return false;
+    }
+    let (lo, hi) = unpack_box(node.flags, node.center(), node.radius);
+    q.cmplt(lo - pad).any() || q.cmpgt(hi + pad).any()
 }
 
 /// Splats node `i` into the 3×3 pixels around pixel `(pi, pj)` whose rays it actually covers

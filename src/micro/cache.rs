@@ -12,9 +12,9 @@ use std::path::Path;
 /// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
 /// edges; 6: leaves lit along their shading normals; 7: points thinned by opacity masks, none on
 /// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed;
-/// 9: curved nodes cover by their convexity), so an older cache is refused rather than
-/// silently reused.
-const HEADER: &[u8; 8] = b"MRMICRO9";
+/// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box), so
+/// an older cache is refused rather than silently reused.
+const HEADER: &[u8; 8] = b"MRMICR10";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

@@ -13,7 +13,57 @@ pub const NODE_TWO_SIDED: u32 = 1;
 
 /// Node flag (leaves and flat nodes): the disc is cut off by a line across it, a feature edge of
 /// the surface (see [`crate::micro::points::feature_edges`]); bits 2…31 hold it ([`pack_clip`]).
+/// Inner nodes without it hold their box there instead ([`pack_box`]).
 pub const NODE_CLIPPED: u32 = 2;
+
+/// Steps per axis of an inner node's box ([`pack_box`]): six insets of 5 bits.
+pub const BOX_STEPS: u32 = 31;
+
+/// Packs the axis-aligned box `lo…hi` of an inner node's leaf discs into the flag bits above
+/// [`NODE_CLIPPED`] (inner nodes without a clip): per axis, how many steps of `2·radius / 31` each
+/// face lies inside the cube around the bounding sphere, rounded so that the box only grows. The
+/// sphere's proxy, a disc facing the ray, knows nothing of where in the sphere the surface lies;
+/// the box does, for architecture's axis-aligned clusters above all (a floor-and-wall corner fills
+/// a flat box, not the sphere around it). All zeros is the whole cube: no box.
+pub fn pack_box(lo: Vec3, hi: Vec3, center: Vec3, radius: f32) -> u32 {
+    let step = 2.0 * radius / BOX_STEPS as f32;
+    // (A NaN from a zero step casts to 0: no inset.)
+    let inset = |gap: f32| ((gap / step - 1e-3).floor().clamp(0.0, BOX_STEPS as f32)) as u32;
+    let mut bits = 0;
+    for k in 0..3 {
+        bits |= inset(lo[k] - (center[k] - radius)) << (2 + 5 * k);
+        bits |= inset(center[k] + radius - hi[k]) << (17 + 5 * k);
+    }
+    bits
+}
+
+/// The box of a node whose flags hold one ([`pack_box`]), as `(lo, hi)`.
+#[inline]
+pub fn unpack_box(flags: u32, center: Vec3, radius: f32) -> (Vec3, Vec3) {
+    let step = 2.0 * radius / BOX_STEPS as f32;
+    let inset = |b: u32| ((flags >> b) & BOX_STEPS) as f32 * step;
+    let lo = Vec3::new(inset(2), inset(7), inset(12)) + (center - radius);
+    let hi = (center + radius) - Vec3::new(inset(17), inset(22), inset(27));
+    (lo, hi)
+}
+
+/// Whether a node's flag bits above [`NODE_CLIPPED`] hold a box ([`pack_box`]).
+#[inline]
+pub fn has_box(flags: u32) -> bool {
+    flags & NODE_CLIPPED == 0 && flags >> 2 != 0
+}
+
+/// The axis-aligned box of discs (centre `p`, normal `n`, radius `r`): each disc reaches
+/// `r·√(1 − n_k²)` along axis k.
+fn disc_box(points: &[SurfacePoint]) -> (Vec3, Vec3) {
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for p in points {
+        let reach = (Vec3::ONE - p.n * p.n).max(Vec3::ZERO).map(f32::sqrt) * p.radius;
+        lo = lo.min(p.p - reach);
+        hi = hi.max(p.p + reach);
+    }
+    (lo, hi)
+}
 
 /// Packs a leaf's clip (unit in-plane direction `m` across the edge, distance `d` < `radius`)
 /// into the flag bits above [`NODE_CLIPPED`]: `m` octahedrally in 2 × 10 bits (≈ 0.2°), `d` as a
@@ -93,7 +143,8 @@ pub struct Node {
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],
-    /// [`NODE_TWO_SIDED`], [`NODE_CLIPPED`] and, for a clipped flat node, its clip.
+    /// [`NODE_TWO_SIDED`], [`NODE_CLIPPED`] and, for a clipped leaf or flat node, its clip; for
+    /// any other inner node, its box ([`pack_box`]).
     pub flags: u32,
 }
 
@@ -339,7 +390,8 @@ impl Hierarchy {
         let mut spans = Vec::with_capacity(self.nodes.len());
         self.visit(|i, n, first| spans.push((i, n, first)));
         let leaf_node = self.leaf_nodes();
-        // (node, slab, radiance per side (+axis, −axis), clip flag bits of a flat node)
+        // (node, slab, radiance per side (+axis, −axis), flag bits above NODE_TWO_SIDED: a flat
+        // node's clip or a box)
         type Update = (u32, f32, Option<(Rgb, Rgb)>, u32);
         let updates: Vec<Update> = spans
             .par_iter()
@@ -356,11 +408,13 @@ impl Hierarchy {
                     let coverage = (self.area[i as usize] * f / std::f32::consts::PI)
                         .sqrt()
                         .min(node.radius);
+                    let (lo, hi) = disc_box(&self.points[range.clone()]);
                     let sides = facing_radiance(
                         node.axis(),
                         range.map(|k| (&self.points[k], &self.nodes[leaf_node[k] as usize])),
                     );
-                    return (i, coverage, Some(sides), 0);
+                    let bits = pack_box(lo, hi, node.center(), node.radius);
+                    return (i, coverage, Some(sides), bits);
                 }
                 let a = node.axis();
                 let range = first as usize..(first + n) as usize;
@@ -399,19 +453,27 @@ impl Hierarchy {
                         wb += p.area;
                     }
                 }
+                let leaves = &self.points[first as usize..(first + n) as usize];
+                let bits = match flat_node_clip(node, leaves) {
+                    0 => {
+                        let (box_lo, box_hi) = disc_box(leaves);
+                        pack_box(box_lo, box_hi, node.center(), node.radius)
+                    }
+                    clip => clip,
+                };
                 (
                     i,
                     0.5 * (hi - lo),
                     Some((top / wt.max(1e-30), bottom / wb.max(1e-30))),
-                    flat_node_clip(node, &self.points[first as usize..(first + n) as usize]),
+                    bits,
                 )
             })
             .collect();
-        for (i, s, layered, clip) in updates {
+        for (i, s, layered, bits) in updates {
             let node = &mut self.nodes[i as usize];
             node.slab = s;
-            if layered.is_some() && node.cone_cos >= FLAT_CONE_COS {
-                node.flags = (node.flags & NODE_TWO_SIDED) | clip;
+            if layered.is_some() {
+                node.flags = (node.flags & NODE_TWO_SIDED) | bits;
             }
             if let Some((front, back)) = layered {
                 node.front = front.to_array();
@@ -757,5 +819,70 @@ mod tests {
             assert!(m.dot(m2) > 0.9999, "{m} vs {m2}");
             assert!(d2 <= d && d - d2 <= r / 1000.0, "{d} → {d2}");
         }
+    }
+
+    #[test]
+    fn packed_boxes_only_grow_by_less_than_a_step() {
+        let mut rng = crate::sampling::Pcg32::new(7, 11);
+        for _ in 0..2000 {
+            let c = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 200.0 - 100.0;
+            let r = 0.001 + rng.next_f32() * 10.0;
+            // A box inside the cube around the sphere, thin along some axes.
+            let a = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32());
+            let b = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * a;
+            let (lo, hi) = (c - r + b * 2.0 * r, c - r + a * 2.0 * r);
+            let f = pack_box(lo, hi, c, r);
+            assert_eq!(f & (NODE_TWO_SIDED | NODE_CLIPPED), 0);
+            let (lo2, hi2) = unpack_box(f | NODE_TWO_SIDED, c, r);
+            let step = 2.0 * r / BOX_STEPS as f32;
+            assert!(
+                lo2.cmple(lo).all() && hi2.cmpge(hi).all(),
+                "{lo} {hi} → {lo2} {hi2}"
+            );
+            assert!((lo - lo2).max_element() < 1.01 * step, "{lo} → {lo2}");
+            assert!((hi2 - hi).max_element() < 1.01 * step, "{hi} → {hi2}");
+        }
+    }
+
+    #[test]
+    fn inner_nodes_box_their_leaf_discs() {
+        let h = test_hierarchy(5000);
+        let (mut boxed, mut inner) = (0, 0);
+        h.visit(|i, n, first| {
+            let node = h.nodes[i as usize];
+            if n == 1 {
+                assert!(!has_box(node.flags), "leaf {i}");
+                return;
+            }
+            inner += 1;
+            if !has_box(node.flags) {
+                // Only flat nodes clipped at a rim go without one.
+                assert!(node.flags & NODE_CLIPPED != 0, "node {i}");
+                return;
+            }
+            boxed += 1;
+            let (lo, hi) = unpack_box(node.flags, node.center(), node.radius);
+            let step = 2.0 * node.radius / BOX_STEPS as f32;
+            let leaves = &h.points[first as usize..(first + n) as usize];
+            let (tlo, thi) = disc_box(leaves);
+            for p in leaves {
+                // Every disc's rim: its centre ± the radius along two in-plane directions.
+                let f = crate::math::Frame::from_normal(p.n);
+                for k in 0..16 {
+                    let a = k as f32 * std::f32::consts::TAU / 16.0;
+                    let q = p.p + (f.s * a.cos() + f.t * a.sin()) * p.radius;
+                    let tol = 1e-5 * (1.0 + q.abs().max_element());
+                    assert!(
+                        q.cmpge(lo - tol).all() && q.cmple(hi + tol).all(),
+                        "{q} outside node {i}"
+                    );
+                }
+            }
+            assert!(
+                (tlo - lo).max_element() < 1.01 * step && (hi - thi).max_element() < 1.01 * step
+            );
+        });
+        // The rest are flat nodes at the Cornell box's wall edges (4301 of 5003 measured).
+        assert!(boxed * 4 > inner * 3, "{boxed} of {inner}");
     }
 }

@@ -2,7 +2,7 @@
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the pixel pattern
 // (sampling/pattern.cl), the material snippets with their dispatch (mat_lobe_sample /
 // mat_lobe_pdf / mat_lobe_inverse), and defines RES, MAX_POST, MAX_STACK, FLAT_CONE_COS,
-// NODE_TWO_SIDED, NODE_CLIPPED, NO_NODE, DEPTH_TIE, OVERHANG_RADII, OVERHANG_FACING.
+// NODE_TWO_SIDED, NODE_CLIPPED, BOX_STEPS, NO_NODE, DEPTH_TIE, OVERHANG_RADII, OVERHANG_FACING.
 
 #define NPIX (RES * RES)
 
@@ -91,6 +91,34 @@ inline int clipped_away(__global const Node* node, float3 h, float slack) {
     return s > 0.0f && s * s > d * d * dot(m, m);
 }
 
+// Twins of hierarchy::has_box / unpack_box and buffer::box_span / boxed_away.
+inline int has_box(uint f) { return (f & NODE_CLIPPED) == 0u && (f >> 2) != 0u; }
+
+inline void unpack_box(__global const Node* node, float3* lo, float3* hi) {
+    uint f = node->flags;
+    float step = 2.0f * node->radius / (float)BOX_STEPS;
+    float3 c = gld3(node->center), r = (float3)(node->radius);
+    *lo = (float3)((float)((f >> 2) & BOX_STEPS), (float)((f >> 7) & BOX_STEPS), (float)((f >> 12) & BOX_STEPS)) * step + (c - r);
+    *hi = (c + r) - (float3)((float)((f >> 17) & BOX_STEPS), (float)((f >> 22) & BOX_STEPS), (float)((f >> 27) & BOX_STEPS)) * step;
+}
+
+inline float2 box_span(float3 lo, float3 hi, float3 x, float3 dir) {
+    float3 d = select(dir, (float3)(1e-30f), fabs(dir) < (float3)(1e-30f));
+    float3 a = (lo - x) / d, b = (hi - x) / d;
+    float3 near = fmin(a, b), far = fmax(a, b);
+    return (float2)(fmax(0.0f, fmax(near.x, fmax(near.y, near.z))),
+                    fmin(INFINITY, fmin(far.x, fmin(far.y, far.z))));
+}
+
+// h = point on the node's plane − centre.
+inline int boxed_away(__global const Node* node, float3 h, float pad) {
+    if (!has_box(node->flags)) return 0;
+    float3 lo, hi;
+    unpack_box(node, &lo, &hi);
+    float3 q = h + gld3(node->center);
+    return any(q < lo - pad) || any(q > hi + pad);
+}
+
 inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     float3 c = gld3(node->center);
     float3 v = c - x;
@@ -107,13 +135,18 @@ inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
                 float r = node->radius + slack;
                 float3 h = x + dir * t - c;
                 // No nearer than where the ray enters the sphere (the slab's slack may reach out).
-                return dot(h, h) <= r * r && !clipped_away(node, h, slack)
+                return dot(h, h) <= r * r && !clipped_away(node, h, slack) && !boxed_away(node, h, slack + node->slab)
                     ? fmax(t, tc - sqrt(fmax(node->radius * node->radius - miss2, 0.0f))) : INFINITY;
             }
         }
         return tc;
     }
-    return miss2 <= node->slab * node->slab ? tc : INFINITY;
+    if (miss2 > node->slab * node->slab) return INFINITY;
+    if (!has_box(node->flags)) return tc;
+    float3 lo, hi;
+    unpack_box(node, &lo, &hi);
+    float2 span = box_span(lo, hi, x, dir);
+    return span.x <= span.y ? clamp(tc, span.x, span.y) : INFINITY;
 }
 
 inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
