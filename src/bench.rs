@@ -7,7 +7,7 @@ use crate::accel::{Accel, SurfaceHit};
 use crate::cl::DeviceChoice;
 use crate::cl::micro::{Mapping, MicroGatherCl};
 use crate::error::{Error, Result};
-use crate::gather::micro::shade_from_photons;
+use crate::gather::micro::shade_leaf;
 use crate::gather::{GatherContext, GatherPoint, GatherStats, RayTracedGather};
 use crate::integrator::{SceneContext, passes_through};
 use crate::math::{Frame, Rgb, Vec2};
@@ -279,7 +279,9 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 ..settings.micro.params.points
             };
             let th = Instant::now();
-            let h: Hierarchy = build_hierarchy(&scene, &pp, |p| shade_from_photons(&gctx, p));
+            let h: Hierarchy = build_hierarchy(&scene, &pp, |p| {
+                shade_leaf(&gctx, p, settings.micro.leaf_rays)
+            });
             let hierarchy_s = th.elapsed().as_secs_f64();
             let mib = h.bytes() as f64 / 1048576.0;
             log(&format!(

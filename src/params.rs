@@ -198,6 +198,13 @@ pub const PHOTON: &[ParamDef] = &[
         help: "microrendering: refine a node when it covers more than this many pixels",
     },
     ParamDef {
+        name: "micro_leaf_rays",
+        aliases: &[],
+        default: "8",
+        kind: int(0, 4096),
+        help: "microrendering: light samples and gather rays lighting each diffuse leaf as a close gather hit is lit; 0 reads the photon maps",
+    },
+    ParamDef {
         name: "micro_radius_factor",
         aliases: &[],
         default: "1.5",

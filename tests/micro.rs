@@ -459,7 +459,7 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("h.bin");
     let s = PhotonSettings::default();
-    let key = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, 2);
+    let key = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, &s);
     assert!(load(&file, &key).unwrap().is_none(), "no file yet");
     save(&file, &key, &h).unwrap();
     let back = load(&file, &key).unwrap().expect("cache hit");
@@ -470,15 +470,34 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
             points: 6_000,
             ..pp
         },
-        2,
+        &s,
     );
     let e = load(&file, &other).unwrap_err().to_string();
     assert!(e.contains("point parameters differ"), "{e}");
-    // Leaves on non-diffuse surfaces depend on the gather paths' bounces.
-    let bounces = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, 3);
-    let e = load(&file, &bounces).unwrap_err().to_string();
-    assert!(e.contains("fg_bounces"), "{e}");
-    let reseeded = MicroKey::new(CacheKey::new(&scene, &s, 1), &pp, 2);
+    // Leaves depend on the gather paths that light them: their bounces, the close-hit length,
+    // the rays per leaf.
+    for changed in [
+        PhotonSettings {
+            fg_bounces: s.fg_bounces + 1,
+            ..s.clone()
+        },
+        PhotonSettings {
+            fg_min_pathlen: s.fg_min_pathlen * 2.0,
+            ..s.clone()
+        },
+        PhotonSettings {
+            micro: microrender::gather::micro::MicroSettings {
+                leaf_rays: s.micro.leaf_rays + 1,
+                ..s.micro.clone()
+            },
+            ..s.clone()
+        },
+    ] {
+        let other = MicroKey::new(CacheKey::new(&scene, &s, 0), &pp, &changed);
+        let e = load(&file, &other).unwrap_err().to_string();
+        assert!(e.contains("the leaves' lighting differs"), "{e}");
+    }
+    let reseeded = MicroKey::new(CacheKey::new(&scene, &s, 1), &pp, &s);
     assert!(
         load(&file, &reseeded)
             .unwrap_err()
@@ -726,7 +745,38 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
     assert!(holes1 <= holes0 + 0.01, "holes {holes0} → {holes1}");
 }
 
-/// Leaves must read the photon maps as the ray-traced gather reads them at its hits: along the
+/// Photon settings from `cli` (over the defaults) and the photon maps they build on `sc`.
+fn photon_maps(
+    sc: &microrender::integrator::SceneContext,
+    cli: &[(&str, &str)],
+) -> (
+    microrender::photon::PhotonSettings,
+    microrender::photon::PhotonMaps,
+) {
+    let cli: Vec<(String, String)> = cli
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+    let (settings, _) = microrender::photon::PhotonSettings::resolve(&[], "test", &cli).unwrap();
+    let maps = microrender::photon::PhotonMaps::build(sc, &settings, 1, true);
+    (settings, maps)
+}
+
+fn gather_context<'a>(
+    sc: &'a microrender::integrator::SceneContext,
+    maps: &'a microrender::photon::PhotonMaps,
+    settings: &'a microrender::photon::PhotonSettings,
+    stats: &'a microrender::gather::GatherStats,
+) -> microrender::gather::GatherContext<'a> {
+    microrender::gather::GatherContext {
+        sc,
+        maps,
+        settings,
+        stats,
+    }
+}
+
+/// Leaves that read the photon maps (`micro_leaf_rays=0`) must read them as the ray-traced gather reads them at its hits: along the
 /// shading normal. The Cornell box with shading normals tilted by 35° (beyond the maps' 25.8°
 /// normal test): read along the faceted geometric normal, leaves miss most radiance-map entries
 /// and fall back to density estimates whose photons fail the same test. Compared pixel by pixel
@@ -734,10 +784,9 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
 /// lookup at the hit. Measured: 1.005 along the shading normal, 0 along the geometric one.
 #[test]
 fn leaves_read_the_photon_maps_along_the_shading_normal() {
-    use microrender::gather::micro::shade_from_photons;
+    use microrender::gather::micro::shade_leaf;
     use microrender::integrator::SceneContext;
     use microrender::integrator::photon::face_forward;
-    use microrender::photon::{PhotonMaps, PhotonSettings};
     let mut s = microrender::scene::cornell::cornell_box();
     // Every face's shading normal tilted 35° off its plane, the same way across the face (its
     // vertices are its own), as a coarse smooth-shaded mesh has it near its facets' edges.
@@ -752,16 +801,14 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
     }
     let accel = Accel::build(&s);
     let sc = SceneContext::new(&s, &accel);
-    let cli: Vec<(String, String)> = [
-        ("diffuse_photons", "200000"),
-        ("diffuse_radius", "25"),
-        ("bounces", "8"),
-    ]
-    .iter()
-    .map(|(a, b)| (a.to_string(), b.to_string()))
-    .collect();
-    let (settings, _) = PhotonSettings::resolve(&[], "test", &cli).unwrap();
-    let maps = PhotonMaps::build(&sc, &settings, 1, true);
+    let (settings, maps) = photon_maps(
+        &sc,
+        &[
+            ("diffuse_photons", "200000"),
+            ("diffuse_radius", "25"),
+            ("bounces", "8"),
+        ],
+    );
     let queries = gather_points(&s, &accel, 200, 5);
     let pp = PointParams {
         points: 100_000,
@@ -823,16 +870,11 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
         sum_leaf / sum_hit
     };
     let stats = microrender::gather::GatherStats::default();
-    let gctx = microrender::gather::GatherContext {
-        sc: &sc,
-        maps: &maps,
-        settings: &settings,
-        stats: &stats,
-    };
-    let along_shading = ratio(&build_hierarchy(&s, &pp, |p| shade_from_photons(&gctx, p)));
+    let gctx = gather_context(&sc, &maps, &settings, &stats);
+    let along_shading = ratio(&build_hierarchy(&s, &pp, |p| shade_leaf(&gctx, p, 0)));
     let along_geometric = ratio(&build_hierarchy(&s, &pp, |p| {
         let faceted = microrender::micro::points::SurfacePoint { ns: p.n, ..*p };
-        shade_from_photons(&gctx, &faceted)
+        shade_leaf(&gctx, &faceted, 0)
     }));
     eprintln!(
         "leaf radiance / ray-traced lookup at the same place: shading normals {along_shading:.4}, geometric {along_geometric:.4}"
@@ -961,8 +1003,18 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
     let (mut rows, mut near) = (0usize, 0usize);
     for line in lines {
         let cols: Vec<&str> = line.split('\t').collect();
-        assert_eq!(cols.len(), 14, "{line}");
+        assert_eq!(cols.len(), 16, "{line}");
         let c: Vec<f64> = cols[..12].iter().map(|v| v.parse().unwrap()).collect();
+        // The owning node's kind and leaf count agree with each other.
+        let leaves: u32 = cols[15].parse().unwrap();
+        match cols[14] {
+            "leaf" | "leaf-clipped" => assert_eq!(leaves, 1, "{line}"),
+            "flat" | "flat-boxed" | "flat-clipped" | "curved" | "curved-boxed" => {
+                assert!(leaves > 1, "{line}")
+            }
+            "-" => assert_eq!(c[4], -1.0, "{line}"),
+            other => panic!("unknown node kind {other}"),
+        }
         let (lobe, i, j) = (c[0] as u32, c[1] as u32, c[2] as u32);
         // The image's left panel shows the table's radiance column.
         let (x, y) = (i * zoom, lobe * (8 * zoom + zoom) + j * zoom);
@@ -981,5 +1033,91 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
     assert!(
         near as f64 >= 0.9 * rows as f64,
         "{near} of {rows} exact leaf hits lie near the traced hit"
+    );
+}
+
+/// Diffuse leaves lit by a gather of their own (`micro_leaf_rays`) carry exactly the light a
+/// close hit of the ray-traced gather gets: a floor (ρ = 0.5) under a directional light at 60°
+/// from the zenith, half of it in the shadow of a black wall, and nothing else. Gather rays meet
+/// only the black wall or escape, and the light is a delta, so every lit leaf must read
+/// ρ/π · E · cos θ and every shadowed one 0, to float precision; the floor's back (one-sided)
+/// reads 0. Leaves that read the radiance map blur the shadow's edge over the photon radius
+/// instead (measured below: their mean relative error).
+#[test]
+fn gathered_leaves_match_the_analytic_light_of_a_shadowed_floor() {
+    use microrender::gather::micro::shade_leaf;
+    use microrender::integrator::SceneContext;
+    use microrender::light::Light;
+    let mut s = Scene::empty("shadowed floor");
+    let rho = 0.5;
+    s.materials.push(microrender::material::Material::diffuse(
+        "floor",
+        Rgb::splat(rho),
+    ));
+    s.materials
+        .push(microrender::material::Material::diffuse("wall", Rgb::ZERO));
+    let floor = [
+        Vec3::new(-1.0, 0.0, -1.0),
+        Vec3::new(1.0, 0.0, -1.0),
+        Vec3::new(1.0, 0.0, 1.0),
+        Vec3::new(-1.0, 0.0, 1.0),
+    ];
+    s.add_mesh(&floor, &[], &[], &[[0, 2, 1], [0, 3, 2]], 0, true);
+    // A wall along z at x = 0, 0.5 high, beside the floor's middle: its shadow falls on x > 0.
+    let wall = [
+        Vec3::new(0.0, 0.0, -2.0),
+        Vec3::new(0.0, 0.0, 2.0),
+        Vec3::new(0.0, 0.5, 2.0),
+        Vec3::new(0.0, 0.5, -2.0),
+    ];
+    s.add_mesh(&wall, &[], &[], &[[0, 1, 2], [0, 2, 3]], 1, true);
+    let theta = 60f32.to_radians();
+    let dir = Vec3::new(theta.sin(), -theta.cos(), 0.0);
+    let e = 2.0;
+    s.lights.push(Light::Directional {
+        dir,
+        irradiance: Rgb::splat(e),
+    });
+    let accel = Accel::build(&s);
+    let sc = SceneContext::new(&s, &accel);
+    let (settings, maps) = photon_maps(
+        &sc,
+        &[("diffuse_photons", "100000"), ("diffuse_radius", "0.1")],
+    );
+    let stats = microrender::gather::GatherStats::default();
+    let gctx = gather_context(&sc, &maps, &settings, &stats);
+    let pts = microrender::micro::points::generate(
+        &s,
+        &PointParams {
+            points: 2_000,
+            ..Default::default()
+        },
+    );
+    let lit = rho / std::f32::consts::PI * e * theta.cos();
+    let (mut checked, mut map_error) = (0usize, 0.0f64);
+    for p in pts
+        .iter()
+        .filter(|p| s.triangles[p.tri as usize].material == 0)
+    {
+        let shadowed = accel.occluded(&Ray::spawn(p.p, p.n, -dir));
+        let expected = if shadowed { 0.0 } else { lit };
+        let gathered = shade_leaf(&gctx, p, 4);
+        for c in gathered.front.to_array() {
+            assert!(
+                (c - expected).abs() < 1e-4 * lit,
+                "leaf at {} ({}): {c}, expected {expected}",
+                p.p,
+                if shadowed { "shadowed" } else { "lit" }
+            );
+        }
+        assert_eq!(gathered.back, Rgb::ZERO, "one-sided floor's back");
+        let from_map = shade_leaf(&gctx, p, 0).front.x;
+        map_error += ((from_map - expected).abs() / lit) as f64;
+        checked += 1;
+    }
+    assert!(checked > 500, "{checked} floor leaves");
+    eprintln!(
+        "{checked} floor leaves: gathered exact; radiance-map leaves off by {:.4} of the lit value on average",
+        map_error / checked as f64
     );
 }

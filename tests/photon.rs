@@ -844,8 +844,9 @@ fn micro_gather_image_matches_path_tracer() {
     eprintln!(
         "ray-traced gather: relMSE {rel_rt:.5} mean {ratio_rt:.4}; micro: relMSE {rel_mi:.5} mean {ratio_mi:.4}"
     );
-    // Measured: micro relMSE 0.0024, mean ratio 1.008; the ray-traced gather 0.0023, 1.006 (at 4
-    // spp both are dominated by direct-light noise). A lost or doubled light path moves the mean
+    // Measured: micro relMSE 0.0023, mean ratio 0.992 (leaves lit by 8 rays; radiance-map
+    // leaves: 0.0024, 1.008); the ray-traced gather 0.0023, 1.000 (at 4 spp both are dominated by
+    // direct-light noise). A lost or doubled light path moves the mean
     // by ≥ 10%; the relMSE bound leaves a factor 3 for seeds and machines.
     assert!((ratio_mi - 1.0).abs() < 0.03, "micro mean ratio {ratio_mi}");
     assert!(rel_mi < 0.008, "micro relMSE {rel_mi}");

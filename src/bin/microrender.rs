@@ -609,7 +609,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                     let key = cache::MicroKey::new(
                         microrender::photon::cache::CacheKey::new(&sc, &settings, a.seed),
                         &settings.micro.params.points,
-                        settings.fg_bounces,
+                        &settings,
                     );
                     let cached = cache::load(file, &key)?;
                     let loaded = cached.is_some();

@@ -4,11 +4,13 @@
 
 use super::raytrace::RayTracedGather;
 use super::{GatherContext, GatherPoint};
+use crate::accel::{Hit, SurfaceHit};
 use crate::cl::micro::{Mapping, MicroGatherCl};
 use crate::cl::{ClError, DeviceChoice};
 use crate::error::{Error, Result};
-use crate::material::BsdfCtx;
-use crate::math::{Rgb, Vec3};
+use crate::integrator::Interaction;
+use crate::material::{BsdfCtx, Material};
+use crate::math::{Ray, Rgb, Vec3};
 use crate::micro::buffer::TraversalStats;
 use crate::micro::hierarchy::{Hierarchy, LeafShade};
 use crate::micro::points::{PointParams, SurfacePoint};
@@ -19,10 +21,15 @@ use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
 use std::sync::Mutex;
 
+/// `micro_leaf_rays`' default: see [`shade_leaf`].
+pub const DEFAULT_LEAF_RAYS: u32 = 8;
+
 /// The microrendering parameters of the photon integrator (`micro_*`, `device`, `cl_*`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MicroSettings {
     pub params: MicroParams,
+    /// Light samples and gather rays per diffuse leaf side; 0: leaves read the photon maps.
+    pub leaf_rays: u32,
     pub device: DeviceChoice,
     pub cl_device: Option<usize>,
     pub mapping: Mapping,
@@ -32,6 +39,7 @@ impl Default for MicroSettings {
     fn default() -> Self {
         MicroSettings {
             params: MicroParams::default(),
+            leaf_rays: DEFAULT_LEAF_RAYS,
             device: DeviceChoice::Auto,
             cl_device: None,
             mapping: Mapping::WorkItem,
@@ -56,6 +64,7 @@ impl MicroSettings {
                 resolution: p.get_i64("micro_resolution") as u32,
                 threshold: p.get_f32("micro_threshold"),
             },
+            leaf_rays: p.get_i64("micro_leaf_rays") as u32,
             device: p.get_str("device").parse().map_err(Error::Param)?,
             cl_device: (cl >= 0).then_some(cl as usize),
             mapping: p.get_str("cl_mapping").parse().map_err(Error::Param)?,
@@ -64,8 +73,14 @@ impl MicroSettings {
 }
 
 /// Leaf shading: outgoing radiance on each side a disc shows (the back of a one-sided surface is
-/// black). Diffuse surfaces give `ρ/π · E` from the photon maps, read as the ray-traced gather
-/// reads it at its hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the density
+/// black). Diffuse surfaces give `ρ/π · E`. With `leaf_rays` > 0 (`micro_leaf_rays`, default
+/// 8), E is gathered at the leaf as the ray-traced gather lights a close hit
+/// ([`RayTracedGather::diffuse_leaving_radiance`](super::raytrace::RayTracedGather::diffuse_leaving_radiance)):
+/// the radiance map read at every leaf put its corner blotches and its blur of bright patches
+/// into every gather point, where the ray-traced gather follows hits closer than
+/// `fg_min_pathlen` on (the living room's micro gather read 1.25 of it, BENCHMARKS 2026-12-17).
+/// With 0, E comes from the photon maps, read as the ray-traced gather
+/// reads it at its far hits ([`PhotonMaps::gathered_radiance`]: the radiance map, else the density
 /// estimate), along the point's shading normal as the ray-traced gather's lookups go. Density
 /// estimates at the discs were 4–5 % darker in Sponza than the radiance map at the same places,
 /// and lookups along the faceted geometric normal failed the map's normal test on smooth-shaded
@@ -75,7 +90,7 @@ impl MicroSettings {
 /// ray-traced gather paths carry on from them, averaged over viewers
 /// ([`RayTracedGather::mean_leaving_radiance`](super::raytrace::RayTracedGather::mean_leaving_radiance),
 /// [`LEAF_VIEWS`] paths).
-pub fn shade_from_photons(ctx: &GatherContext, p: &SurfacePoint) -> LeafShade {
+pub fn shade_leaf(ctx: &GatherContext, p: &SurfacePoint, leaf_rays: u32) -> LeafShade {
     let scene = ctx.sc.scene;
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
     let bctx = BsdfCtx {
@@ -87,14 +102,19 @@ pub fn shade_from_photons(ctx: &GatherContext, p: &SurfacePoint) -> LeafShade {
         if back && !m.two_sided {
             return Rgb::ZERO;
         }
-        if rho.max_element() > 0.0 {
-            let n = if back { -p.ns } else { p.ns };
-            return ctx.maps.gathered_radiance(p.p, n, rho);
-        }
         let bits = p.p.to_array().map(|x| x.to_bits() as u64);
         let seed = hash_u64(bits[0] ^ hash_u64(bits[1] ^ hash_u64(bits[2] ^ p.tri as u64)));
         let mut rng = Pcg32::new(seed, back as u64);
         let gather = RayTracedGather::new(ctx.settings);
+        if rho.max_element() > 0.0 {
+            if leaf_rays == 0 {
+                let n = if back { -p.ns } else { p.ns };
+                return ctx.maps.gathered_radiance(p.p, n, rho);
+            }
+            let white = Material::diffuse("leaf", Rgb::ONE);
+            let it = leaf_interaction(scene, p, back, &white);
+            return gather.diffuse_leaving_radiance(ctx, &it, rho, leaf_rays, &mut rng);
+        }
         gather.mean_leaving_radiance(ctx, p.p, p.n, p.ns, m, &bctx, back, LEAF_VIEWS, &mut rng)
     };
     LeafShade {
@@ -104,7 +124,45 @@ pub fn shade_from_photons(ctx: &GatherContext, p: &SurfacePoint) -> LeafShade {
     }
 }
 
-/// Gather paths per side of a leaf without a diffuse part (see [`shade_from_photons`]).
+/// The surface at leaf `p` seen from its front (or, `back`, its back) along the normal, with
+/// `stand_in` as its material.
+fn leaf_interaction<'a>(
+    scene: &'a Scene,
+    p: &SurfacePoint,
+    back: bool,
+    stand_in: &'a Material,
+) -> Interaction<'a> {
+    let [a, b, c] = scene.tri_vertices(p.tri);
+    // Barycentrics of p in its triangle, for the interpolated normal and UV.
+    let (e1, e2, d) = (b - a, c - a, p.p - a);
+    let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+    let (d1, d2) = (d.dot(e1), d.dot(e2));
+    let det = (d11 * d22 - d12 * d12).max(1e-30);
+    let (b1, b2) = ((d22 * d1 - d12 * d2) / det, (d11 * d2 - d12 * d1) / det);
+    let side = if back { -p.n } else { p.n };
+    let ray = Ray::new(p.p + side, -side);
+    let mut hit = SurfaceHit::new(
+        scene,
+        &ray,
+        &Hit {
+            t: 1.0,
+            tri: p.tri,
+            b1,
+            b2,
+        },
+    );
+    hit.p = p.p;
+    if hit.ng.dot(side) < 0.0 {
+        hit.ng = -hit.ng;
+        hit.ns = -hit.ns;
+        hit.ns_mesh = -hit.ns_mesh;
+    }
+    let mut it = Interaction::new(scene, &ray, hit);
+    it.stand_in = Some(stand_in);
+    it
+}
+
+/// Gather paths per side of a leaf without a diffuse part (see [`shade_leaf`]).
 pub const LEAF_VIEWS: u32 = 16;
 
 pub enum Backend {
@@ -134,7 +192,7 @@ impl MicroGather {
         let hierarchy = match hierarchy {
             Some(h) => h,
             None => crate::micro::build_hierarchy(scene, &settings.params.points, |p| {
-                shade_from_photons(ctx, p)
+                shade_leaf(ctx, p, settings.leaf_rays)
             }),
         };
         let build_seconds = t0.elapsed().as_secs_f64();

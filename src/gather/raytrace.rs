@@ -139,6 +139,58 @@ impl RayTracedGather {
         sum / n as f32
     }
 
+    /// Light leaving a diffuse point as the ray-traced gather lights a hit too close for the
+    /// radiance map: `ρ/π · E + caustics`. The irradiance E is direct light (`rays` light samples,
+    /// each MIS-weighted with a cosine sample) plus `rays` stratified cosine-weighted gather
+    /// paths. They read the radiance map past `fg_min_pathlen` and light closer hits the same way.
+    /// `it` must carry a white Lambertian stand-in (its frame on the side being lit), so that a
+    /// coating or blend over the diffuse part adds nothing. This is what micro-gather leaves store
+    /// by default (`micro_leaf_rays`): the radiance map's blotches in corners and beside bright
+    /// patches would otherwise reach every gather point that sees them, where the ray-traced
+    /// gather follows close hits on.
+    pub fn diffuse_leaving_radiance(
+        &self,
+        ctx: &GatherContext,
+        it: &Interaction,
+        rho: Rgb,
+        rays: u32,
+        rng: &mut Pcg32,
+    ) -> Rgb {
+        let shadows = Shadows::from_settings(ctx.settings);
+        let rot = rng.next_2d();
+        let (mut direct, mut gathered) = (Rgb::ZERO, Rgb::ZERO);
+        let (mut traced, mut lookups) = (0u64, 0u64);
+        for i in 0..rays {
+            direct += direct_light(ctx.sc, it, rng, &shadows);
+            let mut u = Vec2::new(
+                (i as f32 + 0.5) / rays as f32 + rot.x,
+                radical_inverse(0, i as u64) + rot.y,
+            );
+            u -= u.floor();
+            let wi = it.frame.to_world(square_to_cosine_hemisphere(
+                u.min(Vec2::splat(1.0 - f32::EPSILON)),
+            ));
+            if wi.dot(it.hit.ng) <= 0.0 {
+                continue;
+            }
+            // Cosine-weighted: f·cos/pdf = 1 for the white stand-in.
+            gathered += self.trace(
+                ctx,
+                Ray::spawn(it.hit.p, it.hit.ng, wi),
+                rng,
+                (&mut traced, &mut lookups),
+                Emit::Skip,
+                self.bounces,
+                0.0,
+            );
+        }
+        let mut l = rho * (direct + gathered) / rays.max(1) as f32;
+        if !ctx.maps.caustic.is_empty() {
+            l += ctx.maps.caustic_radiance(it.hit.p, it.hit.ns_mesh, rho);
+        }
+        l
+    }
+
     /// Light leaving a point of a surface without a diffuse part (metal, mirror, glass: the
     /// radiance map holds nothing there), on the side its shading normal `ns` faces (`back`: the
     /// other side), averaged over viewers spread cosine-weighted over that side. A point

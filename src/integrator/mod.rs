@@ -91,6 +91,8 @@ pub struct Interaction<'a> {
     pub ctx: BsdfCtx<'a>,
     /// Local direction towards the viewer.
     pub wo: Vec3,
+    /// A material standing in for the triangle's (a leaf's diffuse part, lit as white Lambert).
+    pub stand_in: Option<&'a crate::material::Material>,
 }
 
 impl<'a> Interaction<'a> {
@@ -105,10 +107,13 @@ impl<'a> Interaction<'a> {
                 uv: hit.uv,
             },
             wo,
+            stand_in: None,
         }
     }
-    pub fn material<'s>(&self, scene: &'s Scene) -> &'s crate::material::Material {
-        &scene.materials[scene.triangles[self.hit.tri as usize].material as usize]
+    pub fn material<'s>(&'s self, scene: &'s Scene) -> &'s crate::material::Material {
+        self.stand_in.unwrap_or_else(|| {
+            &scene.materials[scene.triangles[self.hit.tri as usize].material as usize]
+        })
     }
 }
 

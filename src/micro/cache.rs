@@ -5,6 +5,7 @@
 use super::hierarchy::Hierarchy;
 use super::points::PointParams;
 use crate::error::{Error, Result};
+use crate::photon::PhotonSettings;
 use crate::photon::cache::CacheKey;
 use std::path::Path;
 
@@ -12,9 +13,10 @@ use std::path::Path;
 /// read the radiance map; 3: discs in their triangles' planes; 5: discs clipped at feature
 /// edges; 6: leaves lit along their shading normals; 7: points thinned by opacity masks, none on
 /// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed;
-/// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box), so
-/// an older cache is refused rather than silently reused.
-const HEADER: &[u8; 8] = b"MRMICR10";
+/// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box;
+/// 11: diffuse leaves lit by a gather of their own), so an older cache is refused rather than
+/// silently reused.
+const HEADER: &[u8; 8] = b"MRMICR11";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {
@@ -24,15 +26,39 @@ pub struct MicroKey {
     pub density: Option<f32>,
     pub candidates: u32,
     pub radius_factor: f32,
-    /// Leaves without a diffuse part are lit by gather paths of this many bounces.
+    /// How the leaves were lit besides the photon maps: gather paths of `fg_bounces` bounces
+    /// (leaves without a diffuse part; with `micro_leaf_rays` > 0 every leaf), continued below
+    /// `fg_min_pathlen`, direct light through `transparent_shadows`/`shadow_depth`.
+    pub leaf_lighting: LeafLighting,
+}
+
+/// The parameters a leaf's light depends on beyond the photon maps (see [`MicroKey`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LeafLighting {
     pub fg_bounces: u32,
+    pub fg_min_pathlen: f32,
+    pub leaf_rays: u32,
+    pub transparent_shadows: bool,
+    pub shadow_depth: u32,
+}
+
+impl LeafLighting {
+    pub fn new(s: &PhotonSettings) -> Self {
+        LeafLighting {
+            fg_bounces: s.fg_bounces,
+            fg_min_pathlen: s.fg_min_pathlen,
+            leaf_rays: s.micro.leaf_rays,
+            transparent_shadows: s.transparent_shadows,
+            shadow_depth: s.shadow_depth,
+        }
+    }
 }
 
 impl MicroKey {
-    pub fn new(photons: CacheKey, p: &PointParams, fg_bounces: u32) -> Self {
+    pub fn new(photons: CacheKey, p: &PointParams, s: &PhotonSettings) -> Self {
         MicroKey {
             photons,
-            fg_bounces,
+            leaf_lighting: LeafLighting::new(s),
             points: p.points,
             density: p.density,
             candidates: p.candidates,
@@ -67,10 +93,21 @@ pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
                 k.points, k.density, k.candidates, k.radius_factor, key.points, key.density, key.candidates, key.radius_factor
             ));
         }
-        if k.fg_bounces != key.fg_bounces {
+        if k.leaf_lighting != key.leaf_lighting {
+            let show = |l: &LeafLighting| {
+                format!(
+                    "fg_bounces {}, fg_min_pathlen {}, micro_leaf_rays {}, transparent_shadows {}, shadow_depth {}",
+                    l.fg_bounces,
+                    l.fg_min_pathlen,
+                    l.leaf_rays,
+                    l.transparent_shadows,
+                    l.shadow_depth
+                )
+            };
             what.push(format!(
-                "fg_bounces differs (cache: {}, now: {})",
-                k.fg_bounces, key.fg_bounces
+                "the leaves' lighting differs (cache: {}; now: {})",
+                show(&k.leaf_lighting),
+                show(&key.leaf_lighting)
             ));
         }
         return Err(bad(format!(

@@ -79,8 +79,10 @@ pub struct MicrobufferDebug {
     pub table: String,
 }
 
-/// Header of [`MicrobufferDebug::table`]; radiances are luminances.
-pub const TABLE_HEADER: &str = "lobe\ti\tj\tweight\tnode\tdepth\tradiance\texact_leaf\texact_depth\texact_radiance\ttraced_depth\ttraced_radiance\texact_material\ttraced_material\n";
+/// Header of [`MicrobufferDebug::table`]; radiances are luminances. `node_kind` is the owning
+/// node's proxy (leaf, flat or curved; clipped at a rim or cut to its box), `node_leaves` its
+/// number of leaves.
+pub const TABLE_HEADER: &str = "lobe\ti\tj\tweight\tnode\tdepth\tradiance\texact_leaf\texact_depth\texact_radiance\ttraced_depth\ttraced_radiance\texact_material\ttraced_material\tnode_kind\tnode_leaves\n";
 
 /// One gather point's micro-buffers as an image: per lobe a row of two R×R panels, the buffer's
 /// node radiance (left) and `reference(origin, direction)` for the same pixel directions (right),
@@ -107,6 +109,31 @@ pub fn microbuffer_image(
     for (k, node) in h.leaf_nodes().into_iter().enumerate() {
         point_of.insert(node, k);
     }
+    // Node → its leaf count, and what kind of proxy it is splatted as.
+    let mut leaves_of = std::collections::HashMap::new();
+    h.visit(|i, n, _| {
+        leaves_of.insert(i, n);
+    });
+    let kind = |node: u32| {
+        let Some(n) = h.nodes.get(node as usize) else {
+            return "-";
+        };
+        let flat = n.cone_cos >= super::hierarchy::FLAT_CONE_COS;
+        let boxed = super::hierarchy::has_box(n.flags);
+        match (
+            leaves_of.get(&node) == Some(&1),
+            flat,
+            n.flags & super::hierarchy::NODE_CLIPPED != 0,
+        ) {
+            (true, _, false) => "leaf",
+            (true, _, true) => "leaf-clipped",
+            (false, true, true) => "flat-clipped",
+            (false, true, false) if boxed => "flat-boxed",
+            (false, true, false) => "flat",
+            (false, false, _) if boxed => "curved-boxed",
+            (false, false, _) => "curved",
+        }
+    };
     let material_name = |m: u32| {
         scene
             .materials
@@ -163,7 +190,7 @@ pub fn microbuffer_image(
                 });
                 let _ = writeln!(
                     table,
-                    "{row}\t{i}\t{j}\t{:.4}\t{}\t{:.4}\t{:.4}\t{}\t{exact_depth:.4}\t{:.4}\t{:.4}\t{:.4}\t{}\t{}",
+                    "{row}\t{i}\t{j}\t{:.4}\t{}\t{:.4}\t{:.4}\t{}\t{exact_depth:.4}\t{:.4}\t{:.4}\t{:.4}\t{}\t{}\t{}\t{}",
                     luminance(buf.weight[k]),
                     id(buf.index[k]),
                     buf.depth[k],
@@ -174,6 +201,8 @@ pub fn microbuffer_image(
                     luminance(traced.radiance),
                     material_name(exact_material),
                     material_name(traced.material),
+                    kind(buf.index[k]),
+                    leaves_of.get(&buf.index[k]).copied().unwrap_or(0),
                 );
             }
             for (panel, c) in [(0u32, micro), (1, traced.radiance)] {
