@@ -603,6 +603,16 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             }
             let st = &maps.stats;
             let mut notes = vec![];
+            // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
+            // a while, so say what is happening (unless a cache will serve it).
+            let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
+            let cache_file = a.micro_cache.as_ref().filter(|f| f.exists());
+            if micro && !a.quiet && cache_file.is_none() {
+                eprintln!(
+                    "building the point hierarchy (diffuse leaves lit by {} rays each; --micro-cache keeps it)…",
+                    settings.micro.leaf_rays
+                );
+            }
             let gather = match (&a.micro_cache, settings.final_gather_method) {
                 (Some(file), microrender::photon::GatherMethod::Micro) => {
                     use microrender::micro::cache;
