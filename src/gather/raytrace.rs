@@ -23,6 +23,15 @@ use crate::scene::NO_LIGHT;
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
 
+/// Sample `i` of `n` of a Hammersley set shifted by `rot` (toroidally), inside [0, 1)².
+fn rotated_hammersley(i: u32, n: u32, rot: Vec2) -> Vec2 {
+    let u = Vec2::new(
+        (i as f32 + 0.5) / n as f32 + rot.x,
+        radical_inverse(0, i as u64) + rot.y,
+    );
+    (u - u.floor()).min(Vec2::splat(1.0 - f32::EPSILON))
+}
+
 #[derive(Clone, Debug)]
 pub struct RayTracedGather {
     pub samples: u32,
@@ -96,13 +105,7 @@ impl RayTracedGather {
         let n = self.samples;
         let mut sum = Rgb::ZERO;
         for i in 0..n {
-            let mut u = Vec2::new(
-                (i as f32 + 0.5) / n as f32 + rot.x,
-                radical_inverse(0, i as u64) + rot.y,
-            );
-            u.x -= u.x.floor();
-            u.y -= u.y.floor();
-            let u = u.min(Vec2::splat(1.0 - f32::EPSILON));
+            let u = rotated_hammersley(i, n, rot);
             let lobe = if nl == 1 {
                 0
             } else {
@@ -162,14 +165,11 @@ impl RayTracedGather {
         let (mut traced, mut lookups) = (0u64, 0u64);
         for i in 0..rays {
             direct += direct_light(ctx.sc, it, rng, &shadows);
-            let mut u = Vec2::new(
-                (i as f32 + 0.5) / rays as f32 + rot.x,
-                radical_inverse(0, i as u64) + rot.y,
-            );
-            u -= u.floor();
-            let wi = it.frame.to_world(square_to_cosine_hemisphere(
-                u.min(Vec2::splat(1.0 - f32::EPSILON)),
-            ));
+            let wi = it
+                .frame
+                .to_world(square_to_cosine_hemisphere(rotated_hammersley(
+                    i, rays, rot,
+                )));
             if wi.dot(it.hit.ng) <= 0.0 {
                 continue;
             }
