@@ -21,9 +21,6 @@ use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
 use std::sync::Mutex;
 
-/// `micro_leaf_rays`' default: see [`shade_leaf`].
-pub const DEFAULT_LEAF_RAYS: u32 = 8;
-
 /// The microrendering parameters of the photon integrator (`micro_*`, `device`, `cl_*`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MicroSettings {
@@ -36,14 +33,9 @@ pub struct MicroSettings {
 }
 
 impl Default for MicroSettings {
+    /// The parameter table's defaults (one source of truth with `--param`).
     fn default() -> Self {
-        MicroSettings {
-            params: MicroParams::default(),
-            leaf_rays: DEFAULT_LEAF_RAYS,
-            device: DeviceChoice::Auto,
-            cl_device: None,
-            mapping: Mapping::WorkItem,
-        }
+        crate::photon::PhotonSettings::default().micro
     }
 }
 
