@@ -112,18 +112,19 @@ fn queries(scene: &Scene, n: usize) -> Vec<MicroQuery> {
     out
 }
 
-/// CPU and OpenCL gathers of the same lobe tasks of `scene`: at most 1 % of the tasks may differ
-/// by more than 1e-3 (relative to the task's largest channel, floored at 1e-3), and the totals
-/// agree to 1e-3; most tasks must gather something.
-fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping)]) {
-    for &(res, mapping) in runs {
+/// CPU and OpenCL gathers of the same lobe tasks of `scene`, at resolution, mapping and
+/// threshold: at most 1 % of the tasks may differ by more than 1e-3 (relative to the task's
+/// largest channel, floored at 1e-3), and the totals agree to 1e-3; most tasks must gather
+/// something.
+fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping, f32)]) {
+    for &(res, mapping, threshold) in runs {
         let params = MicroParams {
             points: PointParams {
                 points: 40_000,
                 ..Default::default()
             },
             resolution: res,
-            threshold: 1.0,
+            threshold,
         };
         let h = build_hierarchy(scene, &params.points, |p| LeafShade {
             front: field(p.p),
@@ -153,7 +154,7 @@ fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapp
         }
         let nonzero = cpu.iter().filter(|c| c.max_element() > 0.0).count();
         eprintln!(
-            "{label} R={res} {mapping:?}: worst relative difference {worst:.2e}, {off} of {} tasks above 1e-3 ({nonzero} nonzero)",
+            "{label} R={res} {mapping:?} threshold {threshold}: worst relative difference {worst:.2e}, {off} of {} tasks above 1e-3 ({nonzero} nonzero)",
             tasks.len()
         );
         // A test that compares zeros proves nothing.
@@ -184,9 +185,12 @@ fn opencl_gather_matches_cpu_gather_on_the_same_tasks() {
         &scene,
         "diffuse",
         &[
-            (8u32, Mapping::WorkItem),
-            (16, Mapping::WorkItem),
-            (16, Mapping::LocalMemory),
+            (8u32, Mapping::WorkItem, 1.0),
+            (16, Mapping::WorkItem, 1.0),
+            (16, Mapping::LocalMemory, 1.0),
+            // Coarse nodes spread over several pixels: their boxes and coverage discs.
+            (8, Mapping::WorkItem, 16.0),
+            (16, Mapping::LocalMemory, 16.0),
         ],
     );
 }
@@ -258,7 +262,7 @@ fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
         &dev,
         &scene,
         "conductor GGX / rough plastic / conductor Beckmann",
-        &[(8, Mapping::WorkItem), (16, Mapping::LocalMemory)],
+        &[(8, Mapping::WorkItem, 1.0), (16, Mapping::LocalMemory, 1.0)],
     );
     scene.materials[0].bsdf = plastic(0.3, Microfacet::Beckmann, false);
     scene.materials[1].bsdf = blend(conductor(0.15, Microfacet::Ggx), oren_nayar(), 0.4);
@@ -267,7 +271,7 @@ fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
         &dev,
         &scene,
         "rough plastic Beckmann / blend / smooth plastic",
-        &[(16, Mapping::WorkItem)],
+        &[(16, Mapping::WorkItem, 1.0)],
     );
 }
 
@@ -291,7 +295,7 @@ fn opencl_gather_matches_cpu_gather_on_a_transmissive_material() {
         &dev,
         &scene,
         "rough dielectric",
-        &[(8, Mapping::WorkItem), (16, Mapping::WorkItem)],
+        &[(8, Mapping::WorkItem, 1.0), (16, Mapping::WorkItem, 1.0)],
     );
 }
 
