@@ -745,6 +745,78 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
     assert!(holes1 <= holes0 + 0.01, "holes {holes0} → {holes1}");
 }
 
+/// A floor meeting a wall, and a gather point on the floor 0.9 mm from the wall: the wall fills
+/// half its hemisphere from a millimetre away. Its flat nodes once counted as seen edge-on (the
+/// tolerance meant for the gather point's own plane, a thousandth of their radius plus twice
+/// `ray_epsilon`, exceeds 0.9 mm here), so parts of the wall vanished and rays went through it:
+/// in the living room, a ceiling moulding against its wall read 0.71 where ray tracing reads
+/// 0.035.
+#[test]
+fn a_wall_a_millimetre_from_the_gather_point_is_seen() {
+    use microrender::micro::hierarchy::Hierarchy;
+    let mut s = Scene::empty("corner");
+    s.materials.push(microrender::material::Material::diffuse(
+        "corner",
+        Rgb::splat(0.5),
+    ));
+    // Floor z = 0 over [0, 8]², wall y = 0 over x ∈ [0, 8], z ∈ [0, 3]: a room's size, so that
+    // the old tolerance (ray_epsilon at x ≈ 5 and a thousandth of metre-sized nodes) exceeds
+    // the 0.9 mm.
+    let pos = [
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::new(8.0, 0.0, 0.0),
+        Vec3::new(8.0, 8.0, 0.0),
+        Vec3::new(0.0, 8.0, 0.0),
+        Vec3::new(0.0, 0.0, 3.0),
+        Vec3::new(8.0, 0.0, 3.0),
+    ];
+    // The wall's normal faces the gather point: seen from behind, its leaves at point-blank
+    // range would be skipped as overhangs, which is another rule.
+    s.add_mesh(
+        &pos,
+        &[],
+        &[],
+        &[[0, 1, 2], [0, 2, 3], [0, 5, 1], [0, 4, 5]],
+        0,
+        true,
+    );
+    let (pts, shade) = white_two_sided_points(&s, 8);
+    let h = Hierarchy::build(pts, &shade);
+    let mut rng = Pcg32::new(2, 8);
+    let mut buf = MicroBuffer::new(8);
+    let mut stats = TraversalStats::default();
+    let (mut toward_wall, mut holes) = (0usize, 0usize);
+    for _ in 0..50 {
+        let x = Vec3::new(
+            1.0 + 2.0 * rng.next_f32(),
+            0.0009,
+            ray_epsilon(Vec3::splat(4.0)),
+        );
+        let lq = facing_query(&s, x, Vec3::Z);
+        buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
+        buffer::traverse(&h, &lq, 16.0, &mut buf, &mut stats);
+        for k in 0..64 {
+            let d = buf.dir[k];
+            // Rays meeting the wall's plane well inside the wall.
+            if buf.weight[k] == Rgb::ZERO || d.y >= -0.05 {
+                continue;
+            }
+            let p = x + d * (-x.y / d.y);
+            if p.x > 0.1 && p.x < 7.9 && p.z < 2.9 {
+                toward_wall += 1;
+                holes += (buf.index[k] == NO_NODE) as usize;
+            }
+        }
+    }
+    let holes = holes as f64 / toward_wall as f64;
+    eprintln!("corner: {toward_wall} rays toward the wall, {holes:.4} holes");
+    assert!(toward_wall > 500, "{toward_wall} rays");
+    // Measured: 0.496 with the old tolerance, 0.397 now. Most of the rest meet the wall within
+    // millimetres of the corner line, where its leaves stand clipped at the feature edge: a
+    // separate matter, not this test's.
+    assert!(holes < 0.45, "the wall is missing from {holes} of its rays");
+}
+
 /// Photon settings from `cli` (over the defaults) and the photon maps they build on `sc`.
 fn photon_maps(
     sc: &microrender::integrator::SceneContext,

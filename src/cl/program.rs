@@ -7,7 +7,7 @@ use super::{ClDevice, ClError, ClResult, api};
 use crate::material::Material;
 use crate::material::gpu::{ClSnippet, GpuMaterial};
 use crate::micro::buffer::{
-    DEPTH_TIE, MAX_POST, MAX_STACK, NO_NODE, OVERHANG_FACING, OVERHANG_RADII,
+    DEPTH_TIE, EDGE_ON_OWN_PLANE, MAX_POST, MAX_STACK, NO_NODE, OVERHANG_FACING, OVERHANG_RADII,
 };
 use crate::micro::hierarchy::{BOX_STEPS, FLAT_CONE_COS, NODE_CLIPPED, NODE_TWO_SIDED, Node};
 use crate::micro::task::LobeTask;
@@ -103,7 +103,7 @@ pub fn micro_program(
     p.push(
         "<defines>",
         &format!(
-            "#define RES {res}\n#define MAX_POST {MAX_POST}\n#define MAX_STACK {MAX_STACK}\n#define FLAT_CONE_COS {FLAT_CONE_COS:.7}f\n#define NODE_TWO_SIDED {NODE_TWO_SIDED}u\n#define NODE_CLIPPED {NODE_CLIPPED}u\n#define BOX_STEPS {BOX_STEPS}u\n#define NO_NODE {NO_NODE}u\n#define DEPTH_TIE {DEPTH_TIE:.9}f\n#define OVERHANG_RADII {OVERHANG_RADII:.3}f\n#define OVERHANG_FACING {OVERHANG_FACING:.3}f\n"
+            "#define RES {res}\n#define MAX_POST {MAX_POST}\n#define MAX_STACK {MAX_STACK}\n#define FLAT_CONE_COS {FLAT_CONE_COS:.7}f\n#define NODE_TWO_SIDED {NODE_TWO_SIDED}u\n#define NODE_CLIPPED {NODE_CLIPPED}u\n#define BOX_STEPS {BOX_STEPS}u\n#define NO_NODE {NO_NODE}u\n#define DEPTH_TIE {DEPTH_TIE:.9}f\n#define OVERHANG_RADII {OVERHANG_RADII:.3}f\n#define OVERHANG_FACING {OVERHANG_FACING:.3}f\n#define EDGE_ON_OWN_PLANE {EDGE_ON_OWN_PLANE:.4}f\n"
         ),
     );
     let mut typedefs = String::new();

@@ -231,6 +231,10 @@ pub fn sphere_solid_angle(r: f32, d: f32) -> f32 {
     2.0 * PI * s * s / (1.0 + (1.0 - s * s).max(0.0).sqrt())
 }
 
+/// A flat node whose axis makes at least this cosine with the gather point's hemisphere lies in
+/// the gather point's own plane for [`culled`]'s edge-on test.
+pub const EDGE_ON_OWN_PLANE: f32 = 0.9;
+
 /// True when the node cannot be seen from `x` in hemisphere `hemi`: entirely below the horizon,
 /// flat and seen exactly edge-on (the gather point's own plane), or back-facing (one-sided only).
 #[inline]
@@ -242,8 +246,15 @@ pub fn culled(node: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
     }
     let a = node.axis();
     if node.cone_cos >= FLAT_CONE_COS {
-        // The gather point sits `ray_epsilon` off its surface; allow for that and for rounding.
-        let eps = 1e-3 * node.radius + 2.0 * crate::math::ray_epsilon(x);
+        // The gather point sits `ray_epsilon` off its own surface; allow for that and for
+        // rounding there. Any other plane counts only when the point lies in it to rounding: a
+        // wall met at a corner a millimetre away fills half the buffer, and culling it let the
+        // rooms behind shine through (living room, a ceiling moulding 0.9 mm from its wall).
+        let eps = if a.dot(hemi).abs() >= EDGE_ON_OWN_PLANE {
+            1e-3 * node.radius + 2.0 * crate::math::ray_epsilon(x)
+        } else {
+            1e-5 * node.radius
+        };
         if (x - c).dot(a).abs() <= node.slab + eps {
             return true;
         }

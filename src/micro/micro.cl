@@ -55,7 +55,9 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
     if (dot(v, hemi) < -node->radius) return 1;
     float3 a = gld3(node->axis);
     if (node->cone_cos >= FLAT_CONE_COS) {
-        float eps = 1e-3f * node->radius + 2.0f * ray_epsilon(x);
+        // Twin of buffer::culled: own plane (ray_epsilon off it) or any other plane to rounding.
+        float eps = fabs(dot(a, hemi)) >= EDGE_ON_OWN_PLANE ? 1e-3f * node->radius + 2.0f * ray_epsilon(x)
+                                                            : 1e-5f * node->radius;
         if (fabs(dot(x - c, a)) <= node->slab + eps) return 1;
     }
     if ((node->flags & NODE_TWO_SIDED) == 0 && d > node->radius) {
