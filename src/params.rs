@@ -30,7 +30,9 @@ const fn int(min: i64, max: i64) -> Kind {
 const fn float(min: f64, max: f64) -> Kind {
     Kind::Float { min, max }
 }
-const BIG: i64 = 1 << 40;
+/// Most photon paths a map may be asked for: each stored photon takes about 32 bytes and a path
+/// stores several, so 2³⁰ paths already need tens of GB (10¹¹ ran out of memory silently).
+const MAX_PHOTONS: i64 = 1 << 30;
 
 /// YafaRay `photonmapping` (v4 names and defaults; v3 names as aliases). Radii and path lengths are
 /// in scene units.
@@ -46,7 +48,7 @@ pub const PHOTON: &[ParamDef] = &[
         name: "diffuse_photons",
         aliases: &["photons"],
         default: "100000",
-        kind: int(0, BIG),
+        kind: int(0, MAX_PHOTONS),
         help: "photon paths emitted from the lights for the diffuse map",
     },
     ParamDef {
@@ -74,7 +76,7 @@ pub const PHOTON: &[ParamDef] = &[
         name: "caustic_photons",
         aliases: &["cPhotons"],
         default: "500000",
-        kind: int(0, BIG),
+        kind: int(0, MAX_PHOTONS),
         help: "photon paths emitted from the lights for the caustic map",
     },
     ParamDef {

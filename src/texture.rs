@@ -33,6 +33,10 @@ pub(crate) fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// Largest texture accepted, in texels (16384², a 16K environment map): a small PNG can declare
+/// a huge image, and a 20000² one took 11 GB to load.
+pub const MAX_TEXELS: usize = 1 << 28;
+
 impl Image {
     pub fn constant(c: Rgb) -> Self {
         Image {
@@ -76,6 +80,16 @@ impl Image {
                 msg: "empty image".into(),
             });
         }
+        if w * h > MAX_TEXELS {
+            return Err(Error::Image {
+                path: path.into(),
+                msg: format!(
+                    "{w}×{h} texels: more than the {MAX_TEXELS} a texture may have (it would take \
+                     {} GiB as linear colour)",
+                    (w * h * 28) >> 30
+                ),
+            });
+        }
         let data = img.into_rgba32f();
         let decode = |v: f32| {
             if !float && cs == ColorSpace::Srgb {
@@ -86,12 +100,21 @@ impl Image {
         };
         let mut rgb = Vec::with_capacity(w * h);
         let mut alpha = Vec::with_capacity(if has_alpha { w * h } else { 0 });
+        let mut non_finite = 0usize;
         for p in data.pixels() {
             let c = Rgb::new(decode(p[0]), decode(p[1]), decode(p[2]));
-            rgb.push(if c.is_finite() { c } else { Rgb::ZERO });
+            non_finite += !(c.is_finite() && p[3].is_finite()) as usize;
+            rgb.push(c);
             if has_alpha {
                 alpha.push(p[3]);
             }
+        }
+        if non_finite > 0 {
+            // Read as black, they took whole textured surfaces' light away without a word.
+            return Err(Error::Image {
+                path: path.into(),
+                msg: format!("{non_finite} of {} texels are NaN or infinite", w * h),
+            });
         }
         Ok(Image {
             width: w,
@@ -220,5 +243,34 @@ impl Tex {
                 )
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A float image with one NaN texel, as an EXR in memory.
+    fn exr_with_nan() -> Vec<u8> {
+        let mut img = image::Rgb32FImage::from_pixel(2, 2, image::Rgb([0.5, 0.5, 0.5]));
+        img.put_pixel(1, 0, image::Rgb([f32::NAN, 0.5, 0.5]));
+        let mut out = std::io::Cursor::new(Vec::new());
+        image::DynamicImage::ImageRgb32F(img)
+            .write_to(&mut out, image::ImageFormat::OpenExr)
+            .unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn nan_texels_are_an_error_naming_the_file() {
+        // They read as black before, taking a textured surface's light away without a word.
+        let e = Image::decode(&exr_with_nan(), Path::new("t.exr"), ColorSpace::Linear)
+            .err()
+            .expect("an image with a NaN texel loaded");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("t.exr") && msg.contains("1 of 4 texels"),
+            "{msg}"
+        );
     }
 }

@@ -489,6 +489,34 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
     let mut d = doc.clone();
     d["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = json!(1);
     let _ = err_msg(load_doc(&d, "postype"));
+    // Each of these loaded before as a silently different scene.
+    let mut d = doc.clone();
+    d["accessors"][0]["byteOffset"] = json!(3);
+    d["bufferViews"][0]["byteLength"] = json!(40);
+    let m = err_msg(load_doc(&d, "misaligned"));
+    assert!(m.contains("not a multiple of the component size"), "{m}");
+    let mut d = doc.clone();
+    d["accessors"][2]["count"] = json!(2);
+    let m = err_msg(load_doc(&d, "two_indices"));
+    assert!(m.contains("not a multiple of 3"), "{m}");
+    let mut d = doc.clone();
+    d["nodes"] = json!([{"mesh": 0, "rotation": [0.0, 0.0, 0.0, 0.0]}]);
+    let m = err_msg(load_doc(&d, "zero_quaternion"));
+    assert!(m.contains("not a unit quaternion"), "{m}");
+    let mut d = doc.clone();
+    d["nodes"] = json!([{"mesh": 0}, {"camera": 0}]);
+    d["scenes"] = json!([{"nodes": [0, 1]}]);
+    d["cameras"] = json!([{"type": "orthographic", "orthographic": {"xmag": 0.0, "ymag": 0.0, "znear": 0.1, "zfar": 10.0}}]);
+    let m = err_msg(load_doc(&d, "ortho_zero"));
+    assert!(m.contains("must not be zero"), "{m}");
+    let mut d = doc.clone();
+    d["nodes"] = json!([{"mesh": 0}, {"extensions": {"KHR_lights_punctual": {"light": 0}}}]);
+    d["scenes"] = json!([{"nodes": [0, 1]}]);
+    d["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+    d["extensions"] =
+        json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": -100.0}]}});
+    let m = err_msg(load_doc(&d, "negative_light"));
+    assert!(m.contains("must not be negative"), "{m}");
 }
 
 #[test]

@@ -693,6 +693,83 @@ fn missing_mesh_file_names_line() {
     assert_err_at(&e, &p, 3, "gone.obj");
 }
 
+/// A standalone OBJ with its MTL in a fresh folder; returns the OBJ's path.
+fn obj_with_mtl(name: &str, obj_tail: &str, mtl: &str) -> PathBuf {
+    let dir = tmpdir(name);
+    write(&dir, "m.mtl", mtl);
+    write(
+        &dir,
+        "s.obj",
+        &format!("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\n{obj_tail}usemtl A\nf 1 2 3\n"),
+    )
+}
+
+#[test]
+fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
+    // One number is the MTL spec's grey (tobj panicked on it); two or none are errors.
+    let ok = obj_with_mtl("kd1", "", "newmtl A\nKd 0.5\n");
+    let sc = load(&ok, &LoadOptions::default()).unwrap();
+    let m = &sc.materials[sc.triangles[0].material as usize];
+    let bctx = microrender::material::BsdfCtx {
+        images: &sc.images,
+        uv: microrender::math::Vec2::ZERO,
+    };
+    assert_eq!(m.diffuse_reflectance(&bctx), Rgb::splat(0.5));
+    for (case, mtl, line, needle) in [
+        ("kd2", "newmtl A\nKd 0.5 0.5\n", 2, "`Kd` needs one number"),
+        (
+            "ke0",
+            "newmtl A\nKd 1 1 1\nKe\n",
+            3,
+            "`Ke` needs one number",
+        ),
+        ("ns", "newmtl A\nNs\n", 2, "`Ns` needs a number"),
+        ("map", "newmtl A\nmap_Kd\n", 2, "without a file name"),
+    ] {
+        let obj = obj_with_mtl(case, "", mtl);
+        let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+        assert_err_at(&e, &obj.with_file_name("m.mtl"), line, needle);
+    }
+    let obj = obj_with_mtl("ni", "", "newmtl A\nillum 7\nNi -1.5\n");
+    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("'A'") && e.contains("Ni -1.5"), "{e}");
+    // NaN texture coordinates blackened a textured floor; short vertex lines had no line.
+    let obj = obj_with_mtl(
+        "vtnan",
+        "vt nan inf\nf 1/2 2/2 3/2\n",
+        "newmtl A\nKd 1 1 1\n",
+    );
+    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    assert_err_at(&e, &obj, 6, "not finite");
+    let obj = obj_with_mtl("v2", "v 1 2\n", "newmtl A\nKd 1 1 1\n");
+    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    assert_err_at(&e, &obj, 6, "`v` needs 3 numbers");
+    // A `usemtl` the MTL does not define falls back with a warning naming it.
+    let obj = obj_with_mtl("unknown", "", "newmtl B\nKd 1 1 1\n");
+    let sc = load(&obj, &LoadOptions::default()).unwrap();
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("usemtl A") && w.contains(":6:")),
+        "{:?}",
+        sc.warnings
+    );
+}
+
+#[test]
+fn deeply_nested_bsdfs_and_a_zero_up_vector_are_errors() {
+    let open: String = "<bsdf type=\"twosided\">".repeat(10_000);
+    let close: String = "</bsdf>".repeat(10_000);
+    let body = format!("<shape type=\"rectangle\">{open}<bsdf type=\"diffuse\"/>{close}</shape>");
+    let (e, _) = load_err("nested", &scene_xml(&body), &[]);
+    assert!(e.contains("nested more than 64 deep"), "{e}");
+    let xml = "<scene version=\"3.0.0\">\n<sensor type=\"perspective\"><transform name=\"to_world\">\n\
+               <lookat origin=\"0,0,5\" target=\"0,0,0\" up=\"0,0,0\"/></transform></sensor>\n\
+               <shape type=\"rectangle\"/><emitter type=\"constant\"/></scene>\n";
+    let (e, p) = load_err("upzero", xml, &[]);
+    assert_err_at(&e, &p, 3, "up must not be zero");
+}
+
 #[test]
 fn bad_obj_index_names_obj_line() {
     let dir = tmpdir("objidx");

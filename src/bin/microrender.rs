@@ -246,6 +246,7 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
         cpu_points: a.cpu_points,
         seed: 1,
     };
+    check_bench(&cfg, &[&a.out, &a.markdown])?;
     let report = microrender::bench::run(&cfg, &|l| eprintln!("{l}"))?;
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", a.out.display()))?;
@@ -254,6 +255,62 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
         .with_context(|| format!("writing {}", a.markdown.display()))?;
     println!("{md}");
     Ok(0)
+}
+
+/// The bench's ranges, checked before any work: an empty list or a zero count measured nothing
+/// and printed NaN or 0 as if it were a figure.
+fn check_bench(c: &microrender::bench::BenchConfig, outputs: &[&PathBuf]) -> Result<()> {
+    let bad = |m: String| -> Result<()> { Err(Usage(m).into()) };
+    if !(1..=8192).contains(&c.width) || !(1..=8192).contains(&c.height) {
+        return bad(format!(
+            "--gather {}x{}: each side must be 1…8192",
+            c.width, c.height
+        ));
+    }
+    let lists: [(&str, Vec<u64>, u64, u64); 3] = [
+        (
+            "points",
+            c.points.iter().map(|&x| x as u64).collect(),
+            1,
+            1 << 31,
+        ),
+        (
+            "res",
+            c.resolutions.iter().map(|&x| x as u64).collect(),
+            4,
+            32,
+        ),
+        (
+            "fg-samples",
+            c.fg_samples.iter().map(|&x| x as u64).collect(),
+            1,
+            1 << 20,
+        ),
+    ];
+    for (flag, values, lo, hi) in lists {
+        if values.is_empty() {
+            return bad(format!("--{flag}: no value given"));
+        }
+        if let Some(v) = values.iter().find(|v| !(lo..=hi).contains(*v)) {
+            return bad(format!("--{flag} {v}: must be {lo}…{hi}"));
+        }
+    }
+    for (flag, v) in [
+        ("cpu-points", c.cpu_points),
+        ("check-points", c.check_points),
+        ("reference-samples", c.reference_samples as usize),
+    ] {
+        if v == 0 {
+            return bad(format!("--{flag} 0: must be at least 1"));
+        }
+    }
+    for out in outputs {
+        let dir = out.parent().filter(|d| !d.as_os_str().is_empty());
+        if dir.is_some_and(|d| !d.is_dir()) {
+            return bad(format!("{}: its folder does not exist", out.display()));
+        }
+    }
+    Ok(())
 }
 
 /// A command-line mistake: reported like any error, but exits with status 2.
@@ -269,6 +326,12 @@ impl std::fmt::Display for Usage {
 impl std::error::Error for Usage {}
 
 /// `--debug-view points` and `--debug-microbuffer X,Y`.
+/// `X,Y` as a pixel position.
+fn parse_pixel(xy: &str) -> Option<(u32, u32)> {
+    let (x, y) = xy.split_once(',')?;
+    Some((x.trim().parse().ok()?, y.trim().parse().ok()?))
+}
+
 fn debug_views(
     a: &RenderArgs,
     sc: &microrender::scene::Scene,
@@ -304,9 +367,7 @@ fn debug_views(
         );
     }
     if let Some(xy) = &a.debug_microbuffer {
-        let (x, y) = xy
-            .split_once(',')
-            .and_then(|(x, y)| Some((x.trim().parse::<u32>().ok()?, y.trim().parse::<u32>().ok()?)))
+        let (x, y) = parse_pixel(xy)
             .filter(|&(x, y)| x < w && y < h)
             .ok_or_else(|| {
                 Usage(format!(
@@ -440,6 +501,18 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .unwrap_or_else(|| PathBuf::from("render.png"));
     // Before anything is rendered: an unwritable output would lose the whole render.
     film::check_output_path(&out)?;
+    // The debug flags' syntax, before the photon pass (their film range once the scene is read).
+    if let Some(v) = a.debug_view.as_deref().filter(|v| *v != "points") {
+        return Err(Usage(format!("--debug-view: unknown view '{v}' (points)")).into());
+    }
+    let debug_pixel = match &a.debug_microbuffer {
+        Some(xy) => Some(parse_pixel(xy).ok_or_else(|| {
+            Usage(format!(
+                "--debug-microbuffer: expected X,Y (pixel), got '{xy}'"
+            ))
+        })?),
+        None => None,
+    };
     if let Some(n) = a.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
@@ -487,6 +560,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     sc.validate()?;
     if sc.spp == 0 || sc.spp > 1 << 20 {
         bail!("--spp {} is out of range (1..=1048576)", sc.spp);
+    }
+    if let Some((x, y)) = debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height) {
+        return Err(Usage(format!(
+            "--debug-microbuffer {x},{y}: outside the {}x{} film",
+            sc.film.width, sc.film.height
+        ))
+        .into());
     }
     let integrator = a
         .integrator

@@ -31,7 +31,7 @@ use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::{TangentMesh, mikktspace};
 use crate::texture::{ColorSpace, Image, Tex, alpha_coverage};
-use glam::Affine2;
+use glam::{Affine2, Vec4};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -139,6 +139,18 @@ impl Ctx<'_> {
             DataType::I16 | DataType::U16 => 2,
             DataType::U32 | DataType::F32 => 4,
         };
+        if (acc.offset() + view.offset()) % csize != 0 || view.stride().unwrap_or(0) % csize != 0 {
+            // The spec's alignment rule: a misaligned float accessor read shifted bytes, and
+            // the mesh vanished as degenerate.
+            return Err(self.err(format!(
+                "{what}: byteOffset {} (bufferView {} at {}, stride {:?}) is not a multiple of \
+                 the component size {csize}",
+                acc.offset(),
+                view.index(),
+                view.offset(),
+                view.stride()
+            )));
+        }
         let elem = csize * n;
         let stride = view.stride().unwrap_or(elem);
         let count = acc.count();
@@ -602,6 +614,12 @@ impl Ctx<'_> {
             None => (0..nv as u32).collect(),
         };
         let mut tris: Vec<[u32; 3]> = match mode {
+            Mode::Triangles if flat.len() % 3 != 0 => {
+                return Err(self.err(format!(
+                    "{what}: {} indices for triangles, not a multiple of 3",
+                    flat.len()
+                )));
+            }
             Mode::Triangles => flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             Mode::TriangleStrip => (2..flat.len())
                 .map(|i| {
@@ -704,6 +722,17 @@ impl Ctx<'_> {
                 node.index()
             )));
         }
+        if let gltf::scene::Transform::Decomposed { rotation, .. } = node.transform() {
+            // The spec asks for a unit quaternion; a zero one made a degenerate matrix that
+            // turned the view silently.
+            let len = Vec4::from_array(rotation).length();
+            if !(len > 1e-3) {
+                return Err(self.err(format!(
+                    "node {}: rotation {rotation:?} is not a unit quaternion",
+                    node.index()
+                )));
+            }
+        }
         let local = Mat4::from_cols_array_2d(&node.transform().matrix());
         if !local.is_finite() {
             return Err(self.err(format!("node {}: transform is not finite", node.index())));
@@ -727,7 +756,7 @@ impl Ctx<'_> {
             }
         }
         if let Some(light) = node.light() {
-            self.light(&light, world);
+            self.light(&light, world)?;
         }
         for c in node.children() {
             self.node(c, world, depth + 1, seen)?;
@@ -758,6 +787,15 @@ impl Ctx<'_> {
                 )
             }
             gltf::camera::Projection::Orthographic(o) => {
+                if !(o.xmag().abs() > 0.0 && o.ymag().abs() > 0.0) {
+                    // The spec forbids zero magnifications: they gave a flat one-colour image.
+                    return Err(self.err(format!(
+                        "camera '{}': orthographic xmag {} / ymag {} must not be zero",
+                        cam.name().unwrap_or(""),
+                        o.xmag(),
+                        o.ymag()
+                    )));
+                }
                 if o.ymag() > 0.0 && o.xmag() > 0.0 {
                     self.aspect = Some(o.xmag() / o.ymag());
                 }
@@ -781,8 +819,18 @@ impl Ctx<'_> {
         Ok(())
     }
 
-    fn light(&mut self, l: &gltf::khr_lights_punctual::Light, world: Mat4) {
+    fn light(&mut self, l: &gltf::khr_lights_punctual::Light, world: Mat4) -> Result<()> {
         use gltf::khr_lights_punctual::Kind;
+        if !(l.intensity() >= 0.0) || l.color().iter().any(|c| !(*c >= 0.0)) {
+            // Read as 0, a negative light went dark without a word; Mitsuba and MTL refuse it.
+            return Err(self.err(format!(
+                "light {} '{}': intensity {} and color {:?} must not be negative",
+                l.index(),
+                l.name().unwrap_or(""),
+                l.intensity(),
+                l.color()
+            )));
+        }
         let c = Rgb::from_array(l.color()) * (l.intensity().max(0.0) / LM_PER_W);
         let pos = world.transform_point3(Vec3::ZERO);
         let dir = world.transform_vector3(-Vec3::Z).normalize_or(-Vec3::Z);
@@ -804,6 +852,7 @@ impl Ctx<'_> {
                 }
             }
         });
+        Ok(())
     }
 }
 

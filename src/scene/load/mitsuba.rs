@@ -39,6 +39,8 @@ const SPHERE_THETA: usize = 64;
 const DISK_SEGMENTS: usize = 128;
 
 const MAX_INCLUDE_DEPTH: usize = 16;
+/// Deepest nesting of BSDFs inside one another that a scene may use.
+const MAX_BSDF_DEPTH: usize = 64;
 
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let mut st = State {
@@ -52,6 +54,7 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
         sensor_seen: false,
         search_dirs: vec![],
         include_depth: 0,
+        bsdf_depth: 0,
         degenerate: None,
     };
     st.load_file(path, None)?;
@@ -106,6 +109,8 @@ struct State {
     /// `<path>` folders, searched after the file's own directory.
     search_dirs: Vec<PathBuf>,
     include_depth: usize,
+    /// BSDFs being read inside one another (`twosided`, `blendbsdf`, `mask`, …).
+    bsdf_depth: usize,
     /// Zero-area triangles dropped: (count, shapes, first shape's place), reported once.
     degenerate: Option<(usize, usize, String)>,
 }
@@ -826,11 +831,16 @@ impl State {
                 "lookat" | "lookAt" => {
                     let o = self.named_vec3(d, c, "origin")?;
                     let t = self.named_vec3(d, c, "target")?;
-                    let mut up = if c.attribute("up").is_some() {
+                    let given_up = c.attribute("up").is_some();
+                    let mut up = if given_up {
                         self.named_vec3(d, c, "up")?
                     } else {
                         Vec3::ZERO
                     };
+                    if given_up && !(up.length_squared() > 0.0) {
+                        // A zero `up` picked an arbitrary roll: the view turned silently.
+                        return Err(d.err(c, "<lookat> up must not be zero"));
+                    }
                     let dir = (t - o).normalize_or_zero();
                     if dir == Vec3::ZERO {
                         return Err(d.err(c, "<lookat> origin and target coincide"));
@@ -1181,6 +1191,17 @@ impl State {
     }
 
     fn bsdf(&mut self, d: &Doc, n: Node) -> Result<MatDesc> {
+        // Each level is a native stack frame: 10 000 nested `twosided` overflowed the stack.
+        if self.bsdf_depth >= MAX_BSDF_DEPTH {
+            return Err(d.err(n, format!("bsdfs nested more than {MAX_BSDF_DEPTH} deep")));
+        }
+        self.bsdf_depth += 1;
+        let r = self.bsdf_inner(d, n);
+        self.bsdf_depth -= 1;
+        r
+    }
+
+    fn bsdf_inner(&mut self, d: &Doc, n: Node) -> Result<MatDesc> {
         let p = self.props(d, n)?;
         let name = self
             .attr(d, n, "id")?

@@ -152,6 +152,147 @@ fn reject_bad_faces(path: &Path) -> Result<()> {
     Ok(())
 }
 
+enum MtlFailure {
+    /// The MTL cannot be read: the scene falls back to grey diffuse, with a warning.
+    Open,
+    /// A line tobj would refuse or panic on: an error naming the MTL and the line.
+    Malformed(Error),
+}
+
+/// Reads an MTL file line by line before tobj parses it: a colour with one number (the MTL
+/// spec's grey) is widened to three, and lines tobj would refuse or panic on (a colour with two
+/// numbers or none, a spectral or CIE XYZ colour, a scalar or map without its value, `newmtl`
+/// without a name) are errors naming the line.
+fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, MtlFailure> {
+    let text = std::fs::read(path).map_err(|_| MtlFailure::Open)?;
+    let text = String::from_utf8_lossy(&text);
+    let bad = |line: usize, msg: String| {
+        MtlFailure::Malformed(Error::scene(
+            path,
+            Some(line as u32 + 1),
+            format!("malformed MTL: {msg}"),
+        ))
+    };
+    let mut out = String::with_capacity(text.len() + 64);
+    for (i, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        let key = words.next().unwrap_or("");
+        let rest: Vec<&str> = words.collect();
+        match key {
+            "Ka" | "Kd" | "Ks" | "Ke" => {
+                let nums: Vec<f32> = rest.iter().map_while(|w| w.parse().ok()).collect();
+                if nums.len() != rest.len() || !(nums.len() == 1 || nums.len() == 3) {
+                    return Err(bad(
+                        i,
+                        format!(
+                            "`{key}` needs one number (grey) or three (r g b); \
+                             spectral and xyz colours are not supported, got `{}`",
+                            rest.join(" ")
+                        ),
+                    ));
+                }
+                if nums.len() == 1 {
+                    out.push_str(&format!("{key} {0} {0} {0}\n", rest[0]));
+                    continue;
+                }
+            }
+            "Ns" | "Ni" | "d" | "Tr" | "illum" => {
+                if rest.first().and_then(|w| w.parse::<f32>().ok()).is_none() {
+                    return Err(bad(
+                        i,
+                        format!("`{key}` needs a number, got `{}`", rest.join(" ")),
+                    ));
+                }
+            }
+            "newmtl" if rest.is_empty() => return Err(bad(i, "`newmtl` without a name".into())),
+            k if (k.starts_with("map_") || k == "bump") && rest.is_empty() => {
+                return Err(bad(i, format!("`{key}` without a file name")));
+            }
+            _ => {}
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    Ok(tobj::load_mtl_buf(&mut out.as_bytes()))
+}
+
+/// Finds the first vertex-data line (`v`, `vt`, `vn`) with too few numbers, a word that is not a
+/// number, or a value that is not finite, and the first `usemtl` without a name: tobj names
+/// neither the line nor, for NaN and infinity, the fault.
+fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
+    use std::io::BufRead;
+    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
+    for (i, line) in reader.lines().map_while(|l| l.ok()).enumerate() {
+        let mut w = line.split_whitespace();
+        let key = w.next().unwrap_or("");
+        let need = match key {
+            "v" | "vn" => 3,
+            "vt" => 1,
+            "usemtl" if w.clone().next().is_none() => {
+                return Some((i as u32 + 1, "`usemtl` without a material name".into()));
+            }
+            _ => continue,
+        };
+        let words: Vec<&str> = w.collect();
+        let values: Vec<Option<f32>> = words.iter().map(|x| x.parse().ok()).collect();
+        let fault = if values.len() < need {
+            Some(if need == 1 {
+                format!("`{key}` needs a number")
+            } else {
+                format!("`{key}` needs {need} numbers")
+            })
+        } else if values
+            .iter()
+            .take(need.max(2).min(values.len()))
+            .any(|v| v.is_none())
+        {
+            Some(format!("`{key}` has a word that is not a number"))
+        } else if values.iter().flatten().any(|v| !v.is_finite()) {
+            Some(format!("`{key}` has a value that is not finite"))
+        } else {
+            None
+        };
+        if let Some(f) = fault {
+            return Some((i as u32 + 1, format!("{f}: `{}`", line.trim())));
+        }
+    }
+    None
+}
+
+/// The first `usemtl` naming a material the MTL does not define (tobj leaves such faces without
+/// a material), with its line.
+fn unknown_usemtl(path: &Path, materials: &[tobj::Material]) -> Option<(u32, String)> {
+    use std::io::BufRead;
+    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
+    reader
+        .lines()
+        .map_while(|l| l.ok())
+        .enumerate()
+        .find_map(|(i, line)| {
+            let name = line.trim().strip_prefix("usemtl")?.trim().to_string();
+            (!name.is_empty() && !materials.iter().any(|m| m.name == name))
+                .then_some((i as u32 + 1, name))
+        })
+}
+
+/// Refuses loaded vertex data that is not finite (tobj parses `nan` and `inf` as numbers: a NaN
+/// texture coordinate blackened a whole textured floor), naming the line.
+fn reject_non_finite(path: &Path, models: &[tobj::Model]) -> Result<()> {
+    let finite = models.iter().all(|m| {
+        let mesh = &m.mesh;
+        [&mesh.positions, &mesh.texcoords, &mesh.normals]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()))
+    });
+    if finite {
+        return Ok(());
+    }
+    let (line, msg) = find_bad_vertex_line(path)
+        .map(|(l, m)| (Some(l), m))
+        .unwrap_or((None, "vertex data that is not finite".into()));
+    Err(Error::scene(path, line, format!("malformed OBJ: {msg}")))
+}
+
 fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
     if e == tobj::LoadError::OpenFileFailed {
         return Error::io(
@@ -159,7 +300,7 @@ fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
             std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open OBJ file"),
         );
     }
-    if let Some((line, msg)) = find_bad_face(path) {
+    if let Some((line, msg)) = find_bad_face(path).or_else(|| find_bad_vertex_line(path)) {
         return Error::scene(path, Some(line), format!("malformed OBJ: {msg}"));
     }
     Error::scene(path, None, format!("malformed OBJ: {e}"))
@@ -229,6 +370,7 @@ pub fn load_mesh(path: &Path) -> Result<MeshData> {
     })
     .map_err(|e| tobj_error(path, e))?;
     reject_bad_faces(path)?;
+    reject_non_finite(path, &models)?;
     let mut mesh = MeshData::default();
     let mut dropped = 0;
     for m in &models {
@@ -336,6 +478,29 @@ fn convert_mtl(
     let ke = mtl_colour(m.emissive, "Ke", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let illum = m.illumination_model.unwrap_or(2);
     let d = m.dissolve.unwrap_or(1.0);
+    for (key, value) in [
+        ("Ni", m.optical_density),
+        ("Ns", m.shininess),
+        ("d", m.dissolve),
+    ] {
+        // `Ni` 0…1 means "not set" to most exporters (see `mtl_ior`); below 0 it means nothing.
+        if value.is_some_and(|v| !v.is_finite() || v < 0.0 || (key == "Ni" && v == 0.0)) {
+            return Err(Error::scene(
+                mtl_file,
+                None,
+                format!(
+                    "material '{}': {key} {} must be finite and {}",
+                    m.name,
+                    value.unwrap_or_default(),
+                    if key == "Ni" {
+                        "positive"
+                    } else {
+                        "not negative"
+                    }
+                ),
+            ));
+        }
+    }
     let mut image = |key: &str, name: &str, cs: ColorSpace| -> Result<u32> {
         let p = dir.join(name.replace('\\', "/"));
         let k = (p, cs == ColorSpace::Srgb);
@@ -452,8 +617,28 @@ fn mtllib(path: &Path) -> Option<String> {
 /// lights, camera from `opts` or framed on the bounds, and a white background when nothing emits.
 pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let (models, mtl) = tobj::load_obj(path, &tobj_options()).map_err(|e| tobj_error(path, e))?;
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = std::io::BufReader::new(file);
+    // tobj panics on a colour line without three numbers: our loader checks the MTL first and
+    // keeps the error, with its line, for after the load.
+    let mtl_error = std::cell::RefCell::new(None);
+    let loaded = tobj::load_obj_buf(&mut reader, &tobj_options(), |name| {
+        let full = path.parent().unwrap_or(Path::new(".")).join(name);
+        match load_mtl_checked(&full) {
+            Ok(loaded) => loaded,
+            Err(MtlFailure::Open) => Err(tobj::LoadError::OpenFileFailed),
+            Err(MtlFailure::Malformed(err)) => {
+                mtl_error.borrow_mut().get_or_insert(err);
+                Err(tobj::LoadError::MaterialParseError)
+            }
+        }
+    });
+    if let Some(err) = mtl_error.into_inner() {
+        return Err(err);
+    }
+    let (models, mtl) = loaded.map_err(|e| tobj_error(path, e))?;
     reject_bad_faces(path)?;
+    reject_non_finite(path, &models)?;
     let mut scene = Scene::empty(path);
     // Only looked up when an MTL was read or failed: without one, the scan would read the whole
     // OBJ again for nothing.
@@ -498,6 +683,14 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             },
             None => {
                 let id = *default_mat.get_or_insert_with(|| {
+                    if let Some((line, name)) = unknown_usemtl(path, &materials) {
+                        scene.warnings.push(format!(
+                            "{}:{line}: `usemtl {name}` names no material of {}; such \
+                             surfaces are grey diffuse",
+                            path.display(),
+                            mtl_file.display()
+                        ));
+                    }
                     scene
                         .materials
                         .push(Material::diffuse("default", Rgb::splat(0.8)));
