@@ -757,6 +757,20 @@ fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
 }
 
 #[test]
+fn a_truncated_file_is_an_error_at_its_last_line() {
+    let xml = scene_xml("<shape type=\"rectangle\"/>");
+    // Cut inside a tag, and before the root closes.
+    for (case, cut) in [
+        ("in_tag", xml.find("type=\"constant").unwrap()),
+        ("no_close", xml.len() - 12),
+    ] {
+        let cut = &xml[..cut];
+        let (e, p) = load_err(case, cut, &[]);
+        assert_err_at(&e, &p, cut.lines().count() as u32, "malformed XML");
+    }
+}
+
+#[test]
 fn deeply_nested_bsdfs_and_a_zero_up_vector_are_errors() {
     let open: String = "<bsdf type=\"twosided\">".repeat(10_000);
     let close: String = "</bsdf>".repeat(10_000);

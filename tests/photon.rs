@@ -988,3 +988,19 @@ fn micro_gather_keeps_light_by_way_of_metal() {
         assert!((ratio - 1.0).abs() < 0.04, "{name}: mean ratio {ratio}");
     }
 }
+
+#[test]
+fn a_zero_search_radius_is_an_error_while_its_map_is_on() {
+    // It found no photon: the map's light vanished without a word.
+    let scene = microrender::scene::cornell::cornell_box();
+    let params = &scene.integrator.params;
+    let e = PhotonSettings::resolve(params, "scene", &kv(&[("diffuse_radius", "0")]))
+        .err()
+        .expect("a zero diffuse radius was accepted");
+    assert!(
+        e.to_string().contains("diffuse_radius must be above 0"),
+        "{e}"
+    );
+    let off = kv(&[("diffuse_radius", "0"), ("diffuse", "false")]);
+    assert!(PhotonSettings::resolve(params, "scene", &off).is_ok());
+}

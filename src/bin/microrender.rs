@@ -534,6 +534,9 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .transpose()?,
         fov: a.fov,
     };
+    if opts.camera_from.is_some() && opts.camera_from == opts.camera_to {
+        return Err(Usage("--camera-from and --camera-to must differ".into()).into());
+    }
     let mut sc = match &a.scene {
         Some(p) => scene::load::load(p, &opts)?,
         None => {
@@ -646,6 +649,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             for w in &params.warnings {
                 eprintln!("warning: {w}");
             }
+            if a.micro_cache.is_some()
+                && settings.final_gather_method != microrender::photon::GatherMethod::Micro
+            {
+                return Err(Usage(
+                    "--micro-cache applies to the micro final gather (--gather micro)".into(),
+                )
+                .into());
+            }
             let changed = params.changed();
             if !changed.is_empty() {
                 summary.push(format!("photon parameters: {changed}"));
@@ -714,7 +725,8 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                         microrender::gather::micro::MicroGather::new(&gctx, cached, &mut notes)?;
                     if loaded {
                         eprintln!("micro cache: loaded {}", file.display());
-                    } else {
+                    } else if !render::cancelled() {
+                        // An interrupted build left leaves unlit: never cache it.
                         match cache::save(file, &key, &g.hierarchy) {
                             Ok(()) => eprintln!("micro cache: wrote {}", file.display()),
                             Err(e) => eprintln!("warning: micro cache not written: {e}"),

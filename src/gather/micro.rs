@@ -84,6 +84,15 @@ impl MicroSettings {
 /// [`LEAF_VIEWS`] paths).
 pub fn shade_leaf(ctx: &GatherContext, p: &SurfacePoint, leaf_rays: u32) -> LeafShade {
     let scene = ctx.sc.scene;
+    if crate::render::cancelled() {
+        // Ctrl-C: the rest of the build is skipped (its image is not rendered, its cache not
+        // written), so that the partial image comes at once, not after the build.
+        return LeafShade {
+            front: Rgb::ZERO,
+            back: Rgb::ZERO,
+            two_sided: false,
+        };
+    }
     let m = &scene.materials[scene.triangles[p.tri as usize].material as usize];
     let bctx = BsdfCtx {
         images: &scene.images,

@@ -69,6 +69,17 @@ impl PhotonSettings {
             "micro" => GatherMethod::Micro,
             _ => GatherMethod::RayTrace,
         };
+        for (radius, map) in [
+            ("diffuse_radius", "diffuse"),
+            ("caustic_radius", "caustics"),
+        ] {
+            // A zero radius finds no photon: the map's light vanished without a word.
+            if p.get_bool(map) && p.get_f32(radius) <= 0.0 {
+                return Err(Error::Param(format!(
+                    "{radius} must be above 0 while {map} is on (turn {map} off instead)"
+                )));
+            }
+        }
         Ok(PhotonSettings {
             diffuse: p.get_bool("diffuse"),
             diffuse_photons: p.get_i64("diffuse_photons") as u64,

@@ -258,8 +258,7 @@ impl State {
             ),
             None => Error::io(path, e),
         })?;
-        let doc = Document::parse(&text)
-            .map_err(|e| Error::scene(path, Some(e.pos().row), format!("malformed XML: {e}")))?;
+        let doc = Document::parse(&text).map_err(|e| super::xml_error(path, &text, e))?;
         let root = doc.root_element();
         let mut d = Doc {
             doc: &doc,

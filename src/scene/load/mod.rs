@@ -42,10 +42,7 @@ pub fn detect(path: &Path) -> Result<Format> {
         "obj" => Ok(Format::Obj),
         "xml" => {
             let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-            let doc = roxmltree::Document::parse(&text).map_err(|e| {
-                let pos = e.pos();
-                Error::scene(path, Some(pos.row), format!("malformed XML: {e}"))
-            })?;
+            let doc = roxmltree::Document::parse(&text).map_err(|e| xml_error(path, &text, e))?;
             let root = doc.root_element();
             match root.tag_name().name() {
                 "yafaray_container" => Ok(Format::YafaRay),
@@ -154,4 +151,17 @@ pub(crate) fn first_non_finite_light(scene: &Scene) -> Option<usize> {
         Light::Constant { radiance } => !radiance.is_finite(),
         Light::Env(e) => !e.scale.is_finite(),
     })
+}
+
+/// A roxmltree error as a scene error at its line. A file that ends too early (in a tag, or
+/// before its root closes) is reported at its last line: roxmltree gives those errors no
+/// position (it said line 1).
+pub fn xml_error(path: &Path, text: &str, e: roxmltree::Error) -> Error {
+    let row = match e {
+        roxmltree::Error::UnexpectedEndOfStream | roxmltree::Error::UnclosedRootNode => {
+            text.lines().count().max(1) as u32
+        }
+        _ => e.pos().row,
+    };
+    Error::scene(path, Some(row), format!("malformed XML: {e}"))
 }

@@ -259,6 +259,14 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
     None
 }
 
+/// The line of `newmtl name` in an MTL file, so that a material's errors can name their place.
+fn newmtl_line(mtl_file: &Path, name: &str) -> Option<u32> {
+    let text = std::fs::read_to_string(mtl_file).ok()?;
+    text.lines()
+        .position(|l| l.trim().strip_prefix("newmtl").map(str::trim) == Some(name))
+        .map(|i| i as u32 + 1)
+}
+
 /// The first `usemtl` naming a material the MTL does not define (tobj leaves such faces without
 /// a material), with its line.
 fn unknown_usemtl(path: &Path, materials: &[tobj::Material]) -> Option<(u32, String)> {
@@ -421,7 +429,7 @@ fn mtl_colour(
     if !c.is_finite() || c.min_element() < 0.0 {
         return Err(Error::scene(
             mtl_file,
-            None,
+            newmtl_line(mtl_file, &m.name),
             format!(
                 "material '{}': {key} {} {} {} must be finite and not negative",
                 m.name, c.x, c.y, c.z
@@ -487,7 +495,7 @@ fn convert_mtl(
         if value.is_some_and(|v| !v.is_finite() || v < 0.0 || (key == "Ni" && v == 0.0)) {
             return Err(Error::scene(
                 mtl_file,
-                None,
+                newmtl_line(mtl_file, &m.name),
                 format!(
                     "material '{}': {key} {} must be finite and {}",
                     m.name,
@@ -508,7 +516,11 @@ fn convert_mtl(
             return Ok(id);
         }
         let img = Image::load(&k.0, cs).map_err(|e| {
-            Error::scene(mtl_file, None, format!("material '{}': {key}: {e}", m.name))
+            Error::scene(
+                mtl_file,
+                newmtl_line(mtl_file, &m.name),
+                format!("material '{}': {key}: {e}", m.name),
+            )
         })?;
         images.push(img);
         let id = images.len() as u32 - 1;

@@ -307,8 +307,19 @@ impl Builder<'_> {
                             .map
                             .get("object")
                             .map(|_| l.int("object", 0).unwrap_or(0).to_string()));
-                    if named.is_some_and(|n| mesh_lights.contains_key(&n)) {
+                    if named.as_ref().is_some_and(|n| mesh_lights.contains_key(n)) {
                         continue; // that mesh is the light
+                    }
+                    if let Some(n) = &named {
+                        // Else a second light came silently beside the one meant.
+                        self.warn(
+                            s.params.line,
+                            format!(
+                                "light '{}': spherelight names object '{n}', which is no light \
+                                 mesh; its own sphere (from, radius) is used",
+                                s.name
+                            ),
+                        );
                     }
                     let r = l.float("radius", 1.0)?;
                     if r <= 0.0 {

@@ -575,7 +575,7 @@ pub fn parse(file: &Path, text: &str) -> Result<Doc> {
         ..Default::default()
     };
     let doc = Document::parse_with_options(text, opts)
-        .map_err(|e| Error::scene(file, Some(e.pos().row), format!("malformed XML: {e}")))?;
+        .map_err(|e| crate::scene::load::xml_error(file, text, e))?;
     let root = doc.root_element();
     let mut ctx = Ctx {
         file,
