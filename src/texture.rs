@@ -33,6 +33,14 @@ pub(crate) fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// Whether a JPEG's end-of-image marker (FF D9) lies near its end. Entropy-coded data never
+/// holds it (an FF byte there is followed by 00 or a restart number), so a truncated file lacks
+/// it; writers may pad a little after it.
+fn jpeg_has_end_marker(bytes: &[u8]) -> bool {
+    let tail = &bytes[bytes.len().saturating_sub(1024)..];
+    tail.windows(2).any(|w| w == [0xFF, 0xD9])
+}
+
 /// Largest texture accepted, in texels (16384², a 16K environment map): a small PNG can declare
 /// a huge image, and a 20000² one took 11 GB to load.
 pub const MAX_TEXELS: usize = 1 << 28;
@@ -56,6 +64,13 @@ impl Image {
     /// Decodes an image held in memory. `path` names it in errors and, by its extension, gives the
     /// format where the content has no signature (TGA).
     pub fn decode(bytes: &[u8], path: &Path, cs: ColorSpace) -> Result<Self> {
+        if bytes.starts_with(&[0xFF, 0xD8]) && !jpeg_has_end_marker(bytes) {
+            // The JPEG decoder fills what is missing with grey without a word.
+            return Err(Error::Image {
+                path: path.into(),
+                msg: "JPEG data ends without its end-of-image marker: the file is truncated".into(),
+            });
+        }
         let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
         if let Ok(f) = image::ImageFormat::from_path(path) {
             reader.set_format(f);
@@ -259,6 +274,23 @@ mod tests {
             .write_to(&mut out, image::ImageFormat::OpenExr)
             .unwrap();
         out.into_inner()
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_an_error() {
+        let img =
+            image::RgbImage::from_fn(64, 64, |x, y| image::Rgb([x as u8 * 4, y as u8 * 4, 7]));
+        let mut out = std::io::Cursor::new(Vec::new());
+        image::DynamicImage::ImageRgb8(img)
+            .write_to(&mut out, image::ImageFormat::Jpeg)
+            .unwrap();
+        let jpeg = out.into_inner();
+        assert!(Image::decode(&jpeg, Path::new("t.jpg"), ColorSpace::Srgb).is_ok());
+        let cut = &jpeg[..jpeg.len() * 2 / 3];
+        let e = Image::decode(cut, Path::new("t.jpg"), ColorSpace::Srgb)
+            .err()
+            .expect("a truncated JPEG loaded");
+        assert!(e.to_string().contains("truncated"), "{e}");
     }
 
     #[test]

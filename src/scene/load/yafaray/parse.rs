@@ -101,9 +101,7 @@ impl<'a, 'd> Ctx<'a, 'd> {
 
     fn warn(&mut self, n: Node, msg: impl AsRef<str>) {
         let l = self.line(n);
-        self.out
-            .warnings
-            .push(format!("line {l}: {}", msg.as_ref()));
+        self.out.warnings.push(format!("{l}: {}", msg.as_ref()));
     }
 
     /// A `<material name=…>`-style section. `node_tag` is the child that holds a shader node.
@@ -385,6 +383,12 @@ impl<'a, 'd> Ctx<'a, 'd> {
         }
         if inst.objects.is_empty() && inst.instances.is_empty() {
             return Err(self.err(n, "<instance> refers to no object"));
+        }
+        if !have_matrix {
+            self.warn(
+                n,
+                "<instance> has no matrix: placed where its object is (identity)",
+            );
         }
         self.out.instances.push(inst);
         Ok(())
