@@ -707,7 +707,11 @@ fn obj_with_mtl(name: &str, obj_tail: &str, mtl: &str) -> PathBuf {
 #[test]
 fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
     // One number is the MTL spec's grey (tobj panicked on it); two or none are errors.
-    let ok = obj_with_mtl("kd1", "", "newmtl A\nKd 0.5\n");
+    let ok = obj_with_mtl(
+        "kd1",
+        "",
+        "newmtl A\nKd 0.5\nKa 0.1 0.1 0.1 # trailing comment\n",
+    );
     let sc = load(&ok, &LoadOptions::default()).unwrap();
     let m = &sc.materials[sc.triangles[0].material as usize];
     let bctx = microrender::material::BsdfCtx {

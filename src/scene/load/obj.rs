@@ -180,8 +180,9 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
         let rest: Vec<&str> = words.collect();
         match key {
             "Ka" | "Kd" | "Ks" | "Ke" => {
+                // Words after the numbers (a trailing comment) are ignored, as tobj does.
                 let nums: Vec<f32> = rest.iter().map_while(|w| w.parse().ok()).collect();
-                if nums.len() != rest.len() || !(nums.len() == 1 || nums.len() == 3) {
+                if !(nums.len() == 1 || nums.len() >= 3) {
                     return Err(bad(
                         i,
                         format!(
@@ -191,9 +192,18 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
                         ),
                     ));
                 }
-                if nums.len() == 1 {
+                if nums.len() == 1 && rest.get(1).is_none_or(|w| w.starts_with('#')) {
                     out.push_str(&format!("{key} {0} {0} {0}\n", rest[0]));
                     continue;
+                }
+                if nums.len() == 1 {
+                    return Err(bad(
+                        i,
+                        format!(
+                            "`{key}` needs one number (grey) or three (r g b), got `{}`",
+                            rest.join(" ")
+                        ),
+                    ));
                 }
             }
             "Ns" | "Ni" | "d" | "Tr" | "illum" => {
