@@ -283,6 +283,12 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 shade_leaf(&gctx, p, settings.micro.leaf_rays)
             });
             let hierarchy_s = th.elapsed().as_secs_f64();
+            if crate::render::cancelled() {
+                // Its leaves were left unlit (`shade_leaf`): no figure may come of it.
+                return Err(Error::Other(
+                    "interrupted while building the point hierarchy: no figures written".into(),
+                ));
+            }
             let mib = h.bytes() as f64 / 1048576.0;
             log(&format!(
                 "  hierarchy {npoints} points: {hierarchy_s:.2}s, {mib:.1} MiB"

@@ -33,13 +33,35 @@ pub(crate) fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
-/// Whether a JPEG's end-of-image marker (FF D9) lies near its end. Entropy-coded data never
-/// holds it (an FF byte there is followed by 00 or a restart number), so a truncated file lacks
-/// it; writers may pad a little after it.
-fn jpeg_has_end_marker(bytes: &[u8]) -> bool {
-    let tail = &bytes[bytes.len().saturating_sub(1024)..];
-    tail.windows(2).any(|w| w == [0xFF, 0xD9])
+/// Refuses a texture of more than [`MAX_TEXELS`] texels.
+fn check_texels(w: usize, h: usize, path: &Path) -> Result<()> {
+    if w * h > MAX_TEXELS {
+        return Err(Error::Image {
+            path: path.into(),
+            msg: format!(
+                "{w}×{h} texels: more than the {MAX_TEXELS} a texture may have (it would take \
+                 {} GiB as linear colour)",
+                (w * h * 28) >> 30
+            ),
+        });
+    }
+    Ok(())
 }
+
+/// Whether a JPEG's end-of-image marker (FF D9) follows its scan data. Entropy-coded data never
+/// holds it (an FF byte there is followed by 00 or a restart number), so a truncated file lacks
+/// it.
+fn jpeg_has_end_marker(bytes: &[u8]) -> bool {
+    // After the first scan's start (SOS), anywhere: writers pad, and motion photos append a
+    // video after the marker. A file without a scan is left to the decoder.
+    let Some(sos) = bytes.windows(2).position(|w| w == [0xFF, 0xDA]) else {
+        return true;
+    };
+    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
+}
+
+/// The largest finite half float: what a texel of +∞ reads as.
+const HALF_MAX: f32 = 65504.0;
 
 /// Largest texture accepted, in texels (16384², a 16K environment map): a small PNG can declare
 /// a huge image, and a 20000² one took 11 GB to load.
@@ -79,6 +101,15 @@ impl Image {
             path: path.into(),
             msg: e.to_string(),
         })?;
+        // The size the header declares, before anything is decoded (a small PNG can declare
+        // 20000²); the check after decoding covers readers that cannot tell it up front.
+        if let Ok((w, h)) = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|_| ())
+            .and_then(|r| r.into_dimensions().map_err(|_| ()))
+        {
+            check_texels(w as usize, h as usize, path)?;
+        }
         let img = reader.decode().map_err(|e| Error::Image {
             path: path.into(),
             msg: e.to_string(),
@@ -95,16 +126,7 @@ impl Image {
                 msg: "empty image".into(),
             });
         }
-        if w * h > MAX_TEXELS {
-            return Err(Error::Image {
-                path: path.into(),
-                msg: format!(
-                    "{w}×{h} texels: more than the {MAX_TEXELS} a texture may have (it would take \
-                     {} GiB as linear colour)",
-                    (w * h * 28) >> 30
-                ),
-            });
-        }
+        check_texels(w, h, path)?;
         let data = img.into_rgba32f();
         let decode = |v: f32| {
             if !float && cs == ColorSpace::Srgb {
@@ -117,8 +139,12 @@ impl Image {
         let mut alpha = Vec::with_capacity(if has_alpha { w * h } else { 0 });
         let mut non_finite = 0usize;
         for p in data.pixels() {
-            let c = Rgb::new(decode(p[0]), decode(p[1]), decode(p[2]));
-            non_finite += !(c.is_finite() && p[3].is_finite()) as usize;
+            let raw = Rgb::new(decode(p[0]), decode(p[1]), decode(p[2]));
+            // +∞ is a half-float EXR's saturated sun: its largest value stands in for it. NaN
+            // and −∞ mean nothing (`min` would turn NaN into a number: test first).
+            let bad = |v: f32| v.is_nan() || v == f32::NEG_INFINITY;
+            non_finite += (raw.to_array().iter().any(|&v| bad(v)) || !p[3].is_finite()) as usize;
+            let c = raw.min(Rgb::splat(HALF_MAX));
             rgb.push(c);
             if has_alpha {
                 alpha.push(p[3]);
@@ -128,7 +154,7 @@ impl Image {
             // Read as black, they took whole textured surfaces' light away without a word.
             return Err(Error::Image {
                 path: path.into(),
-                msg: format!("{non_finite} of {} texels are NaN or infinite", w * h),
+                msg: format!("{non_finite} of {} texels are NaN or −∞", w * h),
             });
         }
         Ok(Image {
@@ -286,6 +312,10 @@ mod tests {
             .unwrap();
         let jpeg = out.into_inner();
         assert!(Image::decode(&jpeg, Path::new("t.jpg"), ColorSpace::Srgb).is_ok());
+        // Padding and a video appended after the end marker (motion photos) stay valid.
+        let mut padded = jpeg.clone();
+        padded.extend(std::iter::repeat_n(0u8, 5000));
+        assert!(Image::decode(&padded, Path::new("t.jpg"), ColorSpace::Srgb).is_ok());
         let cut = &jpeg[..jpeg.len() * 2 / 3];
         let e = Image::decode(cut, Path::new("t.jpg"), ColorSpace::Srgb)
             .err()

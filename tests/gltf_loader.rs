@@ -495,10 +495,19 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
     d["bufferViews"][0]["byteLength"] = json!(40);
     let m = err_msg(load_doc(&d, "misaligned"));
     assert!(m.contains("not a multiple of the component size"), "{m}");
+    // Leftover indices draw nothing, as in GL (glTF-Validator warns): a warning says so.
     let mut d = doc.clone();
-    d["accessors"][2]["count"] = json!(2);
-    let m = err_msg(load_doc(&d, "two_indices"));
-    assert!(m.contains("not a multiple of 3"), "{m}");
+    d["accessors"][2]["count"] = json!(4);
+    d["bufferViews"][2]["byteLength"] = json!(8);
+    let sc = load_doc(&d, "four_indices").unwrap();
+    assert_eq!(sc.triangles.len(), 1);
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("not a multiple of 3")),
+        "{:?}",
+        sc.warnings
+    );
     let mut d = doc.clone();
     d["nodes"] = json!([{"mesh": 0, "rotation": [0.0, 0.0, 0.0, 0.0]}]);
     let m = err_msg(load_doc(&d, "zero_quaternion"));

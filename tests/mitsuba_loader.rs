@@ -710,7 +710,7 @@ fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
     let ok = obj_with_mtl(
         "kd1",
         "",
-        "newmtl A\nKd 0.5\nKa 0.1 0.1 0.1 # trailing comment\n",
+        "newmtl A\nKd 0.5\nKa 0.1 0.1 0.1 # trailing comment\nd -halo 1.0\n",
     );
     let sc = load(&ok, &LoadOptions::default()).unwrap();
     let m = &sc.materials[sc.triangles[0].material as usize];
@@ -734,6 +734,17 @@ fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
         let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
         assert_err_at(&e, &obj.with_file_name("m.mtl"), line, needle);
     }
+    // What exporters write stays valid: `Ni 0` (not set) and C's NaN normal of a degenerate face.
+    let obj = obj_with_mtl("ni0", "vn nan nan nan\n", "newmtl A\nNi 0.000000\n");
+    load(&obj, &LoadOptions::default()).unwrap();
+    let obj = obj_with_mtl("illum", "", "newmtl A\nillum 2.0\n");
+    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    assert_err_at(
+        &e,
+        &obj.with_file_name("m.mtl"),
+        2,
+        "`illum` needs a model number",
+    );
     let obj = obj_with_mtl("ni", "", "newmtl A\nillum 7\nNi -1.5\n");
     let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
     assert!(e.contains("'A'") && e.contains("Ni -1.5"), "{e}");

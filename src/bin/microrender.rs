@@ -739,6 +739,11 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 }
                 _ => FinalGather::new(&settings, &ctx, &maps, &mut notes)?,
             };
+            if render::cancelled() {
+                // Its leaves were left unlit: neither an image nor a debug view may come of it.
+                eprintln!("interrupted while building the point hierarchy: no image written");
+                return Ok(130);
+            }
             for n in notes {
                 eprintln!("warning: {n}");
             }

@@ -614,13 +614,17 @@ impl Ctx<'_> {
             None => (0..nv as u32).collect(),
         };
         let mut tris: Vec<[u32; 3]> = match mode {
-            Mode::Triangles if flat.len() % 3 != 0 => {
-                return Err(self.err(format!(
-                    "{what}: {} indices for triangles, not a multiple of 3",
-                    flat.len()
-                )));
+            Mode::Triangles => {
+                if flat.len() % 3 != 0 {
+                    // glTF-Validator warns of it; the leftover indices draw nothing, as in GL.
+                    self.warn(format!(
+                        "{what}: {} indices for triangles, not a multiple of 3; the last {} are ignored",
+                        flat.len(),
+                        flat.len() % 3
+                    ));
+                }
+                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
             }
-            Mode::Triangles => flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             Mode::TriangleStrip => (2..flat.len())
                 .map(|i| {
                     if i % 2 == 0 {

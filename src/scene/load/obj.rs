@@ -206,7 +206,21 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
                     ));
                 }
             }
-            "Ns" | "Ni" | "d" | "Tr" | "illum" => {
+            "d" if rest.first() == Some(&"-halo") && rest.len() > 1 => {
+                // The spec's `d -halo factor` (dissolve by facing), read as a plain `d factor`.
+                out.push_str(&format!("d {}\n", rest[1]));
+                continue;
+            }
+            "illum" if rest.first().and_then(|w| w.parse::<u8>().ok()).is_none() => {
+                return Err(bad(
+                    i,
+                    format!(
+                        "`illum` needs a model number 0…10, got `{}`",
+                        rest.join(" ")
+                    ),
+                ));
+            }
+            "Ns" | "Ni" | "d" | "Tr" => {
                 if rest.first().and_then(|w| w.parse::<f32>().ok()).is_none() {
                     return Err(bad(
                         i,
@@ -226,7 +240,7 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
     Ok(tobj::load_mtl_buf(&mut out.as_bytes()))
 }
 
-/// Finds the first vertex-data line (`v`, `vt`, `vn`) with too few numbers, a word that is not a
+/// Finds the first vertex-data line (`v`, `vt`) with too few numbers, a word that is not a
 /// number, or a value that is not finite, and the first `usemtl` without a name: tobj names
 /// neither the line nor, for NaN and infinity, the fault.
 fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
@@ -236,8 +250,9 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
         let mut w = line.split_whitespace();
         let key = w.next().unwrap_or("");
         let need = match key {
-            "v" | "vn" => 3,
-            "vt" => 1,
+            "v" => 3,
+            // tobj reads two texture coordinates (OBJ lets `v` default to 0).
+            "vt" => 2,
             "usemtl" if w.clone().next().is_none() => {
                 return Some((i as u32 + 1, "`usemtl` without a material name".into()));
             }
@@ -246,11 +261,7 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
         let words: Vec<&str> = w.collect();
         let values: Vec<Option<f32>> = words.iter().map(|x| x.parse().ok()).collect();
         let fault = if values.len() < need {
-            Some(if need == 1 {
-                format!("`{key}` needs a number")
-            } else {
-                format!("`{key}` needs {need} numbers")
-            })
+            Some(format!("`{key}` needs {need} numbers"))
         } else if values
             .iter()
             .take(need.max(2).min(values.len()))
@@ -298,7 +309,9 @@ fn unknown_usemtl(path: &Path, materials: &[tobj::Material]) -> Option<(u32, Str
 fn reject_non_finite(path: &Path, models: &[tobj::Model]) -> Result<()> {
     let finite = models.iter().all(|m| {
         let mesh = &m.mesh;
-        [&mesh.positions, &mesh.texcoords, &mesh.normals]
+        // Normals are left out: C's printf writes `vn nan nan nan` for degenerate faces, and
+        // such a normal is dropped with its face later, with a warning.
+        [&mesh.positions, &mesh.texcoords]
             .iter()
             .all(|v| v.iter().all(|x| x.is_finite()))
     });
@@ -502,7 +515,7 @@ fn convert_mtl(
         ("d", m.dissolve),
     ] {
         // `Ni` 0…1 means "not set" to most exporters (see `mtl_ior`); below 0 it means nothing.
-        if value.is_some_and(|v| !v.is_finite() || v < 0.0 || (key == "Ni" && v == 0.0)) {
+        if value.is_some_and(|v| !v.is_finite() || v < 0.0) {
             return Err(Error::scene(
                 mtl_file,
                 newmtl_line(mtl_file, &m.name),
@@ -705,7 +718,11 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             },
             None => {
                 let id = *default_mat.get_or_insert_with(|| {
-                    if let Some((line, name)) = unknown_usemtl(path, &materials) {
+                    // Only against an MTL that was read: a missing one has its own warning.
+                    let named = (!materials.is_empty())
+                        .then(|| unknown_usemtl(path, &materials))
+                        .flatten();
+                    if let Some((line, name)) = named {
                         scene.warnings.push(format!(
                             "{}:{line}: `usemtl {name}` names no material of {}; such \
                              surfaces are grey diffuse",
