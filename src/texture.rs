@@ -137,14 +137,19 @@ impl Image {
         };
         let mut rgb = Vec::with_capacity(w * h);
         let mut alpha = Vec::with_capacity(if has_alpha { w * h } else { 0 });
+        // +∞ is a half-float EXR's saturated sun: the largest half stands in for it (finite
+        // values, however large, stay). NaN and −∞ mean nothing: they are counted.
+        let channel = |v: f32| {
+            if v == f32::INFINITY {
+                HALF_MAX
+            } else {
+                decode(v)
+            }
+        };
         let mut non_finite = 0usize;
         for p in data.pixels() {
-            let raw = Rgb::new(decode(p[0]), decode(p[1]), decode(p[2]));
-            // +∞ is a half-float EXR's saturated sun: its largest value stands in for it. NaN
-            // and −∞ mean nothing (`min` would turn NaN into a number: test first).
-            let bad = |v: f32| v.is_nan() || v == f32::NEG_INFINITY;
-            non_finite += (raw.to_array().iter().any(|&v| bad(v)) || !p[3].is_finite()) as usize;
-            let c = raw.min(Rgb::splat(HALF_MAX));
+            let c = Rgb::new(channel(p[0]), channel(p[1]), channel(p[2]));
+            non_finite += !(c.is_finite() && p[3].is_finite()) as usize;
             rgb.push(c);
             if has_alpha {
                 alpha.push(p[3]);
@@ -291,10 +296,10 @@ impl Tex {
 mod tests {
     use super::*;
 
-    /// A float image with one NaN texel, as an EXR in memory.
-    fn exr_with_nan() -> Vec<u8> {
+    /// A float image with one texel whose red is `odd`, as an EXR in memory.
+    fn exr_with(odd: f32) -> Vec<u8> {
         let mut img = image::Rgb32FImage::from_pixel(2, 2, image::Rgb([0.5, 0.5, 0.5]));
-        img.put_pixel(1, 0, image::Rgb([f32::NAN, 0.5, 0.5]));
+        img.put_pixel(1, 0, image::Rgb([odd, 0.5, 0.5]));
         let mut out = std::io::Cursor::new(Vec::new());
         image::DynamicImage::ImageRgb32F(img)
             .write_to(&mut out, image::ImageFormat::OpenExr)
@@ -326,7 +331,7 @@ mod tests {
     #[test]
     fn nan_texels_are_an_error_naming_the_file() {
         // They read as black before, taking a textured surface's light away without a word.
-        let e = Image::decode(&exr_with_nan(), Path::new("t.exr"), ColorSpace::Linear)
+        let e = Image::decode(&exr_with(f32::NAN), Path::new("t.exr"), ColorSpace::Linear)
             .err()
             .expect("an image with a NaN texel loaded");
         let msg = e.to_string();
@@ -334,5 +339,16 @@ mod tests {
             msg.contains("t.exr") && msg.contains("1 of 4 texels"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn infinite_texels_read_as_the_largest_half_and_large_ones_stay() {
+        let read = |odd: f32| {
+            Image::decode(&exr_with(odd), Path::new("t.exr"), ColorSpace::Linear)
+                .map(|i| i.rgb[1].x)
+        };
+        assert_eq!(read(f32::INFINITY).unwrap(), HALF_MAX);
+        assert_eq!(read(1e6).unwrap(), 1e6);
+        assert!(read(f32::NEG_INFINITY).is_err());
     }
 }

@@ -325,13 +325,13 @@ impl std::fmt::Display for Usage {
 
 impl std::error::Error for Usage {}
 
-/// `--debug-view points` and `--debug-microbuffer X,Y`.
 /// `X,Y` as a pixel position.
 fn parse_pixel(xy: &str) -> Option<(u32, u32)> {
     let (x, y) = xy.split_once(',')?;
     Some((x.trim().parse().ok()?, y.trim().parse().ok()?))
 }
 
+/// `--debug-view points` and `--debug-microbuffer X,Y`.
 fn debug_views(
     a: &RenderArgs,
     sc: &microrender::scene::Scene,

@@ -83,13 +83,19 @@ fn tobj_options() -> tobj::LoadOptions {
     }
 }
 
+/// The lines of a text file, streamed, with their 0-based numbers: the scans below look for the
+/// place of a fault that tobj reports without one. `None` when the file cannot be opened.
+fn numbered_lines(path: &Path) -> Option<impl Iterator<Item = (usize, String)>> {
+    use std::io::BufRead;
+    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
+    Some(reader.lines().map_while(|l| l.ok()).enumerate())
+}
+
 /// Finds the first face line whose index is out of range (tobj only says that one is), so the
 /// error can name the line.
 fn find_bad_face(path: &Path) -> Option<(u32, String)> {
-    use std::io::BufRead;
-    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
     let (mut nv, mut nt, mut nn) = (0i64, 0i64, 0i64);
-    for (i, line) in reader.lines().map_while(|l| l.ok()).enumerate() {
+    for (i, line) in numbered_lines(path)? {
         let mut w = line.split_whitespace();
         match w.next() {
             Some("v") => nv += 1,
@@ -126,12 +132,10 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
 /// tobj reads a 0 index as "absent" (OBJ counts from 1, so 0 is malformed); one more pass over
 /// the text, streamed, finds such a face. Other bad indices tobj refuses itself.
 fn reject_bad_faces(path: &Path) -> Result<()> {
-    use std::io::BufRead;
-    let Ok(file) = std::fs::File::open(path) else {
+    let Some(lines) = numbered_lines(path) else {
         return Ok(());
     };
-    let lines = std::io::BufReader::new(file).lines().map_while(|l| l.ok());
-    for (i, line) in lines.enumerate() {
+    for (i, line) in lines {
         let mut words = line.split_whitespace();
         if words.next() != Some("f") {
             continue;
@@ -180,27 +184,20 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
         let rest: Vec<&str> = words.collect();
         match key {
             "Ka" | "Kd" | "Ks" | "Ke" => {
-                // Words after the numbers (a trailing comment) are ignored, as tobj does.
-                let nums: Vec<f32> = rest.iter().map_while(|w| w.parse().ok()).collect();
-                if !(nums.len() == 1 || nums.len() >= 3) {
+                // Words after three numbers (a trailing comment) are ignored, as tobj does; one
+                // number may be followed only by a comment.
+                let nums = rest.iter().map_while(|w| w.parse::<f32>().ok()).count();
+                let grey = nums == 1 && rest.get(1).is_none_or(|w| w.starts_with('#'));
+                if grey {
+                    out.push_str(&format!("{key} {0} {0} {0}\n", rest[0]));
+                    continue;
+                }
+                if nums < 3 {
                     return Err(bad(
                         i,
                         format!(
                             "`{key}` needs one number (grey) or three (r g b); \
                              spectral and xyz colours are not supported, got `{}`",
-                            rest.join(" ")
-                        ),
-                    ));
-                }
-                if nums.len() == 1 && rest.get(1).is_none_or(|w| w.starts_with('#')) {
-                    out.push_str(&format!("{key} {0} {0} {0}\n", rest[0]));
-                    continue;
-                }
-                if nums.len() == 1 {
-                    return Err(bad(
-                        i,
-                        format!(
-                            "`{key}` needs one number (grey) or three (r g b), got `{}`",
                             rest.join(" ")
                         ),
                     ));
@@ -244,9 +241,7 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
 /// number, or a value that is not finite, and the first `usemtl` without a name: tobj names
 /// neither the line nor, for NaN and infinity, the fault.
 fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
-    use std::io::BufRead;
-    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
-    for (i, line) in reader.lines().map_while(|l| l.ok()).enumerate() {
+    for (i, line) in numbered_lines(path)? {
         let mut w = line.split_whitespace();
         let key = w.next().unwrap_or("");
         let need = match key {
@@ -262,11 +257,7 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
         let values: Vec<Option<f32>> = words.iter().map(|x| x.parse().ok()).collect();
         let fault = if values.len() < need {
             Some(format!("`{key}` needs {need} numbers"))
-        } else if values
-            .iter()
-            .take(need.max(2).min(values.len()))
-            .any(|v| v.is_none())
-        {
+        } else if values.iter().take(need).any(|v| v.is_none()) {
             Some(format!("`{key}` has a word that is not a number"))
         } else if values.iter().flatten().any(|v| !v.is_finite()) {
             Some(format!("`{key}` has a value that is not finite"))
@@ -282,26 +273,25 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
 
 /// The line of `newmtl name` in an MTL file, so that a material's errors can name their place.
 fn newmtl_line(mtl_file: &Path, name: &str) -> Option<u32> {
-    let text = std::fs::read_to_string(mtl_file).ok()?;
-    text.lines()
-        .position(|l| l.trim().strip_prefix("newmtl").map(str::trim) == Some(name))
-        .map(|i| i as u32 + 1)
+    numbered_lines(mtl_file)?
+        .find(|(_, l)| keyed_value(l, "newmtl") == Some(name))
+        .map(|(i, _)| i as u32 + 1)
 }
 
 /// The first `usemtl` naming a material the MTL does not define (tobj leaves such faces without
 /// a material), with its line.
 fn unknown_usemtl(path: &Path, materials: &[tobj::Material]) -> Option<(u32, String)> {
-    use std::io::BufRead;
-    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
-    reader
-        .lines()
-        .map_while(|l| l.ok())
-        .enumerate()
-        .find_map(|(i, line)| {
-            let name = line.trim().strip_prefix("usemtl")?.trim().to_string();
-            (!name.is_empty() && !materials.iter().any(|m| m.name == name))
-                .then_some((i as u32 + 1, name))
-        })
+    numbered_lines(path)?.find_map(|(i, line)| {
+        let name = keyed_value(&line, "usemtl")?;
+        (!name.is_empty() && !materials.iter().any(|m| m.name == name))
+            .then(|| (i as u32 + 1, name.to_string()))
+    })
+}
+
+/// The rest of `line` after the keyword `key` (a whole word), trimmed, as tobj reads names.
+fn keyed_value<'a>(line: &'a str, key: &str) -> Option<&'a str> {
+    let rest = line.trim().strip_prefix(key)?;
+    (rest.is_empty() || rest.starts_with(char::is_whitespace)).then(|| rest.trim())
 }
 
 /// Refuses loaded vertex data that is not finite (tobj parses `nan` and `inf` as numbers: a NaN
@@ -520,14 +510,9 @@ fn convert_mtl(
                 mtl_file,
                 newmtl_line(mtl_file, &m.name),
                 format!(
-                    "material '{}': {key} {} must be finite and {}",
+                    "material '{}': {key} {} must be finite and not negative",
                     m.name,
                     value.unwrap_or_default(),
-                    if key == "Ni" {
-                        "positive"
-                    } else {
-                        "not negative"
-                    }
                 ),
             ));
         }
@@ -639,9 +624,7 @@ fn convert_mtl(
 /// The material library an OBJ file names (`mtllib`), for messages: tobj does not say which file
 /// it failed to open.
 fn mtllib(path: &Path) -> Option<String> {
-    use std::io::BufRead;
-    let f = std::io::BufReader::new(std::fs::File::open(path).ok()?);
-    f.lines().map_while(|l| l.ok()).find_map(|l| {
+    numbered_lines(path)?.find_map(|(_, l)| {
         l.trim()
             .strip_prefix("mtllib ")
             .map(|n| n.trim().to_string())
@@ -657,15 +640,14 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     // tobj panics on a colour line without three numbers: our loader checks the MTL first and
     // keeps the error, with its line, for after the load.
     let mtl_error = std::cell::RefCell::new(None);
-    let loaded = tobj::load_obj_buf(&mut reader, &tobj_options(), |name| {
-        let full = path.parent().unwrap_or(Path::new(".")).join(name);
-        match load_mtl_checked(&full) {
-            Ok(loaded) => loaded,
-            Err(MtlFailure::Open) => Err(tobj::LoadError::OpenFileFailed),
-            Err(MtlFailure::Malformed(err)) => {
-                mtl_error.borrow_mut().get_or_insert(err);
-                Err(tobj::LoadError::MaterialParseError)
-            }
+    let loaded = tobj::load_obj_buf(&mut reader, &tobj_options(), |name| match load_mtl_checked(
+        &dir.join(name),
+    ) {
+        Ok(loaded) => loaded,
+        Err(MtlFailure::Open) => Err(tobj::LoadError::OpenFileFailed),
+        Err(MtlFailure::Malformed(err)) => {
+            mtl_error.borrow_mut().get_or_insert(err);
+            Err(tobj::LoadError::MaterialParseError)
         }
     });
     if let Some(err) = mtl_error.into_inner() {
