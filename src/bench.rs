@@ -167,6 +167,20 @@ fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
     (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
 }
 
+/// The points with other seeds: the reference gather must not share random numbers with the
+/// ray-traced gathers it judges. With the same seed it used the same sample rotation and path
+/// choices, so their errors against it came out low (Sponza, 128 rays: 0.00289 against a
+/// correlated 256-ray reference, 0.00333 against an independent one).
+fn reseeded_for_reference(points: &[GatherPoint]) -> Vec<GatherPoint> {
+    points
+        .iter()
+        .map(|gp| GatherPoint {
+            seed: gp.seed ^ 0x5245_4645_5245_4e43,
+            ..*gp
+        })
+        .collect()
+}
+
 pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
     let mut stages = vec![];
     let mut rows = vec![];
@@ -238,7 +252,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             samples: cfg.reference_samples,
             ..RayTracedGather::new(&settings)
         }
-        .gather(&gctx, &check);
+        .gather(&gctx, &reseeded_for_reference(&check));
         for &fg in &cfg.fg_samples {
             let g = RayTracedGather {
                 samples: fg,

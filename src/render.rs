@@ -11,6 +11,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 pub const TILE: u32 = 16;
+/// Tiles rendered between merges into the film (a few per thread on any machine).
+pub const MERGE_SLICE_TILES: usize = 1024;
 
 /// Set (e.g. by a Ctrl-C handler) to stop rendering after the tiles in flight.
 pub static CANCEL: AtomicBool = AtomicBool::new(false);
@@ -130,34 +132,42 @@ where
     let start = Instant::now();
     let rects = tiles(width, height);
     let progress = Progress::new("render", rects.len() as u64, quiet);
-    let done: Vec<Option<FilmTile>> = rects
-        .par_iter()
-        .map(|r| {
-            if cancelled() {
-                return None;
-            }
-            let mut tile = FilmTile::new(r.x0 as i32, r.y0 as i32, r.w as i32, r.h as i32, &filter);
-            for y in r.y0..r.y0 + r.h {
-                for x in r.x0..r.x0 + r.w {
-                    let mut rng = pixel_rng(seed, width, x, y);
-                    for _ in 0..spp {
-                        let p = Vec2::new(x as f32, y as f32) + rng.next_2d();
-                        let l = estimate(p, &mut rng);
-                        tile.add(p, l, &filter);
-                    }
-                }
-            }
-            progress.inc(1);
-            Some(tile)
-        })
-        .collect();
-    progress.finish();
     let mut film = Film::new(width, height, filter);
     let mut n = 0;
-    for t in done.iter().flatten() {
-        film.merge(t);
-        n += 1;
+    // Tiles are merged a slice at a time, in tile order (the image does not depend on the thread
+    // count), so that a large film is not held twice over as tiles.
+    for slice in rects.chunks(MERGE_SLICE_TILES) {
+        let done: Vec<Option<FilmTile>> = slice
+            .par_iter()
+            .map(|r| {
+                if cancelled() {
+                    return None;
+                }
+                let mut tile =
+                    FilmTile::new(r.x0 as i32, r.y0 as i32, r.w as i32, r.h as i32, &filter);
+                for y in r.y0..r.y0 + r.h {
+                    for x in r.x0..r.x0 + r.w {
+                        let mut rng = pixel_rng(seed, width, x, y);
+                        for _ in 0..spp {
+                            let p = Vec2::new(x as f32, y as f32) + rng.next_2d();
+                            let l = estimate(p, &mut rng);
+                            tile.add(p, l, &filter);
+                        }
+                    }
+                }
+                progress.inc(1);
+                Some(tile)
+            })
+            .collect();
+        for t in done.iter().flatten() {
+            film.merge(t);
+            n += 1;
+        }
+        if cancelled() {
+            break;
+        }
     }
+    progress.finish();
     let samples = n as u64 * (TILE * TILE) as u64 * spp as u64;
     RenderOutput {
         film,
@@ -165,5 +175,44 @@ where
         tiles_total: rects.len(),
         seconds: start.elapsed().as_secs_f64(),
         samples,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A film of more tiles than one merge slice holds comes out as merging every tile at the
+    /// end, in tile order, made it: bit for bit, none lost or doubled.
+    #[test]
+    fn slices_merge_as_one_pass_would() {
+        let (w, h, spp, seed) = (800u32, 720u32, 2u32, 7u64);
+        let rects = tiles(w, h);
+        assert!(rects.len() > 2 * MERGE_SLICE_TILES);
+        let estimate = |p: Vec2, rng: &mut Pcg32| Rgb::new(p.x, p.y, rng.next_f32());
+        let out = render(w, h, Filter::Tent, spp, seed, true, estimate);
+        assert!(out.complete());
+        let mut film = Film::new(w, h, Filter::Tent);
+        for r in &rects {
+            let mut tile = FilmTile::new(
+                r.x0 as i32,
+                r.y0 as i32,
+                r.w as i32,
+                r.h as i32,
+                &Filter::Tent,
+            );
+            for y in r.y0..r.y0 + r.h {
+                for x in r.x0..r.x0 + r.w {
+                    let mut rng = pixel_rng(seed, w, x, y);
+                    for _ in 0..spp {
+                        let p = Vec2::new(x as f32, y as f32) + rng.next_2d();
+                        let l = estimate(p, &mut rng);
+                        tile.add(p, l, &Filter::Tent);
+                    }
+                }
+            }
+            film.merge(&tile);
+        }
+        assert!(out.film.pixels() == film.pixels());
     }
 }

@@ -1004,3 +1004,20 @@ fn a_zero_search_radius_is_an_error_while_its_map_is_on() {
     let off = kv(&[("diffuse_radius", "0"), ("diffuse", "false")]);
     assert!(PhotonSettings::resolve(params, "scene", &off).is_ok());
 }
+
+#[test]
+fn a_map_left_on_without_photons_warns() {
+    let scene = microrender::scene::cornell::cornell_box();
+    let params = &scene.integrator.params;
+    let warned = |over: &[(&str, &str)]| {
+        let (_, p) = PhotonSettings::resolve(params, "scene", &kv(over)).unwrap();
+        p.warnings.join("\n")
+    };
+    assert!(!warned(&[]).contains("photons=0"), "{}", warned(&[]));
+    let w = warned(&[("diffuse_photons", "0")]);
+    assert!(w.contains("diffuse_photons=0"), "{w}");
+    let w = warned(&[("caustics", "true"), ("caustic_photons", "0")]);
+    assert!(w.contains("caustic_photons=0"), "{w}");
+    let off = warned(&[("diffuse_photons", "0"), ("diffuse", "false")]);
+    assert!(!off.contains("photons=0"), "{off}");
+}

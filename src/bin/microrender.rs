@@ -564,6 +564,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     if sc.spp == 0 || sc.spp > 1 << 20 {
         bail!("--spp {} is out of range (1..=1048576)", sc.spp);
     }
+    microrender::film::check_film_memory(sc.film.width, sc.film.height)?;
     if let Some((x, y)) = debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height) {
         return Err(Usage(format!(
             "--debug-microbuffer {x},{y}: outside the {}x{} film",

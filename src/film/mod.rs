@@ -176,6 +176,35 @@ pub fn check_output_path(path: &Path) -> Result<()> {
     }
 }
 
+/// Bytes a `width × height` render holds at its peak: the film (sum and weight, 16 a pixel), the
+/// developed image (12) and the output format's buffer (up to 12, HDR).
+pub fn render_bytes(width: u32, height: u32) -> u64 {
+    width as u64 * height as u64 * 40
+}
+
+/// Memory the system can still give (Linux `MemAvailable`); `None` where it cannot be read.
+pub fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Refuses a film that cannot fit in the memory left: the render would be killed near its end
+/// and its image lost, instead of failing at once.
+pub fn check_film_memory(width: u32, height: u32) -> Result<()> {
+    let need = render_bytes(width, height);
+    match available_memory() {
+        Some(avail) if need > avail => Err(Error::Other(format!(
+            "a {width}x{height} film needs about {:.1} GiB and {:.1} GiB of memory is available: \
+             render smaller (--width, --height)",
+            need as f64 / (1u64 << 30) as f64,
+            avail as f64 / (1u64 << 30) as f64
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Writes linear RGB `pixels` to `path`; the extension picks the format.
 pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
     let ext = output_extension(path);

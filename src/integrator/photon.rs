@@ -483,7 +483,9 @@ impl<'a> PhotonIntegrator<'a> {
             stats: &stats,
         };
         let mut eye = EyeStats::default();
-        let mut done: Vec<FilmTile> = Vec::with_capacity(rects.len());
+        // Merged batch by batch, in tile order: a large film is not held twice over as tiles.
+        let mut film = Film::new(width, height, filter);
+        let mut tiles_done = 0usize;
         // Tiles go through the eye pass and the gather in slices paced to about
         // SLICE_SECONDS each, so that a Ctrl-C is honoured within a slice: a whole batch can
         // take minutes on an OpenCL CPU device. A fast GPU soon gets whole batches. Gather
@@ -537,22 +539,21 @@ impl<'a> PhotonIntegrator<'a> {
                 })
                 .collect();
             eye.camera_samples += work.iter().map(|w| w.samples.len() as u64).sum::<u64>();
-            done.extend(films);
+            for t in &films {
+                film.merge(t);
+            }
+            tiles_done += films.len();
             slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), threads)
                 .min(tiles_per_batch);
         }
         progress.finish();
-        let mut film = Film::new(width, height, filter);
-        for t in &done {
-            film.merge(t);
-        }
         eye.seconds = start.elapsed().as_secs_f64();
         eye.gather_points = GatherStats::get(&stats.points);
         eye.gather_rays = GatherStats::get(&stats.rays);
         eye.lookups = GatherStats::get(&stats.lookups);
         let out = RenderOutput {
             film,
-            tiles_done: done.len(),
+            tiles_done,
             tiles_total: rects.len(),
             seconds: eye.seconds,
             samples: eye.camera_samples,

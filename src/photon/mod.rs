@@ -110,8 +110,30 @@ impl PhotonSettings {
         scene_origin: &str,
         cli: &[(String, String)],
     ) -> Result<(Self, Params)> {
-        let p = Self::layered(scene, scene_origin, cli)?;
-        Ok((Self::from_params(&p)?, p))
+        let mut p = Self::layered(scene, scene_origin, cli)?;
+        let s = Self::from_params(&p)?;
+        p.warnings.extend(s.warnings());
+        Ok((s, p))
+    }
+
+    /// Settings that are legal but leave a map on without photons: its light is silently missing.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = vec![];
+        if self.diffuse && self.diffuse_photons == 0 {
+            w.push(
+                "diffuse_photons=0 leaves the diffuse map empty: no indirect diffuse light \
+                 (set diffuse=false to say so)"
+                    .to_string(),
+            );
+        }
+        if self.caustics && self.caustic_photons == 0 {
+            w.push(
+                "caustic_photons=0 leaves the caustic map empty: no caustics \
+                 (set caustics=false to say so)"
+                    .to_string(),
+            );
+        }
+        w
     }
 
     fn layered(
@@ -144,7 +166,9 @@ impl PhotonSettings {
                 p.set(name, &format!("{value:.digits$}"), SCALED_ORIGIN)?;
             }
         }
-        Ok((Self::from_params(&p)?, p))
+        let s = Self::from_params(&p)?;
+        p.warnings.extend(s.warnings());
+        Ok((s, p))
     }
 
     /// Whether the radiance map is needed.
