@@ -207,6 +207,13 @@ pub const PHOTON: &[ParamDef] = &[
         help: "microrendering: light samples and gather rays lighting each diffuse leaf as a close gather hit is lit; 0 reads the photon maps",
     },
     ParamDef {
+        name: "micro_cover_masks",
+        aliases: &[],
+        default: "true",
+        kind: Kind::Bool,
+        help: "microrendering: curved inner nodes claim only the pixels their leaves cover along the nearest of 13 view lines (8×8 masks); false: their whole coverage disc",
+    },
+    ParamDef {
         name: "micro_radius_factor",
         aliases: &[],
         default: "1.5",

@@ -140,6 +140,7 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
         candidates: 8,
         radius_factor: 1.5,
         seed: 1,
+        cover_masks: true,
         density: None,
     };
     let h = build_hierarchy(scene, &pp, |p| shade(scene, &f, p));
@@ -535,6 +536,7 @@ fn white_two_sided_points(
             candidates: 8,
             radius_factor: 1.5,
             seed,
+            cover_masks: true,
             density: None,
         },
     );
@@ -729,11 +731,32 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
         }
         (claimed as f64 / beside as f64, holes as f64 / on_bar as f64)
     };
+    // Cover masks do the same job along their view lines: without them, the boxes alone. A mask
+    // is a parallel view along the nearest of 13 lines, up to ~25° off the pixel's ray: across a
+    // long node that parallax leaves holes on the bar's edges (measured: 0.0097 of the rays that
+    // meet the bar find no node without masks, 0.045 with them; dilating the masks by a cell
+    // left 0.039 and let nodes claim six times as many rays beside the bar).
+    let masked_only = unboxed.clone();
+    unboxed.cover_masks.clear();
+    let mut boxed_only = boxed.clone();
+    boxed_only.cover_masks.clear();
     let (claimed0, holes0) = measure(&unboxed);
-    let (claimed1, holes1) = measure(&boxed);
+    let (claimed1, holes1) = measure(&boxed_only);
+    let (claimed2, holes2) = measure(&masked_only);
+    let (claimed3, holes3) = measure(&boxed);
     eprintln!(
-        "rays beside the bar claimed {claimed0:.4} → {claimed1:.4}, holes on it {holes0:.4} → {holes1:.4}"
+        "rays beside the bar claimed {claimed0:.4} → {claimed1:.4} (boxes) / {claimed2:.4} (masks) / {claimed3:.4} (both), holes on it {holes0:.4} → {holes1:.4} / {holes2:.4} / {holes3:.4}"
     );
+    for (what, claimed, holes) in [
+        ("masked", claimed2, holes2),
+        ("boxed and masked", claimed3, holes3),
+    ] {
+        assert!(
+            claimed < 0.2 * claimed0,
+            "{what} nodes still claim {claimed} of the rays beside the bar"
+        );
+        assert!(holes <= holes0 + 0.05, "{what}: holes {holes0} → {holes}");
+    }
     assert!(
         claimed0 > 0.02,
         "without boxes coarse nodes must reach beside the bar ({claimed0})"
@@ -1046,6 +1069,7 @@ fn microbuffer_debug_table_matches_its_image_and_the_traced_hits() {
         candidates: 8,
         radius_factor: 1.5,
         seed: 1,
+        cover_masks: true,
         density: None,
     };
     let h = build_hierarchy(&scene, &pp, |p| shade(&scene, &f, p));

@@ -14,7 +14,7 @@ use opencl3::command_queue::{CL_QUEUE_PROFILING_ENABLE, CommandQueue};
 use opencl3::kernel::{ExecuteKernel, Kernel};
 use opencl3::memory::{Buffer, CL_MEM_READ_ONLY, CL_MEM_WRITE_ONLY};
 use opencl3::program::Program;
-use opencl3::types::{CL_BLOCKING, cl_float, cl_uint};
+use opencl3::types::{CL_BLOCKING, cl_float, cl_uint, cl_ulong};
 use std::ptr;
 use std::time::Instant;
 
@@ -44,6 +44,9 @@ struct DeviceState {
     _program: Program,
     kernel: Kernel,
     nodes: Buffer<Node>,
+    /// The hierarchy's cover masks ([`crate::micro::cover`]).
+    masks: Buffer<cl_ulong>,
+    use_masks: bool,
     mats: Buffer<GpuMaterial>,
     /// Its chunk size in a multi-device gather (chunk 0 until the first).
     pacing: ChunkPacing,
@@ -89,9 +92,12 @@ impl MicroGatherCl {
         let src = micro_program(materials, res, inject)?;
         let gpu_mats: Vec<GpuMaterial> = gpu_materials(materials);
         let node_bytes = (h.nodes.len().max(1) * std::mem::size_of::<Node>()) as u64;
+        let mask_bytes = (h.cover_masks.len().max(1) * 8) as u64;
         let mut devices = vec![];
         for info in infos {
-            if node_bytes > info.max_alloc || node_bytes > info.global_mem * 9 / 10 {
+            if node_bytes.max(mask_bytes) > info.max_alloc
+                || node_bytes + mask_bytes > info.global_mem * 9 / 10
+            {
                 return Err(ClError::Memory(format!(
                     "the point hierarchy needs {:.1} MiB but {} allows {:.1} MiB per allocation ({:.1} MiB global)",
                     node_bytes as f64 / 1048576.0,
@@ -120,6 +126,19 @@ impl MicroGatherCl {
                     ptr::null_mut(),
                 )
             })?;
+            let mut masks = api("clCreateBuffer(cover masks)", unsafe {
+                Buffer::<cl_ulong>::create(
+                    &dev.context,
+                    CL_MEM_READ_ONLY,
+                    h.cover_masks.len().max(1),
+                    ptr::null_mut(),
+                )
+            })?;
+            if !h.cover_masks.is_empty() {
+                api("upload cover masks", unsafe {
+                    queue.enqueue_write_buffer(&mut masks, CL_BLOCKING, 0, &h.cover_masks, &[])
+                })?;
+            }
             let mut mats = api("clCreateBuffer(materials)", unsafe {
                 Buffer::<GpuMaterial>::create(
                     &dev.context,
@@ -147,6 +166,8 @@ impl MicroGatherCl {
                 _program: program,
                 kernel,
                 nodes,
+                masks,
+                use_masks: !h.cover_masks.is_empty(),
                 mats,
                 pacing: ChunkPacing::default(),
                 local_items,
@@ -390,7 +411,10 @@ fn launch(
     let ntasks = n as cl_uint;
     let mut exec = ExecuteKernel::new(&d.kernel);
     unsafe {
+        let use_masks = cl_uint::from(d.use_masks);
         exec.set_arg(&d.nodes)
+            .set_arg(&d.masks)
+            .set_arg(&use_masks)
             .set_arg(&leaves)
             .set_arg(&tasks)
             .set_arg(&d.mats)

@@ -48,6 +48,7 @@ impl MicroSettings {
             candidates: p.get_i64("micro_candidates") as u32,
             radius_factor: p.get_f32("micro_radius_factor"),
             seed: 0,
+            cover_masks: p.get_bool("micro_cover_masks"),
         };
         let cl = p.get_i64("cl_device");
         Ok(MicroSettings {

@@ -9,9 +9,10 @@
 //!
 //! Written as plain functions over plain data: `micro.cl` mirrors them one to one.
 
+use super::cover::{MaskView, VIEW_LINES, nearest_view, view_frames};
 use super::hierarchy::{
     FLAT_CONE_COS, Hierarchy, NODE_CLIPPED, NODE_TWO_SIDED, Node, clip_direction_unnormalised,
-    clip_distance, has_box, left_leaves, right_child, unpack_box,
+    clip_distance, has_box, inner_rank, left_leaves, right_child, unpack_box,
 };
 use crate::material::{BsdfCtx, Material};
 use crate::math::{Frame, PI, Rgb, Vec2, Vec3};
@@ -474,7 +475,21 @@ pub fn boxed_away(node: &Node, q: Vec3, pad: f32) -> bool {
 /// (with the depth at which each ray meets it), so that a node claims neither pixels beside a
 /// silhouette nor only one of two pixels it straddles.
 #[inline]
-pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut MicroBuffer) {
+pub fn splat(node: &Node, i: u32, x: Vec3, px: (i32, i32), buf: &mut MicroBuffer) {
+    splat_where(node, i, x, px, |_| true, buf)
+}
+
+/// [`splat`] into the pixels whose ray also passes `covers(offset)`: the offset from the node's
+/// centre to the ray's closest approach ([`super::cover::MaskView::covers`]).
+#[inline]
+pub fn splat_where(
+    node: &Node,
+    i: u32,
+    x: Vec3,
+    (pi, pj): (i32, i32),
+    covers: impl Fn(Vec3) -> bool,
+    buf: &mut MicroBuffer,
+) {
     let res = buf.res as i32;
     let v = node.center() - x;
     let vv = v.length_squared();
@@ -486,8 +501,9 @@ pub fn splat(node: &Node, i: u32, x: Vec3, (pi, pj): (i32, i32), buf: &mut Micro
             if !buf.live[k] {
                 continue;
             }
-            let t = coverage_depth_from(node, v, vv, x, buf.dir[k]);
-            if t < buf.depth[k] * DEPTH_TIE {
+            let dir = buf.dir[k];
+            let t = coverage_depth_from(node, v, vv, x, dir);
+            if t < buf.depth[k] * DEPTH_TIE && covers(dir * v.dot(dir) - v) {
                 buf.set(k, t, i);
             }
         }
@@ -672,22 +688,30 @@ pub fn traverse_with(
     }
     let res = buf.res;
     let cosine = q.material.lobe_is_cosine(q.lobe);
-    let mut stack = [(0u32, 0u32); MAX_STACK];
+    let frames = view_frames();
+    // (node, leaves, first leaf): the first leaf gives an inner node's cover-mask rank.
+    let mut stack = [(0u32, 0u32, 0u32); MAX_STACK];
     let mut sp = 0usize;
-    stack[sp] = (0, h.leaves);
+    stack[sp] = (0, h.leaves, 0);
     sp += 1;
     let mut post = [0u32; MAX_POST];
     let mut npost = 0usize;
     while sp > 0 {
         sp -= 1;
-        let (i, n) = stack[sp];
+        let (i, n, first) = stack[sp];
         let node = &h.nodes[i as usize];
         stats.visits += 1;
         match visit(node, n, q, cosine, res, threshold) {
             Visit::Skip => {}
             Visit::Splat(px) => {
                 stats.splats += 1;
-                splat(node, i, q.x, px, buf);
+                let mask = (n > 1 && node.cone_cos < FLAT_CONE_COS && !h.cover_masks.is_empty())
+                    .then(|| {
+                        let line = nearest_view(node.center() - q.x);
+                        let bits = h.cover_masks[inner_rank(i, first) as usize * VIEW_LINES + line];
+                        MaskView::new(frames, bits, line, node.radius)
+                    });
+                splat_where(node, i, q.x, px, |m| mask.is_none_or(|k| k.covers(m)), buf);
             }
             Visit::Refine { .. } if n == 1 => {
                 if npost == MAX_POST {
@@ -710,8 +734,8 @@ pub fn traverse_with(
                     continue;
                 }
                 let nl = left_leaves(n);
-                stack[sp] = (right_child(i, n), n - nl);
-                stack[sp + 1] = (i + 1, nl);
+                stack[sp] = (right_child(i, n), n - nl, first + nl);
+                stack[sp + 1] = (i + 1, nl, first);
                 sp += 2;
             }
         }

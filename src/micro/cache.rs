@@ -14,9 +14,9 @@ use std::path::Path;
 /// edges; 6: leaves lit along their shading normals; 7: points thinned by opacity masks, none on
 /// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed;
 /// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box;
-/// 11: diffuse leaves lit by a gather of their own), so an older cache is refused rather than
-/// silently reused.
-const HEADER: &[u8; 8] = b"MRMICR11";
+/// 11: diffuse leaves lit by a gather of their own; 12: curved nodes carry cover masks), so an
+/// older cache is refused rather than silently reused.
+const HEADER: &[u8; 8] = b"MRMICR12";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {
@@ -26,6 +26,7 @@ pub struct MicroKey {
     pub density: Option<f32>,
     pub candidates: u32,
     pub radius_factor: f32,
+    pub cover_masks: bool,
     /// How the leaves were lit besides the photon maps: gather paths of `fg_bounces` bounces
     /// (leaves without a diffuse part; with `micro_leaf_rays` > 0 every leaf), continued below
     /// `fg_min_pathlen`, direct light through `transparent_shadows`/`shadow_depth`.
@@ -63,6 +64,7 @@ impl MicroKey {
             density: p.density,
             candidates: p.candidates,
             radius_factor: p.radius_factor,
+            cover_masks: p.cover_masks,
         }
     }
 }
@@ -87,6 +89,7 @@ pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
         }
         if (k.points, k.density, k.candidates) != (key.points, key.density, key.candidates)
             || k.radius_factor != key.radius_factor
+            || k.cover_masks != key.cover_masks
         {
             what.push(format!(
                 "point parameters differ (cache: {} points, density {:?}, {} candidates, radius factor {}; now: {} points, density {:?}, {} candidates, radius factor {})",

@@ -3,6 +3,7 @@
 //! `n/2` leaves) follows at `i + 1` and its right child at `i + 2·(n/2)`. Bounding spheres by the
 //! two-sphere rule, normal cones, and radiance per side (averaged over the leaves facing it).
 
+use super::cover::{self, VIEW_LINES};
 use super::points::SurfacePoint;
 use crate::math::{Rgb, Vec3};
 use rayon::prelude::*;
@@ -178,6 +179,17 @@ pub struct Hierarchy {
     /// The surface points in leaf order (leaf k is `points[k]`).
     pub points: Vec<SurfacePoint>,
     pub leaves: u32,
+    /// [`cover::VIEW_LINES`] cover masks per inner node, by its rank among the inner nodes in
+    /// pre-order (node index minus its first leaf, [`inner_rank`]); all set for flat nodes, which
+    /// do not use them.
+    pub cover_masks: Vec<u64>,
+}
+
+/// Rank of inner node `i`, whose first leaf is `first`, among the inner nodes in pre-order: the
+/// nodes before it are `first` leaves and this many inner nodes.
+#[inline]
+pub fn inner_rank(i: u32, first: u32) -> u32 {
+    i - first
 }
 
 /// Fraction of a curved node's surface area that its coverage disc stands for. A convex cluster
@@ -355,8 +367,15 @@ fn build_rec(
 }
 
 impl Hierarchy {
-    /// Builds the hierarchy over `points`, with `shade[i]` the radiance of point `i`.
+    /// Builds the hierarchy over `points`, with `shade[i]` the radiance of point `i`, with cover
+    /// masks.
     pub fn build(points: Vec<SurfacePoint>, shade: &[LeafShade]) -> Self {
+        Self::build_with(points, shade, true)
+    }
+
+    /// [`build`](Self::build), with or without cover masks (without, curved nodes cover their
+    /// coverage disc wherever it reaches).
+    pub fn build_with(points: Vec<SurfacePoint>, shade: &[LeafShade], cover_masks: bool) -> Self {
         assert_eq!(points.len(), shade.len());
         let n = points.len();
         if n == 0 {
@@ -365,6 +384,7 @@ impl Hierarchy {
                 area: vec![],
                 points,
                 leaves: 0,
+                cover_masks: vec![],
             };
         }
         let mut nodes = vec![Node::default(); 2 * n - 1];
@@ -378,9 +398,38 @@ impl Hierarchy {
             area,
             points: ordered,
             leaves: n as u32,
+            cover_masks: vec![],
         };
         h.compute_slabs_and_radiance();
+        if cover_masks {
+            h.compute_cover_masks();
+        }
         h
+    }
+
+    /// Every curved inner node's cover masks ([`cover`]); geometry only, so relighting keeps them.
+    fn compute_cover_masks(&mut self) {
+        let mut spans = Vec::with_capacity(self.nodes.len());
+        self.visit(|i, n, first| {
+            if n > 1 {
+                spans.push((i, n, first));
+            }
+        });
+        let per_node: Vec<[u64; VIEW_LINES]> = spans
+            .par_iter()
+            .map(|&(i, n, first)| {
+                let node = &self.nodes[i as usize];
+                if node.cone_cos >= FLAT_CONE_COS {
+                    return [u64::MAX; VIEW_LINES];
+                }
+                cover::cover_masks(node, &self.points[first as usize..(first + n) as usize])
+            })
+            .collect();
+        self.cover_masks = vec![u64::MAX; (self.leaves as usize - 1) * VIEW_LINES];
+        for (&(i, _, first), m) in spans.iter().zip(per_node) {
+            let r = inner_rank(i, first) as usize * VIEW_LINES;
+            self.cover_masks[r..r + VIEW_LINES].copy_from_slice(&m);
+        }
     }
 
     /// Every inner node's radiance per side, from its leaves; and its slab: for nearly-parallel
@@ -521,7 +570,7 @@ impl Hierarchy {
     }
 
     pub fn bytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Node>()
+        self.nodes.len() * std::mem::size_of::<Node>() + self.cover_masks.len() * 8
     }
 }
 
@@ -672,6 +721,57 @@ mod tests {
             })
             .collect();
         Hierarchy::build(pts, &shade)
+    }
+
+    /// A curved node's mask along a view line agrees with parallel rays cast at every leaf disc
+    /// of the node (clips included): what a ray meets, the mask covers (it is conservative), and
+    /// it claims little that no ray meets. Cornell box, 5000 points (every leaf rasterised).
+    #[test]
+    fn cover_masks_agree_with_rays_cast_at_the_leaves() {
+        let h = test_hierarchy(5000);
+        let leaf_node = h.leaf_nodes();
+        let (mut met, mut met_covered, mut empty, mut empty_covered) = (0u32, 0u32, 0u32, 0u32);
+        let mut curved = 0;
+        h.visit(|i, n, first| {
+            let node = &h.nodes[i as usize];
+            if n < 2 || n > 200 || node.cone_cos >= FLAT_CONE_COS {
+                return;
+            }
+            curved += 1;
+            let r = node.radius;
+            for (line, f) in cover::view_frames().iter().enumerate() {
+                let mask = h.cover_masks[inner_rank(i, first) as usize * VIEW_LINES + line];
+                // One ray through the middle of each mask cell inside the sphere's disc.
+                for j in 0..8 {
+                    for k in 0..8 {
+                        let (a, b) = ((k as f32 + 0.5) / 4.0 - 1.0, (j as f32 + 0.5) / 4.0 - 1.0);
+                        if a * a + b * b > 1.0 {
+                            continue;
+                        }
+                        let m = (f.s * a + f.t * b) * r;
+                        let origin = node.center() + m - f.n * (3.0 * r);
+                        let hit = (first..first + n).any(|l| {
+                            let leaf = &h.nodes[leaf_node[l as usize] as usize];
+                            crate::micro::buffer::ray_disc(leaf, origin, f.n).is_finite()
+                        });
+                        let covered = cover::mask_covers(mask, line, m, r);
+                        if hit {
+                            met += 1;
+                            met_covered += u32::from(covered);
+                        } else {
+                            empty += 1;
+                            empty_covered += u32::from(covered);
+                        }
+                    }
+                }
+            }
+        });
+        assert!(curved > 100, "{curved} curved nodes");
+        let kept = met_covered as f64 / met as f64;
+        let over = empty_covered as f64 / empty as f64;
+        eprintln!("cover masks: {kept:.4} of met rays covered, {over:.4} of empty ones");
+        assert!(kept > 0.99, "met rays covered: {kept}");
+        assert!(over < 0.2, "empty rays covered: {over}");
     }
 
     #[test]

@@ -179,6 +179,33 @@ inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
     return m;
 }
 
+// The view line nearest direction d (cover.rs nearest_view): the first of equals in table order.
+inline uint nearest_view(float3 d) {
+    float3 a = fabs(d);
+    int px = d.x >= 0.0f, py = d.y >= 0.0f, pz = d.z >= 0.0f;
+    float best = a.x, c;
+    uint k = 0;
+    if (a.y > best) { best = a.y; k = 1; }
+    if (a.z > best) { best = a.z; k = 2; }
+    c = (a.x + a.y) * M_SQRT1_2_F; if (c > best) { best = c; k = px == py ? 3 : 4; }
+    c = (a.x + a.z) * M_SQRT1_2_F; if (c > best) { best = c; k = px == pz ? 5 : 6; }
+    c = (a.y + a.z) * M_SQRT1_2_F; if (c > best) { best = c; k = py == pz ? 7 : 8; }
+    c = (a.x + a.y + a.z) * 0.57735026f;
+    if (c > best) { k = 9 + 2 * (uint)(py != px) + (uint)(pz != px); }
+    return k;
+}
+
+// Whether cover mask `mask` of view line `line` covers offset m (from the node's centre to the
+// pixel ray's closest approach); scale = MASK_SIDE / 2r (cover.rs MaskView::covers).
+inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
+    float3 s = (float3)(VIEW_FRAMES[line][3], VIEW_FRAMES[line][4], VIEW_FRAMES[line][5]);
+    float3 t = (float3)(VIEW_FRAMES[line][6], VIEW_FRAMES[line][7], VIEW_FRAMES[line][8]);
+    float half_side = (float)MASK_SIDE * 0.5f;
+    float x = dot(m, s) * scale + half_side, y = dot(m, t) * scale + half_side;
+    if (!(x >= 0.0f && x < (float)MASK_SIDE && y >= 0.0f && y < (float)MASK_SIDE)) return 0;
+    return (int)((mask >> ((uint)y * MASK_SIDE + (uint)x)) & 1ul);
+}
+
 // Ray–disc tests of the post-traversal list's leaves against pixel k (inside DEFINE_GATHER).
 #define RESOLVE_POST(k, dir)                                                                          \
     for (uint e = 0; e < npost; e++) {                                                                \
@@ -189,16 +216,19 @@ inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
 // address spaces, since OpenCL C 1.2 has no generic pointers.
 #define DEFINE_GATHER(NAME, AS)                                                                       \
-inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, float threshold,     \
+inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint use_masks,        \
+                   uint leaves,                                                                      \
+                   const LobeQuery* q, float threshold,                                              \
                    AS float* depth, AS uint* index, uint* visits_out) {                              \
     for (uint k = 0; k < NPIX; k++) { depth[k] = INFINITY; index[k] = NO_NODE; }                     \
-    uint stack_i[MAX_STACK], stack_n[MAX_STACK];                                                     \
+    /* (node, leaves, first leaf): the first leaf gives an inner node's cover-mask rank. */           \
+    uint stack_i[MAX_STACK], stack_n[MAX_STACK], stack_f[MAX_STACK];                                 \
     uint post[MAX_POST];                                                                             \
     uint sp = 0, npost = 0, visits = 0;                                                              \
-    stack_i[0] = 0; stack_n[0] = leaves; sp = leaves > 0 ? 1 : 0;                                     \
+    stack_i[0] = 0; stack_n[0] = leaves; stack_f[0] = 0; sp = leaves > 0 ? 1 : 0;                     \
     while (sp > 0) {                                                                                 \
         sp--;                                                                                        \
-        uint i = stack_i[sp], n = stack_n[sp];                                                        \
+        uint i = stack_i[sp], n = stack_n[sp], first = stack_f[sp];                                   \
         __global const Node* node = nodes + i;                                                        \
         visits++;                                                                                    \
         float3 v = gld3(node->center) - q->x;                                                         \
@@ -238,14 +268,19 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
                 continue;                                                                             \
             } else if (sp + 2 <= MAX_STACK) {                                                         \
                 uint nl = n / 2;                                                                      \
-                stack_i[sp] = i + 2 * nl; stack_n[sp] = n - nl;                                       \
-                stack_i[sp + 1] = i + 1; stack_n[sp + 1] = nl;                                        \
+                stack_i[sp] = i + 2 * nl; stack_n[sp] = n - nl; stack_f[sp] = first + nl;             \
+                stack_i[sp + 1] = i + 1; stack_n[sp + 1] = nl; stack_f[sp + 1] = first;               \
                 sp += 2;                                                                              \
                 continue;                                                                             \
             }                                                                                        \
         }                                                                                            \
         if (have_px) {                                                                               \
             int pi = (int)(px % RES), pj = (int)(px / RES);                                           \
+            /* A curved inner node is cut to its cover mask along the nearest view line. */           \
+            int masked = use_masks && n > 1 && node->cone_cos < FLAT_CONE_COS;                        \
+            uint line = masked ? nearest_view(v) : 0;                                                 \
+            ulong mask = masked ? masks[(i - first) * VIEW_LINES + line] : ~0ul;                      \
+            float mask_scale = (float)MASK_SIDE * 0.5f / node->radius;                                \
             for (int dj = -1; dj <= 1; dj++)                                                          \
                 for (int di = -1; di <= 1; di++) {                                                    \
                     int a = pi + di, b = pj + dj;                                                     \
@@ -254,7 +289,10 @@ inline float3 NAME(__global const Node* nodes, uint leaves, const LobeQuery* q, 
                     float3 dir, w;                                                                    \
                     if (!pixel_sample(q, k, &dir, &w)) continue;                                      \
                     float t = coverage_depth(node, q->x, dir);                                        \
-                    if (t < depth[k] * DEPTH_TIE) { depth[k] = t; index[k] = i; }                     \
+                    if (t < depth[k] * DEPTH_TIE                                                      \
+                        && (!masked || mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale))) { \
+                        depth[k] = t; index[k] = i;                                                   \
+                    }                                                                                \
                 }                                                                                    \
         }                                                                                            \
     }                                                                                                \
@@ -291,7 +329,8 @@ inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMateria
 }
 
 // Mapping A: one work-item per lobe task, buffers in private memory.
-__kernel void micro_gather(__global const Node* nodes, uint leaves, __global const LobeTask* tasks,
+__kernel void micro_gather(__global const Node* nodes, __global const ulong* masks, uint use_masks,
+                           uint leaves, __global const LobeTask* tasks,
                            __global const GpuMaterial* mats, uint ntasks, float threshold,
                            __global float* out, __global uint* visits) {
     uint g = get_global_id(0);
@@ -300,13 +339,14 @@ __kernel void micro_gather(__global const Node* nodes, uint leaves, __global con
     float depth[NPIX];
     uint index[NPIX];
     uint v = 0;
-    float3 r = gather_private(nodes, leaves, &q, threshold, depth, index, &v);
+    float3 r = gather_private(nodes, masks, use_masks, leaves, &q, threshold, depth, index, &v);
     out[3 * g] = r.x; out[3 * g + 1] = r.y; out[3 * g + 2] = r.z;
     visits[g] = v;
 }
 
 // Mapping B: the work-group's buffers in local memory (one slice per work-item).
-__kernel void micro_gather_local(__global const Node* nodes, uint leaves, __global const LobeTask* tasks,
+__kernel void micro_gather_local(__global const Node* nodes, __global const ulong* masks, uint use_masks,
+                                 uint leaves, __global const LobeTask* tasks,
                                  __global const GpuMaterial* mats, uint ntasks, float threshold,
                                  __global float* out, __global uint* visits,
                                  __local float* ldepth, __local uint* lindex) {
@@ -315,7 +355,7 @@ __kernel void micro_gather_local(__global const Node* nodes, uint leaves, __glob
     if (g >= ntasks) return;
     LobeQuery q = load_task(tasks + g, mats);
     uint v = 0;
-    float3 r = gather_local(nodes, leaves, &q, threshold, ldepth + l * NPIX, lindex + l * NPIX, &v);
+    float3 r = gather_local(nodes, masks, use_masks, leaves, &q, threshold, ldepth + l * NPIX, lindex + l * NPIX, &v);
     out[3 * g] = r.x; out[3 * g + 1] = r.y; out[3 * g + 2] = r.z;
     visits[g] = v;
 }

@@ -4,6 +4,7 @@
 
 pub mod buffer;
 pub mod cache;
+pub mod cover;
 pub mod debug;
 pub mod hierarchy;
 pub mod points;
@@ -59,7 +60,7 @@ pub fn build_hierarchy(
 ) -> Hierarchy {
     let pts = points::generate(scene, params);
     let s = hierarchy::shade_points(&pts, shade);
-    Hierarchy::build(pts, &s)
+    Hierarchy::build_with(pts, &s, params.cover_masks)
 }
 
 /// Whether the material at a surface point shows the same face on both sides.

@@ -42,6 +42,8 @@ pub struct PointParams {
     /// Disc radius = factor · sqrt(area per point / π): > 1 makes neighbouring discs overlap.
     pub radius_factor: f32,
     pub seed: u64,
+    /// Curved inner nodes get cover masks ([`super::cover`], `micro_cover_masks`).
+    pub cover_masks: bool,
 }
 
 impl Default for PointParams {
@@ -52,6 +54,7 @@ impl Default for PointParams {
             candidates: 8,
             radius_factor: 1.5,
             seed: 0,
+            cover_masks: true,
         }
     }
 }
@@ -342,6 +345,7 @@ mod tests {
             radius_factor: 1.5,
             seed: 3,
             density: None,
+            ..Default::default()
         };
         let base = crate::scene::cornell::cornell_box();
         let plain = generate(&base, &params);
