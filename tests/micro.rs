@@ -732,10 +732,11 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
         (claimed as f64 / beside as f64, holes as f64 / on_bar as f64)
     };
     // Cover masks do the same job along their view lines: without them, the boxes alone. A mask
-    // is a parallel view along the nearest of 13 lines, up to ~25° off the pixel's ray: across a
-    // long node that parallax leaves holes on the bar's edges (measured: 0.0097 of the rays that
-    // meet the bar find no node without masks, 0.045 with them; dilating the masks by a cell
-    // left 0.039 and let nodes claim six times as many rays beside the bar).
+    // is a parallel view along the nearest of 13 lines, up to 28° off the pixel's ray: across a
+    // long node that parallax leaves holes on the bar's edges. Measured: 0.0097 of the rays that
+    // meet the bar find no node without masks; 0.045 with masks rasterised exactly along their
+    // lines; 0.026 with discs widened to how they look from 28° off (kept); dilating the exact
+    // masks by a cell left 0.039 and let nodes claim six times as many rays beside the bar.
     let masked_only = unboxed.clone();
     unboxed.cover_masks.clear();
     let mut boxed_only = boxed.clone();
@@ -755,7 +756,7 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
             claimed < 0.2 * claimed0,
             "{what} nodes still claim {claimed} of the rays beside the bar"
         );
-        assert!(holes <= holes0 + 0.05, "{what}: holes {holes0} → {holes}");
+        assert!(holes <= holes0 + 0.03, "{what}: holes {holes0} → {holes}");
     }
     assert!(
         claimed0 > 0.02,

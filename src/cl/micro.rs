@@ -99,8 +99,8 @@ impl MicroGatherCl {
                 || node_bytes + mask_bytes > info.global_mem * 9 / 10
             {
                 return Err(ClError::Memory(format!(
-                    "the point hierarchy needs {:.1} MiB but {} allows {:.1} MiB per allocation ({:.1} MiB global)",
-                    node_bytes as f64 / 1048576.0,
+                    "the point hierarchy needs {:.1} MiB (nodes and cover masks) but {} allows {:.1} MiB per allocation ({:.1} MiB global)",
+                    (node_bytes + mask_bytes) as f64 / 1048576.0,
                     info.name,
                     info.max_alloc as f64 / 1048576.0,
                     info.global_mem as f64 / 1048576.0

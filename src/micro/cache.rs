@@ -89,11 +89,16 @@ pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
         }
         if (k.points, k.density, k.candidates) != (key.points, key.density, key.candidates)
             || k.radius_factor != key.radius_factor
-            || k.cover_masks != key.cover_masks
         {
             what.push(format!(
                 "point parameters differ (cache: {} points, density {:?}, {} candidates, radius factor {}; now: {} points, density {:?}, {} candidates, radius factor {})",
                 k.points, k.density, k.candidates, k.radius_factor, key.points, key.density, key.candidates, key.radius_factor
+            ));
+        }
+        if k.cover_masks != key.cover_masks {
+            what.push(format!(
+                "micro_cover_masks differs (cache: {}; now: {})",
+                k.cover_masks, key.cover_masks
             ));
         }
         if k.leaf_lighting != key.leaf_lighting {
@@ -118,8 +123,11 @@ pub fn load(path: &Path, key: &MicroKey) -> Result<Option<Hierarchy>> {
             what.join("; ")
         )));
     }
+    let masks = (h.leaves as usize).saturating_sub(1) * super::cover::VIEW_LINES;
     if h.nodes.len() != (2 * h.leaves as usize).saturating_sub(1)
         || h.points.len() != h.leaves as usize
+        || (h.cover_masks.len() != masks && !h.cover_masks.is_empty())
+        || h.cover_masks.is_empty() == key.cover_masks && h.leaves > 1
     {
         return Err(bad(
             "damaged micro cache (inconsistent hierarchy); delete it".into(),

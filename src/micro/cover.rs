@@ -3,8 +3,8 @@
 //! the sphere's projected disc. A curved node claims a pixel only where its mask, along the view
 //! line nearest the pixel's ray, is covered: a window frame's node no longer paints its radius's
 //! disc over the sky behind its bars, and a room's corner node not over the doorway beside it.
-//! Living room, R = 8, threshold 16 (BENCHMARKS, "Cover masks"): relMSE 0.0647 → 0.0384, mean
-//! 1.098 → 1.034, Sponza unchanged in error. The masks are geometry only: relighting keeps them.
+//! Living room, R = 8, threshold 16 (BENCHMARKS, "Cover masks"): relMSE 0.0647 → 0.0453, mean
+//! 1.098 → 1.056; Sponza 0.00792 → 0.00767. The masks are geometry only: relighting keeps them.
 //!
 //! Written as plain functions over plain data: `micro.cl` mirrors [`nearest_view`] and
 //! [`mask_covers`], with the frames as constants generated from [`view_frames`].
@@ -20,10 +20,16 @@ pub const VIEW_LINES: usize = 13;
 /// Side of a mask in cells (a `u64` holds 8×8).
 pub const MASK_SIDE: usize = 8;
 /// Raster cells per mask cell side: a mask cell is covered when any of its 2×2 sample rays meets
-/// a disc (conservative, as a splat claims every pixel a node reaches). Counting a cell only when
+/// a disc (as a splat claims every pixel a node reaches; features thinner than a raster cell may
+/// still fall between the samples). Counting a cell only when
 /// half its samples meet one left the living room at 0.0301 but took Sponza from 0.0079 to 0.0091
 /// (mean 0.930): its coarse nodes read dark, and the over-cover had hidden that.
 const SUBCELLS: usize = 2;
+/// A mask serves every pixel ray whose nearest line it is, up to about 28° off the line (the
+/// largest angle between a direction and its nearest view line is 27.6°): discs are rasterised
+/// as wide as they look from anywhere within that cone.
+const VIEW_SLACK_COS: f32 = 0.882_947_6; // cos 28°
+const VIEW_SLACK_SIN: f32 = 0.469_471_57; // sin 28°
 /// Leaves rasterised per node at most: larger nodes take every k-th leaf (in leaf order, which is
 /// spatially coherent), its disc widened by √k to keep the area.
 const MAX_RASTER_LEAVES: usize = 256;
@@ -126,7 +132,7 @@ pub fn mask_covers(mask: u64, k: usize, m: Vec3, r: f32) -> bool {
 pub fn cover_masks(node: &Node, leaves: &[SurfacePoint]) -> [u64; VIEW_LINES] {
     let step = leaves.len().div_ceil(MAX_RASTER_LEAVES).max(1);
     let widen = (step as f32).sqrt();
-    let (c, r) = (node.center(), node.radius);
+    let (c_node, r) = (node.center(), node.radius);
     let g = MASK_SIDE * SUBCELLS;
     let cell = 2.0 * r / g as f32;
     let mut masks = [0u64; VIEW_LINES];
@@ -135,12 +141,15 @@ pub fn cover_masks(node: &Node, leaves: &[SurfacePoint]) -> [u64; VIEW_LINES] {
         hit.fill(false);
         for p in leaves.iter().step_by(step) {
             let (nu, nv, nw) = (p.n.dot(f.s), p.n.dot(f.t), p.n.dot(f.n));
-            if nw.abs() < 1e-3 {
-                // Edge-on along this line: it covers next to nothing.
-                continue;
-            }
+            // The disc as seen from anywhere within VIEW_SLACK of the line: its projection's
+            // short axis is at least r·c, where c is the largest |cos| to its normal over that
+            // cone. Seen exactly along the line, a floor is edge-on and would cover nothing, yet
+            // a pixel ray 20° off the line that picked this mask sees a strip of it.
+            let lateral = (1.0 - nw * nw).max(0.0).sqrt();
+            let c = (nw.abs() * VIEW_SLACK_COS + lateral * VIEW_SLACK_SIN).min(1.0);
+            let signed_c = if nw < 0.0 { -c } else { c };
             let rr = p.radius * widen;
-            let d = p.p - c;
+            let d = p.p - c_node;
             // Disc centre in raster coordinates (origin at the square's corner).
             let (pu, pv) = (d.dot(f.s) + r, d.dot(f.t) + r);
             let lo = |x: f32| ((x - rr) / cell).floor().max(0.0) as usize;
@@ -151,11 +160,19 @@ pub fn cover_masks(node: &Node, leaves: &[SurfacePoint]) -> [u64; VIEW_LINES] {
                     if hit[k] {
                         continue;
                     }
-                    // The sample ray along the line through the cell's centre meets the disc's
-                    // plane `h` along the line from the disc's centre.
+                    // The sample ray through the cell's centre meets the disc's plane, tilted to
+                    // the cosine c, `h` along the line from the disc's centre (for c = |n·line|
+                    // the disc's own plane).
                     let (cu, cv) = ((i as f32 + 0.5) * cell - pu, (j as f32 + 0.5) * cell - pv);
-                    let h = -(nu * cu + nv * cv) / nw;
-                    if cu * cu + cv * cv + h * h > rr * rr {
+                    let h = -(nu * cu + nv * cv) / signed_c;
+                    let along2 = if lateral > 1e-6 {
+                        let a = (nu * cu + nv * cv) / lateral;
+                        a * a
+                    } else {
+                        0.0
+                    };
+                    let perp2 = (cu * cu + cv * cv - along2).max(0.0);
+                    if perp2 + along2 / (c * c) > rr * rr {
                         continue;
                     }
                     if let Some((m, dist)) = p.clip {
@@ -249,7 +266,11 @@ mod tests {
         assert!(covered(Vec3::new(0.7, 0.1, 0.0)));
         assert!(!covered(Vec3::new(-0.5, 0.0, 0.0)));
         assert!(!covered(Vec3::new(0.5, 0.7, 0.0)));
-        // Seen along x the disc is edge-on: nothing.
-        assert_eq!(masks[0], 0);
+        // Seen along x the disc is edge-on, but rays up to 28° off the line see a strip of it.
+        let (strip, face) = (masks[0].count_ones(), masks[2].count_ones());
+        assert!(
+            strip > 0 && strip <= face,
+            "edge-on {strip} cells, face-on {face}"
+        );
     }
 }

@@ -724,8 +724,8 @@ mod tests {
     }
 
     /// A curved node's mask along a view line agrees with parallel rays cast at every leaf disc
-    /// of the node (clips included): what a ray meets, the mask covers (it is conservative), and
-    /// it claims little that no ray meets. Cornell box, 5000 points (every leaf rasterised).
+    /// of the node (clips included): what a ray meets, the mask covers, and it claims a minority
+    /// of what no ray meets. Cornell box, 5000 points (every leaf rasterised).
     #[test]
     fn cover_masks_agree_with_rays_cast_at_the_leaves() {
         let h = test_hierarchy(5000);
@@ -771,7 +771,8 @@ mod tests {
         let over = empty_covered as f64 / empty as f64;
         eprintln!("cover masks: {kept:.4} of met rays covered, {over:.4} of empty ones");
         assert!(kept > 0.99, "met rays covered: {kept}");
-        assert!(over < 0.2, "empty rays covered: {over}");
+        // Discs are widened to how they look from up to 28° off the line: 23 % measured.
+        assert!(over < 0.35, "empty rays covered: {over}");
     }
 
     #[test]
