@@ -408,28 +408,28 @@ impl Hierarchy {
     }
 
     /// Every curved inner node's cover masks ([`cover`]); geometry only, so relighting keeps them.
+    /// [`visit`](Self::visit) goes in pre-order, so the inner nodes come in rank order and each
+    /// writes straight into its own slot.
     fn compute_cover_masks(&mut self) {
-        let mut spans = Vec::with_capacity(self.nodes.len());
+        let mut spans = Vec::with_capacity(self.leaves as usize);
         self.visit(|i, n, first| {
             if n > 1 {
+                debug_assert_eq!(inner_rank(i, first) as usize, spans.len());
                 spans.push((i, n, first));
             }
         });
-        let per_node: Vec<[u64; VIEW_LINES]> = spans
-            .par_iter()
-            .map(|&(i, n, first)| {
+        let mut masks = vec![u64::MAX; spans.len() * VIEW_LINES];
+        masks
+            .par_chunks_mut(VIEW_LINES)
+            .zip(spans.par_iter())
+            .for_each(|(slot, &(i, n, first))| {
                 let node = &self.nodes[i as usize];
-                if node.cone_cos >= FLAT_CONE_COS {
-                    return [u64::MAX; VIEW_LINES];
+                if node.cone_cos < FLAT_CONE_COS {
+                    let leaves = &self.points[first as usize..(first + n) as usize];
+                    slot.copy_from_slice(&cover::cover_masks(node, leaves));
                 }
-                cover::cover_masks(node, &self.points[first as usize..(first + n) as usize])
-            })
-            .collect();
-        self.cover_masks = vec![u64::MAX; (self.leaves as usize - 1) * VIEW_LINES];
-        for (&(i, _, first), m) in spans.iter().zip(per_node) {
-            let r = inner_rank(i, first) as usize * VIEW_LINES;
-            self.cover_masks[r..r + VIEW_LINES].copy_from_slice(&m);
-        }
+            });
+        self.cover_masks = masks;
     }
 
     /// Every inner node's radiance per side, from its leaves; and its slab: for nearly-parallel
