@@ -1076,6 +1076,13 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     let Some(sh) = shared() else { return };
     let reference = sh.join("references/cornell-box-bitterli.exr");
     if !reference.is_file() {
+        // The scenes are there but this reference is not: as missing as ../shared itself.
+        if std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref() == Ok("1") {
+            panic!(
+                "{} is missing and MICRORENDER_REQUIRE_SHARED=1",
+                reference.display()
+            );
+        }
         eprintln!("note: no reference image; skipping");
         return;
     }

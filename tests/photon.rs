@@ -9,7 +9,7 @@ use microrender::integrator::path::{PathSettings, radiance};
 use microrender::integrator::photon::{EyeStats, PhotonIntegrator, Shadows, direct_light, nee};
 use microrender::integrator::{Interaction, SceneContext};
 use microrender::light::Light;
-use microrender::material::{Bsdf, BsdfCtx, Material};
+use microrender::material::{Bsdf, Material};
 use microrender::math::{PI, Ray, Rgb, Vec2, Vec3};
 use microrender::photon::{PhotonMaps, PhotonSettings, cache};
 use microrender::render;
@@ -517,8 +517,7 @@ fn cornell_converges_to_path_tracer() {
 
 /// A mirror under a small light throws a caustic onto a ceiling: the caustic map matches the
 /// analytic irradiance of the light's mirror image, and the rendered caustic matches the path
-/// tracer. Needs `Bsdf::Mirror` sampling from the materials branch: skipped (with a note) while
-/// the material cannot be sampled, unless MICRORENDER_REQUIRE_MATERIALS=1.
+/// tracer.
 #[test]
 fn mirror_caustic_matches_analytic_and_path_tracer() {
     let mirror = Material {
@@ -530,24 +529,6 @@ fn mirror_caustic_matches_analytic_and_path_tracer() {
         opacity: None,
         normal_detail: None,
     };
-    let probe = mirror.sample(
-        &BsdfCtx {
-            images: &[],
-            uv: Vec2::ZERO,
-        },
-        Vec3::new(0.3, 0.0, 0.95).normalize(),
-        0.5,
-        Vec2::new(0.3, 0.7),
-    );
-    if probe.is_none() {
-        if std::env::var("MICRORENDER_REQUIRE_MATERIALS").as_deref() == Ok("1") {
-            panic!("Bsdf::Mirror cannot be sampled in this build");
-        }
-        eprintln!(
-            "SKIPPED mirror caustic test: Bsdf::Mirror sampling is not in this build (materials branch)"
-        );
-        return;
-    }
     // Point light at y = 1 above a mirror [-0.5,0.5]² at y = 0; ceiling at y = 2. The mirror image
     // of the light sits at y = −1, so the ceiling point above the centre receives R·I/3² from it.
     let mut scene = Scene::empty("<test caustic>");
@@ -776,8 +757,44 @@ fn deterministic_across_thread_counts() {
     );
 }
 
+/// The micro gather's image (points, hierarchy build, leaf lighting and gather, all inside each
+/// pool) is bit-identical with 1, 2 and 7 threads. 20000 points: the build splits in parallel
+/// above 8192.
+#[test]
+fn micro_gather_deterministic_across_thread_counts() {
+    let scene = small_cornell(16, 1);
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "20000"),
+            ("final_gather_method", "micro"),
+            ("device", "cpu"),
+            ("micro_points", "20000"),
+            ("micro_resolution", "8"),
+        ],
+    );
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| {
+                let maps = build_maps(&scene, &s, 13);
+                render_photon(&scene, &s, &maps, 14).0
+            })
+    };
+    let bits = |img: &[Rgb]| -> Vec<[u32; 3]> {
+        img.iter().map(|c| c.to_array().map(f32::to_bits)).collect()
+    };
+    let one = run(1);
+    assert!(one.iter().any(|c| c.max_element() > 0.0));
+    for n in [2, 7] {
+        assert_eq!(bits(&one), bits(&run(n)), "{n} threads");
+    }
+}
+
 /// `final_gather=false` (diffuse-map estimate) and `show_map` render finite images of the right
-/// brightness class, and micro gathering is refused until it exists.
+/// brightness class.
 #[test]
 fn no_final_gather_and_show_map_modes() {
     let size = 24;

@@ -805,14 +805,34 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 eye.camera_samples as f64 / eye.seconds.max(1e-9) / 1e6
             ));
             if eye.gather_points > 0 {
+                // Rays and lookups are the ray-traced gather's work; the micro gather's is its
+                // buffers and node visits (counted on the CPU; the OpenCL kernel counts none).
+                let work = match &gather {
+                    microrender::gather::FinalGather::RayTraced(_) => format!(
+                        "{} rays ({:.2} Mrays/s), {} lookups",
+                        eye.gather_rays,
+                        eye.gather_rays as f64 / eye.gather_s.max(1e-9) / 1e6,
+                        eye.lookups
+                    ),
+                    microrender::gather::FinalGather::Micro(m) => {
+                        let t = m.stats.lock().map(|t| *t).unwrap_or_default();
+                        if t.buffers > 0 {
+                            format!(
+                                "{} micro-buffers, {:.0} node visits each, {:.1} % of pixels empty",
+                                t.buffers,
+                                t.visits as f64 / t.buffers as f64,
+                                100.0 * t.empty_pixels as f64 / t.pixels.max(1) as f64
+                            )
+                        } else {
+                            "micro-buffers on the OpenCL device".into()
+                        }
+                    }
+                };
                 summary.push(format!(
-                    "final gather [{}] {:.2}s: {} points, {} rays ({:.2} Mrays/s), {} lookups",
+                    "final gather [{}] {:.2}s: {} points, {work}",
                     gather.name(),
                     eye.gather_s,
                     eye.gather_points,
-                    eye.gather_rays,
-                    eye.gather_rays as f64 / eye.gather_s.max(1e-9) / 1e6,
-                    eye.lookups
                 ));
             }
             r

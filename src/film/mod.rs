@@ -182,12 +182,67 @@ pub fn render_bytes(width: u32, height: u32) -> u64 {
     width as u64 * height as u64 * 40
 }
 
-/// Memory the system can still give (Linux `MemAvailable`); `None` where it cannot be read.
+/// Memory the process can still get: Linux `MemAvailable`, or less where the process's memory
+/// cgroup (v2 or v1, its own or an ancestor's limit) leaves less; `None` where neither can be
+/// read. A container's limit is what kills a render, not the host's free memory.
 pub fn available_memory() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    let read = |path: &str| std::fs::read_to_string(path).ok();
+    let system = read("/proc/meminfo").and_then(|info| {
+        let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+        let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kib * 1024)
+    });
+    let cgroup = cgroup_headroom(&read);
+    match (system, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// The least `limit − usage` over the process's memory cgroup and its ancestors, read through
+/// `read` (a path → contents function, so that tests can stand in a file system). cgroup v2:
+/// `memory.max` and `memory.current` under `/sys/fs/cgroup`; v1: `memory.limit_in_bytes` and
+/// `memory.usage_in_bytes` under `/sys/fs/cgroup/memory`. "max" and v1's near-2⁶³ mean no limit.
+pub fn cgroup_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
+    let own = read("/proc/self/cgroup")?;
+    let mut least: Option<u64> = None;
+    for line in own.lines() {
+        let mut parts = line.splitn(3, ':');
+        let (_, controllers, path) = (parts.next(), parts.next(), parts.next());
+        let (Some(controllers), Some(path)) = (controllers, path) else {
+            continue;
+        };
+        let (root, limit_file, usage_file) = if controllers.is_empty() {
+            ("/sys/fs/cgroup", "memory.max", "memory.current")
+        } else if controllers.split(',').any(|c| c == "memory") {
+            (
+                "/sys/fs/cgroup/memory",
+                "memory.limit_in_bytes",
+                "memory.usage_in_bytes",
+            )
+        } else {
+            continue;
+        };
+        // The cgroup's own directory, then each parent up to the mount's root (a container
+        // often sees only the root, with its own limit there).
+        let mut dir = path.trim_end_matches('/').to_string();
+        loop {
+            let limit = read(&format!("{root}{dir}/{limit_file}"))
+                .and_then(|s| s.trim().parse::<u64>().ok())
+                .filter(|&l| l < 1 << 60);
+            let usage = read(&format!("{root}{dir}/{usage_file}"))
+                .and_then(|s| s.trim().parse::<u64>().ok());
+            if let (Some(l), Some(u)) = (limit, usage) {
+                let room = l.saturating_sub(u);
+                least = Some(least.map_or(room, |m| m.min(room)));
+            }
+            match dir.rfind('/') {
+                Some(k) => dir.truncate(k),
+                None => break,
+            }
+        }
+    }
+    least
 }
 
 /// Refuses a film that cannot fit in the memory left: the render would be killed near its end
@@ -270,5 +325,45 @@ mod tests {
                 assert!((c - Rgb::splat(2.0)).abs().max_element() < 1e-4);
             }
         }
+    }
+
+    #[test]
+    fn cgroup_headroom_takes_the_tightest_limit_of_v1_and_v2() {
+        let files = |entries: &'static [(&'static str, &'static str)]| {
+            move |p: &str| {
+                entries
+                    .iter()
+                    .find(|(k, _)| *k == p)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        // v2, a limit on the parent only; the own cgroup says "max".
+        let v2 = files(&[
+            ("/proc/self/cgroup", "0::/a/b\n"),
+            ("/sys/fs/cgroup/a/b/memory.max", "max\n"),
+            ("/sys/fs/cgroup/a/b/memory.current", "100\n"),
+            ("/sys/fs/cgroup/a/memory.max", "1000\n"),
+            ("/sys/fs/cgroup/a/memory.current", "400\n"),
+        ]);
+        assert_eq!(cgroup_headroom(&v2), Some(600));
+        // v1 inside a container: the memory controller's root holds the limit.
+        let v1 = files(&[
+            ("/proc/self/cgroup", "4:memory:/x\n3:cpu:/\n0::/\n"),
+            ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "5000"),
+            ("/sys/fs/cgroup/memory/memory.usage_in_bytes", "1500"),
+            (
+                "/sys/fs/cgroup/memory/x/memory.limit_in_bytes",
+                "9223372036854771712",
+            ),
+            ("/sys/fs/cgroup/memory/x/memory.usage_in_bytes", "1500"),
+        ]);
+        assert_eq!(cgroup_headroom(&v1), Some(3500));
+        // No limit anywhere, or nothing to read.
+        let none = files(&[
+            ("/proc/self/cgroup", "0::/\n"),
+            ("/sys/fs/cgroup/memory.max", "max"),
+        ]);
+        assert_eq!(cgroup_headroom(&none), None);
+        assert_eq!(cgroup_headroom(&files(&[])), None);
     }
 }
