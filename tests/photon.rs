@@ -718,6 +718,20 @@ fn photon_cache_round_trip_and_invalidation() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Photon maps and the image's bits, all built and rendered inside an `n`-thread pool.
+fn maps_and_image_bits(scene: &Scene, s: &PhotonSettings, n: usize) -> (PhotonMaps, Vec<[u32; 3]>) {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .unwrap()
+        .install(|| {
+            let maps = build_maps(scene, s, 13);
+            let (img, _) = render_photon(scene, s, &maps, 14);
+            let bits = img.iter().map(|c| c.to_array().map(f32::to_bits)).collect();
+            (maps, bits)
+        })
+}
+
 /// Maps and image are bit-identical with 1 and 2 threads.
 #[test]
 fn deterministic_across_thread_counts() {
@@ -731,30 +745,11 @@ fn deterministic_across_thread_counts() {
             ("caustic_photons", "5000"),
         ],
     );
-    let run = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| {
-                let maps = build_maps(&scene, &s, 13);
-                let (img, _) = render_photon(&scene, &s, &maps, 14);
-                (
-                    maps.diffuse.photons.clone(),
-                    maps.radiance.points.clone(),
-                    img,
-                )
-            })
-    };
-    let (p1, r1, i1) = run(1);
-    let (p2, r2, i2) = run(2);
-    assert_eq!(p1, p2);
-    assert_eq!(r1, r2);
-    assert!(
-        i1.iter()
-            .zip(&i2)
-            .all(|(x, y)| x.to_array().map(f32::to_bits) == y.to_array().map(f32::to_bits))
-    );
+    let (m1, i1) = maps_and_image_bits(&scene, &s, 1);
+    let (m2, i2) = maps_and_image_bits(&scene, &s, 2);
+    assert_eq!(m1.diffuse.photons, m2.diffuse.photons);
+    assert_eq!(m1.radiance.points, m2.radiance.points);
+    assert_eq!(i1, i2);
 }
 
 /// The micro gather's image (points, hierarchy build, leaf lighting and gather, all inside each
@@ -773,23 +768,13 @@ fn micro_gather_deterministic_across_thread_counts() {
             ("micro_resolution", "8"),
         ],
     );
-    let run = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| {
-                let maps = build_maps(&scene, &s, 13);
-                render_photon(&scene, &s, &maps, 14).0
-            })
-    };
-    let bits = |img: &[Rgb]| -> Vec<[u32; 3]> {
-        img.iter().map(|c| c.to_array().map(f32::to_bits)).collect()
-    };
-    let one = run(1);
-    assert!(one.iter().any(|c| c.max_element() > 0.0));
+    let (_, one) = maps_and_image_bits(&scene, &s, 1);
+    assert!(
+        one.iter()
+            .any(|c| c.iter().any(|&b| f32::from_bits(b) > 0.0))
+    );
     for n in [2, 7] {
-        assert_eq!(bits(&one), bits(&run(n)), "{n} threads");
+        assert_eq!(one, maps_and_image_bits(&scene, &s, n).1, "{n} threads");
     }
 }
 
