@@ -10,7 +10,7 @@ use microrender::integrator::photon::{EyeStats, PhotonIntegrator, Shadows, direc
 use microrender::integrator::{Interaction, SceneContext};
 use microrender::light::Light;
 use microrender::material::{Bsdf, Material};
-use microrender::math::{PI, Ray, Rgb, Vec2, Vec3};
+use microrender::math::{PI, Ray, Rgb, Vec3};
 use microrender::photon::{PhotonMaps, PhotonSettings, cache};
 use microrender::render;
 use microrender::sampling::Pcg32;
