@@ -1022,6 +1022,57 @@ fn standalone_obj_emissive_mtl() {
     }
 }
 
+/// `map_d` (a mask image: its values, or its alpha where it has one) and `Tr` (1 − d) cut out
+/// surfaces; a missing `map_d` file is an error naming it; the grey fallback of an OBJ without
+/// MTL is two-sided like the MTL's opaque materials.
+#[test]
+fn obj_dissolve_maps_transparency_and_the_fallback_material() {
+    let dir = tmpdir("map-d");
+    image::GrayImage::from_pixel(2, 2, image::Luma([64u8]))
+        .save(dir.join("mask.png"))
+        .unwrap();
+    image::RgbaImage::from_pixel(2, 2, image::Rgba([255, 255, 255, 0]))
+        .save(dir.join("cut.png"))
+        .unwrap();
+    write(
+        &dir,
+        "m.mtl",
+        "newmtl grey\nKd 0.5 0.5 0.5\nmap_d mask.png\nnewmtl cut\nKd 1 1 1\nmap_d cut.png\n\
+         newmtl tr\nKd 1 1 1\nTr 0.75\n",
+    );
+    let p = write(
+        &dir,
+        "s.obj",
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0.5 0.5\nusemtl grey\nf 1/1 2/1 3/1\n\
+         usemtl cut\nf 1/1 3/1 2/1\nusemtl tr\nf 2/1 1/1 3/1\n",
+    );
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    let opacity = |name: &str| {
+        let m = sc.materials.iter().find(|m| m.name == name).unwrap();
+        m.opacity(&sc.images, Vec2::new(0.5, 0.5))
+    };
+    assert!(
+        (opacity("grey") - 64.0 / 255.0).abs() < 1e-3,
+        "{}",
+        opacity("grey")
+    );
+    assert_eq!(opacity("cut"), 0.0);
+    assert!((opacity("tr") - 0.25).abs() < 1e-6);
+    write(
+        &dir,
+        "m.mtl",
+        "newmtl grey\nKd 0.5 0.5 0.5\nmap_d gone.png\n",
+    );
+    let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+    assert!(
+        e.contains("map_d") && e.contains("gone.png") && e.contains("m.mtl"),
+        "{e}"
+    );
+    let bare = write(&dir, "bare.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    let sc = load(&bare, &LoadOptions::default()).unwrap();
+    assert!(sc.materials.iter().all(|m| m.two_sided));
+}
+
 /// NaN, infinite or negative MTL colours are errors naming the MTL file, the material and the key:
 /// a `Ke nan` used to be dropped and the lamp replaced by a white background.
 #[test]

@@ -150,6 +150,9 @@ pub fn check_output_path(path: &Path) -> Result<()> {
         })
     };
     let ext = output_extension(path);
+    if ext.is_empty() {
+        return fail("no extension to pick the output format by (use .exr, .png or .hdr)".into());
+    }
     if !OUTPUT_FORMATS.contains(&ext.as_str()) {
         return fail(format!(
             "unknown output format '.{ext}' (use .exr, .png or .hdr)"
@@ -267,14 +270,36 @@ pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Resu
         path: path.into(),
         msg,
     };
-    match ext.as_str() {
+    let bytes = encode_image(&ext, width, height, pixels).map_err(io)?;
+    // Encoded in memory and written with checked writes: an encoder writing to the file itself
+    // drops the error of the last flush of a small image (a full disk gave exit 0 and no image).
+    let written = std::fs::File::create(path).and_then(|mut f| {
+        use std::io::Write;
+        f.write_all(&bytes)?;
+        f.flush()
+    });
+    written.map_err(|e| io(e.to_string()))
+}
+
+/// The file contents of `pixels` in the format of extension `ext`.
+fn encode_image(
+    ext: &str,
+    width: u32,
+    height: u32,
+    pixels: &[Rgb],
+) -> std::result::Result<Vec<u8>, String> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    match ext {
         "exr" => {
-            let px = |x: usize, y: usize| {
+            use exr::prelude::*;
+            let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
                 let c = pixels[y * width as usize + x];
                 (c.x, c.y, c.z)
-            };
-            exr::prelude::write_rgb_file(path, width as usize, height as usize, px)
-                .map_err(|e| io(e.to_string()))
+            });
+            Image::from_channels((width as usize, height as usize), channels)
+                .write()
+                .to_buffered(&mut out)
+                .map_err(|e| e.to_string())?;
         }
         "png" | "jpg" | "jpeg" | "tga" | "tif" | "tiff" => {
             let mut buf = image::RgbImage::new(width, height);
@@ -283,7 +308,8 @@ pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Resu
                 let q = |v: f32| (linear_to_srgb(v.clamp(0.0, 1.0)) * 255.0 + 0.5) as u8;
                 *p = image::Rgb([q(c.x), q(c.y), q(c.z)]);
             }
-            buf.save(path).map_err(|e| io(e.to_string()))
+            let format = image::ImageFormat::from_extension(ext).ok_or("no encoder")?;
+            buf.write_to(&mut out, format).map_err(|e| e.to_string())?;
         }
         "hdr" => {
             let mut buf = image::Rgb32FImage::new(width, height);
@@ -292,13 +318,16 @@ pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Resu
                 *p = image::Rgb([c.x, c.y, c.z]);
             }
             image::DynamicImage::ImageRgb32F(buf)
-                .save(path)
-                .map_err(|e| io(e.to_string()))
+                .write_to(&mut out, image::ImageFormat::Hdr)
+                .map_err(|e| e.to_string())?;
         }
-        _ => Err(io(format!(
-            "unknown output format '.{ext}' (use .exr, .png or .hdr)"
-        ))),
+        _ => {
+            return Err(format!(
+                "unknown output format '.{ext}' (use .exr, .png or .hdr)"
+            ));
+        }
     }
+    Ok(out.into_inner())
 }
 
 /// Reads an image as linear RGB (EXR/HDR as stored, 8-bit formats decoded from sRGB).
@@ -365,5 +394,31 @@ mod tests {
         ]);
         assert_eq!(cgroup_headroom(&none), None);
         assert_eq!(cgroup_headroom(&files(&[])), None);
+    }
+
+    /// A write that fails at the end (a full disk) is an error for every format, small images
+    /// included: the encoders' own buffered writers dropped the last flush's error.
+    #[test]
+    fn a_failed_write_is_an_error() {
+        if !Path::new("/dev/full").exists() {
+            return;
+        }
+        let px = vec![Rgb::splat(0.5); 16 * 16];
+        for ext in ["png", "hdr", "exr", "jpg"] {
+            let dir = std::env::temp_dir().join(format!("mr-full-{}-{ext}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let link = dir.join(format!("full.{ext}"));
+            let _ = std::fs::remove_file(&link);
+            std::os::unix::fs::symlink("/dev/full", &link).unwrap();
+            let err = write_image(&link, 16, 16, &px).expect_err(ext).to_string();
+            assert!(
+                err.contains("full.") && err.contains("space"),
+                "{ext}: {err}"
+            );
+            let ok = dir.join(format!("ok.{ext}"));
+            write_image(&ok, 16, 16, &px).unwrap();
+            assert!(std::fs::metadata(&ok).unwrap().len() > 0);
+            let _ = std::fs::remove_dir_all(&dir);
+        }
     }
 }

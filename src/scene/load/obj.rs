@@ -498,11 +498,17 @@ fn convert_mtl(
     let ks = mtl_colour(m.specular, "Ks", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let ke = mtl_colour(m.emissive, "Ke", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let illum = m.illumination_model.unwrap_or(2);
-    let d = m.dissolve.unwrap_or(1.0);
+    // `Tr` is transparency, 1 − d (older exporters); `d` wins where both are given.
+    let tr = m
+        .unknown_param
+        .get("Tr")
+        .and_then(|v| v.split_whitespace().next()?.parse::<f32>().ok());
+    let d = m.dissolve.or(tr.map(|t| 1.0 - t)).unwrap_or(1.0);
     for (key, value) in [
         ("Ni", m.optical_density),
         ("Ns", m.shininess),
         ("d", m.dissolve),
+        ("Tr", tr),
     ] {
         // `Ni` 0…1 means "not set" to most exporters (see `mtl_ior`); below 0 it means nothing.
         if value.is_some_and(|v| !v.is_finite() || v < 0.0) {
@@ -548,7 +554,29 @@ fn convert_mtl(
         }
         None => Tex::Const(kd),
     };
+    for (key, value) in [("d", Some(d)), ("Tr", tr)] {
+        if value.is_some_and(|v| v > 1.0) {
+            return Err(Error::scene(
+                mtl_file,
+                newmtl_line(mtl_file, &m.name),
+                format!(
+                    "material '{}': {key} {} must lie in 0…1",
+                    m.name,
+                    value.unwrap_or_default()
+                ),
+            ));
+        }
+    }
     let glass = matches!(illum, 4 | 6 | 7) || (d < 1.0 && m.optical_density.unwrap_or(1.0) > 1.0);
+    // `map_d`: a cut-out mask, its alpha channel where it has one, else its values (raw: a
+    // mask is data, not colour), times `d`.
+    let dissolve_map = match &m.dissolve_texture {
+        Some(spec) if !glass => {
+            let (name, _) = map_options(spec);
+            Some(image("map_d", &name, ColorSpace::Linear)?)
+        }
+        _ => None,
+    };
     let mut opacity = None;
     let bsdf = if glass {
         Bsdf::Dielectric {
@@ -606,6 +634,16 @@ fn convert_mtl(
         }
         (None, None) => None,
     };
+    if let Some(id) = dissolve_map {
+        opacity = Some(if images[id as usize].alpha.is_some() && d >= 1.0 {
+            Tex::Alpha { id, cutoff: None }
+        } else {
+            Tex::Image {
+                id,
+                scale: Rgb::splat(d),
+            }
+        });
+    }
     Ok(MtlOut {
         material: Material {
             name: m.name.clone(),
@@ -712,9 +750,11 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
                             mtl_file.display()
                         ));
                     }
-                    scene
-                        .materials
-                        .push(Material::diffuse("default", Rgb::splat(0.8)));
+                    // Two-sided like the MTL's opaque materials (see `convert_mtl`): OBJ has
+                    // no notion of sides.
+                    let mut grey = Material::diffuse("default", Rgb::splat(0.8));
+                    grey.two_sided = true;
+                    scene.materials.push(grey);
                     scene.materials.len() as u32 - 1
                 });
                 (id, None)
