@@ -362,6 +362,66 @@ fn truncated_file_is_an_error_with_line() {
     assert!(line.is_some());
 }
 
+/// Values no light or surface can have are errors at their line, not clamped or dropped in
+/// silence: a negative power blackened the image, a negative `emit` vanished, a negative cone
+/// angle gave a black spot, a negative roughness rendered 7× too bright; a shader slot naming
+/// no node kept the constant colour.
+#[test]
+fn impossible_light_and_material_values_are_errors_at_their_line() {
+    let mat = |inner: &str| {
+        format!("<material name=\"bad\">\n{inner}\n</material>{V3_QUAD}{V3_LIGHT}")
+            .replace("<set_material sval=\"m\"/>", "<set_material sval=\"bad\"/>")
+    };
+    let spot = |inner: &str| {
+        format!(
+            "{V3_QUAD}<light name=\"s\"><type sval=\"spotlight\"/><from x=\"0\" y=\"0\" \
+             z=\"3\"/><to x=\"0\" y=\"0\" z=\"0\"/>\n{inner}\n</light>"
+        )
+    };
+    for (body, what) in [
+        (
+            mat(r#"<type sval="light_mat"/><power fval="-1"/>"#),
+            "<power>",
+        ),
+        (
+            mat(r#"<type sval="shinydiffusemat"/><emit fval="-3"/>"#),
+            "<emit>",
+        ),
+        (
+            mat(r#"<type sval="shinydiffusemat"/><transparency fval="2"/>"#),
+            "<transparency>",
+        ),
+        (
+            mat(r#"<type sval="rough_glass"/><IOR fval="1.5"/><alpha fval="-1"/>"#),
+            "<alpha>",
+        ),
+        (
+            mat(r#"<type sval="shinydiffusemat"/><diffuse_shader sval="nosuchnode"/>"#),
+            "nosuchnode",
+        ),
+        (
+            spot(r#"<cone_angle fval="-10"/><power fval="10"/>"#),
+            "<cone_angle>",
+        ),
+        (
+            spot(r#"<cone_angle fval="500"/><power fval="10"/>"#),
+            "<cone_angle>",
+        ),
+        (spot(r#"<power fval="-10"/>"#), "<power>"),
+    ] {
+        let text = v3(&body);
+        let (msg, line) = scene_err(load_str(&text));
+        assert!(msg.contains(what), "{what}: {msg}");
+        // The offending parameter sits on the line after the section's opening tag.
+        let expect = text
+            .lines()
+            .position(|l| l.contains("<material name=\"bad\">") || l.contains("<light name=\"s\">"))
+            .unwrap() as u32
+            + 2;
+        assert_eq!(line, Some(expect), "{what}: {msg}");
+    }
+}
+
 #[test]
 fn wrong_parameter_type_names_parameter_and_line() {
     let text = v3(&format!(

@@ -185,7 +185,7 @@ impl Builder<'_> {
             }
             let l = s.params.at(self.file);
             let ty = l.str("type", "")?;
-            let col = l.color("color", Rgb::ONE)? * l.float("power", 1.0)?;
+            let col = l.color("color", Rgb::ONE)? * l.float_at_least("power", 1.0, 0.0)?;
             let object = match (l.str_opt("object_name")?, l.map.get("object")) {
                 (Some(n), _) if !n.is_empty() => Some(n.to_string()),
                 (_, Some(_)) => Some(l.int("object", 0)?.to_string()),
@@ -241,7 +241,7 @@ impl Builder<'_> {
             }
             let l = s.params.at(self.file);
             let ty = l.str("type", "")?;
-            let col = l.color("color", Rgb::ONE)? * l.float("power", 1.0)?;
+            let col = l.color("color", Rgb::ONE)? * l.float_at_least("power", 1.0, 0.0)?;
             match ty {
                 "pointlight" => self.scene.lights.push(Light::Point {
                     pos: l.point("from", Vec3::ZERO)?,
@@ -258,10 +258,15 @@ impl Builder<'_> {
                         return Err(l.err("spotlight 'from' and 'to' coincide"));
                     }
                     let angle = l
-                        .float("cone_angle", if ty == "ieslight" { 180.0 } else { 45.0 })?
-                        .clamp(0.01, 180.0)
+                        .float_within(
+                            "cone_angle",
+                            if ty == "ieslight" { 180.0 } else { 45.0 },
+                            0.0,
+                            180.0,
+                        )?
+                        .max(0.01)
                         .to_radians();
-                    let blend = l.float("blend", 0.15)?.clamp(0.0, 1.0);
+                    let blend = l.float_within("blend", 0.15, 0.0, 1.0)?;
                     self.scene.lights.push(Light::Spot {
                         pos: from,
                         dir,
@@ -371,7 +376,7 @@ impl Builder<'_> {
             },
         };
         let l = sec.params.at(self.file);
-        let power = l.float("power", 1.0)?;
+        let power = l.float_at_least("power", 1.0, 0.0)?;
         let ibl = l.bool("ibl", false)? || l.bool("background_light", false)?;
         let ty = l.str("type", "constant")?;
         let light = match ty {

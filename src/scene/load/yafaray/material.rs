@@ -409,6 +409,13 @@ impl Builder<'_> {
     ) -> Result<Col> {
         if let Some(node) = l.str_opt(shader_param)? {
             if !node.is_empty() {
+                if Self::node(nodes, node).is_none() {
+                    // A misspelt node would leave the slot's constant colour in silence.
+                    return Err(self.err(
+                        l.line_of(shader_param),
+                        format!("<{shader_param}> names '{node}', which is no shader node of this material"),
+                    ));
+                }
                 if let Some(c) = self.eval_node(nodes, node, 0)? {
                     return Ok(c);
                 }
@@ -459,10 +466,10 @@ impl Builder<'_> {
         let parts = match ty {
             "shinydiffusemat" => {
                 let colour = self.color_slot(&l, nodes, "diffuse_shader", "color", Rgb::ONE)?;
-                let dr = l.float("diffuse_reflect", 1.0)?;
-                let mirror = l.float("specular_reflect", 0.0)?.clamp(0.0, 1.0);
-                let transp = l.float("transparency", 0.0)?.clamp(0.0, 1.0);
-                let transl = l.float("translucency", 0.0)?.clamp(0.0, 1.0);
+                let dr = l.float_within("diffuse_reflect", 1.0, 0.0, 1.0)?;
+                let mirror = l.float_within("specular_reflect", 0.0, 0.0, 1.0)?;
+                let transp = l.float_within("transparency", 0.0, 0.0, 1.0)?;
+                let transl = l.float_within("translucency", 0.0, 0.0, 1.0)?;
                 for s in [
                     "mirror_shader",
                     "transparency_shader",
@@ -488,7 +495,7 @@ impl Builder<'_> {
                     _ => Bsdf::Diffuse { reflectance },
                 };
                 if transp > 0.0 {
-                    let tf = l.float("transmit_filter", 1.0)?.clamp(0.0, 1.0);
+                    let tf = l.float_within("transmit_filter", 1.0, 0.0, 1.0)?;
                     let filter = self.col_mean(colour) * tf + Rgb::splat(1.0 - tf);
                     // A straight pass-through, coloured by the filter: a thin sheet of IOR 1
                     // neither reflects nor bends, only filters.
@@ -515,7 +522,7 @@ impl Builder<'_> {
                         weight: Tex::Const(Rgb::splat(mirror)),
                     };
                 }
-                let emit = l.float("emit", 0.0)?;
+                let emit = l.float_at_least("emit", 0.0, 0.0)?;
                 let emission = (emit > 0.0).then(|| (self.col_mean(colour) * emit, true));
                 MatParts {
                     bsdf,
@@ -528,8 +535,8 @@ impl Builder<'_> {
                 let diffuse =
                     self.color_slot(&l, nodes, "diffuse_shader", "diffuse_color", Rgb::ONE)?;
                 let glossy = self.color_slot(&l, nodes, "glossy_shader", "color", Rgb::ONE)?;
-                let dr = l.float("diffuse_reflect", 0.0)?.clamp(0.0, 1.0);
-                let gr = l.float("glossy_reflect", 1.0)?.clamp(0.0, 1.0);
+                let dr = l.float_within("diffuse_reflect", 0.0, 0.0, 1.0)?;
+                let gr = l.float_within("glossy_reflect", 1.0, 0.0, 1.0)?;
                 let mut exponent = l.float_at_least("exponent", 50.0, 0.0)?;
                 if l.bool("anisotropic", false)? {
                     exponent = (l.float("exp_u", 50.0)? * l.float("exp_v", 50.0)?)
@@ -576,7 +583,7 @@ impl Builder<'_> {
             "glass" | "rough_glass" => {
                 let filter =
                     self.color_slot(&l, nodes, "filter_color_shader", "filter_color", Rgb::ONE)?;
-                let tf = l.float("transmit_filter", 0.0)?.clamp(0.0, 1.0);
+                let tf = l.float_within("transmit_filter", 0.0, 0.0, 1.0)?;
                 let transmit = self.col_mean(filter) * tf + Rgb::splat(1.0 - tf);
                 let reflect = {
                     let m = self.color_slot(
@@ -604,10 +611,7 @@ impl Builder<'_> {
                     self.warn(l.line_of("fake_shadows"), format!("material '{name}': fake_shadows is not supported (shadows are physical)"));
                 }
                 let alpha = if ty == "rough_glass" {
-                    match l.float_opt("alpha")? {
-                        Some(a) => a.clamp(1e-3, 1.0),
-                        None => 0.5,
-                    }
+                    l.float_within("alpha", 0.5, 0.0, 1.0)?.max(1e-3)
                 } else {
                     0.0
                 };
@@ -642,7 +646,7 @@ impl Builder<'_> {
                     self.mask_weight(&l, nodes, name)?
                 } else {
                     let mut w =
-                        Tex::Const(Rgb::splat(l.float("blend_value", 0.5)?.clamp(0.0, 1.0)));
+                        Tex::Const(Rgb::splat(l.float_within("blend_value", 0.5, 0.0, 1.0)?));
                     for s in ["mask", "blend_shader"] {
                         if let Some(node) = l.str_opt(s)?.filter(|s| !s.is_empty()) {
                             if let Some(c) = self.eval_node(nodes, node, 0)? {
@@ -679,7 +683,7 @@ impl Builder<'_> {
                 },
                 two_sided: true,
                 emission: Some((
-                    l.color("color", Rgb::ONE)? * l.float("power", 1.0)?,
+                    l.color("color", Rgb::ONE)? * l.float_at_least("power", 1.0, 0.0)?,
                     l.bool("double_sided", false)?,
                 )),
                 map: None,

@@ -232,6 +232,26 @@ impl<'a> Lookup<'a> {
         self.float_bounded(name, default, min, false)
     }
 
+    /// [`float`](Self::float) that must lie in `lo…hi` (a fraction, an angle): an error at the
+    /// parameter's line where YafaRay would clamp or misbehave in silence.
+    pub fn float_within(&self, name: &str, default: f32, lo: f32, hi: f32) -> Result<f32> {
+        let v = self.float(name, default)?;
+        // A hair of slack for values that exporters round (1.0000001).
+        let slack = 1e-5 * (hi - lo).abs().max(1.0);
+        if !(v >= lo - slack && v <= hi + slack) {
+            let line = self.map.get(name).map(|p| p.line);
+            return Err(Error::scene(
+                self.file,
+                line,
+                format!(
+                    "parameter <{name}> of {} is {v}, must lie in {lo}…{hi}",
+                    self.map.what
+                ),
+            ));
+        }
+        Ok(v.clamp(lo, hi))
+    }
+
     fn float_bounded(&self, name: &str, default: f32, min: f32, inclusive: bool) -> Result<f32> {
         let v = self.float(name, default)?;
         if !(v > min || (inclusive && v == min)) {
