@@ -292,6 +292,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 points: npoints,
                 ..settings.micro.params.points
             };
+            crate::micro::check_point_budget(&scene, &pp)?;
             let th = Instant::now();
             let h: Hierarchy = build_hierarchy(&scene, &pp, |p| {
                 shade_leaf(&gctx, p, settings.micro.leaf_rays)

@@ -1218,3 +1218,28 @@ fn gathered_leaves_match_the_analytic_light_of_a_shadowed_floor() {
         map_error / checked as f64
     );
 }
+
+/// A hierarchy too large for its 32-bit ids or for the memory left is refused before any work,
+/// naming the parameter (a `micro_density` in the wrong units ran for hours); the default fits.
+#[test]
+fn oversized_hierarchies_are_refused_up_front() {
+    let scene = microrender::scene::cornell::cornell_box();
+    let check = |p: PointParams| microrender::micro::check_point_budget(&scene, &p);
+    let dense = PointParams {
+        density: Some(1e9),
+        ..PointParams::default()
+    };
+    let e = check(dense).unwrap_err().to_string();
+    assert!(e.contains("micro_density") && e.contains("ids"), "{e}");
+    let many = PointParams {
+        points: 2_000_000_000,
+        ..PointParams::default()
+    };
+    if let Some(avail) = microrender::film::available_memory() {
+        if avail < 2_000_000_000 * microrender::micro::BUILD_BYTES_PER_POINT {
+            let e = check(many).unwrap_err().to_string();
+            assert!(e.contains("micro_points") && e.contains("GiB"), "{e}");
+        }
+    }
+    assert!(check(PointParams::default()).is_ok());
+}

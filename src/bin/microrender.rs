@@ -611,10 +611,19 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     let mut summary = vec![format!("load {t_load:.2}s"), format!("bvh {t_bvh:.2}s")];
     let result = match integrator.as_str() {
         "path" => {
-            if a.photon_cache.is_some() {
-                return Err(
-                    Usage("--photon-cache applies to the photon integrator only".into()).into(),
-                );
+            if a.photon_cache.is_some() || a.micro_cache.is_some() {
+                return Err(Usage(
+                    "--photon-cache and --micro-cache apply to the photon integrator only".into(),
+                )
+                .into());
+            }
+            if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
+                return Err(Usage(
+                    "--debug-view and --debug-microbuffer need the photon integrator with \
+                     --gather micro"
+                        .into(),
+                )
+                .into());
             }
             let mut p = Params::defaults("path")?;
             p.set("max_depth", &sc.integrator.max_depth.to_string(), "scene")?;
@@ -658,6 +667,37 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 )
                 .into());
             }
+            // What would fail only after the photon pass and the hierarchy's build.
+            let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
+            if (a.debug_view.is_some() || a.debug_microbuffer.is_some()) && !micro {
+                return Err(Usage(
+                    "--debug-view and --debug-microbuffer need --gather micro".into(),
+                )
+                .into());
+            }
+            if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache) {
+                if p == m {
+                    return Err(Usage(format!(
+                        "--photon-cache and --micro-cache name the same file '{}'",
+                        p.display()
+                    ))
+                    .into());
+                }
+            }
+            if micro {
+                if !a.micro_cache.as_ref().is_some_and(|f| f.is_file()) {
+                    microrender::micro::check_point_budget(&sc, &settings.micro.params.points)?;
+                }
+                use microrender::cl::DeviceChoice;
+                let device = settings.micro.device;
+                let explicit = settings.micro.cl_device.is_some()
+                    || !matches!(device, DeviceChoice::Auto | DeviceChoice::Cpu);
+                if explicit {
+                    microrender::cl::select(device, settings.micro.cl_device).map_err(|e| {
+                        microrender::Error::Other(format!("OpenCL micro gather ({device:?}): {e}"))
+                    })?;
+                }
+            }
             let changed = params.changed();
             if !changed.is_empty() {
                 summary.push(format!("photon parameters: {changed}"));
@@ -697,7 +737,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             let mut notes = vec![];
             // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
             // a while, so say what is happening (unless a cache will serve it).
-            let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
             let cache_file = a.micro_cache.as_ref().filter(|f| f.exists());
             if micro && !a.quiet && cache_file.is_none() {
                 eprintln!(

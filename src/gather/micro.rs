@@ -193,9 +193,12 @@ impl MicroGather {
         let t0 = std::time::Instant::now();
         let hierarchy = match hierarchy {
             Some(h) => h,
-            None => crate::micro::build_hierarchy(scene, &settings.params.points, |p| {
-                shade_leaf(ctx, p, settings.leaf_rays)
-            }),
+            None => {
+                crate::micro::check_point_budget(scene, &settings.params.points)?;
+                crate::micro::build_hierarchy(scene, &settings.params.points, |p| {
+                    shade_leaf(ctx, p, settings.leaf_rays)
+                })
+            }
         };
         let build_seconds = t0.elapsed().as_secs_f64();
         let backend = match settings.device {

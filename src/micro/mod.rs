@@ -52,6 +52,48 @@ pub struct MicroQuery {
     pub seed: u64,
 }
 
+/// Peak memory of a hierarchy build per surface point: points, their shading, nodes and cover
+/// masks side by side (measured: 1.0·10⁶ points of the Cornell box peaked at 453 MiB).
+pub const BUILD_BYTES_PER_POINT: u64 = 480;
+
+/// Points above this cannot be indexed by the 32-bit node ids (a hierarchy of n leaves has
+/// 2n − 1 nodes).
+pub const MAX_POINTS: f64 = (1u64 << 31) as f64 - 1.0;
+
+/// Refuses, before any work, a hierarchy that `params` would make too large: more points than
+/// ids can index, or a build that needs more memory than is available (a `micro_density` in the
+/// wrong units otherwise runs for hours and is killed).
+pub fn check_point_budget(scene: &Scene, params: &PointParams) -> crate::Result<()> {
+    let n = match params.density {
+        Some(d) => d as f64 * points::surface_area(scene),
+        None => params.points as f64,
+    };
+    let asked = match params.density {
+        Some(d) => format!(
+            "micro_density {d} on {:.4} units² of surface gives about {n:.3e} points",
+            points::surface_area(scene)
+        ),
+        None => format!("micro_points {n}"),
+    };
+    if !(n <= MAX_POINTS) {
+        return Err(crate::Error::Other(format!(
+            "{asked}: at most {MAX_POINTS} fit the hierarchy's ids; lower micro_points or micro_density"
+        )));
+    }
+    let need = n as u64 * BUILD_BYTES_PER_POINT;
+    if let Some(avail) = crate::film::available_memory() {
+        if need > avail {
+            return Err(crate::Error::Other(format!(
+                "{asked}, whose hierarchy needs about {:.1} GiB to build, and {:.1} GiB of memory \
+                 is available; lower micro_points or micro_density",
+                need as f64 / (1u64 << 30) as f64,
+                avail as f64 / (1u64 << 30) as f64
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Builds the hierarchy for `scene`, shading each surface point with `shade`.
 pub fn build_hierarchy(
     scene: &Scene,
