@@ -61,6 +61,60 @@ impl Camera {
         )
     }
 
+    /// Moves the camera to `from` and/or turns it to look at `to` (without `to` it keeps its
+    /// direction), keeping its up direction and its handedness, and sets the perspective field of
+    /// view to `fov` degrees along its current axis. An orthographic camera has no field of view.
+    pub fn override_view(
+        &mut self,
+        from: Option<Vec3>,
+        to: Option<Vec3>,
+        fov: Option<f32>,
+    ) -> std::result::Result<(), String> {
+        if from.is_some() || to.is_some() {
+            let m = self.to_world;
+            let origin = m.w_axis.truncate();
+            let dir = m.z_axis.truncate().normalize_or_zero();
+            let up = m.y_axis.truncate().normalize_or_zero();
+            // Without a target the camera moves and keeps its direction (what a file's camera
+            // looked at is not kept once its matrix is built).
+            let origin = from.unwrap_or(origin);
+            let target = to.unwrap_or(origin + dir);
+            let new_dir = (target - origin).normalize_or_zero();
+            if new_dir == Vec3::ZERO {
+                return Err("the camera's position and target coincide".into());
+            }
+            // Keep the old up unless the new view looks along it.
+            let up = if up.cross(new_dir).length() < 1e-3 {
+                if Vec3::Y.cross(new_dir).length() < 1e-3 {
+                    Vec3::Z
+                } else {
+                    Vec3::Y
+                }
+            } else {
+                up
+            };
+            let mut w = Camera::look_at(origin, target, up);
+            // A mirrored camera (Mitsuba's `scale x="-1"`) stays mirrored.
+            if m.x_axis
+                .truncate()
+                .dot(m.y_axis.truncate().cross(m.z_axis.truncate()))
+                < 0.0
+            {
+                w.x_axis = -w.x_axis;
+            }
+            self.to_world = w;
+        }
+        if let Some(f) = fov {
+            match &mut self.projection {
+                Projection::Perspective { fov, .. } => *fov = f,
+                Projection::Orthographic { .. } => {
+                    return Err("--fov: the scene's camera is orthographic".into());
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Half extents of the image plane at z = 1 for a film of `w`×`h` pixels.
     fn half_extent(&self, w: u32, h: u32) -> Vec2 {
         let aspect = w as f32 / h as f32;
@@ -152,5 +206,55 @@ mod tests {
         assert!(left.d.x < 0.0);
         let top = cam.generate_ray(Vec2::new(50.0, 0.0), 100, 100, Vec2::ZERO);
         assert!(top.d.y > 0.0);
+    }
+
+    /// `--camera-from` / `--camera-to` / `--fov` move a file's camera: the centre ray then runs
+    /// from the new place to the new target, a mirrored camera stays mirrored, and from alone
+    /// keeps the direction.
+    #[test]
+    fn override_view_moves_turns_and_keeps_handedness() {
+        let centre = |c: &Camera| c.generate_ray(Vec2::new(50.0, 50.0), 100, 100, Vec2::ZERO);
+        let left = |c: &Camera| c.generate_ray(Vec2::new(0.0, 50.0), 100, 100, Vec2::ZERO);
+        for mirrored in [false, true] {
+            let mut m = Camera::look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y);
+            if mirrored {
+                m = m * Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0));
+            }
+            let mut cam = Camera {
+                to_world: m,
+                near_clip: 0.0,
+                ..Default::default()
+            };
+            let side_before = left(&cam).d.x;
+            cam.override_view(
+                Some(Vec3::new(3.0, 1.0, 0.0)),
+                Some(Vec3::new(0.0, 1.0, 0.0)),
+                Some(30.0),
+            )
+            .unwrap();
+            let r = centre(&cam);
+            assert!((r.o - Vec3::new(3.0, 1.0, 0.0)).length() < 1e-5);
+            assert!((r.d - Vec3::new(-1.0, 0.0, 0.0)).length() < 1e-5);
+            // Looking down −x with y up, the image's left is +z (−x before: looking down −z);
+            // mirrored, the other way round in both views.
+            assert_eq!(
+                left(&cam).d.z > 0.0,
+                side_before < 0.0,
+                "mirrored {mirrored}"
+            );
+            assert!(matches!(cam.projection, Projection::Perspective { fov, .. } if fov == 30.0));
+            cam.override_view(Some(Vec3::new(3.0, 2.0, 0.0)), None, None)
+                .unwrap();
+            assert!((centre(&cam).d - Vec3::new(-1.0, 0.0, 0.0)).length() < 1e-5);
+            assert!(
+                cam.override_view(None, Some(Vec3::new(3.0, 2.0, 0.0)), None)
+                    .is_err()
+            );
+        }
+        let mut ortho = Camera {
+            projection: Projection::Orthographic { half_height: 1.0 },
+            ..Default::default()
+        };
+        assert!(ortho.override_view(None, None, Some(40.0)).is_err());
     }
 }

@@ -92,13 +92,15 @@ struct RenderArgs {
     /// (delete it), since a cache shared across an animation's frames must not be overwritten.
     #[arg(long, value_name = "FILE")]
     micro_cache: Option<PathBuf>,
-    /// Camera position for scenes without a camera (standalone OBJ): X,Y,Z.
+    /// Camera position X,Y,Z: moves the file's camera (keeping its direction unless --camera-to
+    /// is given), or places one for scenes without (standalone OBJ).
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     camera_from: Option<String>,
-    /// Camera target for scenes without a camera: X,Y,Z.
+    /// Camera target X,Y,Z: turns the file's camera to look at it (keeping its up direction).
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     camera_to: Option<String>,
-    /// Horizontal field of view in degrees for scenes without a camera.
+    /// Field of view in degrees: along the file camera's own fov axis, along the smaller image
+    /// side for scenes without a camera.
     #[arg(long)]
     fov: Option<f32>,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
@@ -560,6 +562,10 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     if let Some(s) = a.spp {
         sc.spp = s;
     }
+    // Explicit flags win over the file's camera too (formats without one were framed by them).
+    sc.camera
+        .override_view(opts.camera_from, opts.camera_to, opts.fov)
+        .map_err(Usage)?;
     sc.validate()?;
     if sc.spp == 0 || sc.spp > 1 << 20 {
         bail!("--spp {} is out of range (1..=1048576)", sc.spp);
