@@ -208,3 +208,17 @@ fn hide_emitters_hides_only_what_the_camera_sees_directly() {
         shown.len()
     );
 }
+
+/// A scene whose every light emits nothing loads, with a warning that its image will be black.
+#[test]
+fn lights_of_zero_power_warn() {
+    let mut sc = microrender::scene::cornell::cornell_box();
+    assert_eq!(sc.unlit_warning(), None);
+    for l in &mut sc.lights {
+        if let microrender::light::Light::Area { radiance, .. } = l {
+            *radiance = microrender::math::Rgb::ZERO;
+        }
+    }
+    let w = sc.unlit_warning().expect("a warning");
+    assert!(w.contains("zero power"), "{w}");
+}

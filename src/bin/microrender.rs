@@ -567,6 +567,9 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .override_view(opts.camera_from, opts.camera_to, opts.fov)
         .map_err(Usage)?;
     sc.validate()?;
+    if let Some(w) = sc.unlit_warning() {
+        eprintln!("warning: {w}");
+    }
     if sc.spp == 0 || sc.spp > 1 << 20 {
         bail!("--spp {} is out of range (1..=1048576)", sc.spp);
     }

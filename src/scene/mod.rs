@@ -350,6 +350,19 @@ impl Scene {
         n
     }
 
+    /// A warning when every light emits nothing (a zero power, intensity or radiance): the
+    /// scene is valid, but its image will be black.
+    pub fn unlit_warning(&self) -> Option<String> {
+        let r = self.bounding_sphere().1;
+        let lit = self.lights.iter().any(|l| l.power_in(self, r) > 0.0);
+        (!self.lights.is_empty() && !lit).then(|| {
+            format!(
+                "{}: every light source has zero power: the image will be black",
+                self.source.display()
+            )
+        })
+    }
+
     /// Checks the invariants every consumer relies on; loaders call it last.
     pub fn validate(&self) -> crate::Result<()> {
         let err = |m: String| crate::Error::scene(&self.source, None, m);
