@@ -1100,10 +1100,10 @@ fn invalid_mtl_colours_are_errors() {
     }
 }
 
-/// Values no surface or light can have fail the scene's validation, naming the material.
+/// Values no surface or light can have are errors naming the material and the bsdf's line.
 #[test]
 fn negative_reflectance_fails_validation() {
-    let (e, _) = load_err(
+    let (e, p) = load_err(
         "negrefl",
         &scene_xml(
             r#"<shape type="rectangle"><bsdf type="diffuse" id="paint"><rgb name="reflectance" value="-5"/></bsdf></shape>"#,
@@ -1111,6 +1111,7 @@ fn negative_reflectance_fails_validation() {
         &[],
     );
     assert!(e.contains("'paint'") && e.contains("reflectance"), "{e}");
+    assert_err_at(&e, &p, 3, "reflectance");
 }
 
 // ---------------------------------------------------------------------------------------------

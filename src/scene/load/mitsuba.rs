@@ -1197,7 +1197,13 @@ impl State {
         self.bsdf_depth += 1;
         let r = self.bsdf_inner(d, n);
         self.bsdf_depth -= 1;
-        r
+        // Values no surface can have, at the bsdf's line (`Scene::validate` checks them again
+        // for every format, without a place).
+        let r = r?;
+        if let Some(why) = r.bsdf.invalid_value() {
+            return Err(d.err(n, format!("material '{}': {why}", r.name)));
+        }
+        Ok(r)
     }
 
     fn bsdf_inner(&mut self, d: &Doc, n: Node) -> Result<MatDesc> {
