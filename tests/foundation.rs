@@ -222,3 +222,41 @@ fn lights_of_zero_power_warn() {
     let w = sc.unlit_warning().expect("a warning");
     assert!(w.contains("zero power"), "{w}");
 }
+
+/// A scene far under a unit across (here the Cornell box shrunk to 55 µm) is hit where its
+/// full-size twin is, at the scaled distance: the BVH library skipped everything nearer than
+/// 10⁻⁴ units along a ray, and such a scene rendered empty.
+#[test]
+fn tiny_scenes_are_hit_like_their_full_size_twins() {
+    let big = microrender::scene::cornell::cornell_box();
+    let (lo, hi) = big.bounds();
+    let centre = (lo + hi) * 0.5;
+    let mut tiny = big.clone();
+    let k = 1e-7;
+    for p in &mut tiny.positions {
+        *p *= k;
+    }
+    let (a, b) = (Accel::build(&big), Accel::build(&tiny));
+    let mut rng = microrender::sampling::Pcg32::new(3, 4);
+    for _ in 0..200 {
+        let d = microrender::sampling::square_to_uniform_sphere(rng.next_2d());
+        let hb = a.intersect(&Ray {
+            o: centre,
+            d,
+            tmax: f32::INFINITY,
+        });
+        let ht = b.intersect(&Ray {
+            o: centre * k,
+            d,
+            tmax: f32::INFINITY,
+        });
+        match (hb, ht) {
+            (Some(x), Some(y)) => {
+                assert_eq!(x.tri, y.tri);
+                assert!((y.t / k - x.t).abs() <= 1e-4 * x.t, "{} {}", x.t, y.t / k);
+            }
+            (None, None) => {}
+            (x, y) => panic!("full size {x:?}, tiny {y:?}"),
+        }
+    }
+}

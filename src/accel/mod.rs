@@ -15,7 +15,16 @@ pub struct Accel {
     /// Triangles in BVH leaf order (no indirection at traversal time), with their scene ids.
     tris: Vec<RtTriangle>,
     ids: Vec<u32>,
+    /// A power of two the BVH's geometry is scaled by (rays alike): obvhs skips boxes nearer than
+    /// 10⁻⁴ along a ray, in its own units, so a scene under a unit across lost what lay near each
+    /// ray's origin (a 20 µm scene rendered empty). Powers of two scale floats exactly: hits and
+    /// the tree are those of the unscaled scene, less that cut-off. 1 for scenes a unit or more
+    /// across.
+    scale: f32,
 }
+
+/// Scenes whose bounding box diagonal is below this are scaled up to it (see [`Accel::scale`]).
+const SMALLEST_DIAGONAL: f32 = 1.0;
 
 #[derive(Clone, Copy, Debug)]
 pub struct Hit {
@@ -28,11 +37,23 @@ pub struct Hit {
 
 impl Accel {
     pub fn build(scene: &Scene) -> Self {
+        let scale = if scene.triangles.is_empty() {
+            1.0
+        } else {
+            let (lo, hi) = scene.bounds();
+            let diagonal = (hi - lo).length();
+            if diagonal > 0.0 && diagonal < SMALLEST_DIAGONAL {
+                2f32.powi((SMALLEST_DIAGONAL / diagonal).log2().ceil() as i32)
+            } else {
+                1.0
+            }
+        };
         let tris: Vec<BvhTriangle> = scene
             .triangles
             .iter()
             .map(|t| {
-                let [a, b, c] = t.v.map(|i| Vec3A::from(scene.positions[i as usize]));
+                let [a, b, c] =
+                    t.v.map(|i| Vec3A::from(scene.positions[i as usize]) * scale);
                 BvhTriangle {
                     v0: a,
                     v1: b,
@@ -45,6 +66,7 @@ impl Accel {
                 bvh: CwBvh::default(),
                 tris: vec![],
                 ids: vec![],
+                scale,
             };
         }
         let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
@@ -57,15 +79,25 @@ impl Accel {
             .iter()
             .map(|&i| RtTriangle::from(&tris[i as usize]))
             .collect();
-        Accel { bvh, tris: rt, ids }
+        Accel {
+            bvh,
+            tris: rt,
+            ids,
+            scale,
+        }
     }
 
-    fn to_obvhs(ray: &Ray) -> obvhs::ray::Ray {
+    fn to_obvhs(&self, ray: &Ray) -> obvhs::ray::Ray {
         // obvhs picks the ray's octant by `d < 0` but inverts a zero component by its sign bit,
         // so a −0.0 component (from negating or rotating an axis) traversed the BVH with the
         // near and far planes swapped and missed everything; `+ 0.0` turns −0.0 into +0.0.
         let d = Vec3A::from(ray.d) + Vec3A::ZERO;
-        obvhs::ray::Ray::new(Vec3A::from(ray.o), d, 0.0, ray.tmax)
+        obvhs::ray::Ray::new(
+            Vec3A::from(ray.o) * self.scale,
+            d,
+            0.0,
+            ray.tmax * self.scale,
+        )
     }
 
     /// Closest hit along `ray` within `(0, ray.tmax)`.
@@ -73,7 +105,7 @@ impl Accel {
         if self.tris.is_empty() || !ray.o.is_finite() || !ray.d.is_finite() {
             return None;
         }
-        let r = Self::to_obvhs(ray);
+        let r = self.to_obvhs(ray);
         let mut hit = obvhs::ray::RayHit::none();
         if self
             .bvh
@@ -82,7 +114,7 @@ impl Accel {
             let i = hit.primitive_id as usize;
             let bc = self.tris[i].compute_barycentric(&r);
             Some(Hit {
-                t: hit.t,
+                t: hit.t / self.scale,
                 tri: self.ids[i],
                 b1: bc.x,
                 b2: bc.y,
@@ -97,7 +129,7 @@ impl Accel {
         if self.tris.is_empty() {
             return false;
         }
-        let r = Self::to_obvhs(ray);
+        let r = self.to_obvhs(ray);
         !self
             .bvh
             .ray_traverse_miss(r, |r, id| self.tris[id].intersect(r))
@@ -108,13 +140,13 @@ impl Accel {
         if self.tris.is_empty() {
             return;
         }
-        let r = Self::to_obvhs(ray);
+        let r = self.to_obvhs(ray);
         self.bvh.ray_traverse_anyhit(r, |r, id| {
             let t = self.tris[id].intersect(r);
             if t < r.tmax && t > 0.0 {
                 let bc = self.tris[id].compute_barycentric(r);
                 f(Hit {
-                    t,
+                    t: t / self.scale,
                     tri: self.ids[id],
                     b1: bc.x,
                     b2: bc.y,

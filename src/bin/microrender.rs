@@ -567,7 +567,10 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .override_view(opts.camera_from, opts.camera_to, opts.fov)
         .map_err(Usage)?;
     sc.validate()?;
-    if let Some(w) = sc.unlit_warning() {
+    for w in [sc.unlit_warning(), sc.scale_warning()]
+        .into_iter()
+        .flatten()
+    {
         eprintln!("warning: {w}");
     }
     if sc.spp == 0 || sc.spp > 1 << 20 {

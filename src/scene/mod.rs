@@ -363,6 +363,25 @@ impl Scene {
         })
     }
 
+    /// A warning for a scene so small that [`crate::math::ray_epsilon`]'s offset of at least
+    /// 10⁻⁴ units is a visible share of it: shadows and contacts blur. (The BVH itself scales
+    /// small scenes up, so camera rays see them.)
+    pub fn scale_warning(&self) -> Option<String> {
+        if self.triangles.is_empty() {
+            return None;
+        }
+        let (lo, hi) = self.bounds();
+        let diagonal = (hi - lo).length();
+        (diagonal < 0.1).then(|| {
+            format!(
+                "{}: the scene is {diagonal:.2e} units across; secondary rays start at least 1e-4 \
+                 units off each surface, which blurs its shadows and contacts at this scale: \
+                 scale it up",
+                self.source.display()
+            )
+        })
+    }
+
     /// Checks the invariants every consumer relies on; loaders call it last.
     pub fn validate(&self) -> crate::Result<()> {
         let err = |m: String| crate::Error::scene(&self.source, None, m);
