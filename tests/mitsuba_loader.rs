@@ -1022,6 +1022,32 @@ fn standalone_obj_emissive_mtl() {
     }
 }
 
+/// A face of fewer than three vertices is an error at its line (tobj dropped it in silence);
+/// a byte that is not UTF-8 in a comment (a Latin-1 exporter's `ü`) does not refuse the file.
+#[test]
+fn short_obj_faces_and_latin1_comments() {
+    let dir = tmpdir("short-face");
+    for (face, n) in [("f 1 2", 2), ("f 3", 1)] {
+        let p = write(
+            &dir,
+            "s.obj",
+            &format!("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n{face}\n"),
+        );
+        let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+        assert_err_at(&e, &p, 5, &format!("has {n}"));
+    }
+    let p = dir.join("latin1.obj");
+    std::fs::write(
+        &p,
+        b"# Erstellt f\xfcr uns\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    assert_eq!(
+        load(&p, &LoadOptions::default()).unwrap().triangles.len(),
+        1
+    );
+}
+
 /// `map_d` (a mask image: its values, or its alpha where it has one) and `Tr` (1 − d) cut out
 /// surfaces; a missing `map_d` file is an error naming it; the grey fallback of an OBJ without
 /// MTL is two-sided like the MTL's opaque materials.

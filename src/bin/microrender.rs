@@ -1056,7 +1056,7 @@ fn main() {
             }
             None => {
                 eprintln!(
-                    "error: no parameters listed for '{integrator}' (available: photon, path)"
+                    "error: no parameters listed for '{integrator}' (available: photon, path, micro)"
                 );
                 Ok(2)
             }

@@ -87,8 +87,61 @@ fn tobj_options() -> tobj::LoadOptions {
 /// place of a fault that tobj reports without one. `None` when the file cannot be opened.
 fn numbered_lines(path: &Path) -> Option<impl Iterator<Item = (usize, String)>> {
     use std::io::BufRead;
-    let reader = std::io::BufReader::new(std::fs::File::open(path).ok()?);
+    let reader = LossyLines::new(std::fs::File::open(path).ok()?);
     Some(reader.lines().map_while(|l| l.ok()).enumerate())
+}
+
+/// A reader that passes a file on line by line as UTF-8, bytes that are not (a Latin-1 `ü` in
+/// an exporter's comment) replaced by U+FFFD: tobj refused the whole file for one such byte.
+struct LossyLines<R> {
+    inner: std::io::BufReader<R>,
+    line: Vec<u8>,
+    pos: usize,
+}
+
+impl<R: std::io::Read> LossyLines<R> {
+    fn new(r: R) -> Self {
+        LossyLines {
+            inner: std::io::BufReader::new(r),
+            line: Vec::new(),
+            pos: 0,
+        }
+    }
+}
+
+impl<R: std::io::Read> std::io::Read for LossyLines<R> {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        use std::io::BufRead;
+        let n = {
+            let avail = self.fill_buf()?;
+            let n = avail.len().min(out.len());
+            out[..n].copy_from_slice(&avail[..n]);
+            n
+        };
+        self.consume(n);
+        Ok(n)
+    }
+}
+
+impl<R: std::io::Read> std::io::BufRead for LossyLines<R> {
+    fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+        if self.pos >= self.line.len() {
+            let mut raw = Vec::new();
+            self.inner.read_until(b'\n', &mut raw)?;
+            self.line = match String::from_utf8(raw) {
+                Ok(s) => s.into_bytes(),
+                Err(e) => String::from_utf8_lossy(e.as_bytes())
+                    .into_owned()
+                    .into_bytes(),
+            };
+            self.pos = 0;
+        }
+        Ok(&self.line[self.pos..])
+    }
+
+    fn consume(&mut self, n: usize) {
+        self.pos = (self.pos + n).min(self.line.len());
+    }
 }
 
 /// Finds the first face line whose index is out of range (tobj only says that one is), so the
@@ -102,6 +155,13 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
             Some("vt") => nt += 1,
             Some("vn") => nn += 1,
             Some("f") => {
+                let corners = line.split_whitespace().count() - 1;
+                if corners < 3 {
+                    return Some((
+                        i as u32 + 1,
+                        format!("a face needs at least 3 vertices, this one has {corners}"),
+                    ));
+                }
                 for corner in w {
                     for (k, s) in corner.split('/').enumerate() {
                         if s.is_empty() {
@@ -139,6 +199,15 @@ fn reject_bad_faces(path: &Path) -> Result<()> {
         let mut words = line.split_whitespace();
         if words.next() != Some("f") {
             continue;
+        }
+        // tobj drops faces of one or two vertices in silence.
+        let corners = line.split_whitespace().count() - 1;
+        if corners < 3 {
+            return Err(Error::scene(
+                path,
+                Some(i as u32 + 1),
+                format!("malformed OBJ: a face needs at least 3 vertices, this one has {corners}"),
+            ));
         }
         for corner in words {
             for (k, index) in corner.split('/').enumerate() {
@@ -385,7 +454,7 @@ pub fn load_mesh(path: &Path) -> Result<MeshData> {
     }
     // The MTL is not wanted here: load from a reader with a material loader that finds nothing.
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = std::io::BufReader::new(file);
+    let mut reader = LossyLines::new(file);
     let (models, _) = tobj::load_obj_buf(&mut reader, &tobj_options(), |_| {
         Err(tobj::LoadError::OpenFileFailed)
     })
@@ -674,7 +743,7 @@ fn mtllib(path: &Path) -> Option<String> {
 pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = std::io::BufReader::new(file);
+    let mut reader = LossyLines::new(file);
     // tobj panics on a colour line without three numbers: our loader checks the MTL first and
     // keeps the error, with its line, for after the load.
     let mtl_error = std::cell::RefCell::new(None);
