@@ -513,6 +513,10 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
     let m = err_msg(load_doc(&d, "zero_quaternion"));
     assert!(m.contains("not a unit quaternion"), "{m}");
     let mut d = doc.clone();
+    d["nodes"] = json!([{"mesh": 0, "matrix": [1.0, 0.0, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]}]);
+    let m = err_msg(load_doc(&d, "projective"));
+    assert!(m.contains("affine"), "{m}");
+    let mut d = doc.clone();
     d["nodes"] = json!([{"mesh": 0}, {"camera": 0}]);
     d["scenes"] = json!([{"nodes": [0, 1]}]);
     d["cameras"] = json!([{"type": "orthographic", "orthographic": {"xmag": 0.0, "ymag": 0.0, "znear": 0.1, "zfar": 10.0}}]);

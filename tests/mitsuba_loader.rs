@@ -829,6 +829,21 @@ fn zero_area_light_is_an_error() {
     assert_err_at(&e, &p, 3, "zero area");
 }
 
+/// A projective matrix (bottom row not 0 0 0 1) is an error at its line: points and normals
+/// are transformed as affine, and the row was dropped in silence.
+#[test]
+fn projective_matrix_names_line() {
+    let (e, p) = load_err(
+        "projective",
+        &scene_xml(
+            "<shape type=\"cube\"><transform name=\"to_world\">\n\
+             <matrix value=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0\"/></transform></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 4, "affine");
+}
+
 #[test]
 fn nan_in_transform_names_line() {
     let (e, p) = load_err(

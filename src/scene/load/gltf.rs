@@ -741,6 +741,16 @@ impl Ctx<'_> {
         if !local.is_finite() {
             return Err(self.err(format!("node {}: transform is not finite", node.index())));
         }
+        // The spec allows affine node matrices only (its last row 0 0 0 1); a projective one
+        // would lose that row in silence.
+        let row = local.row(3);
+        if (row - Vec4::W).abs().max_element() > 1e-6 {
+            return Err(self.err(format!(
+                "node {}: matrix's last row is {:?}, glTF node matrices must be affine (0 0 0 1)",
+                node.index(),
+                row.to_array()
+            )));
+        }
         let world = parent * local;
         if let Some(mesh) = node.mesh() {
             if world.determinant() == 0.0 {

@@ -818,6 +818,18 @@ impl State {
                         .collect::<Result<_>>()?;
                     match f.len() {
                         // Row-major in the file; glam is column-major.
+                        // Points and normals go through the affine part only: a projective
+                        // bottom row would be dropped in silence.
+                        16 if f[12..] != [0.0, 0.0, 0.0, 1.0] => {
+                            return Err(d.err(
+                                c,
+                                format!(
+                                    "<matrix> has the bottom row {:?}; only affine transforms \
+                                     (0 0 0 1) are supported",
+                                    &f[12..]
+                                ),
+                            ));
+                        }
                         16 => Mat4::from_cols_slice(&f).transpose(),
                         9 => Mat4::from_mat3(Mat3::from_cols_slice(&f).transpose()),
                         k => {
