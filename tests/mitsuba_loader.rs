@@ -829,35 +829,24 @@ fn zero_area_light_is_an_error() {
     assert_err_at(&e, &p, 3, "zero area");
 }
 
-/// A projective matrix (bottom row not 0 0 0 1) is an error at its line: points and normals
-/// are transformed as affine, and the row was dropped in silence.
-#[test]
-fn projective_matrix_names_line() {
-    let (e, p) = load_err(
-        "projective",
-        &scene_xml(
-            "<shape type=\"cube\"><transform name=\"to_world\">\n\
-             <matrix value=\"1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0\"/></transform></shape>",
-        ),
-        &[],
-    );
-    assert_err_at(&e, &p, 4, "affine");
-}
-
+/// A NaN or a projective matrix (bottom row not 0 0 0 1: points and normals are transformed
+/// as affine, and the row was dropped in silence) is an error at its line.
 #[test]
 fn nan_in_transform_names_line() {
-    let (e, p) = load_err(
-        "nan",
-        &scene_xml(
-            "<shape type=\"cube\"><transform name=\"to_world\">\n\
-             <matrix value=\"1 0 0 0 0 nan 0 0 0 0 1 0 0 0 0 1\"/></transform></shape>",
-        ),
-        &[],
-    );
-    assert!(
-        e.contains(&format!("{}:4:", p.display())),
-        "error should name line 4: {e}"
-    );
+    for (value, needle) in [
+        ("1 0 0 0 0 nan 0 0 0 0 1 0 0 0 0 1", "nan"),
+        ("1 0 0 0 0 1 0 0 0 0 1 0 0 0 1 0", "affine"),
+    ] {
+        let (e, p) = load_err(
+            "nan",
+            &scene_xml(&format!(
+                "<shape type=\"cube\"><transform name=\"to_world\">\n\
+                 <matrix value=\"{value}\"/></transform></shape>"
+            )),
+            &[],
+        );
+        assert_err_at(&e, &p, 4, needle);
+    }
     let (e, p) = load_err(
         "nan2",
         &scene_xml(
