@@ -3,11 +3,54 @@
 //! and a test kernel reports `sizeof`/`offsetof` on the device to check both sides agree.
 
 /// A field of a device struct: name, OpenCL type (`"float[3]"`, `"uint"`), host byte offset.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct ClField {
     pub name: &'static str,
     pub cl_type: &'static str,
     pub offset: usize,
+    /// The Rust field's OpenCL spelling (`"float[3]"` for `[f32; 3]`), from its type: the
+    /// declared `cl_type` must equal it ([`check_types`]), so that a `u32` declared `"float"`
+    /// cannot pass the device's offset probe.
+    pub host_type: String,
+}
+
+/// The OpenCL scalar or array type a Rust field type stands for.
+pub trait ClType {
+    fn cl_spelling() -> String;
+}
+impl ClType for f32 {
+    fn cl_spelling() -> String {
+        "float".into()
+    }
+}
+impl ClType for u32 {
+    fn cl_spelling() -> String {
+        "uint".into()
+    }
+}
+impl ClType for i32 {
+    fn cl_spelling() -> String {
+        "int".into()
+    }
+}
+impl<T: ClType, const N: usize> ClType for [T; N] {
+    fn cl_spelling() -> String {
+        format!("{}[{N}]", T::cl_spelling())
+    }
+}
+
+/// The OpenCL spelling of the field that `get` reads (the closure only names the field's type).
+pub fn host_type<S, F: ClType>(_get: fn(&S) -> &F) -> String {
+    F::cl_spelling()
+}
+
+/// Fields whose declared OpenCL type differs from their Rust type's: `(field, declared, host)`.
+pub fn check_types<T: ClLayout>() -> Vec<(&'static str, &'static str, String)> {
+    T::cl_fields()
+        .into_iter()
+        .filter(|f| f.cl_type != f.host_type)
+        .map(|f| (f.name, f.cl_type, f.host_type))
+        .collect()
 }
 
 pub trait ClLayout: bytemuck::Pod {
@@ -22,7 +65,12 @@ macro_rules! cl_layout {
         impl $crate::cl::layout::ClLayout for $t {
             const CL_NAME: &'static str = $name;
             fn cl_fields() -> Vec<$crate::cl::layout::ClField> {
-                vec![$($crate::cl::layout::ClField { name: stringify!($f), cl_type: $cl, offset: std::mem::offset_of!($t, $f) }),*]
+                vec![$($crate::cl::layout::ClField {
+                    name: stringify!($f),
+                    cl_type: $cl,
+                    offset: std::mem::offset_of!($t, $f),
+                    host_type: $crate::cl::layout::host_type(|v: &$t| &v.$f),
+                }),*]
             }
         }
     };

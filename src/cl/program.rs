@@ -104,8 +104,9 @@ pub fn micro_program(
     p.push(
         "<defines>",
         &format!(
-            "#define RES {res}\n#define MAX_POST {MAX_POST}\n#define MAX_STACK {MAX_STACK}\n#define FLAT_CONE_COS {FLAT_CONE_COS:.7}f\n#define NODE_TWO_SIDED {NODE_TWO_SIDED}u\n#define NODE_CLIPPED {NODE_CLIPPED}u\n#define BOX_STEPS {BOX_STEPS}u\n#define NO_NODE {NO_NODE}u\n#define DEPTH_TIE {DEPTH_TIE:.9}f\n#define OVERHANG_RADII {OVERHANG_RADII:.3}f\n#define OVERHANG_FACING {OVERHANG_FACING:.3}f\n#define EDGE_ON_OWN_PLANE {EDGE_ON_OWN_PLANE:.4}f\n#define VIEW_LINES {VIEW_LINES}u\n#define MASK_SIDE {MASK_SIDE}u\n{}",
-            crate::micro::cover::view_frames_cl()
+            "#define RES {res}\n#define MAX_POST {MAX_POST}\n#define MAX_STACK {MAX_STACK}\n#define FLAT_CONE_COS {FLAT_CONE_COS:.7}f\n#define NODE_TWO_SIDED {NODE_TWO_SIDED}u\n#define NODE_CLIPPED {NODE_CLIPPED}u\n#define BOX_STEPS {BOX_STEPS}u\n#define NO_NODE {NO_NODE}u\n#define DEPTH_TIE {DEPTH_TIE:.9}f\n#define OVERHANG_RADII {OVERHANG_RADII:.3}f\n#define OVERHANG_FACING {OVERHANG_FACING:.3}f\n#define EDGE_ON_OWN_PLANE {EDGE_ON_OWN_PLANE:.4}f\n#define VIEW_LINES {VIEW_LINES}u\n#define MASK_SIDE {MASK_SIDE}u\n{}{}",
+            crate::micro::cover::view_frames_cl(),
+            crate::material::gpu::param_slot_defines()
         ),
     );
     let mut typedefs = String::new();

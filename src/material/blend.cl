@@ -3,20 +3,21 @@
 // the scene's materials in the buffer (material::gpu::gpu_materials); the leaf dispatch
 // `mat_leaf_lobe_*` (generated before this file) runs them. `albedo` is the component's colour.
 //
-// params: [0] w (constant), [1] offset to a's block, [2] offset to b's block, [3] lobes of a
+// params: P_BLEND_* slots (material/gpu.rs, `param_slots!`): the constant weight, the offsets to
+// a's and b's blocks, the lobes of a
 //         (the integers as bit patterns).
 
 inline __global const GpuMaterial* blend_child(__global const GpuMaterial* m, uint lobe, uint* l, float* s) {
-    uint na = as_uint(m->params[3]);
-    float w = m->params[0];
+    uint na = as_uint(m->params[P_BLEND_A_LOBES]);
+    float w = m->params[P_BLEND_WEIGHT];
     if (lobe < na) {
         *l = lobe;
         *s = 1.0f - w;
-        return m + as_uint(m->params[1]);
+        return m + as_uint(m->params[P_BLEND_A_OFFSET]);
     }
     *l = lobe - na;
     *s = w;
-    return m + as_uint(m->params[2]);
+    return m + as_uint(m->params[P_BLEND_B_OFFSET]);
 }
 
 inline int blend_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,

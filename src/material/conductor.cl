@@ -1,7 +1,7 @@
 // OpenCL twin of material/conductor.rs: the rough conductor's one lobe (front side only),
 // sampled by the microfacet reflection lobe of dielectric.cl.
 //
-// params: [0..3] eta, [3..6] k, [6..9] specular, [9] alpha, [10] distribution.
+// params: P_CONDUCTOR_* slots (material/gpu.rs, `param_slots!`): eta, k, specular, alpha, distribution.
 
 inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 specular, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
@@ -12,7 +12,7 @@ inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 
 }
 
 inline Distribution conductor_distribution(__global const GpuMaterial* m) {
-    return distribution_new(m->params[10], m->params[9]);
+    return distribution_new(m->params[P_CONDUCTOR_DISTRIBUTION], m->params[P_CONDUCTOR_ALPHA]);
 }
 
 inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
@@ -22,7 +22,7 @@ inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, u
     float3 w;
     float p;
     if (!dielectric_reflect_lobe_sample(d, wo, u, &w, &p)) return 0;
-    float3 f = conductor_rough_eval(d, mat_param3(m, 0), mat_param3(m, 3), mat_param3(m, 6), wo, w);
+    float3 f = conductor_rough_eval(d, mat_param3(m, P_CONDUCTOR_ETA), mat_param3(m, P_CONDUCTOR_K), mat_param3(m, P_CONDUCTOR_SPECULAR), wo, w);
     float3 wt = f / p;
     if (!(finite3(wt) && finite3(w))) return 0;
     *wi = w;

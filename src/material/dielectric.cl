@@ -3,7 +3,8 @@
 // sampled from the `D cos` half-vector map with an analytic inverse. Then the rough dielectric's
 // entry points: lobe 0 reflection (either side), lobe 1 transmission.
 //
-// params: [0] eta (interior / exterior), [1] alpha, [2] distribution, [3..6] reflect, [6..9] transmit.
+// params: P_DIELECTRIC_* slots (material/gpu.rs, `param_slots!`): eta (interior / exterior), alpha,
+// distribution, reflect, transmit.
 
 inline float dielectric_eta_from(float eta, float3 wo) { return wo.z > 0.0f ? eta : 1.0f / eta; }
 
@@ -102,14 +103,14 @@ inline int dielectric_transmit_lobe_inverse(Distribution d, float eta, float3 wo
 // ---- the rough dielectric material (Bsdf::lobe_* for Dielectric) ----
 
 inline Distribution dielectric_distribution(__global const GpuMaterial* m) {
-    return distribution_new(m->params[2], m->params[1]);
+    return distribution_new(m->params[P_DIELECTRIC_DISTRIBUTION], m->params[P_DIELECTRIC_ALPHA]);
 }
 
 inline float3 dielectric_lobe_eval(__global const GpuMaterial* m, uint lobe, float3 wo, float3 wi) {
     Distribution d = dielectric_distribution(m);
-    float eta = m->params[0];
-    if (lobe == 0) return mat_param3(m, 3) * dielectric_rough_eval_r(d, eta, wo, wi);
-    if (lobe == 1) return mat_param3(m, 6) * dielectric_rough_eval_t(d, eta, wo, wi);
+    float eta = m->params[P_DIELECTRIC_ETA];
+    if (lobe == 0) return mat_param3(m, P_DIELECTRIC_REFLECT) * dielectric_rough_eval_r(d, eta, wo, wi);
+    if (lobe == 1) return mat_param3(m, P_DIELECTRIC_TRANSMIT) * dielectric_rough_eval_t(d, eta, wo, wi);
     return (float3)(0.0f);
 }
 
@@ -120,7 +121,7 @@ inline int dielectric_lobe_sample(__global const GpuMaterial* m, float3 albedo, 
     float p;
     int ok = 0;
     if (lobe == 0) ok = dielectric_reflect_lobe_sample(d, wo, u, &w, &p);
-    else if (lobe == 1) ok = dielectric_transmit_lobe_sample(d, m->params[0], wo, u, &w, &p);
+    else if (lobe == 1) ok = dielectric_transmit_lobe_sample(d, m->params[P_DIELECTRIC_ETA], wo, u, &w, &p);
     if (!ok) return 0;
     float3 wt = dielectric_lobe_eval(m, lobe, wo, w) / p;
     if (!(finite3(wt) && finite3(w))) return 0;
@@ -133,7 +134,7 @@ inline int dielectric_lobe_sample(__global const GpuMaterial* m, float3 albedo, 
 inline float dielectric_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     Distribution d = dielectric_distribution(m);
     if (lobe == 0) return dielectric_reflect_lobe_pdf(d, wo, wi);
-    if (lobe == 1) return dielectric_transmit_lobe_pdf(d, m->params[0], wo, wi);
+    if (lobe == 1) return dielectric_transmit_lobe_pdf(d, m->params[P_DIELECTRIC_ETA], wo, wi);
     return 0.0f;
 }
 
@@ -141,6 +142,6 @@ inline int dielectric_lobe_inverse(__global const GpuMaterial* m, float3 albedo,
                                    float2* u) {
     Distribution d = dielectric_distribution(m);
     if (lobe == 0) return dielectric_reflect_lobe_inverse(d, wo, wi, u);
-    if (lobe == 1) return dielectric_transmit_lobe_inverse(d, m->params[0], wo, wi, u);
+    if (lobe == 1) return dielectric_transmit_lobe_inverse(d, m->params[P_DIELECTRIC_ETA], wo, wi, u);
     return 0;
 }

@@ -29,6 +29,56 @@ pub const MAT_DELTA: u32 = 7;
 /// Scalars of [`GpuMaterial::params`] (the rough conductor needs 11).
 pub const GPU_PARAMS: usize = 12;
 
+/// Declares the slots of `GpuMaterial::params` per model, once: Rust packs by these constants
+/// and the kernels read by the `P_<NAME>` defines generated from [`PARAM_SLOTS`] (a vector
+/// slot's three floats start there).
+macro_rules! param_slots {
+    ($($name:ident = $slot:expr),* $(,)?) => {
+        pub mod slot {
+            $(pub const $name: usize = $slot;)*
+        }
+        /// Every slot as (name, index), for the OpenCL defines.
+        pub const PARAM_SLOTS: &[(&str, usize)] = &[$((stringify!($name), $slot)),*];
+    };
+}
+
+param_slots! {
+    OREN_NAYAR_SIGMA = 0,
+    CONDUCTOR_ETA = 0,
+    CONDUCTOR_K = 3,
+    CONDUCTOR_SPECULAR = 6,
+    CONDUCTOR_ALPHA = 9,
+    CONDUCTOR_DISTRIBUTION = 10,
+    PLASTIC_SPECULAR = 0,
+    PLASTIC_ETA = 3,
+    PLASTIC_ALPHA = 4,
+    PLASTIC_DISTRIBUTION = 5,
+    PLASTIC_NONLINEAR = 6,
+    PLASTIC_INT_REFLECTANCE = 7,
+    DIELECTRIC_ETA = 0,
+    DIELECTRIC_ALPHA = 1,
+    DIELECTRIC_DISTRIBUTION = 2,
+    DIELECTRIC_REFLECT = 3,
+    DIELECTRIC_TRANSMIT = 6,
+    BLEND_WEIGHT = 0,
+    BLEND_A_OFFSET = 1,
+    BLEND_B_OFFSET = 2,
+    BLEND_A_LOBES = 3,
+}
+
+/// Writes a colour's three floats from `slot` on.
+fn put3(p: &mut [f32; GPU_PARAMS], slot: usize, c: Rgb) {
+    p[slot..slot + 3].copy_from_slice(&c.to_array());
+}
+
+/// `#define P_<NAME> <slot>` for every slot.
+pub fn param_slot_defines() -> String {
+    PARAM_SLOTS
+        .iter()
+        .map(|(name, slot)| format!("#define P_{name} {slot}u\n"))
+        .collect()
+}
+
 /// Per-material parameters on the device. Spatially varying colours (textures) are evaluated on
 /// the host at each gather point and passed with the task as `albedo` (see
 /// [`Material::lobe_albedo`]). The layout of `params` per tag is documented at each packer below
@@ -196,14 +246,12 @@ impl Bsdf {
         })
     }
 
-    /// The parameter block of a non-composite model (`params` layout per tag documented inline).
+    /// The parameter block of a non-composite model (its layout: the [`slot`]s of its model).
     fn leaf_block(&self, tag: u32) -> ([f32; GPU_PARAMS], [f32; plastic::TABLE_RES]) {
         let mut p = [0.0f32; GPU_PARAMS];
         let mut table = [0.0f32; plastic::TABLE_RES];
         match *self {
-            // [0] sigma
-            Bsdf::OrenNayar { sigma, .. } => p[0] = sigma,
-            // [0..3] eta, [3..6] k, [6..9] specular, [9] alpha, [10] distribution
+            Bsdf::OrenNayar { sigma, .. } => p[slot::OREN_NAYAR_SIGMA] = sigma,
             Bsdf::Conductor {
                 eta,
                 k,
@@ -211,14 +259,14 @@ impl Bsdf {
                 alpha,
                 distribution,
             } if tag == MAT_CONDUCTOR => {
-                p[0..3].copy_from_slice(&eta.to_array());
-                p[3..6].copy_from_slice(&k.to_array());
-                p[6..9].copy_from_slice(&specular.to_array());
-                p[9] = Distribution::new(distribution, alpha).alpha;
-                p[10] = distribution_flag(distribution);
+                put3(&mut p, slot::CONDUCTOR_ETA, eta);
+                put3(&mut p, slot::CONDUCTOR_K, k);
+                put3(&mut p, slot::CONDUCTOR_SPECULAR, specular);
+                p[slot::CONDUCTOR_ALPHA] = Distribution::new(distribution, alpha).alpha;
+                p[slot::CONDUCTOR_DISTRIBUTION] = distribution_flag(distribution);
             }
-            // [0..3] specular, [3] eta, [4] alpha (0: smooth), [5] distribution, [6] nonlinear,
-            // [7] internal reflectance (Fdr_int; rough: the coating's); table: t(cos θ)
+            // Alpha 0: smooth. The internal reflectance is Fdr_int (rough: the coating's); the
+            // table holds t(cos θ).
             Bsdf::Plastic {
                 ref specular,
                 eta,
@@ -227,20 +275,19 @@ impl Bsdf {
                 distribution,
                 ..
             } => {
-                p[0..3].copy_from_slice(&specular.to_array());
-                p[3] = eta;
-                p[5] = distribution_flag(distribution);
-                p[6] = nonlinear as u32 as f32;
+                put3(&mut p, slot::PLASTIC_SPECULAR, *specular);
+                p[slot::PLASTIC_ETA] = eta;
+                p[slot::PLASTIC_DISTRIBUTION] = distribution_flag(distribution);
+                p[slot::PLASTIC_NONLINEAR] = nonlinear as u32 as f32;
                 if alpha > 0.0 {
-                    p[4] = Distribution::new(distribution, alpha).alpha;
+                    p[slot::PLASTIC_ALPHA] = Distribution::new(distribution, alpha).alpha;
                     let t = plastic::tables(distribution, alpha, eta);
-                    p[7] = t.int_reflectance;
+                    p[slot::PLASTIC_INT_REFLECTANCE] = t.int_reflectance;
                     table = t.ext_transmittance;
                 } else {
-                    p[7] = fresnel::diffuse_reflectance(1.0 / eta);
+                    p[slot::PLASTIC_INT_REFLECTANCE] = fresnel::diffuse_reflectance(1.0 / eta);
                 }
             }
-            // [0] eta, [1] alpha, [2] distribution, [3..6] reflect, [6..9] transmit
             Bsdf::Dielectric {
                 eta,
                 alpha,
@@ -248,11 +295,11 @@ impl Bsdf {
                 transmit,
                 distribution,
             } if tag == MAT_DIELECTRIC => {
-                p[0] = eta;
-                p[1] = Distribution::new(distribution, alpha).alpha;
-                p[2] = distribution_flag(distribution);
-                p[3..6].copy_from_slice(&reflect.to_array());
-                p[6..9].copy_from_slice(&transmit.to_array());
+                p[slot::DIELECTRIC_ETA] = eta;
+                p[slot::DIELECTRIC_ALPHA] = Distribution::new(distribution, alpha).alpha;
+                p[slot::DIELECTRIC_DISTRIBUTION] = distribution_flag(distribution);
+                put3(&mut p, slot::DIELECTRIC_REFLECT, reflect);
+                put3(&mut p, slot::DIELECTRIC_TRANSMIT, transmit);
             }
             _ => {}
         }
@@ -348,10 +395,86 @@ pub fn gpu_materials(materials: &[Material]) -> Vec<GpuMaterial> {
         };
         let (oa, ob) = (child(a), child(b));
         let p = &mut out[i].params;
-        p[0] = const_blend_weight(weight).unwrap_or(0.0);
-        p[1] = oa;
-        p[2] = ob;
-        p[3] = f32::from_bits(a.lobe_count() as u32);
+        p[slot::BLEND_WEIGHT] = const_blend_weight(weight).unwrap_or(0.0);
+        p[slot::BLEND_A_OFFSET] = oa;
+        p[slot::BLEND_B_OFFSET] = ob;
+        p[slot::BLEND_A_LOBES] = f32::from_bits(a.lobe_count() as u32);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::Microfacet;
+
+    /// Each model's slots hold what Rust packs there, none overlapping another of its model's
+    /// values: distinct values in, read back by the slot names the kernels use.
+    #[test]
+    fn parameter_slots_hold_their_values() {
+        let c = Bsdf::Conductor {
+            eta: Rgb::new(1.0, 2.0, 3.0),
+            k: Rgb::new(4.0, 5.0, 6.0),
+            specular: Rgb::new(0.7, 0.8, 0.9),
+            alpha: 0.3,
+            distribution: Microfacet::Ggx,
+        };
+        let (p, _) = c.leaf_block(MAT_CONDUCTOR);
+        let v3 = |p: &[f32; GPU_PARAMS], s: usize| Rgb::new(p[s], p[s + 1], p[s + 2]);
+        assert_eq!(v3(&p, slot::CONDUCTOR_ETA), Rgb::new(1.0, 2.0, 3.0));
+        assert_eq!(v3(&p, slot::CONDUCTOR_K), Rgb::new(4.0, 5.0, 6.0));
+        assert_eq!(v3(&p, slot::CONDUCTOR_SPECULAR), Rgb::new(0.7, 0.8, 0.9));
+        assert!(p[slot::CONDUCTOR_ALPHA] > 0.0);
+        assert_eq!(
+            p[slot::CONDUCTOR_DISTRIBUTION],
+            distribution_flag(Microfacet::Ggx)
+        );
+        let d = Bsdf::Dielectric {
+            eta: 1.5,
+            alpha: 0.2,
+            reflect: Rgb::new(0.1, 0.2, 0.3),
+            transmit: Rgb::new(0.4, 0.5, 0.6),
+            distribution: Microfacet::Beckmann,
+        };
+        let (p, _) = d.leaf_block(MAT_DIELECTRIC);
+        assert_eq!(p[slot::DIELECTRIC_ETA], 1.5);
+        assert_eq!(v3(&p, slot::DIELECTRIC_REFLECT), Rgb::new(0.1, 0.2, 0.3));
+        assert_eq!(v3(&p, slot::DIELECTRIC_TRANSMIT), Rgb::new(0.4, 0.5, 0.6));
+        assert_eq!(
+            p[slot::DIELECTRIC_DISTRIBUTION],
+            distribution_flag(Microfacet::Beckmann)
+        );
+        let pl = Bsdf::Plastic {
+            diffuse: Tex::Const(Rgb::splat(0.5)),
+            specular: Rgb::new(0.11, 0.12, 0.13),
+            eta: 1.4,
+            alpha: 0.25,
+            nonlinear: true,
+            distribution: Microfacet::Ggx,
+        };
+        let (p, _) = pl.leaf_block(MAT_PLASTIC);
+        assert_eq!(v3(&p, slot::PLASTIC_SPECULAR), Rgb::new(0.11, 0.12, 0.13));
+        assert_eq!(p[slot::PLASTIC_ETA], 1.4);
+        assert_eq!(p[slot::PLASTIC_NONLINEAR], 1.0);
+        assert!(p[slot::PLASTIC_ALPHA] > 0.0 && p[slot::PLASTIC_INT_REFLECTANCE] > 0.0);
+        // Every slot (a vector's three floats) fits the block, and each has its define.
+        let defines = param_slot_defines();
+        for &(name, s) in PARAM_SLOTS {
+            assert!(s < GPU_PARAMS, "{name}");
+            assert!(
+                defines.contains(&format!("#define P_{name} {s}u")),
+                "{name}"
+            );
+        }
+    }
+
+    /// Every host↔device struct declares the OpenCL types of its Rust fields (checked on the
+    /// host; the device probe checks the offsets).
+    #[test]
+    fn declared_opencl_types_match_the_rust_fields() {
+        use crate::cl::layout::check_types;
+        assert_eq!(check_types::<GpuMaterial>(), vec![]);
+        assert_eq!(check_types::<crate::micro::hierarchy::Node>(), vec![]);
+        assert_eq!(check_types::<crate::micro::task::LobeTask>(), vec![]);
+    }
 }

@@ -1,7 +1,7 @@
 // OpenCL twin of material/oren_nayar.rs (full model with the interreflection term), sampled by
 // the cosine lobe. `albedo` is the reflectance at the gather point.
 //
-// params: [0] sigma (radians).
+// params: P_OREN_NAYAR_SIGMA (radians).
 
 inline float3 oren_nayar_eval(float3 rho, float sigma, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
@@ -38,7 +38,7 @@ inline int oren_nayar_lobe_sample(__global const GpuMaterial* m, float3 albedo, 
     float3 w;
     float p;
     if (lobe != 0 || !cosine_lobe_direction(wo, u, &w, &p)) return 0;
-    float3 wt = oren_nayar_eval(albedo, m->params[0], wo, w) / p;
+    float3 wt = oren_nayar_eval(albedo, m->params[P_OREN_NAYAR_SIGMA], wo, w) / p;
     if (!(isfinite(wt.x) && isfinite(wt.y) && isfinite(wt.z))) return 0;
     *wi = w;
     *weight = wt;

@@ -4,8 +4,8 @@
 // (`plastic::tables`) and passed in the block, so the device interpolates the very same table.
 // `albedo` is the base's reflectance ρ at the gather point.
 //
-// params: [0..3] specular, [3] eta, [4] alpha (0: smooth), [5] distribution, [6] nonlinear,
-//         [7] internal reflectance; table: t(cos θ) at cos θ = i / 63.
+// params: P_PLASTIC_* slots (material/gpu.rs, `param_slots!`): specular, eta, alpha (0: smooth),
+//         distribution, nonlinear, internal reflectance; table: t(cos θ) at cos θ = i / 63.
 
 #define PLASTIC_TABLE_RES 64
 
@@ -33,7 +33,7 @@ inline float3 plastic_rough_diffuse_eval(__global const GpuMaterial* m, float3 r
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float ti = plastic_transmittance(m, wo.z);
     float to = plastic_transmittance(m, wi.z);
-    return plastic_base(rho, m->params[7], nonlinear) * (M_1_PI_F * wi.z * ti * to / (eta * eta));
+    return plastic_base(rho, m->params[P_PLASTIC_INT_REFLECTANCE], nonlinear) * (M_1_PI_F * wi.z * ti * to / (eta * eta));
 }
 
 inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 wi) {
@@ -47,20 +47,20 @@ inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 w
 // smooth: lobe 0 base ----
 
 inline Distribution plastic_distribution(__global const GpuMaterial* m) {
-    return distribution_new(m->params[5], m->params[4]);
+    return distribution_new(m->params[P_PLASTIC_DISTRIBUTION], m->params[P_PLASTIC_ALPHA]);
 }
-inline int plastic_rough(__global const GpuMaterial* m) { return m->params[4] > 0.0f; }
+inline int plastic_rough(__global const GpuMaterial* m) { return m->params[P_PLASTIC_ALPHA] > 0.0f; }
 inline int plastic_is_coating(__global const GpuMaterial* m, uint lobe) { return plastic_rough(m) && lobe == 0; }
 inline int plastic_is_base(__global const GpuMaterial* m, uint lobe) { return lobe + 1 == m->lobes; }
 
 inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho, uint lobe, float3 wo, float3 wi) {
-    float eta = m->params[3];
+    float eta = m->params[P_PLASTIC_ETA];
     if (plastic_is_coating(m, lobe))
-        return mat_param3(m, 0) * plastic_coating_eval(plastic_distribution(m), eta, wo, wi);
+        return mat_param3(m, P_PLASTIC_SPECULAR) * plastic_coating_eval(plastic_distribution(m), eta, wo, wi);
     if (plastic_is_base(m, lobe)) {
-        int nonlinear = m->params[6] != 0.0f;
+        int nonlinear = m->params[P_PLASTIC_NONLINEAR] != 0.0f;
         return plastic_rough(m) ? plastic_rough_diffuse_eval(m, rho, eta, nonlinear, wo, wi)
-                                : plastic_smooth_diffuse_eval(rho, eta, m->params[7], nonlinear, wo, wi);
+                                : plastic_smooth_diffuse_eval(rho, eta, m->params[P_PLASTIC_INT_REFLECTANCE], nonlinear, wo, wi);
     }
     return (float3)(0.0f);
 }
