@@ -515,12 +515,6 @@ fn micro_cache_round_trips_and_refuses_other_parameters() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// A wall at z = 1 with a square window |x|, |y| < 0.5, seen from gather points below it: discs
-/// near the window's rim must not reach across it (the light through a window is the scene's
-/// brightest), and clipping them must not open holes in the wall. Measured (20k points, R = 16):
-/// window pixels covered 0.069 → 0.005 at threshold 0.25 and 0.156 → 0.032 at threshold 1 (the
-/// rest: flat nodes one clip line cannot cut, such as those at the window's corners), wall holes
-/// 0.002 → 0.002 and 0 → 0.
 /// 20 000 best-candidate points on `s`, each leaf white on both sides.
 fn white_two_sided_points(
     s: &Scene,
@@ -567,6 +561,12 @@ fn facing_query(s: &Scene, x: Vec3, normal: Vec3) -> LobeQuery<'_> {
     }
 }
 
+/// A wall at z = 1 with a square window |x|, |y| < 0.5, seen from gather points below it: discs
+/// near the window's rim must not reach across it (the light through a window is the scene's
+/// brightest), and clipping them must not open holes in the wall. Measured (20k points, R = 16):
+/// window pixels covered 0.069 → 0.005 at threshold 0.25 and 0.156 → 0.032 at threshold 1 (the
+/// rest: flat nodes one clip line cannot cut, such as those at the window's corners), wall holes
+/// 0.002 → 0.002 and 0 → 0.
 #[test]
 fn discs_stop_at_a_window_rim() {
     use microrender::micro::hierarchy::Hierarchy;

@@ -112,8 +112,8 @@ fn unpack_clip(flags: u32, radius: f32) -> (Vec3, f32) {
 /// Nodes whose normal cone is narrower than this (cosine) count as flat when their slab is thin.
 pub const FLAT_CONE_COS: f32 = 0.9999;
 
-/// One node, shared bit for bit with the OpenCL kernels (`micro/micro.cl` declares the twin; a
-/// layout test checks it on the device). 64 bytes, aligned to a cache line so that a visit
+/// One node, shared bit for bit with the OpenCL kernels (its OpenCL typedef is generated from
+/// the `cl_layout!` below; a layout test checks it on the device). 64 bytes, aligned to a cache line so that a visit
 /// touches one line, not two.
 #[repr(C, align(64))]
 #[derive(

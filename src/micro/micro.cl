@@ -2,7 +2,9 @@
 // struct typedefs (Node, GpuMaterial, LobeTask), the warps (sampling/warp.cl), the pixel pattern
 // (sampling/pattern.cl), the material snippets with their dispatch (mat_lobe_sample /
 // mat_lobe_pdf / mat_lobe_inverse), and defines RES, MAX_POST, MAX_STACK, FLAT_CONE_COS,
-// NODE_TWO_SIDED, NODE_CLIPPED, BOX_STEPS, NO_NODE, DEPTH_TIE, OVERHANG_RADII, OVERHANG_FACING.
+// NODE_TWO_SIDED, NODE_CLIPPED, BOX_STEPS, NO_NODE, DEPTH_TIE, OVERHANG_RADII, OVERHANG_FACING,
+// EDGE_ON_OWN_PLANE, VIEW_LINES, MASK_SIDE, the cover masks' VIEW_FRAMES and the materials'
+// parameter slots P_* (cl/program.rs).
 
 #define NPIX (RES * RES)
 
