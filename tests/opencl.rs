@@ -583,12 +583,65 @@ fn forced_build_failure_reports_the_mapped_line() {
 }
 
 #[test]
-fn unavailable_device_and_unsupported_material_are_refused() {
+fn an_unavailable_device_is_refused() {
     let Some(_) = device() else { return };
     assert!(matches!(
         select(DeviceChoice::Auto, Some(999)),
         Err(ClError::NoDevice(_))
     ));
+}
+
+/// With `device=auto`, a scene the kernel cannot serve falls back to the CPU micro gather with a
+/// warning naming the material; with an explicit OpenCL device it is an error. Needs no device:
+/// the program is refused before one is asked for, and without one `auto` falls back too.
+#[test]
+fn auto_falls_back_to_the_cpu_gather_and_explicit_devices_refuse() {
+    use microrender::gather::FinalGather;
+    use microrender::gather::micro::Backend;
+    use microrender::photon::{PhotonMaps, PhotonSettings};
+    let mut scene = microrender::scene::cornell::cornell_box();
+    scene.materials[0].bsdf = blend(blend(oren_nayar(), Bsdf::Null, 0.5), oren_nayar(), 0.5);
+    scene.materials[0].name = "nested".into();
+    let accel = microrender::accel::Accel::build(&scene);
+    let sc = microrender::integrator::SceneContext::new(&scene, &accel);
+    let settings = |device: &str| {
+        let over: Vec<(String, String)> = [
+            ("diffuse_photons", "2000"),
+            ("final_gather_method", "micro"),
+            ("micro_points", "2000"),
+            ("device", device),
+        ]
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+        PhotonSettings::resolve(&scene.integrator.params, "scene", &over)
+            .unwrap()
+            .0
+    };
+    let s = settings("auto");
+    let maps = PhotonMaps::build(&sc, &s, 1, true);
+    let mut warnings = vec![];
+    match FinalGather::new(&s, &sc, &maps, &mut warnings).unwrap() {
+        FinalGather::Micro(m) => assert!(matches!(m.backend, Backend::Cpu)),
+        _ => panic!("not the micro gather"),
+    }
+    assert!(
+        warnings.iter().any(|w| w.contains("CPU micro gather")),
+        "{warnings:?}"
+    );
+    if device().is_some() {
+        let err = FinalGather::new(&settings("opencl-cpu"), &sc, &maps, &mut vec![])
+            .err()
+            .expect("an explicit device refuses the scene")
+            .to_string();
+        assert!(err.contains("nested"), "{err}");
+    }
+}
+
+/// Materials the kernel cannot run are refused by the program builder, naming the material
+/// (host-only: no device is asked for).
+#[test]
+fn unsupported_materials_are_refused() {
     let mut scene = microrender::scene::cornell::cornell_box();
     // Lobe-less materials build (they make no tasks).
     scene.materials[1].bsdf = Bsdf::Null;
