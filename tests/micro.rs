@@ -402,6 +402,9 @@ fn occlusion_culling_changes_no_pixel() {
                 stats[1].occluded
             );
             assert_eq!(stats[0].occluded, 0);
+            // Buffers must take the exact branch, or "culling is exact" goes untested (measured,
+            // of 120: 16 in Sponza at R = 16 threshold 1, 54 at R = 8, 96–120 elsewhere).
+            assert!(exact >= 10, "{exact} exact, {flushed} flushed");
             assert!(flushed_px * 100 <= flushed.max(1) * (res * res) as usize);
             // Measured: culling leaves 0.85–0.88 of the visits in the Cornell box, 0.58–0.67 in
             // Sponza (100k points, R = 8 and 16).
@@ -835,10 +838,12 @@ fn a_wall_a_millimetre_from_the_gather_point_is_seen() {
     let holes = holes as f64 / toward_wall as f64;
     eprintln!("corner: {toward_wall} rays toward the wall, {holes:.4} holes");
     assert!(toward_wall > 500, "{toward_wall} rays");
-    // Measured: 0.496 with the old tolerance, 0.397 now. Most of the rest meet the wall within
-    // millimetres of the corner line, where its leaves stand clipped at the feature edge: a
-    // separate matter, not this test's.
-    assert!(holes < 0.45, "the wall is missing from {holes} of its rays");
+    // Measured: 0.496 with the old tolerance, 0.397 at 77d8fbc, 0.398 with cover masks. Most of
+    // the rest meet the wall within millimetres of the corner line, where its leaves stand
+    // clipped at the feature edge: a known limit of clipped discs at a crease seen from on it.
+    // The bound keeps those as they are (the points and rays are seeded, so the figure is
+    // fixed up to rounding).
+    assert!(holes < 0.42, "the wall is missing from {holes} of its rays");
 }
 
 /// Photon settings from `cli` (over the defaults) and the photon maps they build on `sc`.

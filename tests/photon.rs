@@ -940,6 +940,8 @@ fn mitsuba_cornell_box_with_default_photon_parameters_matches_the_path_tracer() 
         s.diffuse_radius
     );
     assert!((ratio - 1.0).abs() < 0.04, "mean ratio {ratio}");
+    // Measured 0.0018 (mostly the 4-spp eye pass's noise); blotches raise it.
+    assert!(rel < 0.006, "relMSE {rel}");
 }
 
 /// Light that reaches a gather point by way of a surface without a diffuse part: the Cornell
