@@ -1025,3 +1025,64 @@ fn a_map_left_on_without_photons_warns() {
     let off = warned(&[("diffuse_photons", "0"), ("diffuse", "false")]);
     assert!(!off.contains("photons=0"), "{off}");
 }
+
+/// Sponza against Mitsuba's 4096-spp path-traced reference (256×144): the path tracer matches
+/// it; the photon integrator, with either final gather, stays within its known bias. Measured
+/// (dev machine): path tracer at 64 spp relMSE 0.0375, mean 0.994 (Mitsuba itself at 256 spp:
+/// 0.0100); photon mapping at 4 spp with the micro gather (10⁵ points, R = 8, threshold 16)
+/// 0.0365, 0.922, with the ray-traced gather 0.0421, 0.893. The photon integrator reads dark
+/// here: its radiance map's density estimates (BENCHMARKS, "Diffuse leaves lit by a gather of
+/// their own"). The bounds fail on a lost light path or a bias a few percent worse.
+#[test]
+fn sponza_matches_the_mitsuba_reference() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared");
+    let (file, reference) = (
+        root.join("scenes/sponza-dabrovic/sponza.xml"),
+        root.join("references/sponza.exr"),
+    );
+    if !file.exists() || !reference.exists() {
+        assert_ne!(
+            std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref(),
+            Ok("1"),
+            "shared data {} or {} is missing",
+            file.display(),
+            reference.display()
+        );
+        eprintln!("note: Sponza or its reference not found; test skipped");
+        return;
+    }
+    let (w, h, reference) = microrender::film::read_image(&reference).unwrap();
+    let mut scene =
+        microrender::scene::load::load(&file, &microrender::scene::load::LoadOptions::default())
+            .unwrap();
+    (scene.film.width, scene.film.height, scene.spp) = (w, h, 4);
+    let all = vec![true; reference.len()];
+    let path = render_path(&scene, 64, 3);
+    let (rel, ratio) = masked(&reference, &path, &all);
+    eprintln!("Sponza path tracer: relMSE {rel:.4} mean {ratio:.4}");
+    assert!(
+        rel < 0.06 && (ratio - 1.0).abs() < 0.02,
+        "path: {rel} {ratio}"
+    );
+    for (gather, max_rel, low) in [("micro", 0.055, 0.89), ("raytrace", 0.065, 0.86)] {
+        let (s, _) = PhotonSettings::resolve_for(
+            &scene,
+            &[],
+            "scene",
+            &kv(&[
+                ("final_gather_method", gather),
+                ("device", "cpu"),
+                ("micro_points", "100000"),
+                ("micro_resolution", "8"),
+                ("micro_threshold", "16"),
+            ]),
+        )
+        .unwrap();
+        let maps = build_maps(&scene, &s, 4);
+        let (img, _) = render_photon(&scene, &s, &maps, 5);
+        let (rel, ratio) = masked(&reference, &img, &all);
+        eprintln!("Sponza photon mapping, {gather} gather: relMSE {rel:.4} mean {ratio:.4}");
+        assert!(rel < max_rel, "{gather}: relMSE {rel}");
+        assert!(ratio > low && ratio < 1.02, "{gather}: mean ratio {ratio}");
+    }
+}
