@@ -1130,18 +1130,36 @@ fn invalid_mtl_colours_are_errors() {
     }
 }
 
-/// Values no surface or light can have are errors naming the material and the bsdf's line.
+/// Values no surface or light can have are errors naming the material and the bsdf's line;
+/// fractions above 1 (a blend weight, a mask's opacity) too, which were clamped in silence.
 #[test]
 fn negative_reflectance_fails_validation() {
-    let (e, p) = load_err(
-        "negrefl",
-        &scene_xml(
-            r#"<shape type="rectangle"><bsdf type="diffuse" id="paint"><rgb name="reflectance" value="-5"/></bsdf></shape>"#,
+    for (bsdf, what) in [
+        (
+            r#"<bsdf type="diffuse" id="paint"><rgb name="reflectance" value="-5"/></bsdf>"#,
+            "reflectance",
         ),
-        &[],
-    );
-    assert!(e.contains("'paint'") && e.contains("reflectance"), "{e}");
-    assert_err_at(&e, &p, 3, "reflectance");
+        (
+            r#"<bsdf type="blendbsdf" id="paint"><float name="weight" value="2"/><bsdf type="diffuse"/><bsdf type="conductor"/></bsdf>"#,
+            "blend weight",
+        ),
+        (
+            r#"<bsdf type="mask" id="paint"><float name="opacity" value="5"/><bsdf type="diffuse"/></bsdf>"#,
+            "mask opacity",
+        ),
+        (
+            r#"<bsdf type="mask" id="paint"><float name="opacity" value="-1"/><bsdf type="diffuse"/></bsdf>"#,
+            "mask opacity",
+        ),
+    ] {
+        let (e, p) = load_err(
+            "negrefl",
+            &scene_xml(&format!(r#"<shape type="rectangle">{bsdf}</shape>"#)),
+            &[],
+        );
+        assert!(e.contains("'paint'"), "{e}");
+        assert_err_at(&e, &p, 3, what);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -136,7 +136,18 @@ pub(crate) fn bad_colour(what: &str, c: Rgb) -> Option<String> {
     })
 }
 
-fn bad_tex(what: &str, t: &Tex) -> Option<String> {
+/// A constant weight or opacity above 1 (a fraction: it used to be clamped in silence).
+pub(crate) fn fraction_above_one(what: &str, t: &Tex) -> Option<String> {
+    match t {
+        Tex::Const(c) if c.max_element() > 1.0 => Some(format!(
+            "{what} ({}, {}, {}) must not exceed 1",
+            c.x, c.y, c.z
+        )),
+        _ => None,
+    }
+}
+
+pub(crate) fn bad_tex(what: &str, t: &Tex) -> Option<String> {
     match t {
         Tex::Const(c) => bad_colour(what, *c),
         Tex::Image { scale, .. } => bad_colour(&format!("{what} scale"), *scale),
@@ -204,7 +215,8 @@ impl Bsdf {
             Bsdf::Blend { a, b, weight } => a
                 .invalid_value()
                 .or_else(|| b.invalid_value())
-                .or_else(|| bad_tex("blend weight", weight)),
+                .or_else(|| bad_tex("blend weight", weight))
+                .or_else(|| fraction_above_one("blend weight", weight)),
         }
     }
 }

@@ -428,7 +428,11 @@ impl Scene {
             ));
         }
         for m in &self.materials {
-            if let Some(why) = m.bsdf.invalid_value() {
+            let opacity = m.opacity.as_ref().and_then(|o| {
+                crate::material::bad_tex("opacity", o)
+                    .or_else(|| crate::material::fraction_above_one("opacity", o))
+            });
+            if let Some(why) = m.bsdf.invalid_value().or(opacity) {
                 return Err(err(format!("material '{}': {why}", m.name)));
             }
         }

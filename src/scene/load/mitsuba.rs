@@ -1348,6 +1348,11 @@ impl State {
                         self.tex(d, p.node(d, x), &s, ImageUse::Luminance)?
                     }
                 };
+                if let Some(why) = crate::material::bad_tex("mask opacity", &opacity)
+                    .or_else(|| crate::material::fraction_above_one("mask opacity", &opacity))
+                {
+                    return Err(d.err(n, format!("material '{name}': {why}")));
+                }
                 MatDesc {
                     name: name.clone(),
                     opacity: Some(opacity),
