@@ -94,15 +94,24 @@ impl Camera {
                 up
             };
             let mut w = Camera::look_at(origin, target, up);
-            // A mirrored camera (Mitsuba's `scale x="-1"`) stays mirrored.
-            if m.x_axis
-                .truncate()
-                .dot(m.y_axis.truncate().cross(m.z_axis.truncate()))
-                < 0.0
-            {
+            // A mirrored camera (Mitsuba's `scale x="-1"`) stays mirrored, and a scaled one keeps
+            // its scale (an orthographic view's size, the clip distances).
+            let (mx, my, mz) = (
+                m.x_axis.truncate(),
+                m.y_axis.truncate(),
+                m.z_axis.truncate(),
+            );
+            if mx.dot(my.cross(mz)) < 0.0 {
                 w.x_axis = -w.x_axis;
             }
+            w.x_axis *= mx.length();
+            w.y_axis *= my.length();
+            w.z_axis *= mz.length();
             self.to_world = w;
+            // A thin lens focuses on the new target.
+            if to.is_some() && self.aperture_radius > 0.0 {
+                self.focus_distance = (target - origin).length();
+            }
         }
         if let Some(f) = fov {
             match &mut self.projection {
@@ -256,5 +265,28 @@ mod tests {
             ..Default::default()
         };
         assert!(ortho.override_view(None, None, Some(40.0)).is_err());
+        // A scaled camera (an orthographic view 5× as wide) keeps its scale when moved.
+        ortho.to_world = Camera::look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y)
+            * Mat4::from_scale(Vec3::splat(5.0));
+        ortho.near_clip = 0.0;
+        let edge = |c: &Camera| c.generate_ray(Vec2::new(0.0, 50.0), 100, 100, Vec2::ZERO);
+        let before = edge(&ortho).o - centre(&ortho).o;
+        ortho
+            .override_view(Some(Vec3::new(0.0, 0.0, 9.0)), None, None)
+            .unwrap();
+        let after = edge(&ortho).o - centre(&ortho).o;
+        assert!(
+            (before.length() - after.length()).abs() < 1e-4,
+            "{before} {after}"
+        );
+        // A thin lens refocuses on the new target.
+        let mut lens = Camera {
+            aperture_radius: 0.1,
+            focus_distance: 1.0,
+            ..Default::default()
+        };
+        lens.override_view(Some(Vec3::new(0.0, 0.0, 4.0)), Some(Vec3::ZERO), None)
+            .unwrap();
+        assert!((lens.focus_distance - 4.0).abs() < 1e-5);
     }
 }

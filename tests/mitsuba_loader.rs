@@ -1088,6 +1088,40 @@ fn obj_dissolve_maps_transparency_and_the_fallback_material() {
     );
     assert_eq!(opacity("cut"), 0.0);
     assert!((opacity("tr") - 0.25).abs() < 1e-6);
+    // MeshLab's `Tr 1` (opacity) alone keeps the surface, with a warning; an RGBA mask keeps
+    // its alpha under a `d` below 1; a map_d that is the colour texture without alpha is no mask.
+    image::RgbImage::from_pixel(2, 2, image::Rgb([10, 20, 30]))
+        .save(dir.join("colour.png"))
+        .unwrap();
+    write(
+        &dir,
+        "m.mtl",
+        "newmtl grey\nKd 1 1 1\nTr 1.000000\nNi 1.5\nnewmtl cut\nd 0.5\nmap_d cut.png\n\
+         newmtl tr\nmap_Kd colour.png\nmap_d colour.png\n",
+    );
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    let opacity = |name: &str| {
+        let m = sc.materials.iter().find(|m| m.name == name).unwrap();
+        assert!(
+            !matches!(m.bsdf, Bsdf::Dielectric { .. }),
+            "{name} became glass"
+        );
+        m.opacity(&sc.images, Vec2::new(0.5, 0.5))
+    };
+    assert_eq!(opacity("grey"), 1.0);
+    assert_eq!(opacity("cut"), 0.0);
+    assert_eq!(opacity("tr"), 1.0);
+    for needle in [
+        "`Tr 1` without `d`",
+        "d 0.5 is ignored",
+        "names the colour texture",
+    ] {
+        assert!(
+            sc.warnings.iter().any(|w| w.contains(needle)),
+            "{needle}: {:?}",
+            sc.warnings
+        );
+    }
     write(
         &dir,
         "m.mtl",

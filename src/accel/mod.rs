@@ -43,7 +43,8 @@ impl Accel {
             let (lo, hi) = scene.bounds();
             let diagonal = (hi - lo).length();
             if diagonal > 0.0 && diagonal < SMALLEST_DIAGONAL {
-                2f32.powi((SMALLEST_DIAGONAL / diagonal).log2().ceil() as i32)
+                // At most 2¹⁰⁰: a scene under 10⁻³⁰ units would overflow the scaled floats.
+                2f32.powi(((SMALLEST_DIAGONAL / diagonal).log2().ceil() as i32).min(100))
             } else {
                 1.0
             }

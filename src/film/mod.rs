@@ -233,8 +233,25 @@ pub fn cgroup_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
             let limit = read(&format!("{root}{dir}/{limit_file}"))
                 .and_then(|s| s.trim().parse::<u64>().ok())
                 .filter(|&l| l < 1 << 60);
+            // Usage counts the page cache, which the kernel gives back under pressure (a build
+            // that just read gigabytes of scenes would otherwise look out of memory): less the
+            // inactive file pages, as container runtimes count a working set.
+            let cache_key = if controllers.is_empty() {
+                "inactive_file"
+            } else {
+                "total_inactive_file"
+            };
+            let cache = read(&format!("{root}{dir}/memory.stat"))
+                .and_then(|stat| {
+                    stat.lines().find_map(|l| {
+                        let (k, v) = l.split_once(' ')?;
+                        (k == cache_key).then(|| v.trim().parse::<u64>().ok())?
+                    })
+                })
+                .unwrap_or(0);
             let usage = read(&format!("{root}{dir}/{usage_file}"))
-                .and_then(|s| s.trim().parse::<u64>().ok());
+                .and_then(|s| s.trim().parse::<u64>().ok())
+                .map(|u| u.saturating_sub(cache));
             if let (Some(l), Some(u)) = (limit, usage) {
                 let room = l.saturating_sub(u);
                 least = Some(least.map_or(room, |m| m.min(room)));
@@ -270,25 +287,27 @@ pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Resu
         path: path.into(),
         msg,
     };
-    let bytes = encode_image(&ext, width, height, pixels).map_err(io)?;
-    // Encoded in memory and written with checked writes: an encoder writing to the file itself
-    // drops the error of the last flush of a small image (a full disk gave exit 0 and no image).
-    let written = std::fs::File::create(path).and_then(|mut f| {
-        use std::io::Write;
-        f.write_all(&bytes)?;
-        f.flush()
-    });
-    written.map_err(|e| io(e.to_string()))
+    let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
+    // Our own buffer, flushed and synced with its errors checked: the encoders' `save` drops the
+    // error of a small image's only flush (a full disk gave exit 0 and no image), and a quota or
+    // NFS may report it at the sync.
+    let mut out = std::io::BufWriter::new(file);
+    encode_image(&ext, width, height, pixels, &mut out).map_err(io)?;
+    let file = out.into_inner().map_err(|e| io(e.error().to_string()))?;
+    if file.metadata().is_ok_and(|m| m.is_file()) {
+        file.sync_all().map_err(|e| io(e.to_string()))?;
+    }
+    Ok(())
 }
 
-/// The file contents of `pixels` in the format of extension `ext`.
-fn encode_image(
+/// Writes `pixels` to `out` in the format of extension `ext`.
+fn encode_image<W: std::io::Write + std::io::Seek>(
     ext: &str,
     width: u32,
     height: u32,
     pixels: &[Rgb],
-) -> std::result::Result<Vec<u8>, String> {
-    let mut out = std::io::Cursor::new(Vec::new());
+    out: &mut W,
+) -> std::result::Result<(), String> {
     match ext {
         "exr" => {
             use exr::prelude::*;
@@ -298,7 +317,7 @@ fn encode_image(
             });
             Image::from_channels((width as usize, height as usize), channels)
                 .write()
-                .to_buffered(&mut out)
+                .to_buffered(&mut *out)
                 .map_err(|e| e.to_string())?;
         }
         "png" | "jpg" | "jpeg" | "tga" | "tif" | "tiff" => {
@@ -309,7 +328,7 @@ fn encode_image(
                 *p = image::Rgb([q(c.x), q(c.y), q(c.z)]);
             }
             let format = image::ImageFormat::from_extension(ext).ok_or("no encoder")?;
-            buf.write_to(&mut out, format).map_err(|e| e.to_string())?;
+            buf.write_to(&mut *out, format).map_err(|e| e.to_string())?;
         }
         "hdr" => {
             let mut buf = image::Rgb32FImage::new(width, height);
@@ -318,7 +337,7 @@ fn encode_image(
                 *p = image::Rgb([c.x, c.y, c.z]);
             }
             image::DynamicImage::ImageRgb32F(buf)
-                .write_to(&mut out, image::ImageFormat::Hdr)
+                .write_to(&mut *out, image::ImageFormat::Hdr)
                 .map_err(|e| e.to_string())?;
         }
         _ => {
@@ -327,7 +346,7 @@ fn encode_image(
             ));
         }
     }
-    Ok(out.into_inner())
+    out.flush().map_err(|e| e.to_string())
 }
 
 /// Reads an image as linear RGB (EXR/HDR as stored, 8-bit formats decoded from sRGB).
@@ -373,8 +392,13 @@ mod tests {
             ("/sys/fs/cgroup/a/b/memory.current", "100\n"),
             ("/sys/fs/cgroup/a/memory.max", "1000\n"),
             ("/sys/fs/cgroup/a/memory.current", "400\n"),
+            (
+                "/sys/fs/cgroup/a/memory.stat",
+                "anon 200\ninactive_file 150\nactive_file 50\n",
+            ),
         ]);
-        assert_eq!(cgroup_headroom(&v2), Some(600));
+        // 1000 − (400 − 150 reclaimable page cache).
+        assert_eq!(cgroup_headroom(&v2), Some(750));
         // v1 inside a container: the memory controller's root holds the limit.
         let v1 = files(&[
             ("/proc/self/cgroup", "4:memory:/x\n3:cpu:/\n0::/\n"),

@@ -494,6 +494,7 @@ pub fn alpha_from_ns(ns: f32) -> f32 {
 struct MtlOut {
     material: Material,
     emission: Option<Rgb>,
+    warnings: Vec<String>,
 }
 
 /// An MTL colour (`Kd`, `Ks`, `Ke`): NaN, infinite or negative values are an error naming the
@@ -567,11 +568,30 @@ fn convert_mtl(
     let ks = mtl_colour(m.specular, "Ks", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let ke = mtl_colour(m.emissive, "Ke", m, mtl_file)?.unwrap_or(Rgb::ZERO);
     let illum = m.illumination_model.unwrap_or(2);
-    // `Tr` is transparency, 1 − d (older exporters); `d` wins where both are given.
-    let tr = m
+    let mut warnings = vec![];
+    let at = || {
+        format!(
+            "{}:{}",
+            mtl_file.display(),
+            newmtl_line(mtl_file, &m.name).unwrap_or(0)
+        )
+    };
+    // `Tr` is transparency, 1 − d, by the spec; `d` wins where both are given. MeshLab and
+    // 3ds Max write it as opacity: `Tr 1` alone there means opaque, and read by the spec it would
+    // cut the whole material away.
+    let mut tr = m
         .unknown_param
         .get("Tr")
         .and_then(|v| v.split_whitespace().next()?.parse::<f32>().ok());
+    if m.dissolve.is_none() && tr.is_some_and(|t| t >= 0.999) {
+        warnings.push(format!(
+            "{}: material '{}': `Tr 1` without `d` read as opacity (MeshLab, 3ds Max), not as \
+             the spec's transparency",
+            at(),
+            m.name
+        ));
+        tr = Some(0.0);
+    }
     let d = m.dissolve.or(tr.map(|t| 1.0 - t)).unwrap_or(1.0);
     for (key, value) in [
         ("Ni", m.optical_density),
@@ -636,13 +656,16 @@ fn convert_mtl(
             ));
         }
     }
-    let glass = matches!(illum, 4 | 6 | 7) || (d < 1.0 && m.optical_density.unwrap_or(1.0) > 1.0);
+    // A dissolved material with an IOR is glass; only an explicit `d` says so (`Tr` is read
+    // both ways by exporters).
+    let glass = matches!(illum, 4 | 6 | 7)
+        || (m.dissolve.is_some_and(|d| d < 1.0) && m.optical_density.unwrap_or(1.0) > 1.0);
     // `map_d`: a cut-out mask, its alpha channel where it has one, else its values (raw: a
     // mask is data, not colour), times `d`.
     let dissolve_map = match &m.dissolve_texture {
         Some(spec) if !glass => {
             let (name, _) = map_options(spec);
-            Some(image("map_d", &name, ColorSpace::Linear)?)
+            Some((image("map_d", &name, ColorSpace::Linear)?, name))
         }
         _ => None,
     };
@@ -703,15 +726,35 @@ fn convert_mtl(
         }
         (None, None) => None,
     };
-    if let Some(id) = dissolve_map {
-        opacity = Some(if images[id as usize].alpha.is_some() && d >= 1.0 {
-            Tex::Alpha { id, cutoff: None }
+    if let Some((id, name)) = dissolve_map {
+        let same_as_colour = m
+            .diffuse_texture
+            .as_ref()
+            .is_some_and(|t| map_options(t).0 == name);
+        if images[id as usize].alpha.is_some() {
+            // The alpha channel is the mask (exporters point `map_d` at the colour texture's
+            // RGBA file); a `d` below 1 on top of it is not kept.
+            if d < 1.0 {
+                warnings.push(format!(
+                    "{}: material '{}': d {d} is ignored where map_d's alpha channel masks it",
+                    at(),
+                    m.name
+                ));
+            }
+            opacity = Some(Tex::Alpha { id, cutoff: None });
+        } else if same_as_colour {
+            warnings.push(format!(
+                "{}: material '{}': map_d names the colour texture {name}, which has no alpha \
+                 channel; it is not used as a mask",
+                at(),
+                m.name
+            ));
         } else {
-            Tex::Image {
+            opacity = Some(Tex::Image {
                 id,
                 scale: Rgb::splat(d),
-            }
-        });
+            });
+        }
     }
     Ok(MtlOut {
         material: Material {
@@ -725,6 +768,7 @@ fn convert_mtl(
             normal_detail,
         },
         emission: (ke.max_element() > 0.0).then_some(ke),
+        warnings,
     })
 }
 
@@ -800,6 +844,7 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
                         &mtl_file,
                     )?;
                     scene.materials.push(out.material);
+                    scene.warnings.extend(out.warnings);
                     let c = (scene.materials.len() as u32 - 1, out.emission);
                     converted[i] = Some(c);
                     c
@@ -888,7 +933,8 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
 /// The camera for formats without one: from `camera_from` / `camera_to` / `fov` where given, else
 /// looking at the bounding box centre from the front-right-above so the bounding sphere fits.
 pub fn frame_camera(scene: &Scene, opts: &LoadOptions) -> Camera {
-    let fov = opts.fov.unwrap_or(45.0).clamp(1.0, 170.0);
+    // The command line's range (0…180°, exclusive), so that the framing and `--fov` agree.
+    let fov = opts.fov.unwrap_or(45.0);
     let (c, r) = scene.bounding_sphere();
     let target = opts.camera_to.unwrap_or(c);
     let from = opts.camera_from.unwrap_or_else(|| {

@@ -651,7 +651,11 @@ impl Builder<'_> {
                         if let Some(node) = l.str_opt(s)?.filter(|s| !s.is_empty()) {
                             if let Some(c) = self.eval_node(nodes, node, 0)? {
                                 let mut m = None;
-                                w = Self::tex_of(c, Rgb::ONE, &mut m);
+                                w = match Self::tex_of(c, Rgb::ONE, &mut m) {
+                                    // A node folded to a constant: YafaRay clamps the weight.
+                                    Tex::Const(k) => Tex::Const(k.clamp(Rgb::ZERO, Rgb::ONE)),
+                                    t => t,
+                                };
                                 map = m;
                             }
                         }
