@@ -517,6 +517,23 @@ fn malformed_gltf_files_are_errors_naming_the_problem() {
     let m = err_msg(load_doc(&d, "projective"));
     assert!(m.contains("affine"), "{m}");
     let mut d = doc.clone();
+    d["asset"]["version"] = json!("1.0");
+    let m = err_msg(load_doc(&d, "gltf1"));
+    assert!(m.contains("only glTF 2"), "{m}");
+    // Morph targets and skins are not animated here: a warning says the rest shape is drawn.
+    let mut d = doc.clone();
+    d["meshes"][0]["primitives"][0]["targets"] = json!([{"POSITION": 0}]);
+    d["nodes"] = json!([{"mesh": 0, "skin": 0}]);
+    d["skins"] = json!([{"joints": [0]}]);
+    let sc = load_doc(&d, "morph_skin").unwrap();
+    for needle in ["morph targets are ignored", "skin is ignored"] {
+        assert!(
+            sc.warnings.iter().any(|w| w.contains(needle)),
+            "{needle}: {:?}",
+            sc.warnings
+        );
+    }
+    let mut d = doc.clone();
     d["nodes"] = json!([{"mesh": 0}, {"camera": 0}]);
     d["scenes"] = json!([{"nodes": [0, 1]}]);
     d["cameras"] = json!([{"type": "orthographic", "orthographic": {"xmag": 0.0, "ymag": 0.0, "znear": 0.1, "zfar": 10.0}}]);

@@ -557,6 +557,12 @@ impl Ctx<'_> {
             self.warn(format!("{what}: mode {mode:?} has no surface; skipped"));
             return Ok(());
         }
+        if prim.morph_targets().len() > 0 {
+            self.warn(format!(
+                "{what}: its {} morph targets are ignored (the base shape is rendered)",
+                prim.morph_targets().len()
+            ));
+        }
         let pos_acc = prim
             .get(&Semantic::Positions)
             .ok_or_else(|| self.err(format!("{what}: no POSITION attribute")))?;
@@ -752,6 +758,12 @@ impl Ctx<'_> {
             )));
         }
         let world = parent * local;
+        if node.skin().is_some() && node.mesh().is_some() {
+            self.warn(format!(
+                "node {}: its skin is ignored (the mesh is rendered in its bind pose)",
+                node.index()
+            ));
+        }
         if let Some(mesh) = node.mesh() {
             if world.determinant() == 0.0 {
                 self.warn(format!(
@@ -938,6 +950,16 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
     // gltf-json's validation indexes the POSITION accessor unchecked (found by fuzzing): check
     // attribute indices before validating.
     let root = g.document.as_json();
+    // glTF 1.0 is another format (techniques, no PBR materials) that parses partly as 2.0.
+    if !root.asset.version.starts_with("2.") {
+        return Err(err(
+            file,
+            format!(
+                "asset.version is \"{}\": only glTF 2.x is supported",
+                root.asset.version
+            ),
+        ));
+    }
     for (mi, m) in root.meshes.iter().enumerate() {
         for (pi, p) in m.primitives.iter().enumerate() {
             for a in p.attributes.values() {
