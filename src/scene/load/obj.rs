@@ -144,6 +144,12 @@ impl<R: std::io::Read> std::io::BufRead for LossyLines<R> {
     }
 }
 
+/// What is wrong with face line `line` (`f …`) when it has fewer than three vertices.
+fn short_face(line: &str) -> Option<String> {
+    let corners = line.split_whitespace().count().saturating_sub(1);
+    (corners < 3).then(|| format!("a face needs at least 3 vertices, this one has {corners}"))
+}
+
 /// Finds the first face line whose index is out of range (tobj only says that one is), so the
 /// error can name the line.
 fn find_bad_face(path: &Path) -> Option<(u32, String)> {
@@ -155,12 +161,8 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
             Some("vt") => nt += 1,
             Some("vn") => nn += 1,
             Some("f") => {
-                let corners = line.split_whitespace().count() - 1;
-                if corners < 3 {
-                    return Some((
-                        i as u32 + 1,
-                        format!("a face needs at least 3 vertices, this one has {corners}"),
-                    ));
+                if let Some(msg) = short_face(&line) {
+                    return Some((i as u32 + 1, msg));
                 }
                 for corner in w {
                     for (k, s) in corner.split('/').enumerate() {
@@ -201,12 +203,11 @@ fn reject_bad_faces(path: &Path) -> Result<()> {
             continue;
         }
         // tobj drops faces of one or two vertices in silence.
-        let corners = line.split_whitespace().count() - 1;
-        if corners < 3 {
+        if let Some(msg) = short_face(&line) {
             return Err(Error::scene(
                 path,
                 Some(i as u32 + 1),
-                format!("malformed OBJ: a face needs at least 3 vertices, this one has {corners}"),
+                format!("malformed OBJ: {msg}"),
             ));
         }
         for corner in words {
