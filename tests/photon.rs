@@ -1086,3 +1086,29 @@ fn sponza_matches_the_mitsuba_reference() {
         assert!(ratio > low && ratio < 1.02, "{gather}: mean ratio {ratio}");
     }
 }
+
+/// With `final_gather=false` nothing gathers, so the micro gather's hierarchy is not built (a
+/// minute or more at 10⁶ points): a warning says so.
+#[test]
+fn no_hierarchy_is_built_when_nothing_gathers() {
+    let scene = small_cornell(8, 1);
+    let s = settings(
+        &scene,
+        &[
+            ("final_gather", "false"),
+            ("final_gather_method", "micro"),
+            ("device", "cpu"),
+            ("diffuse_photons", "1000"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 1);
+    let accel = Accel::build(&scene);
+    let sc = SceneContext::new(&scene, &accel);
+    let mut warnings = vec![];
+    let g = FinalGather::new(&s, &sc, &maps, &mut warnings).unwrap();
+    assert!(matches!(g, FinalGather::RayTraced(_)));
+    assert!(
+        warnings.iter().any(|w| w.contains("not built")),
+        "{warnings:?}"
+    );
+}

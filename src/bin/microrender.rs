@@ -681,9 +681,12 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             }
             // What would fail only after the photon pass and the hierarchy's build.
             let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
-            if (a.debug_view.is_some() || a.debug_microbuffer.is_some()) && !micro {
+            if (a.debug_view.is_some() || a.debug_microbuffer.is_some())
+                && !(micro && settings.final_gather)
+            {
                 return Err(Usage(
-                    "--debug-view and --debug-microbuffer need --gather micro".into(),
+                    "--debug-view and --debug-microbuffer need --gather micro (and final_gather)"
+                        .into(),
                 )
                 .into());
             }
@@ -750,14 +753,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
             // a while, so say what is happening (unless a cache will serve it).
             let cache_file = a.micro_cache.as_ref().filter(|f| f.exists());
-            if micro && !a.quiet && cache_file.is_none() {
+            if micro && settings.final_gather && !a.quiet && cache_file.is_none() {
                 eprintln!(
                     "building the point hierarchy (diffuse leaves lit by {} rays each; --micro-cache keeps it)…",
                     settings.micro.leaf_rays
                 );
             }
             let gather = match (&a.micro_cache, settings.final_gather_method) {
-                (Some(file), microrender::photon::GatherMethod::Micro) => {
+                (Some(file), microrender::photon::GatherMethod::Micro) if settings.final_gather => {
                     use microrender::micro::cache;
                     let key = cache::MicroKey::new(
                         microrender::photon::cache::CacheKey::new(&sc, &settings, a.seed),
@@ -786,7 +789,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                     }
                     FinalGather::Micro(Box::new(g))
                 }
-                (Some(_), _) => {
+                (Some(_), microrender::photon::GatherMethod::RayTrace) => {
                     bail!("--micro-cache applies to the micro final gather (--gather micro)")
                 }
                 _ => FinalGather::new(&settings, &ctx, &maps, &mut notes)?,

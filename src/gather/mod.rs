@@ -82,6 +82,13 @@ impl FinalGather {
     ) -> Result<Self> {
         match s.final_gather_method {
             GatherMethod::RayTrace => Ok(FinalGather::RayTraced(RayTracedGather::new(s))),
+            // Nothing gathers: the hierarchy (a minute or more at 10⁶ points) is not built.
+            GatherMethod::Micro if !s.final_gather => {
+                warnings.push(
+                    "final_gather=false: the micro gather's point hierarchy is not built".into(),
+                );
+                Ok(FinalGather::RayTraced(RayTracedGather::new(s)))
+            }
             GatherMethod::Micro => {
                 let stats = GatherStats::default();
                 let ctx = GatherContext {
