@@ -391,7 +391,12 @@ fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
             std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open OBJ file"),
         );
     }
-    if let Some((line, msg)) = find_bad_face(path).or_else(|| find_bad_vertex_line(path)) {
+    // The earlier of the two faults is the one tobj stopped at.
+    let first = match (find_bad_face(path), find_bad_vertex_line(path)) {
+        (Some(f), Some(v)) => Some(if v.0 < f.0 { v } else { f }),
+        (f, v) => f.or(v),
+    };
+    if let Some((line, msg)) = first {
         return Error::scene(path, Some(line), format!("malformed OBJ: {msg}"));
     }
     Error::scene(path, None, format!("malformed OBJ: {e}"))
