@@ -215,13 +215,20 @@ pub fn cgroup_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
         let (Some(controllers), Some(path)) = (controllers, path) else {
             continue;
         };
-        let (root, limit_file, usage_file) = if controllers.is_empty() {
-            ("/sys/fs/cgroup", "memory.max", "memory.current")
+        // Where the files are, and `memory.stat`'s key of the reclaimable page cache.
+        let (root, limit_file, usage_file, cache_key) = if controllers.is_empty() {
+            (
+                "/sys/fs/cgroup",
+                "memory.max",
+                "memory.current",
+                "inactive_file",
+            )
         } else if controllers.split(',').any(|c| c == "memory") {
             (
                 "/sys/fs/cgroup/memory",
                 "memory.limit_in_bytes",
                 "memory.usage_in_bytes",
+                "total_inactive_file",
             )
         } else {
             continue;
@@ -236,11 +243,6 @@ pub fn cgroup_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
             // Usage counts the page cache, which the kernel gives back under pressure (a build
             // that just read gigabytes of scenes would otherwise look out of memory): less the
             // inactive file pages, as container runtimes count a working set.
-            let cache_key = if controllers.is_empty() {
-                "inactive_file"
-            } else {
-                "total_inactive_file"
-            };
             let cache = read(&format!("{root}{dir}/memory.stat"))
                 .and_then(|stat| {
                     stat.lines().find_map(|l| {
