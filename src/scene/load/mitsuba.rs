@@ -853,6 +853,13 @@ impl State {
                         return Err(d.err(c, "<lookat> up must not be zero"));
                     }
                     let dir = (t - o).normalize_or_zero();
+                    if !(t - o).length().is_finite() {
+                        // Finite points whose distance overflows (1e20 and more apart).
+                        return Err(d.err(
+                            c,
+                            "<lookat> origin and target are too far apart for 32-bit floats",
+                        ));
+                    }
                     if dir == Vec3::ZERO {
                         return Err(d.err(c, "<lookat> origin and target coincide"));
                     }
