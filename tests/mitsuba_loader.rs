@@ -797,6 +797,12 @@ fn deeply_nested_bsdfs_and_a_zero_up_vector_are_errors() {
                <shape type=\"rectangle\"/><emitter type=\"constant\"/></scene>\n";
     let (e, p) = load_err("upzero", xml, &[]);
     assert_err_at(&e, &p, 3, "up must not be zero");
+    // Points whose distance overflows f32 were reported as coinciding.
+    let far = xml
+        .replace("origin=\"0,0,5\"", "origin=\"0,0,1e20\"")
+        .replace(" up=\"0,0,0\"", "");
+    let (e, p) = load_err("lookat-far", &far, &[]);
+    assert_err_at(&e, &p, 3, "too far apart");
 }
 
 #[test]
