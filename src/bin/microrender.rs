@@ -964,6 +964,17 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
             rh
         );
     }
+    // The image loader reads +∞ as the largest half float: a reference with such pixels
+    // weighs them as finite, which the figures would hide.
+    for (img, path) in [(&r, reference), (&t, test)] {
+        let saturated = img.iter().filter(|c| c.max_element() >= 65504.0).count();
+        if saturated > 0 {
+            eprintln!(
+                "warning: {}: {saturated} pixels are +∞ or the largest half float (read as 65504)",
+                path.display()
+            );
+        }
+    }
     let m = compare::metrics(&r, &t);
     println!(
         "relMSE {:.6}  RMSE {:.6}  MAE {:.6}  mean ratio {:.4}{}",
