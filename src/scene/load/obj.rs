@@ -582,42 +582,49 @@ fn convert_mtl(
             newmtl_line(mtl_file, &m.name).unwrap_or(0)
         )
     };
-    // `Tr` is transparency, 1 − d, by the spec; `d` wins where both are given. MeshLab and
-    // 3ds Max write it as opacity: `Tr 1` alone there means opaque, and read by the spec it would
-    // cut the whole material away.
-    let mut tr = m
+    let tr_given = m
         .unknown_param
         .get("Tr")
         .and_then(|v| v.split_whitespace().next()?.parse::<f32>().ok());
-    if m.dissolve.is_none() && tr.is_some_and(|t| t >= 0.999) {
-        warnings.push(format!(
-            "{}: material '{}': `Tr 1` without `d` read as opacity (MeshLab, 3ds Max), not as \
-             the spec's transparency",
-            at(),
-            m.name
-        ));
-        tr = Some(0.0);
-    }
-    let d = m.dissolve.or(tr.map(|t| 1.0 - t)).unwrap_or(1.0);
-    for (key, value) in [
-        ("Ni", m.optical_density),
-        ("Ns", m.shininess),
-        ("d", m.dissolve),
-        ("Tr", tr),
+    for (key, value, fraction) in [
+        ("Ni", m.optical_density, false),
+        ("Ns", m.shininess, false),
+        ("d", m.dissolve, true),
+        ("Tr", tr_given, true),
     ] {
         // `Ni` 0…1 means "not set" to most exporters (see `mtl_ior`); below 0 it means nothing.
-        if value.is_some_and(|v| !v.is_finite() || v < 0.0) {
+        let bad = match value {
+            Some(v) if !v.is_finite() || v < 0.0 => Some("must be finite and not negative"),
+            Some(v) if fraction && v > 1.0 => Some("must lie in 0…1"),
+            _ => None,
+        };
+        if let Some(why) = bad {
             return Err(Error::scene(
                 mtl_file,
                 newmtl_line(mtl_file, &m.name),
                 format!(
-                    "material '{}': {key} {} must be finite and not negative",
+                    "material '{}': {key} {} {why}",
                     m.name,
                     value.unwrap_or_default(),
                 ),
             ));
         }
     }
+    // `Tr` is transparency, 1 − d, by the spec; `d` wins where both are given. MeshLab and
+    // 3ds Max write it as opacity: `Tr 1` alone there means opaque, and read by the spec it would
+    // cut the whole material away.
+    let tr = if m.dissolve.is_none() && tr_given.is_some_and(|t| t >= 0.999) {
+        warnings.push(format!(
+            "{}: material '{}': `Tr 1` without `d` read as opacity (MeshLab, 3ds Max), not as \
+             the spec's transparency",
+            at(),
+            m.name
+        ));
+        Some(0.0)
+    } else {
+        tr_given
+    };
+    let d = m.dissolve.or(tr.map(|t| 1.0 - t)).unwrap_or(1.0);
     let mut image = |key: &str, name: &str, cs: ColorSpace| -> Result<u32> {
         let p = dir.join(name.replace('\\', "/"));
         let k = (p, cs == ColorSpace::Srgb);
@@ -649,19 +656,6 @@ fn convert_mtl(
         }
         None => Tex::Const(kd),
     };
-    for (key, value) in [("d", Some(d)), ("Tr", tr)] {
-        if value.is_some_and(|v| v > 1.0) {
-            return Err(Error::scene(
-                mtl_file,
-                newmtl_line(mtl_file, &m.name),
-                format!(
-                    "material '{}': {key} {} must lie in 0…1",
-                    m.name,
-                    value.unwrap_or_default()
-                ),
-            ));
-        }
-    }
     // A dissolved material with an IOR is glass; only an explicit `d` says so (`Tr` is read
     // both ways by exporters).
     let glass = matches!(illum, 4 | 6 | 7)
