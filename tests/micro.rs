@@ -364,7 +364,7 @@ fn occlusion_culling_changes_no_pixel() {
         for (res, threshold) in [(8, 1.0), (8, 4.0), (16, 1.0), (16, 16.0)] {
             let mut bufs = [0; 2].map(|_| MicroBuffer::new(res));
             let mut stats = [TraversalStats::default(); 2];
-            let (mut exact, mut flushed, mut flushed_px) = (0, 0, 0);
+            let (mut exact, mut flushed) = (0, 0);
             for q in &queries {
                 let (lq, _) = lobe_query(scene, q);
                 let (pattern, jitter) = (rng.next_u32(), rng.next_2d());
@@ -380,32 +380,32 @@ fn occlusion_culling_changes_no_pixel() {
                         &mut stats[v],
                     );
                 }
+                // Culling is exact: the same pixels, node for node, also where the post list
+                // filled up and was resolved at a moment culling shifts (ties between
+                // overlapping discs go to the nearest centre, whatever the order).
+                assert_eq!(bufs[0].index, bufs[1].index, "R={res} t={threshold}");
+                assert_eq!(bufs[0].depth, bufs[1].depth);
                 if stats[0].post_leaves - post_before <= buffer::MAX_POST as u64 {
-                    // Culling is exact: the same pixels, node for node.
-                    assert_eq!(bufs[0].index, bufs[1].index, "R={res} t={threshold}");
-                    assert_eq!(bufs[0].depth, bufs[1].depth);
                     exact += 1;
                 } else {
-                    // The list filled up and was resolved early, at a moment culling shifts.
                     flushed += 1;
-                    flushed_px += (0..bufs[0].index.len())
-                        .filter(|&k| bufs[0].index[k] != bufs[1].index[k])
-                        .count();
                 }
             }
             let visits = stats.map(|s| s.visits as f64 / queries.len() as f64);
             eprintln!(
-                "{}: R={res} threshold {threshold}: visits/buffer {:.0} → {:.0} culled ({} subtrees); {exact} buffers identical, {flushed} with a full post list ({flushed_px} pixels differ)",
+                "{}: R={res} threshold {threshold}: visits/buffer {:.0} → {:.0} culled ({} subtrees); {exact} buffers with a short post list, {flushed} with a full one",
                 scene.source.display(),
                 visits[0],
                 visits[1],
                 stats[1].occluded
             );
             assert_eq!(stats[0].occluded, 0);
-            // Buffers must take the exact branch, or "culling is exact" goes untested (measured,
-            // of 120: 16 in Sponza at R = 16 threshold 1, 54 at R = 8, 96–120 elsewhere).
-            assert!(exact >= 10, "{exact} exact, {flushed} flushed");
-            assert!(flushed_px * 100 <= flushed.max(1) * (res * res) as usize);
+            // Both kinds must occur (measured, of 120 buffers with a short list: 16 in Sponza at
+            // R = 16 threshold 1, 54 at R = 8, 96–120 elsewhere).
+            assert!(
+                exact >= 10,
+                "{exact} with a short list, {flushed} with a full one"
+            );
             // Measured: culling leaves 0.85–0.88 of the visits in the Cornell box, 0.58–0.67 in
             // Sponza (100k points, R = 8 and 16).
             assert!(
@@ -1247,4 +1247,157 @@ fn oversized_hierarchies_are_refused_up_front() {
         }
     }
     assert!(check(PointParams::default()).is_ok());
+}
+
+/// A leaf disc of the plane z = 0 facing +z, of radius `r` around `(cx, cy)`.
+fn flat_leaf(cx: f32, cy: f32, r: f32) -> microrender::micro::hierarchy::Node {
+    microrender::micro::hierarchy::Node {
+        center: [cx, cy, 0.0],
+        radius: r,
+        axis: [0.0, 0.0, 1.0],
+        cone_cos: 1.0,
+        front: [1.0; 3],
+        slab: 0.0,
+        back: [0.0; 3],
+        flags: 0,
+    }
+}
+
+#[test]
+fn overlapping_coplanar_discs_show_the_one_nearest_each_hit_in_any_order() {
+    // Three overlapping discs of one plane, seen from above through a fan of pixel rays: every
+    // pixel whose ray meets several must show the disc whose centre lies nearest its hit,
+    // whichever disc is resolved (or splatted) first.
+    let nodes = [
+        flat_leaf(0.0, 0.0, 0.3),
+        flat_leaf(0.25, 0.0, 0.3),
+        flat_leaf(0.1, 0.2, 0.3),
+    ];
+    let x = Vec3::new(0.08, 0.05, 1.0);
+    let res = 8u32;
+    let fill = |buf: &mut MicroBuffer| {
+        for j in 0..res {
+            for i in 0..res {
+                let k = (j * res + i) as usize;
+                let target = Vec3::new(
+                    -0.3 + 0.85 * (i as f32 + 0.5) / res as f32,
+                    -0.3 + 0.8 * (j as f32 + 0.5) / res as f32,
+                    0.0,
+                );
+                buf.dir[k] = (target - x).normalize();
+                buf.weight[k] = Rgb::ONE;
+                buf.live[k] = true;
+                buf.depth[k] = f32::INFINITY;
+                buf.index[k] = NO_NODE;
+            }
+        }
+        buf.setup_tiles();
+    };
+    let orders = [[0u32, 1, 2], [2, 1, 0], [1, 0, 2], [1, 2, 0]];
+    let mut shown = vec![];
+    let mut contested = 0;
+    for order in orders {
+        for splatted in [false, true] {
+            let mut buf = MicroBuffer::new(res);
+            fill(&mut buf);
+            for &i in &order {
+                if splatted {
+                    // Splat into every pixel (3×3 blocks centred on a grid covering the buffer).
+                    for pj in (1..res as i32).step_by(3) {
+                        for pi in (1..res as i32).step_by(3) {
+                            buffer::splat_where(&nodes, i, x, (pi, pj), |_| true, &mut buf);
+                        }
+                    }
+                } else {
+                    buffer::resolve_leaf(&nodes, i, x, &mut buf);
+                }
+            }
+            for k in 0..buf.index.len() {
+                let hit = x + buf.dir[k] * (-x.z / buf.dir[k].z);
+                let nearest = (0..3u32)
+                    .filter(|&n| {
+                        (hit - nodes[n as usize].center()).length() < nodes[n as usize].radius
+                    })
+                    .min_by(|&a, &b| {
+                        let d = |n: u32| (hit - nodes[n as usize].center()).length_squared();
+                        d(a).total_cmp(&d(b))
+                    });
+                if order == orders[0] && !splatted {
+                    contested += (0..3)
+                        .filter(|&n: &usize| (hit - nodes[n].center()).length() < nodes[n].radius)
+                        .count()
+                        .saturating_sub(1)
+                        .min(1);
+                }
+                assert_eq!(
+                    buf.index[k],
+                    nearest.unwrap_or(NO_NODE),
+                    "pixel {k}, order {order:?}, splatted {splatted}"
+                );
+            }
+            shown.push(buf.index.clone());
+        }
+    }
+    assert!(
+        contested >= 16,
+        "only {contested} pixels see overlapping discs"
+    );
+    assert!(shown.windows(2).all(|w| w[0] == w[1]));
+}
+
+#[test]
+fn a_gather_point_moved_by_one_ulp_keeps_its_buffers() {
+    // Leaves of strongly varying radiance (a hash of their position), as noisy neighbouring leaf
+    // estimates are: a tie between overlapping coplanar discs decided by rounding would change a
+    // pixel by a large share when the gather point moves by one ulp. Measured before ties went to
+    // the nearest centre (living room, real leaves): single buffers changed by up to 7.6 %.
+    let scene = microrender::scene::cornell::cornell_box();
+    let accel = Accel::build(&scene);
+    let pp = PointParams {
+        points: 20_000,
+        ..Default::default()
+    };
+    let h = build_hierarchy(&scene, &pp, |p| {
+        let bits =
+            p.p.x.to_bits() ^ p.p.y.to_bits().rotate_left(11) ^ p.p.z.to_bits().rotate_left(22);
+        let v = (bits.wrapping_mul(0x9E37_79B9) >> 8) as f32 / (1u32 << 24) as f32;
+        LeafShade {
+            front: Rgb::splat(0.05 + v),
+            back: Rgb::ZERO,
+            two_sided: false,
+        }
+    });
+    let queries = gather_points(&scene, &accel, 1000, 5);
+    for (res, threshold) in [(8, 1.0), (8, 16.0)] {
+        let mut changed = 0;
+        let mut worst = 0.0f32;
+        for q in &queries {
+            let (lq, _) = lobe_query(&scene, q);
+            let moved = LobeQuery {
+                x: Vec3::from_array(lq.x.to_array().map(|c| f32::from_bits(c.to_bits() + 1))),
+                ..lq
+            };
+            let mut sums = [Rgb::ZERO; 2];
+            for (v, query) in [&lq, &moved].into_iter().enumerate() {
+                let mut buf = MicroBuffer::new(res);
+                let mut st = TraversalStats::default();
+                buffer::setup_directions(query, 7, Vec2::splat(0.5), &mut buf);
+                buffer::traverse(&h, query, threshold, &mut buf, &mut st);
+                sums[v] = buffer::sum(&h, query, &buf, &|_| Rgb::ZERO, &mut st);
+            }
+            let rel = (sums[0] - sums[1]).abs().max_element() / sums[0].max_element().max(1e-3);
+            worst = worst.max(rel);
+            changed += usize::from(rel > 1e-3);
+        }
+        eprintln!(
+            "R={res} threshold {threshold}: {changed} of {} buffers changed by more than 1e-3, worst {worst:.1e}",
+            queries.len()
+        );
+        // Measured (of 1000): 1 buffer by 2.3e-3 at threshold 1, none at 16; with ties left to
+        // the first disc drawn (splats) and to rounding (post list), 14 by up to 5.7e-2.
+        assert!(
+            changed <= 2 && worst < 1e-2,
+            "R={res} threshold {threshold}: {changed} buffers changed, worst {worst:.1e}"
+        );
+    }
 }

@@ -113,7 +113,7 @@ fn queries(scene: &Scene, n: usize) -> Vec<MicroQuery> {
 }
 
 /// CPU and OpenCL gathers of the same lobe tasks of `scene`, at resolution, mapping and
-/// threshold: at most 1 % of the tasks may differ by more than 1e-3 (relative to the task's
+/// threshold: at most 0.5 % of the tasks may differ by more than 1e-3 (relative to the task's
 /// largest channel, floored at 1e-3), and the totals agree to 1e-3; most tasks must gather
 /// something.
 fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping, f32)]) {
@@ -162,10 +162,12 @@ fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapp
             nonzero * 2 > tasks.len(),
             "{label}: most tasks gather nothing"
         );
-        // Float rounding (acos/atan2 on the device) can flip a refine/splat decision for a
-        // node exactly at the threshold; such tasks must stay rare and the totals agree.
+        // Rounding may still decide single pixels: a ray through the boundary between two
+        // nodes' shares, a refracted direction computed a little differently. Measured since
+        // ties go to the nearest centre: the worst task of the diffuse and glossy runs differs by
+        // 2e-7…6e-4 (before: up to 1.5e-3), one rough dielectric task of 652 by 7.3e-3.
         assert!(
-            off * 100 <= tasks.len(),
+            off * 200 <= tasks.len(),
             "{label}: {off} tasks differ by more than 1e-3"
         );
         let (sa, sb): (f32, f32) = (

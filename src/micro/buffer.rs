@@ -23,9 +23,8 @@ pub const NO_NODE: u32 = u32::MAX;
 pub const MAX_POST: usize = 32;
 /// Deepest traversal stack: the tree is balanced, so 2·log2(leaves) + slack is plenty.
 pub const MAX_STACK: usize = 96;
-/// A splat replaces a pixel's node only when nearer by more than this relative margin: coplanar
-/// nodes of one surface meet a ray at the same depth up to rounding, and the first keeps the pixel
-/// so that rounding (host vs device) cannot flip the choice.
+/// Relative depth margin of a tie ([`takes_pixel`]): coplanar nodes of one surface, overlapping
+/// discs above all, meet a ray at the same depth up to rounding.
 pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -471,25 +470,48 @@ pub fn boxed_away(node: &Node, q: Vec3, pad: f32) -> bool {
     q.cmplt(lo - pad).any() || q.cmpgt(hi + pad).any()
 }
 
-/// Splats node `i` into the 3×3 pixels around pixel `(pi, pj)` whose rays it actually covers
-/// (with the depth at which each ray meets it), so that a node claims neither pixels beside a
-/// silhouette nor only one of two pixels it straddles.
+/// Whether node `i`, met at depth `t` by the ray `x + t·dir`, takes a pixel from node `shown`
+/// (met at `depth`): when nearer by more than the tie margin, or within it when its centre lies
+/// nearer the ray's hit than `shown`'s does. So a pixel on overlapping coplanar discs shows the
+/// disc nearest its hit, the point whose area share holds it. Before, the first disc drawn kept
+/// the pixel, and the post-traversal list's exact depths left the pick to rounding: moving a
+/// gather point by one ulp changed single living-room buffers by up to 7.6 %, as much as the CPU
+/// and OpenCL gathers differed (BENCHMARKS, "Ties between overlapping discs").
 #[inline]
-pub fn splat(node: &Node, i: u32, x: Vec3, px: (i32, i32), buf: &mut MicroBuffer) {
-    splat_where(node, i, x, px, |_| true, buf)
+pub fn takes_pixel(
+    nodes: &[Node],
+    i: u32,
+    t: f32,
+    x: Vec3,
+    dir: Vec3,
+    depth: f32,
+    shown: u32,
+) -> bool {
+    if t < depth * DEPTH_TIE {
+        return true;
+    }
+    if !(t * DEPTH_TIE < depth) || shown == NO_NODE {
+        return false;
+    }
+    let hit = x + dir * t;
+    (hit - nodes[i as usize].center()).length_squared()
+        < (hit - nodes[shown as usize].center()).length_squared()
 }
 
-/// [`splat`] into the pixels whose ray also passes `covers(offset)`: the offset from the node's
-/// centre to the ray's closest approach ([`super::cover::MaskView::covers`]).
+/// Splats node `i` into the 3×3 pixels around pixel `(pi, pj)` whose rays it actually covers
+/// (with the depth at which each ray meets it) and also pass `covers(offset)`, the offset from
+/// the node's centre to the ray's closest approach ([`super::cover::MaskView::covers`]): a node
+/// claims neither pixels beside a silhouette nor only one of two pixels it straddles.
 #[inline]
 pub fn splat_where(
-    node: &Node,
+    nodes: &[Node],
     i: u32,
     x: Vec3,
     (pi, pj): (i32, i32),
     covers: impl Fn(Vec3) -> bool,
     buf: &mut MicroBuffer,
 ) {
+    let node = &nodes[i as usize];
     let res = buf.res as i32;
     let v = node.center() - x;
     let vv = v.length_squared();
@@ -503,7 +525,11 @@ pub fn splat_where(
             }
             let dir = buf.dir[k];
             let t = coverage_depth_from(node, v, vv, x, dir);
-            if t < buf.depth[k] * DEPTH_TIE && covers(dir * v.dot(dir) - v) {
+            // The common miss first: no nearer, not even within the tie margin.
+            if t * DEPTH_TIE < buf.depth[k]
+                && covers(dir * v.dot(dir) - v)
+                && takes_pixel(nodes, i, t, x, dir, buf.depth[k], buf.index[k])
+            {
                 buf.set(k, t, i);
             }
         }
@@ -673,8 +699,8 @@ pub fn traverse(
 }
 
 /// [`traverse`], with or without the occlusion test ([`occluded`]; the OpenCL kernel has none).
-/// The test is exact: the same pixels, node for node, as long as the post-traversal list does not
-/// fill up (when it does, culling moves the time it is resolved, which near-ties may notice).
+/// The test is exact: the same pixels, node for node (where the post-traversal list fills up,
+/// culling moves the time it is resolved, but ties go to the nearest centre in any order).
 pub fn traverse_with(
     h: &Hierarchy,
     q: &LobeQuery,
@@ -711,7 +737,14 @@ pub fn traverse_with(
                         let bits = h.cover_masks[inner_rank(i, first) as usize * VIEW_LINES + line];
                         MaskView::new(frames, bits, line, node.radius)
                     });
-                splat_where(node, i, q.x, px, |m| mask.is_none_or(|k| k.covers(m)), buf);
+                splat_where(
+                    &h.nodes,
+                    i,
+                    q.x,
+                    px,
+                    |m| mask.is_none_or(|k| k.covers(m)),
+                    buf,
+                );
             }
             Visit::Refine { .. } if n == 1 => {
                 if npost == MAX_POST {
@@ -755,7 +788,9 @@ pub fn resolve_leaf(nodes: &[Node], i: u32, x: Vec3, buf: &mut MicroBuffer) {
             continue;
         }
         let t = ray_disc(node, x, buf.dir[k]);
-        if t < buf.depth[k] {
+        if t * DEPTH_TIE < buf.depth[k]
+            && takes_pixel(nodes, i, t, x, buf.dir[k], buf.depth[k], buf.index[k])
+        {
             buf.set(k, t, i);
         }
     }

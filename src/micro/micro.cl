@@ -208,11 +208,25 @@ inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
     return (int)((mask >> ((uint)y * MASK_SIDE + (uint)x)) & 1ul);
 }
 
+// Whether node i, met at depth t by the ray x + t·dir, takes a pixel from node `shown` (met at
+// depth d): nearer beyond the tie margin, or within it with its centre nearer the hit (buffer.rs
+// takes_pixel).
+inline int takes_pixel(__global const Node* nodes, uint i, float t, float3 x, float3 dir, float d,
+                       uint shown) {
+    if (t < d * DEPTH_TIE) return 1;
+    if (!(t * DEPTH_TIE < d) || shown == NO_NODE) return 0;
+    float3 hit = x + dir * t;
+    float3 a = hit - gld3(nodes[i].center), b = hit - gld3(nodes[shown].center);
+    return dot(a, a) < dot(b, b);
+}
+
 // Ray–disc tests of the post-traversal list's leaves against pixel k (inside DEFINE_GATHER).
 #define RESOLVE_POST(k, dir)                                                                          \
     for (uint e = 0; e < npost; e++) {                                                                \
         float t = ray_disc(nodes + post[e], q->x, dir);                                               \
-        if (t < depth[k]) { depth[k] = t; index[k] = post[e]; }                                       \
+        if (t * DEPTH_TIE < depth[k] && takes_pixel(nodes, post[e], t, q->x, dir, depth[k], index[k])) { \
+            depth[k] = t; index[k] = post[e];                                                         \
+        }                                                                                            \
     }
 
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
@@ -291,8 +305,9 @@ inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint
                     float3 dir, w;                                                                    \
                     if (!pixel_sample(q, k, &dir, &w)) continue;                                      \
                     float t = coverage_depth(node, q->x, dir);                                        \
-                    if (t < depth[k] * DEPTH_TIE                                                      \
-                        && (!masked || mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale))) { \
+                    if (t * DEPTH_TIE < depth[k]                                                      \
+                        && (!masked || mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale))  \
+                        && takes_pixel(nodes, i, t, q->x, dir, depth[k], index[k])) {                 \
                         depth[k] = t; index[k] = i;                                                   \
                     }                                                                                \
                 }                                                                                    \
