@@ -152,11 +152,17 @@ fn mean_ratio(reference: &[Rgb], test: &[Rgb]) -> f64 {
     crate::compare::metrics(reference, test).mean_ratio
 }
 
-fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
+/// Per point, the largest channel's difference relative to `a`'s largest channel (floored at
+/// 1e-3).
+fn rel_differences(a: &[Rgb], b: &[Rgb]) -> Vec<f64> {
     a.iter()
         .zip(b)
         .map(|(x, y)| ((*x - *y).abs().max_element() / x.max_element().max(1e-3)) as f64)
-        .fold(0.0, f64::max)
+        .collect()
+}
+
+fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
+    rel_differences(a, b).into_iter().fold(0.0, f64::max)
 }
 
 fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
@@ -413,16 +419,21 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         ));
                     }
                     let agreement = max_rel(&cpu_check, &gpu_check);
+                    let differences = rel_differences(&cpu_check, &gpu_check);
+                    let above = |x: f64| differences.iter().filter(|&&d| d > x).count();
                     let (err, ratio) = (
                         relmse(&reference, &gpu_check),
                         mean_ratio(&reference, &gpu_check),
                     );
                     let dev = cl.device_names().join(" + ");
                     log(&format!(
-                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}, CPU agreement {agreement:.1e}",
+                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}, CPU agreement {agreement:.1e} ({} of {} points above 1e-3, {} above 1e-2)",
                         points.len() as f64 / secs,
                         st.kernel_seconds,
-                        st.visits as f64 / points.len() as f64
+                        st.visits as f64 / points.len() as f64,
+                        above(1e-3),
+                        differences.len(),
+                        above(1e-2)
                     ));
                     rows.push(Row {
                         scene: name.clone(),

@@ -233,21 +233,27 @@ fn fnv(bytes: &[u8]) -> u64 {
 
 const BUILD_OPTIONS: &str = "-cl-std=CL1.2 -cl-mad-enable";
 
+/// The kernels' build options: [`BUILD_OPTIONS`], or `MICRORENDER_CL_OPTIONS` in their place
+/// (a diagnostic: e.g. `-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt` to see how far a
+/// device's rounding moves the gather from the CPU's).
+fn build_options() -> String {
+    std::env::var("MICRORENDER_CL_OPTIONS").unwrap_or_else(|_| BUILD_OPTIONS.to_string())
+}
+
 /// Builds `src` for `dev`, reusing a cached binary for the same device, driver and source hash.
 pub fn build(dev: &ClDevice, src: &ProgramSource) -> ClResult<Program> {
     let _guard = super::BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let options = build_options();
     let key = fnv(format!(
         "{}|{}|{}|{}|{}",
-        dev.info.name, dev.info.driver, dev.info.version, BUILD_OPTIONS, src.text
+        dev.info.name, dev.info.driver, dev.info.version, options, src.text
     )
     .as_bytes());
     let path = cache_dir().map(|d| d.join(format!("{key:016x}.bin")));
     if let Some(p) = &path {
         if let Ok(bin) = std::fs::read(p) {
             let bins = [bin.as_slice()];
-            if let Ok(prog) =
-                Program::create_and_build_from_binary(&dev.context, &bins, BUILD_OPTIONS)
-            {
+            if let Ok(prog) = Program::create_and_build_from_binary(&dev.context, &bins, &options) {
                 return Ok(prog);
             }
         }
@@ -256,7 +262,7 @@ pub fn build(dev: &ClDevice, src: &ProgramSource) -> ClResult<Program> {
         "clCreateProgramWithSource",
         Program::create_from_source(&dev.context, &src.text),
     )?;
-    if prog.build(&[dev.info.id], BUILD_OPTIONS).is_err() {
+    if prog.build(&[dev.info.id], &options).is_err() {
         let log = prog.get_build_log(dev.info.id).unwrap_or_default();
         return Err(ClError::Build {
             device: dev.info.name.clone(),

@@ -111,6 +111,11 @@ impl FinalGather {
         }
     }
 
+    /// Whether the gather runs on an OpenCL device, leaving the host's cores free meanwhile.
+    pub fn runs_on_device(&self) -> bool {
+        matches!(self, FinalGather::Micro(m) if matches!(m.backend, micro::Backend::OpenCl(_)))
+    }
+
     /// Indirect radiance towards `wo` for every point (see the module comment), in order.
     pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
         ctx.stats

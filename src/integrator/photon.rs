@@ -238,6 +238,11 @@ pub struct EyeStats {
     pub batches: usize,
 }
 
+/// A slice's gather points, tile after tile.
+fn gather_points_of(work: &[TileWork]) -> Vec<GatherPoint> {
+    work.iter().flat_map(|w| w.points.iter().copied()).collect()
+}
+
 /// The photon integrator's eye pass over prebuilt maps.
 pub struct PhotonIntegrator<'a> {
     pub sc: &'a SceneContext<'a>,
@@ -460,6 +465,49 @@ impl<'a> PhotonIntegrator<'a> {
         w
     }
 
+    /// The gather of one slice's points (none: nothing to do).
+    fn gather_points(&self, gctx: &GatherContext, all: &[GatherPoint]) -> Vec<Rgb> {
+        if all.is_empty() {
+            vec![]
+        } else {
+            self.gather.gather(gctx, all)
+        }
+    }
+
+    /// The film tiles of a slice's tiles, their samples completed by `ind`: the gathered
+    /// radiance of the slice's points in [`gather_points_of`]'s order.
+    fn film_tiles(
+        &self,
+        work: &[TileWork],
+        ind: &[Rgb],
+        filter: &Filter,
+        progress: &Progress,
+    ) -> Vec<FilmTile> {
+        let mut offsets = Vec::with_capacity(work.len());
+        let mut o = 0usize;
+        for w in work {
+            offsets.push(o);
+            o += w.points.len();
+        }
+        work.par_iter()
+            .zip(offsets)
+            .map(|(w, off)| {
+                let r = &w.rect;
+                let mut tile =
+                    FilmTile::new(r.x0 as i32, r.y0 as i32, r.w as i32, r.h as i32, filter);
+                for s in &w.samples {
+                    let mut l = s.l;
+                    for k in s.gp_start..s.gp_start + s.gp_count {
+                        l += w.betas[k as usize] * ind[off + k as usize];
+                    }
+                    tile.add(s.film, l, filter);
+                }
+                progress.inc(1);
+                tile
+            })
+            .collect()
+    }
+
     /// Renders the frame: batches of tiles → gather points → strategy → film.
     pub fn render(
         &self,
@@ -493,58 +541,63 @@ impl<'a> PhotonIntegrator<'a> {
         let threads = rayon::current_num_threads();
         let mut slice = threads.min(tiles_per_batch);
         let mut next = 0usize;
-        while next < rects.len() {
-            if cancelled() {
+        // A device gather leaves the cores idle while it waits: there, a slice's gather runs
+        // while the next slice's eye pass does (rayon::join in the same pool, so `--threads`
+        // holds). On the CPU both would share the same cores, so the slices stay in turn.
+        let overlap = self.gather.runs_on_device();
+        let mut pending: Option<(Vec<TileWork>, Vec<GatherPoint>)> = None;
+        loop {
+            let stop = cancelled();
+            let batch = if stop || next >= rects.len() {
+                &rects[..0]
+            } else {
+                let b = &rects[next..(next + slice).min(rects.len())];
+                next += b.len();
+                b
+            };
+            if batch.is_empty() && pending.is_none() {
                 break;
             }
-            let batch = &rects[next..(next + slice).min(rects.len())];
-            next += batch.len();
             let t_slice = Instant::now();
-            let work: Vec<TileWork> = batch
-                .par_iter()
-                .map(|r| self.trace_tile(r, width, height, spp, seed))
-                .collect();
-            let all: Vec<GatherPoint> =
-                work.iter().flat_map(|w| w.points.iter().copied()).collect();
-            let tg = Instant::now();
-            let ind = if all.is_empty() {
-                vec![]
-            } else {
-                self.gather.gather(&gctx, &all)
+            let eye_pass = || -> Vec<TileWork> {
+                batch
+                    .par_iter()
+                    .map(|r| self.trace_tile(r, width, height, spp, seed))
+                    .collect()
             };
-            eye.gather_s += tg.elapsed().as_secs_f64();
-            eye.batches += 1;
-            let mut offsets = Vec::with_capacity(work.len());
-            let mut o = 0usize;
-            for w in &work {
-                offsets.push(o);
-                o += w.points.len();
-            }
-            let films: Vec<FilmTile> = work
-                .par_iter()
-                .zip(offsets)
-                .map(|(w, off)| {
-                    let r = &w.rect;
-                    let mut tile =
-                        FilmTile::new(r.x0 as i32, r.y0 as i32, r.w as i32, r.h as i32, &filter);
-                    for s in &w.samples {
-                        let mut l = s.l;
-                        for k in s.gp_start..s.gp_start + s.gp_count {
-                            l += w.betas[k as usize] * ind[off + k as usize];
-                        }
-                        tile.add(s.film, l, &filter);
-                    }
-                    progress.inc(1);
-                    tile
+            let gather_pending = |p: Option<(Vec<TileWork>, Vec<GatherPoint>)>| {
+                p.map(|(work, all)| {
+                    let tg = Instant::now();
+                    let ind = self.gather_points(&gctx, &all);
+                    (work, ind, tg.elapsed().as_secs_f64())
                 })
-                .collect();
-            eye.camera_samples += work.iter().map(|w| w.samples.len() as u64).sum::<u64>();
-            for t in &films {
-                film.merge(t);
+            };
+            let (work, gathered) = if overlap {
+                let p = pending.take();
+                let (g, w) = rayon::join(|| gather_pending(p), eye_pass);
+                (w, g)
+            } else {
+                let w = eye_pass();
+                let all = gather_points_of(&w);
+                (vec![], gather_pending(Some((w, all))))
+            };
+            if let Some((done, ind, secs)) = gathered {
+                eye.gather_s += secs;
+                eye.batches += 1;
+                eye.camera_samples += done.iter().map(|w| w.samples.len() as u64).sum::<u64>();
+                for t in &self.film_tiles(&done, &ind, &filter, &progress) {
+                    film.merge(t);
+                }
+                tiles_done += done.len();
             }
-            tiles_done += films.len();
-            slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), threads)
-                .min(tiles_per_batch);
+            if !work.is_empty() {
+                let all = gather_points_of(&work);
+                pending = Some((work, all));
+            }
+            if !batch.is_empty() {
+                slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), threads)
+                    .min(tiles_per_batch);
+            }
         }
         progress.finish();
         eye.seconds = start.elapsed().as_secs_f64();
