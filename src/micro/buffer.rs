@@ -490,7 +490,7 @@ pub fn takes_pixel(
     if t < depth * DEPTH_TIE {
         return true;
     }
-    if !(t * DEPTH_TIE < depth) || shown == NO_NODE {
+    if t * DEPTH_TIE >= depth || shown == NO_NODE {
         return false;
     }
     let hit = x + dir * t;

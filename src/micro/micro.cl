@@ -214,7 +214,7 @@ inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
 inline int takes_pixel(__global const Node* nodes, uint i, float t, float3 x, float3 dir, float d,
                        uint shown) {
     if (t < d * DEPTH_TIE) return 1;
-    if (!(t * DEPTH_TIE < d) || shown == NO_NODE) return 0;
+    if (t * DEPTH_TIE >= d || shown == NO_NODE) return 0;
     float3 hit = x + dir * t;
     float3 a = hit - gld3(nodes[i].center), b = hit - gld3(nodes[shown].center);
     return dot(a, a) < dot(b, b);

@@ -29,12 +29,43 @@ fn get(e: &DefaultElement, names: &[&str]) -> Option<f32> {
     names.iter().find_map(|n| e.get(*n).and_then(scalar))
 }
 
+/// The PLY parser's error as a line number and one line of text: its "Line N: " prefix becomes
+/// the error's line, and of its nested explanation only the first sentence and the offending
+/// text (its first `String: '…'`) are kept.
+fn parser_message(text: &str) -> (Option<u32>, String) {
+    let (line, rest) = match text.strip_prefix("Line ").and_then(|t| t.split_once(": ")) {
+        Some((n, rest)) => match n.parse::<u32>() {
+            Ok(n) => (Some(n), rest),
+            Err(_) => (None, text),
+        },
+        None => (None, text),
+    };
+    let first = rest
+        .lines()
+        .next()
+        .unwrap_or("")
+        .trim()
+        .trim_end_matches('.');
+    let quoted = rest
+        .split_once("String: '")
+        .and_then(|(_, q)| q.split_once('\''))
+        .map(|(q, _)| q.trim());
+    let msg = match quoted {
+        Some(q) if !q.is_empty() => format!("{first}: '{q}'"),
+        _ => first.to_string(),
+    };
+    (line, msg)
+}
+
 pub fn load_mesh(path: &Path) -> Result<MeshData> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = std::io::BufReader::new(file);
     let ply = Parser::<DefaultElement>::new()
         .read_ply(&mut reader)
-        .map_err(|e| Error::scene(path, None, format!("malformed PLY: {e}")))?;
+        .map_err(|e| {
+            let (line, msg) = parser_message(&e.to_string());
+            Error::scene(path, line, format!("malformed PLY: {msg}"))
+        })?;
     let verts = ply
         .payload
         .get("vertex")
@@ -108,4 +139,51 @@ pub fn load_mesh(path: &Path) -> Result<MeshData> {
         }
     }
     Ok(mesh)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parser_errors_become_a_line_and_one_line_of_text() {
+        let nested = "Line 12: Couldn't read element line.\n\tString: 'foo 1 0\n'\n\tError: Couldn't parse element line.\n\tString: 'foo 1 0\n'\n\tError: error at 1:1: expected one of";
+        assert_eq!(
+            parser_message(nested),
+            (
+                Some(12),
+                "Couldn't read element line: 'foo 1 0'".to_string()
+            )
+        );
+        let short =
+            "Line 10: Unexpected end of file while reading element 'vertex' (expected 3, got 2).";
+        assert_eq!(
+            parser_message(short),
+            (
+                Some(10),
+                "Unexpected end of file while reading element 'vertex' (expected 3, got 2)"
+                    .to_string()
+            )
+        );
+        assert_eq!(
+            parser_message("Invalid header"),
+            (None, "Invalid header".to_string())
+        );
+        // A written-out file with a bad vertex line reports that line.
+        let dir = std::env::temp_dir().join(format!("microrender-ply-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("bad.ply");
+        std::fs::write(
+            &file,
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\nfoo 1 0\n",
+        )
+        .unwrap();
+        let err = load_mesh(&file).err().expect("refused").to_string();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(
+            err.contains("bad.ply:10") && err.contains("'foo 1 0'"),
+            "{err}"
+        );
+        assert!(!err.contains('\n'), "{err}");
+    }
 }
