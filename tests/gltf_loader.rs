@@ -1036,3 +1036,149 @@ fn alpha_mask_cuts_off_and_blend_keeps_coverage() {
     let b = opacity_with(constant("BLEND"), "blend_const").unwrap();
     assert!((b[0] - 0.6).abs() < 1e-6);
 }
+
+/// `minimal`'s triangle and a camera, both animated: keys at 0 s and 2 s; the camera moves
+/// linearly from (0, 0, 5) to (2, 0, 5) and turns a quarter about y at the second key (STEP),
+/// the triangle rises by 3 (LINEAR). `times` replaces the key times; `edit` may change the rest.
+fn animated_doc(times: [f32; 2], edit: impl FnOnce(&mut Value)) -> Value {
+    let (mut doc, mut bin) = minimal(
+        json!([{"camera": 0, "translation": [0.0, 0.0, 5.0]}]),
+        |d| {
+            d["cameras"] =
+                json!([{"type": "perspective", "perspective": {"yfov": 0.8, "znear": 0.1}}]);
+        },
+    );
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let base = bin.len();
+    let quarter = [
+        0.0,
+        std::f32::consts::FRAC_1_SQRT_2,
+        0.0,
+        std::f32::consts::FRAC_1_SQRT_2,
+    ];
+    let floats: Vec<f32> = [
+        times.to_vec(),
+        vec![0.0, 0.0, 5.0, 2.0, 0.0, 5.0],
+        [vec![0.0, 0.0, 0.0, 1.0], quarter.to_vec()].concat(),
+        vec![0.0, 0.0, 0.0, 0.0, 3.0, 0.0],
+    ]
+    .concat();
+    bin.extend(floats.iter().flat_map(|x| x.to_le_bytes()));
+    let views: Vec<Value> = [(0, 8), (8, 24), (32, 32), (64, 24)]
+        .iter()
+        .map(|&(o, l)| json!({"buffer": 0, "byteOffset": base + o, "byteLength": l}))
+        .collect();
+    let first_view = doc["bufferViews"].as_array().unwrap().len();
+    let first_acc = doc["accessors"].as_array().unwrap().len();
+    doc["bufferViews"].as_array_mut().unwrap().extend(views);
+    doc["accessors"].as_array_mut().unwrap().extend([
+        json!({"bufferView": first_view, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [times[0].min(times[1])], "max": [times[0].max(times[1])]}),
+        json!({"bufferView": first_view + 1, "componentType": 5126, "count": 2, "type": "VEC3"}),
+        json!({"bufferView": first_view + 2, "componentType": 5126, "count": 2, "type": "VEC4"}),
+        json!({"bufferView": first_view + 3, "componentType": 5126, "count": 2, "type": "VEC3"}),
+    ]);
+    doc["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}]);
+    doc["animations"] = json!([{
+        "name": "fly",
+        "samplers": [
+            {"input": first_acc, "output": first_acc + 1, "interpolation": "LINEAR"},
+            {"input": first_acc, "output": first_acc + 2, "interpolation": "STEP"},
+            {"input": first_acc, "output": first_acc + 3}
+        ],
+        "channels": [
+            {"sampler": 0, "target": {"node": 1, "path": "translation"}},
+            {"sampler": 1, "target": {"node": 1, "path": "rotation"}},
+            {"sampler": 2, "target": {"node": 0, "path": "translation"}}
+        ]
+    }]);
+    edit(&mut doc);
+    doc
+}
+
+fn load_at(doc: &Value, name: &str, time: Option<f32>) -> microrender::Result<Scene> {
+    let p = tmpdir("anim").join(format!("{name}.gltf"));
+    std::fs::write(&p, serde_json::to_vec(doc).unwrap()).unwrap();
+    load(
+        &p,
+        &LoadOptions {
+            time,
+            ..Default::default()
+        },
+    )
+}
+
+/// `--time` poses the camera and the meshes from the file's animations; without it the file
+/// loads as its nodes stand, with a warning that names the animations left out.
+#[test]
+fn animations_pose_the_camera_and_meshes_at_the_time_asked() {
+    let doc = animated_doc([0.0, 2.0], |_| {});
+    let still = load_at(&doc, "still", None).unwrap();
+    assert!(
+        still
+            .warnings
+            .iter()
+            .any(|w| w.contains("1 animation(s) not played")),
+        "{:?}",
+        still.warnings
+    );
+    assert_eq!(
+        still.camera.to_world.w_axis.truncate(),
+        Vec3::new(0.0, 0.0, 5.0)
+    );
+    for (t, cam_x, lift, turned) in [
+        (-1.0, 0.0, 0.0, false),
+        (0.5, 0.5, 0.75, false),
+        (1.0, 1.0, 1.5, false),
+        (2.0, 2.0, 3.0, true),
+        (7.0, 2.0, 3.0, true),
+    ] {
+        let sc = load_at(&doc, "posed", Some(t)).unwrap();
+        let o = sc.camera.to_world.w_axis.truncate();
+        assert!(
+            (o - Vec3::new(cam_x, 0.0, 5.0)).length() < 1e-5,
+            "t {t}: camera at {o}"
+        );
+        // Our cameras look down +z of `to_world`, the glTF node's −z: −z before the turn, −x
+        // after a quarter turn about y.
+        let look = sc.camera.to_world.z_axis.truncate();
+        let want = if turned {
+            Vec3::new(-1.0, 0.0, 0.0)
+        } else {
+            Vec3::new(0.0, 0.0, -1.0)
+        };
+        assert!((look - want).length() < 1e-5, "t {t}: looks along {look}");
+        let ys: Vec<f32> = sc.positions.iter().map(|p| p.y).collect();
+        let lowest = ys.iter().fold(f32::INFINITY, |m, &y| m.min(y));
+        assert!(
+            (lowest - lift).abs() < 1e-5,
+            "t {t}: triangle's lowest y {lowest}"
+        );
+    }
+}
+
+#[test]
+fn malformed_animations_are_errors_naming_the_channel() {
+    let backwards = animated_doc([1.0, 0.5], |_| {});
+    let m = err_msg(load_at(&backwards, "backwards", Some(0.7)));
+    assert!(
+        m.contains("animation 0 ('fly') channel 0") && m.contains("must increase"),
+        "{m}"
+    );
+    let matrix = animated_doc([0.0, 2.0], |d| {
+        d["nodes"][1] = json!({"camera": 0, "matrix": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,5,1]});
+    });
+    let m = err_msg(load_at(&matrix, "matrix", Some(1.0)));
+    assert!(
+        m.contains("node 1 is animated but given as a matrix"),
+        "{m}"
+    );
+    let twice = animated_doc([0.0, 2.0], |d| {
+        d["animations"][0]["channels"][2]["target"] = json!({"node": 1, "path": "translation"});
+    });
+    let m = err_msg(load_at(&twice, "twice", Some(1.0)));
+    assert!(m.contains("animated a second time"), "{m}");
+    // The same files load without --time: nothing is sampled.
+    assert!(load_at(&backwards, "backwards_still", None).is_ok());
+}

@@ -103,6 +103,10 @@ struct RenderArgs {
     /// side for scenes without a camera.
     #[arg(long)]
     fov: Option<f32>,
+    /// Poses a glTF scene's animations at this time in seconds (frame f at F frames per second:
+    /// f/F). Where only the camera moves, the photon and hierarchy caches serve every frame.
+    #[arg(long, value_name = "SECONDS")]
+    time: Option<f32>,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
     /// written when the file does not exist; another run's cache is refused (delete it).
     #[arg(long, value_name = "FILE")]
@@ -535,7 +539,21 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .map(|v| parse_vec3(v, "--camera-to"))
             .transpose()?,
         fov: a.fov,
+        time: a.time,
     };
+    if let Some(t) = a.time {
+        if !t.is_finite() {
+            return Err(Usage(format!("--time {t} must be a finite number of seconds")).into());
+        }
+        let gltf = a.scene.as_deref().map(scene::load::detect).transpose()?
+            == Some(scene::load::Format::Gltf);
+        if !gltf {
+            return Err(Usage(
+                "--time poses glTF animations: the scene must be .gltf or .glb".into(),
+            )
+            .into());
+        }
+    }
     if opts.camera_from.is_some() && opts.camera_from == opts.camera_to {
         return Err(Usage("--camera-from and --camera-to must differ".into()).into());
     }

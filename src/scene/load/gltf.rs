@@ -23,6 +23,7 @@
 //! - A file without any light gets a uniform white background of radiance 1, with a warning.
 
 use super::LoadOptions;
+use super::animation::{Interpolation, Pose, Track};
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
@@ -31,7 +32,7 @@ use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::{TangentMesh, mikktspace};
 use crate::texture::{ColorSpace, Image, Tex, alpha_coverage};
-use glam::{Affine2, Vec4};
+use glam::{Affine2, Quat, Vec4};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -65,6 +66,8 @@ struct Ctx<'a> {
     camera: Option<Camera>,
     aspect: Option<f32>,
     max_triangles: usize,
+    /// glTF node index → its animated parts at `--time` (empty without it).
+    poses: HashMap<usize, Pose>,
 }
 
 fn err(file: &Path, msg: impl Into<String>) -> Error {
@@ -743,7 +746,27 @@ impl Ctx<'_> {
                 )));
             }
         }
-        let local = Mat4::from_cols_array_2d(&node.transform().matrix());
+        let local = match (self.poses.get(&node.index()), node.transform()) {
+            (None, t) => Mat4::from_cols_array_2d(&t.matrix()),
+            (Some(_), gltf::scene::Transform::Matrix { .. }) => {
+                return Err(self.err(format!(
+                    "node {} is animated but given as a matrix (glTF animates translation, rotation and scale)",
+                    node.index()
+                )));
+            }
+            (
+                Some(p),
+                gltf::scene::Transform::Decomposed {
+                    translation,
+                    rotation,
+                    scale,
+                },
+            ) => Mat4::from_scale_rotation_translation(
+                p.scale.unwrap_or(Vec3::from_array(scale)),
+                p.rotation.unwrap_or(Quat::from_array(rotation).normalize()),
+                p.translation.unwrap_or(Vec3::from_array(translation)),
+            ),
+        };
         if !local.is_finite() {
             return Err(self.err(format!("node {}: transform is not finite", node.index())));
         }
@@ -788,6 +811,70 @@ impl Ctx<'_> {
             self.node(c, world, depth + 1, seen)?;
         }
         Ok(())
+    }
+
+    /// Every animated node's parts at time `t`, from all the file's animations (a part
+    /// animated twice is an error: which animation plays is not the file's to say).
+    fn poses_at(&self, t: f32) -> Result<HashMap<usize, Pose>> {
+        use gltf::animation::{Interpolation as I, Property};
+        let mut poses: HashMap<usize, Pose> = HashMap::new();
+        for anim in self.doc.animations() {
+            for ch in anim.channels() {
+                let what = format!(
+                    "animation {} ('{}') channel {}",
+                    anim.index(),
+                    anim.name().unwrap_or(""),
+                    ch.index()
+                );
+                let (node, property) = (ch.target().node().index(), ch.target().property());
+                let rotation = match property {
+                    Property::Translation | Property::Scale => false,
+                    Property::Rotation => true,
+                    // Morph targets are not rendered (their loader warns).
+                    Property::MorphTargetWeights => continue,
+                };
+                let sampler = ch.sampler();
+                let times = self.read_f32(&sampler.input(), 1, &format!("{what}: key times"))?;
+                let n = if rotation { 4 } else { 3 };
+                let raw = self.read_f32(&sampler.output(), n, &format!("{what}: key values"))?;
+                let values = raw
+                    .chunks_exact(n)
+                    .map(|c| {
+                        if rotation {
+                            Vec4::new(c[0], c[1], c[2], c[3])
+                        } else {
+                            Vec4::new(c[0], c[1], c[2], 0.0)
+                        }
+                    })
+                    .collect();
+                let track = Track {
+                    times,
+                    values,
+                    interpolation: match sampler.interpolation() {
+                        I::Step => Interpolation::Step,
+                        I::Linear => Interpolation::Linear,
+                        I::CubicSpline => Interpolation::CubicSpline,
+                    },
+                    rotation,
+                };
+                if let Some(p) = track.problem() {
+                    return Err(self.err(format!("{what}: {p}")));
+                }
+                let v = track.sample(t);
+                let pose = poses.entry(node).or_default();
+                let twice = match property {
+                    Property::Translation => pose.translation.replace(v.truncate()).is_some(),
+                    Property::Scale => pose.scale.replace(v.truncate()).is_some(),
+                    _ => pose.rotation.replace(Quat::from_vec4(v)).is_some(),
+                };
+                if twice {
+                    return Err(self.err(format!(
+                        "{what}: node {node}'s {property:?} is animated a second time; keep one animation for it"
+                    )));
+                }
+            }
+        }
+        Ok(poses)
     }
 
     fn set_camera(&mut self, cam: &gltf::Camera, world: Mat4) -> Result<()> {
@@ -1035,7 +1122,17 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         images: HashMap::new(),
         camera: None,
         aspect: None,
+        poses: HashMap::new(),
     };
+    let animations = ctx.doc.animations().len();
+    match opts.time {
+        Some(t) if animations > 0 => ctx.poses = ctx.poses_at(t)?,
+        Some(t) => ctx.warn(format!("--time {t}: the file has no animations")),
+        None if animations > 0 => ctx.warn(format!(
+            "{animations} animation(s) not played: the nodes are rendered as they stand (--time SECONDS poses them)"
+        )),
+        None => {}
+    }
     let roots: Vec<gltf::Node> = match ctx.doc.default_scene().or_else(|| ctx.doc.scenes().next()) {
         Some(s) => s.nodes().collect(),
         None => {

@@ -1,5 +1,6 @@
 //! Scene loaders. The format is chosen by extension and, for `.xml`, by the root element.
 
+pub mod animation;
 pub mod gltf;
 pub mod mitsuba;
 pub mod obj;
@@ -20,6 +21,9 @@ pub struct LoadOptions {
     pub camera_from: Option<Vec3>,
     pub camera_to: Option<Vec3>,
     pub fov: Option<f32>,
+    /// Time in seconds at which a glTF scene's animations pose its nodes (`--time`); `None`:
+    /// the nodes as they stand.
+    pub time: Option<f32>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
