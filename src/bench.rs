@@ -161,8 +161,12 @@ fn rel_differences(a: &[Rgb], b: &[Rgb]) -> Vec<f64> {
         .collect()
 }
 
+/// The largest of [`rel_differences`]; infinite where one is NaN.
 fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
-    rel_differences(a, b).into_iter().fold(0.0, f64::max)
+    rel_differences(a, b).into_iter().fold(
+        0.0,
+        |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) },
+    )
 }
 
 fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
@@ -420,7 +424,8 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                     }
                     let agreement = max_rel(&cpu_check, &gpu_check);
                     let differences = rel_differences(&cpu_check, &gpu_check);
-                    let above = |x: f64| differences.iter().filter(|&&d| d > x).count();
+                    // A NaN difference counts as disagreeing.
+                    let above = |x: f64| differences.iter().filter(|&&d| !(d <= x)).count();
                     let (err, ratio) = (
                         relmse(&reference, &gpu_check),
                         mean_ratio(&reference, &gpu_check),

@@ -1249,10 +1249,10 @@ fn oversized_hierarchies_are_refused_up_front() {
     assert!(check(PointParams::default()).is_ok());
 }
 
-/// A leaf disc of the plane z = 0 facing +z, of radius `r` around `(cx, cy)`.
-fn flat_leaf(cx: f32, cy: f32, r: f32) -> microrender::micro::hierarchy::Node {
+/// A leaf disc facing +z at height `z`, of radius `r` around `(cx, cy)`.
+fn flat_leaf(cx: f32, cy: f32, z: f32, r: f32) -> microrender::micro::hierarchy::Node {
     microrender::micro::hierarchy::Node {
-        center: [cx, cy, 0.0],
+        center: [cx, cy, z],
         radius: r,
         axis: [0.0, 0.0, 1.0],
         cone_cos: 1.0,
@@ -1267,11 +1267,15 @@ fn flat_leaf(cx: f32, cy: f32, r: f32) -> microrender::micro::hierarchy::Node {
 fn overlapping_coplanar_discs_show_the_one_nearest_each_hit_in_any_order() {
     // Three overlapping discs of one plane, seen from above through a fan of pixel rays: every
     // pixel whose ray meets several must show the disc whose centre lies nearest its hit,
-    // whichever disc is resolved (or splatted) first.
+    // whichever disc is resolved (or splatted) first. Offsets along the normal of a few 1e-6
+    // (a tenth to a third of the tie margin at this depth) stand for rounding: the depths are
+    // near-equal, not equal. Two discs 1e-4 apart are no tie: the nearer one wins.
+    let (above, below) = (2e-6, -3e-6);
     let nodes = [
-        flat_leaf(0.0, 0.0, 0.3),
-        flat_leaf(0.25, 0.0, 0.3),
-        flat_leaf(0.1, 0.2, 0.3),
+        flat_leaf(0.0, 0.0, 0.0, 0.3),
+        flat_leaf(0.25, 0.0, above, 0.3),
+        flat_leaf(0.1, 0.2, below, 0.3),
+        flat_leaf(-0.2, -0.2, 1e-4, 0.12),
     ];
     let x = Vec3::new(0.08, 0.05, 1.0);
     let res = 8u32;
@@ -1293,7 +1297,7 @@ fn overlapping_coplanar_discs_show_the_one_nearest_each_hit_in_any_order() {
         }
         buf.setup_tiles();
     };
-    let orders = [[0u32, 1, 2], [2, 1, 0], [1, 0, 2], [1, 2, 0]];
+    let orders = [[0u32, 1, 2, 3], [3, 2, 1, 0], [1, 0, 3, 2], [1, 2, 0, 3]];
     let mut shown = vec![];
     let mut contested = 0;
     for order in orders {
@@ -1314,14 +1318,15 @@ fn overlapping_coplanar_discs_show_the_one_nearest_each_hit_in_any_order() {
             }
             for k in 0..buf.index.len() {
                 let hit = x + buf.dir[k] * (-x.z / buf.dir[k].z);
-                let nearest = (0..3u32)
-                    .filter(|&n| {
-                        (hit - nodes[n as usize].center()).length() < nodes[n as usize].radius
-                    })
-                    .min_by(|&a, &b| {
+                let covers = |n: usize| (hit - nodes[n].center()).length() < nodes[n].radius;
+                let nearest = if covers(3) {
+                    Some(3)
+                } else {
+                    (0..3u32).filter(|&n| covers(n as usize)).min_by(|&a, &b| {
                         let d = |n: u32| (hit - nodes[n as usize].center()).length_squared();
                         d(a).total_cmp(&d(b))
-                    });
+                    })
+                };
                 if order == orders[0] && !splatted {
                     contested += (0..3)
                         .filter(|&n: &usize| (hit - nodes[n].center()).length() < nodes[n].radius)

@@ -1113,62 +1113,54 @@ fn no_hierarchy_is_built_when_nothing_gathers() {
     );
 }
 
-/// With the micro gather on an OpenCL device (PoCL in CI), a slice's gather runs while the next
-/// slice's eye pass does. The image must still be the CPU gather's, every tile there once and in
-/// its place. Skips without an OpenCL CPU device unless MICRORENDER_REQUIRE_OPENCL=1.
+/// A slice's gather run beside the next slice's eye pass (as on GPUs) gives the image of slices
+/// in turn, bit for bit: every tile there once and in its place, at 1 and 2 threads.
 #[test]
-fn device_gather_overlapped_with_the_eye_pass_gives_the_cpu_image() {
-    use microrender::cl::{DeviceChoice, select};
-    if let Err(e) = select(DeviceChoice::OpenClCpu, None) {
-        assert!(
-            std::env::var("MICRORENDER_REQUIRE_OPENCL").map_or(true, |v| v != "1"),
-            "MICRORENDER_REQUIRE_OPENCL=1 but no OpenCL CPU device: {e}"
-        );
-        eprintln!("skipping: no OpenCL CPU device ({e})");
-        return;
-    }
-    // 80×80 in 16×16 tiles: 25 tiles, in slices of a few tiles on few threads.
+fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
+    // 80×80 in 16×16 tiles: 25 tiles, in slices that start at a tile per thread.
     let scene = small_cornell(80, 1);
-    let common = [
-        ("diffuse_photons", "20000"),
-        ("final_gather_method", "micro"),
-        ("micro_points", "20000"),
-        ("micro_resolution", "8"),
-    ];
-    let with_device = |device: &'static str| {
-        let mut p = common.to_vec();
-        p.push(("device", device));
-        settings(&scene, &p)
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "20000"),
+            ("final_gather_method", "micro"),
+            ("device", "cpu"),
+            ("micro_points", "20000"),
+            ("micro_resolution", "8"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 3);
+    let accel = Accel::build(&scene);
+    let sc = SceneContext::new(&scene, &accel);
+    let gather = FinalGather::new(&s, &sc, &maps, &mut vec![]).unwrap();
+    assert!(!gather.runs_on_gpus());
+    let pi = PhotonIntegrator {
+        sc: &sc,
+        maps: &maps,
+        settings: &s,
+        gather: &gather,
     };
-    let (s_cpu, s_cl) = (with_device("cpu"), with_device("opencl-cpu"));
-    let maps = build_maps(&scene, &s_cpu, 3);
-    let (cpu, eye_cpu) = render_photon(&scene, &s_cpu, &maps, 4);
-    let (cl, eye_cl) = render_photon(&scene, &s_cl, &maps, 4);
-    assert_eq!(eye_cl.gather_points, eye_cpu.gather_points);
-    assert_eq!(eye_cl.camera_samples, eye_cpu.camera_samples);
-    assert!(
-        eye_cl.batches >= 2,
-        "{} slices: nothing overlapped",
-        eye_cl.batches
-    );
-    let diff: Vec<f32> = cpu
-        .iter()
-        .zip(&cl)
-        .map(|(a, b)| (*a - *b).abs().max_element() / a.max_element().max(1e-2))
-        .collect();
-    let worst = diff.iter().fold(0.0f32, |m, &d| m.max(d));
-    let off = diff.iter().filter(|&&d| d > 1e-4).count();
-    eprintln!(
-        "{} slices; worst pixel difference {worst:.1e}, {off} of {} pixels above 1e-4",
-        eye_cl.batches,
-        diff.len()
-    );
-    // A tile lost, doubled or merged in another's place differs by its whole value in all of
-    // its 256 pixels. Measured (PoCL, 2 cores): worst 6.5e-4; single gather points may still
-    // differ where rounding decides a pixel (see the differential tests).
-    assert!(worst < 2e-2, "worst pixel difference {worst}");
-    assert!(
-        off * 100 <= diff.len(),
-        "{off} pixels differ by more than 1e-4"
-    );
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let [(a, ea), (b, eb)] = [false, true].map(|overlap| {
+            pool.install(|| {
+                let (out, eye) = pi.render_slices(80, 80, scene.film.filter, 1, 4, true, overlap);
+                (out.film.pixels(), eye)
+            })
+        });
+        eprintln!("{threads} threads: {} slices", eb.batches);
+        assert!(eb.batches >= 3, "{} slices: nothing overlapped", eb.batches);
+        assert_eq!(
+            (ea.gather_points, ea.camera_samples),
+            (eb.gather_points, eb.camera_samples)
+        );
+        let bits = |img: &[Rgb]| -> Vec<[u32; 3]> {
+            img.iter().map(|c| c.to_array().map(f32::to_bits)).collect()
+        };
+        assert!(a.iter().any(|c| c.max_element() > 0.0));
+        assert_eq!(bits(&a), bits(&b), "{threads} threads");
+    }
 }

@@ -203,6 +203,11 @@ impl MicroGatherCl {
         })
     }
 
+    /// Whether every device is a GPU: the gather then leaves the host's cores free.
+    pub fn all_gpus(&self) -> bool {
+        self.devices.iter().all(|d| d.dev.info.is_gpu)
+    }
+
     pub fn device_names(&self) -> Vec<String> {
         self.devices
             .iter()

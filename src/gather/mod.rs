@@ -111,9 +111,16 @@ impl FinalGather {
         }
     }
 
-    /// Whether the gather runs on an OpenCL device, leaving the host's cores free meanwhile.
-    pub fn runs_on_device(&self) -> bool {
-        matches!(self, FinalGather::Micro(m) if matches!(m.backend, micro::Backend::OpenCl(_)))
+    /// Whether the gather runs on GPUs only, leaving the host's cores free meanwhile (an OpenCL
+    /// CPU device such as PoCL shares them).
+    pub fn runs_on_gpus(&self) -> bool {
+        match self {
+            FinalGather::Micro(m) => match &m.backend {
+                micro::Backend::OpenCl(g) => g.lock().is_ok_and(|g| g.all_gpus()),
+                micro::Backend::Cpu => false,
+            },
+            FinalGather::RayTraced(_) => false,
+        }
     }
 
     /// Indirect radiance towards `wo` for every point (see the module comment), in order.

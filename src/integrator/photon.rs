@@ -251,7 +251,8 @@ pub struct PhotonIntegrator<'a> {
     pub gather: &'a FinalGather,
 }
 
-/// Camera samples per gather batch (bounds the memory of the recorded points: ~80 bytes each).
+/// Camera samples per gather batch (bounds the memory of the recorded points: ~80 bytes each;
+/// twice that while a GPU gathers one batch and the eye pass traces the next).
 pub const BATCH_SAMPLES: usize = 1 << 18;
 
 /// What one slice of tiles (eye pass and gather) should take: how long a Ctrl-C waits at most,
@@ -508,7 +509,10 @@ impl<'a> PhotonIntegrator<'a> {
             .collect()
     }
 
-    /// Renders the frame: batches of tiles → gather points → strategy → film.
+    /// Renders the frame: batches of tiles → gather points → strategy → film. A gather on GPUs
+    /// leaves the cores idle while it waits: there, a slice's gather runs while the next
+    /// slice's eye pass does ([`Self::render_slices`]). On the CPU (PoCL included) both would
+    /// share the same cores, so the slices stay in turn.
     pub fn render(
         &self,
         width: u32,
@@ -517,6 +521,25 @@ impl<'a> PhotonIntegrator<'a> {
         spp: u32,
         seed: u64,
         quiet: bool,
+    ) -> (RenderOutput, EyeStats) {
+        let overlap = self.gather.runs_on_gpus();
+        self.render_slices(width, height, filter, spp, seed, quiet, overlap)
+    }
+
+    /// [`Self::render`], with each slice's gather run beside the next slice's eye pass
+    /// (`overlap`; `rayon::join` in the current pool, so `--threads` holds, the gather's thread
+    /// waiting on the device among them) or after it. The image is the same either way: gather
+    /// results depend on each point alone, and slices merge in tile order.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_slices(
+        &self,
+        width: u32,
+        height: u32,
+        filter: Filter,
+        spp: u32,
+        seed: u64,
+        quiet: bool,
+        overlap: bool,
     ) -> (RenderOutput, EyeStats) {
         let start = Instant::now();
         let rects = tiles(width, height);
@@ -541,10 +564,8 @@ impl<'a> PhotonIntegrator<'a> {
         let threads = rayon::current_num_threads();
         let mut slice = threads.min(tiles_per_batch);
         let mut next = 0usize;
-        // A device gather leaves the cores idle while it waits: there, a slice's gather runs
-        // while the next slice's eye pass does (rayon::join in the same pool, so `--threads`
-        // holds). On the CPU both would share the same cores, so the slices stay in turn.
-        let overlap = self.gather.runs_on_device();
+        // Overlapped, the slice time below is the longer of this eye pass and the previous
+        // slice's gather, and a Ctrl-C waits for both.
         let mut pending: Option<(Vec<TileWork>, Vec<GatherPoint>)> = None;
         loop {
             let stop = cancelled();

@@ -472,8 +472,10 @@ pub fn boxed_away(node: &Node, q: Vec3, pad: f32) -> bool {
 
 /// Whether node `i`, met at depth `t` by the ray `x + t·dir`, takes a pixel from node `shown`
 /// (met at `depth`): when nearer by more than the tie margin, or within it when its centre lies
-/// nearer the ray's hit than `shown`'s does. So a pixel on overlapping coplanar discs shows the
-/// disc nearest its hit, the point whose area share holds it. Before, the first disc drawn kept
+/// nearer the ray's hit than `shown`'s does. A winner within the margin keeps the nearer of the
+/// two depths, so that the margin cannot drift farther. So a pixel on overlapping coplanar discs
+/// (their depths equal to rounding, far inside the margin) shows the disc nearest its hit, the
+/// point whose area share holds it, in any drawing order. Before, the first disc drawn kept
 /// the pixel, and the post-traversal list's exact depths left the pick to rounding: moving a
 /// gather point by one ulp changed single living-room buffers by up to 7.6 %, as much as the CPU
 /// and OpenCL gathers differed (BENCHMARKS, "Ties between overlapping discs").
@@ -530,7 +532,7 @@ pub fn splat_where(
                 && covers(dir * v.dot(dir) - v)
                 && takes_pixel(nodes, i, t, x, dir, buf.depth[k], buf.index[k])
             {
-                buf.set(k, t, i);
+                buf.set(k, t.min(buf.depth[k]), i);
             }
         }
     }
@@ -587,7 +589,8 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
         if tile.cos >= 0.0 && w.dot(tile.axis) < cb * tile.cos - sb * tile.sin {
             continue;
         }
-        if buf.tile_max_depth(t) <= near {
+        // A node within the tie margin behind a pixel's depth may still take it (takes_pixel).
+        if buf.tile_max_depth(t) <= near * DEPTH_TIE {
             continue;
         }
         for row in buf.tile_rows(t) {
@@ -608,7 +611,7 @@ fn row_shows_farther(v: Vec3, d2: f32, r2: f32, dirs: &[Vec3], depth: &[f32]) ->
         let tc = v.dot(dirs[k]);
         let m2 = d2 - tc * tc;
         let enter = tc - (r2 - m2).max(0.0).sqrt();
-        (tc > 0.0) & (m2 <= r2) & (depth[k] > enter)
+        (tc > 0.0) & (m2 <= r2) & (depth[k] > enter * DEPTH_TIE)
     };
     const FULL: usize = TILE as usize;
     const _: () = assert!(FULL == 4, "the full-row branch below tests four pixels");
@@ -700,7 +703,8 @@ pub fn traverse(
 
 /// [`traverse`], with or without the occlusion test ([`occluded`]; the OpenCL kernel has none).
 /// The test is exact: the same pixels, node for node (where the post-traversal list fills up,
-/// culling moves the time it is resolved, but ties go to the nearest centre in any order).
+/// culling moves the time it is resolved, but coplanar ties go to the nearest centre in any
+/// order).
 pub fn traverse_with(
     h: &Hierarchy,
     q: &LobeQuery,
@@ -791,7 +795,7 @@ pub fn resolve_leaf(nodes: &[Node], i: u32, x: Vec3, buf: &mut MicroBuffer) {
         if t * DEPTH_TIE < buf.depth[k]
             && takes_pixel(nodes, i, t, x, buf.dir[k], buf.depth[k], buf.index[k])
         {
-            buf.set(k, t, i);
+            buf.set(k, t.min(buf.depth[k]), i);
         }
     }
 }

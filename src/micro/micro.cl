@@ -210,7 +210,7 @@ inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
 
 // Whether node i, met at depth t by the ray x + t·dir, takes a pixel from node `shown` (met at
 // depth d): nearer beyond the tie margin, or within it with its centre nearer the hit (buffer.rs
-// takes_pixel).
+// takes_pixel). A winner keeps the nearer depth.
 inline int takes_pixel(__global const Node* nodes, uint i, float t, float3 x, float3 dir, float d,
                        uint shown) {
     if (t < d * DEPTH_TIE) return 1;
@@ -225,7 +225,7 @@ inline int takes_pixel(__global const Node* nodes, uint i, float t, float3 x, fl
     for (uint e = 0; e < npost; e++) {                                                                \
         float t = ray_disc(nodes + post[e], q->x, dir);                                               \
         if (t * DEPTH_TIE < depth[k] && takes_pixel(nodes, post[e], t, q->x, dir, depth[k], index[k])) { \
-            depth[k] = t; index[k] = post[e];                                                         \
+            depth[k] = fmin(t, depth[k]); index[k] = post[e];                                         \
         }                                                                                            \
     }
 
@@ -308,7 +308,7 @@ inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint
                     if (t * DEPTH_TIE < depth[k]                                                      \
                         && (!masked || mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale))  \
                         && takes_pixel(nodes, i, t, q->x, dir, depth[k], index[k])) {                 \
-                        depth[k] = t; index[k] = i;                                                   \
+                        depth[k] = fmin(t, depth[k]); index[k] = i;                                   \
                     }                                                                                \
                 }                                                                                    \
         }                                                                                            \

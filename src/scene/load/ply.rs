@@ -42,14 +42,16 @@ fn parser_message(text: &str) -> (Option<u32>, String) {
     };
     let first = rest
         .lines()
-        .next()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
         .unwrap_or("")
-        .trim()
         .trim_end_matches('.');
-    let quoted = rest
-        .split_once("String: '")
-        .and_then(|(_, q)| q.split_once('\''))
-        .map(|(q, _)| q.trim());
+    // The quoted line ends where a quote ends its line: the text may hold quotes of its own.
+    let quoted = rest.split_once("String: '").and_then(|(_, q)| {
+        q.split_once("'\n")
+            .or_else(|| q.rsplit_once('\''))
+            .map(|(q, _)| q.trim())
+    });
     let msg = match quoted {
         Some(q) if !q.is_empty() => format!("{first}: '{q}'"),
         _ => first.to_string(),
@@ -168,6 +170,10 @@ mod tests {
         assert_eq!(
             parser_message("Invalid header"),
             (None, "Invalid header".to_string())
+        );
+        assert_eq!(
+            parser_message("Line 3: \nBad line.\n\tString: 'a 'b' c\n'\n\tError: x"),
+            (Some(3), "Bad line: 'a 'b' c'".to_string())
         );
         // A written-out file with a bad vertex line reports that line.
         let dir = std::env::temp_dir().join(format!("microrender-ply-{}", std::process::id()));
