@@ -1109,7 +1109,8 @@ fn load_at(doc: &Value, name: &str, time: Option<f32>) -> microrender::Result<Sc
     )
 }
 
-/// `--time` poses the camera and the meshes from the file's animations; without it the file
+/// `--time` poses the camera and the meshes from the file's animations (a mesh keyed in place
+/// stays bit for bit where it was); without it the file
 /// loads as its nodes stand, with a warning that names the animations left out.
 #[test]
 fn animations_pose_the_camera_and_meshes_at_the_time_asked() {
@@ -1174,11 +1175,17 @@ fn malformed_animations_are_errors_naming_the_channel() {
         m.contains("node 1 is animated but given as a matrix"),
         "{m}"
     );
+    // A part animated twice (two Blender actions on one object): the first plays, with a warning.
     let twice = animated_doc([0.0, 2.0], |d| {
         d["animations"][0]["channels"][2]["target"] = json!({"node": 1, "path": "translation"});
     });
-    let m = err_msg(load_at(&twice, "twice", Some(1.0)));
-    assert!(m.contains("animated a second time"), "{m}");
+    let sc = load_at(&twice, "twice", Some(1.0)).unwrap();
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("animated again")),
+        "{:?}",
+        sc.warnings
+    );
+    assert!((sc.camera.to_world.w_axis.truncate() - Vec3::new(1.0, 0.0, 5.0)).length() < 1e-5);
     // The same files load without --time: nothing is sampled.
     assert!(load_at(&backwards, "backwards_still", None).is_ok());
 }

@@ -105,7 +105,7 @@ struct RenderArgs {
     fov: Option<f32>,
     /// Poses a glTF scene's animations at this time in seconds (frame f at F frames per second:
     /// f/F). Where only the camera moves, the photon and hierarchy caches serve every frame.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     time: Option<f32>,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
     /// written when the file does not exist; another run's cache is refused (delete it).

@@ -57,7 +57,7 @@ impl Track {
             let value_at = |k: usize| self.values[per_key * k + per_key / 2];
             if let Some(k) = (0..self.times.len()).find(|&k| !(value_at(k).length() > 1e-3)) {
                 return Some(format!(
-                    "rotation key {k} {:?} is not a unit quaternion",
+                    "rotation key {k} {:?} is (nearly) zero, not a rotation",
                     value_at(k).to_array()
                 ));
             }
@@ -65,7 +65,8 @@ impl Track {
         None
     }
 
-    /// The value at time `t` (the track must have no [`Track::problem`]).
+    /// The value at time `t` (the track must have no [`Track::problem`]). A rotation that
+    /// interpolates to zero (a cubic spline between q and −q) comes out NaN: check the result.
     pub fn sample(&self, t: f32) -> Vec4 {
         let cubic = self.interpolation == Interpolation::CubicSpline;
         let value = |k: usize| {
@@ -76,7 +77,8 @@ impl Track {
             }
         };
         let n = self.times.len();
-        let out = if n == 1 || t <= self.times[0] {
+        // Written so that a NaN time takes the first key instead of an index out of range.
+        let out = if n == 1 || !(t > self.times[0]) {
             value(0)
         } else if t >= self.times[n - 1] {
             value(n - 1)
@@ -87,19 +89,24 @@ impl Track {
             let s = (t - t0) / (t1 - t0);
             match self.interpolation {
                 Interpolation::Step => value(k),
+                // Equal keys give their value exactly, bit for bit: exporters key constant
+                // transforms, and a mesh moved by rounding would change the scene's hash, which
+                // the caches check.
+                Interpolation::Linear if value(k) == value(k + 1) => value(k),
                 Interpolation::Linear if self.rotation => {
                     let (a, b) = (Quat::from_vec4(value(k)), Quat::from_vec4(value(k + 1)));
                     Vec4::from(a.normalize().slerp(b.normalize(), s))
                 }
-                Interpolation::Linear => value(k).lerp(value(k + 1), s),
+                Interpolation::Linear => value(k) + (value(k + 1) - value(k)) * s,
                 Interpolation::CubicSpline => {
                     let dt = t1 - t0;
                     let (p0, m0) = (value(k), self.values[3 * k + 2] * dt);
                     let (p1, m1) = (value(k + 1), self.values[3 * (k + 1)] * dt);
                     let (s2, s3) = (s * s, s * s * s);
-                    p0 * (2.0 * s3 - 3.0 * s2 + 1.0)
+                    // p0·h00 + p1·h01 written as p0 + (p1 − p0)·h01 (h00 + h01 = 1): exact
+                    // for a constant track.
+                    p0 + (p1 - p0) * (-2.0 * s3 + 3.0 * s2)
                         + m0 * (s3 - 2.0 * s2 + s)
-                        + p1 * (-2.0 * s3 + 3.0 * s2)
                         + m1 * (s3 - s2)
                 }
             }
@@ -181,6 +188,27 @@ mod tests {
     }
 
     #[test]
+    fn constant_tracks_give_their_value_bit_for_bit() {
+        let v = [0.1, 0.3, 1.7, 0.0];
+        let z = [0.0; 4];
+        for (interp, values) in [
+            (Interpolation::Linear, vec![v, v]),
+            (Interpolation::CubicSpline, vec![z, v, z, z, v, z]),
+        ] {
+            let c = track(&[0.0, 1.0], &values, interp);
+            for t in [0.3, 0.7, 0.123_456] {
+                assert_eq!(c.sample(t), Vec4::from_array(v), "{interp:?} at {t}");
+            }
+        }
+        let q = Quat::from_rotation_z(0.3).to_array();
+        let mut r = track(&[0.0, 1.0], &[q, q], Interpolation::Linear);
+        r.rotation = true;
+        assert_eq!(r.sample(0.7), Vec4::from(Quat::from_array(q).normalize()));
+        // A NaN time takes the first key rather than panicking.
+        assert_eq!(r.sample(f32::NAN), r.sample(0.0));
+    }
+
+    #[test]
     fn rotations_interpolate_on_the_sphere() {
         let quarter = Quat::from_rotation_y(std::f32::consts::FRAC_PI_2);
         let mut r = track(
@@ -194,7 +222,7 @@ mod tests {
         let want = Quat::from_rotation_y(std::f32::consts::FRAC_PI_4);
         assert!(half.angle_between(want) < 1e-5, "{half:?}");
         r.values[1] = Vec4::ZERO;
-        assert!(r.problem().unwrap().contains("unit quaternion"));
+        assert!(r.problem().unwrap().contains("not a rotation"));
     }
 
     #[test]

@@ -813,9 +813,9 @@ impl Ctx<'_> {
         Ok(())
     }
 
-    /// Every animated node's parts at time `t`, from all the file's animations (a part
-    /// animated twice is an error: which animation plays is not the file's to say).
-    fn poses_at(&self, t: f32) -> Result<HashMap<usize, Pose>> {
+    /// Every animated node's parts at time `t`, from all the file's animations (a part that
+    /// several animate takes the first, with a warning in `warnings`).
+    fn poses_at(&self, t: f32, warnings: &mut Vec<String>) -> Result<HashMap<usize, Pose>> {
         use gltf::animation::{Interpolation as I, Property};
         let mut poses: HashMap<usize, Pose> = HashMap::new();
         for anim in self.doc.animations() {
@@ -861,16 +861,29 @@ impl Ctx<'_> {
                     return Err(self.err(format!("{what}: {p}")));
                 }
                 let v = track.sample(t);
-                let pose = poses.entry(node).or_default();
-                let twice = match property {
-                    Property::Translation => pose.translation.replace(v.truncate()).is_some(),
-                    Property::Scale => pose.scale.replace(v.truncate()).is_some(),
-                    _ => pose.rotation.replace(Quat::from_vec4(v)).is_some(),
-                };
-                if twice {
+                if !v.is_finite() {
                     return Err(self.err(format!(
-                        "{what}: node {node}'s {property:?} is animated a second time; keep one animation for it"
+                        "{what}: its value at {t} s is not finite (a rotation interpolated between q and −q?)"
                     )));
+                }
+                let pose = poses.entry(node).or_default();
+                let (slot, first) = match property {
+                    Property::Translation => (pose.translation.is_none(), "translation"),
+                    Property::Scale => (pose.scale.is_none(), "scale"),
+                    _ => (pose.rotation.is_none(), "rotation"),
+                };
+                if !slot {
+                    // Blender writes one animation per action: two actions on one object both
+                    // reach here. The first in the file plays, as a viewer's default would.
+                    warnings.push(format!(
+                        "{what}: node {node}'s {first} is animated again; the file's first animation of it plays"
+                    ));
+                    continue;
+                }
+                match property {
+                    Property::Translation => pose.translation = Some(v.truncate()),
+                    Property::Scale => pose.scale = Some(v.truncate()),
+                    _ => pose.rotation = Some(Quat::from_vec4(v)),
                 }
             }
         }
@@ -1126,7 +1139,14 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
     };
     let animations = ctx.doc.animations().len();
     match opts.time {
-        Some(t) if animations > 0 => ctx.poses = ctx.poses_at(t)?,
+        Some(t) if !t.is_finite() => return Err(err(file, format!("time {t} is not finite"))),
+        Some(t) if animations > 0 => {
+            let mut warnings = vec![];
+            ctx.poses = ctx.poses_at(t, &mut warnings)?;
+            for w in warnings {
+                ctx.warn(w);
+            }
+        }
         Some(t) => ctx.warn(format!("--time {t}: the file has no animations")),
         None if animations > 0 => ctx.warn(format!(
             "{animations} animation(s) not played: the nodes are rendered as they stand (--time SECONDS poses them)"
