@@ -227,7 +227,7 @@ mod tests {
         for mirrored in [false, true] {
             let mut m = Camera::look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y);
             if mirrored {
-                m = m * Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0));
+                m *= Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0));
             }
             let mut cam = Camera {
                 to_world: m,

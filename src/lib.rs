@@ -3,6 +3,10 @@
 //!
 //! Modules follow one concept each; see `../shared/design/ARCHITECTURE.md` for the data flow.
 
+// `!(x > 0.0)` is how this crate says "not positive, or NaN": input checks must refuse NaN, and
+// `partial_cmp` spelled out would hide that in noise.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod accel;
 pub mod bench;
 pub mod cachefile;

@@ -323,8 +323,7 @@ mod tests {
         assert!(Image::decode(&padded, Path::new("t.jpg"), ColorSpace::Srgb).is_ok());
         let cut = &jpeg[..jpeg.len() * 2 / 3];
         let e = Image::decode(cut, Path::new("t.jpg"), ColorSpace::Srgb)
-            .err()
-            .expect("a truncated JPEG loaded");
+            .expect_err("a truncated JPEG loaded");
         assert!(e.to_string().contains("truncated"), "{e}");
     }
 
@@ -332,8 +331,7 @@ mod tests {
     fn nan_texels_are_an_error_naming_the_file() {
         // They read as black before, taking a textured surface's light away without a word.
         let e = Image::decode(&exr_with(f32::NAN), Path::new("t.exr"), ColorSpace::Linear)
-            .err()
-            .expect("an image with a NaN texel loaded");
+            .expect_err("an image with a NaN texel loaded");
         let msg = e.to_string();
         assert!(
             msg.contains("t.exr") && msg.contains("1 of 4 texels"),

@@ -48,7 +48,7 @@ fn to_gltf(scene: &Scene) -> (Value, Vec<u8>) {
     let mut accessors = vec![];
     let mut prims = vec![];
     let mut add = |bin: &mut Vec<u8>, bytes: &[u8], acc: Value| -> usize {
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()}));
@@ -74,8 +74,8 @@ fn to_gltf(scene: &Scene) -> (Value, Vec<u8>) {
             "pbrMetallicRoughness": {"baseColorFactor": [c.x, c.y, c.z, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0},
             "extensions": {"KHR_materials_specular": {"specularFactor": 0.0}}
         });
-        if let Some(&t) = tris.first() {
-            if let Light::Area {
+        if let Some(&t) = tris.first()
+            && let Light::Area {
                 radiance,
                 two_sided,
                 ..
@@ -86,13 +86,11 @@ fn to_gltf(scene: &Scene) -> (Value, Vec<u8>) {
                 .unwrap_or(Light::Constant {
                     radiance: Rgb::ZERO,
                 })
-            {
-                let s = radiance.max_element();
-                mat["emissiveFactor"] = json!([radiance.x / s, radiance.y / s, radiance.z / s]);
-                mat["extensions"]["KHR_materials_emissive_strength"] =
-                    json!({"emissiveStrength": s});
-                mat["doubleSided"] = json!(two_sided);
-            }
+        {
+            let s = radiance.max_element();
+            mat["emissiveFactor"] = json!([radiance.x / s, radiance.y / s, radiance.z / s]);
+            mat["extensions"]["KHR_materials_emissive_strength"] = json!({"emissiveStrength": s});
+            mat["doubleSided"] = json!(two_sided);
         }
         materials.push(mat);
         if tris.is_empty() {
@@ -148,11 +146,11 @@ fn to_gltf(scene: &Scene) -> (Value, Vec<u8>) {
 
 fn glb(doc: &Value, bin: &[u8]) -> Vec<u8> {
     let mut j = serde_json::to_vec(doc).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut b = bin.to_vec();
-    while b.len() % 4 != 0 {
+    while !b.len().is_multiple_of(4) {
         b.push(0);
     }
     let total = 12 + 8 + j.len() + 8 + b.len();

@@ -145,7 +145,6 @@ fn agreement(scene: &Scene, points: usize, nqueries: usize, res: u32) -> Agreeme
     };
     let h = build_hierarchy(scene, &pp, |p| shade(scene, &f, p));
     let queries = gather_points(scene, &accel, nqueries, 11);
-    let scene = scene;
     let mut buf = MicroBuffer::new(res);
     let mut stats = TraversalStats::default();
     let (mut disagree, mut total_px) = (0usize, 0usize);
@@ -1240,11 +1239,11 @@ fn oversized_hierarchies_are_refused_up_front() {
         points: 2_000_000_000,
         ..PointParams::default()
     };
-    if let Some(avail) = microrender::film::available_memory() {
-        if avail < 2_000_000_000 * microrender::micro::BUILD_BYTES_PER_POINT {
-            let e = check(many).unwrap_err().to_string();
-            assert!(e.contains("micro_points") && e.contains("GiB"), "{e}");
-        }
+    if let Some(avail) = microrender::film::available_memory()
+        && avail < 2_000_000_000 * microrender::micro::BUILD_BYTES_PER_POINT
+    {
+        let e = check(many).unwrap_err().to_string();
+        assert!(e.contains("micro_points") && e.contains("GiB"), "{e}");
     }
     assert!(check(PointParams::default()).is_ok());
 }

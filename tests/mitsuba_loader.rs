@@ -939,7 +939,7 @@ fn standalone_obj_scenes() {
         Bsdf::Plastic {
             alpha, specular, ..
         } => {
-            assert!((alpha - (2.0f32 / 98.078431).sqrt()).abs() < 1e-4);
+            assert!((alpha - (2.0f32 / 98.078_43).sqrt()).abs() < 1e-4);
             assert_eq!(specular, Rgb::new(0.7, 0.7, 0.28));
         }
         ref b => panic!("{b:?}"),

@@ -999,8 +999,7 @@ fn a_zero_search_radius_is_an_error_while_its_map_is_on() {
     let scene = microrender::scene::cornell::cornell_box();
     let params = &scene.integrator.params;
     let e = PhotonSettings::resolve(params, "scene", &kv(&[("diffuse_radius", "0")]))
-        .err()
-        .expect("a zero diffuse radius was accepted");
+        .expect_err("a zero diffuse radius was accepted");
     assert!(
         e.to_string().contains("diffuse_radius must be above 0"),
         "{e}"

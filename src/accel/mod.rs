@@ -194,21 +194,21 @@ impl SurfaceHit {
         let ns_mesh = ns;
         let uv = scene.tri_uv(h.tri, h.b1, h.b2);
         let tri = &scene.triangles[h.tri as usize];
-        if let Some(detail) = &scene.materials[tri.material as usize].normal_detail {
-            if tri.flags & crate::scene::TRI_UV != 0 {
-                let uvs = tri.v.map(|i| scene.uvs[i as usize]);
-                let frame = scene
-                    .tangent_frame(h.tri, h.b1, h.b2)
-                    .or_else(|| uv_derivatives([a, b, c], uvs));
-                if let Some((dpdu, dpdv)) = frame {
-                    let m = detail.apply(&scene.images, ns, dpdu, dpdv, uv);
-                    // A detail normal past the surface's plane, or one that turns the side the
-                    // viewer is on away from it, would make the surface black there: keep the
-                    // interpolated one.
-                    let wo = -ray.d;
-                    if m.dot(ng) > 0.0 && (m.dot(wo) > 0.0) == (ng.dot(wo) > 0.0) {
-                        ns = m;
-                    }
+        if let Some(detail) = &scene.materials[tri.material as usize].normal_detail
+            && tri.flags & crate::scene::TRI_UV != 0
+        {
+            let uvs = tri.v.map(|i| scene.uvs[i as usize]);
+            let frame = scene
+                .tangent_frame(h.tri, h.b1, h.b2)
+                .or_else(|| uv_derivatives([a, b, c], uvs));
+            if let Some((dpdu, dpdv)) = frame {
+                let m = detail.apply(&scene.images, ns, dpdu, dpdv, uv);
+                // A detail normal past the surface's plane, or one that turns the side the
+                // viewer is on away from it, would make the surface black there: keep the
+                // interpolated one.
+                let wo = -ray.d;
+                if m.dot(ng) > 0.0 && (m.dot(wo) > 0.0) == (ng.dot(wo) > 0.0) {
+                    ns = m;
                 }
             }
         }

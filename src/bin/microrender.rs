@@ -1,5 +1,8 @@
 //! The `microrender` command line: a thin layer over the library.
 
+// As in the library: `!(x >= 0.0)` refuses NaN too.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use microrender::gather::FinalGather;
@@ -708,14 +711,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 )
                 .into());
             }
-            if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache) {
-                if p == m {
-                    return Err(Usage(format!(
-                        "--photon-cache and --micro-cache name the same file '{}'",
-                        p.display()
-                    ))
-                    .into());
-                }
+            if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache)
+                && p == m
+            {
+                return Err(Usage(format!(
+                    "--photon-cache and --micro-cache name the same file '{}'",
+                    p.display()
+                ))
+                .into());
             }
             if micro {
                 if !a.micro_cache.as_ref().is_some_and(|f| f.is_file()) {
@@ -1007,11 +1010,11 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
         }
     );
     let mut code = 0;
-    if let Some(x) = max {
-        if m.relmse > x {
-            eprintln!("relMSE {:.6} exceeds --max-relmse {x}", m.relmse);
-            code = 1;
-        }
+    if let Some(x) = max
+        && m.relmse > x
+    {
+        eprintln!("relMSE {:.6} exceeds --max-relmse {x}", m.relmse);
+        code = 1;
     }
     if flip.wanted {
         let is_hdr = |p: &Path| {
@@ -1031,11 +1034,11 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
         if let Some(p) = &flip.map {
             film::write_image(p, rw, rh, &compare::flip_magma(&f.map, rw, rh))?;
         }
-        if let Some(x) = flip.max {
-            if f.mean > x {
-                eprintln!("FLIP {:.6} exceeds --max-flip {x}", f.mean);
-                code = 1;
-            }
+        if let Some(x) = flip.max
+            && f.mean > x
+        {
+            eprintln!("FLIP {:.6} exceeds --max-flip {x}", f.mean);
+            code = 1;
         }
     }
     Ok(code)

@@ -66,13 +66,13 @@ impl ProgramSource {
                     }
                     (j > s).then_some(j)
                 };
-                if let Some(j) = digits(i + 1).filter(|&j| j < b.len() && b[j] == b':') {
-                    if digits(j + 1).is_some_and(|k| k < b.len() && b[k] == b':') {
-                        let line: usize = l[i + 1..j].parse().unwrap_or(0);
-                        // Start of the source name: after the last space before it.
-                        let name_start = l[..i].rfind(' ').map(|p| p + 1).unwrap_or(0);
-                        return format!("{}{}{}", &l[..name_start], self.locate(line), &l[j..]);
-                    }
+                if let Some(j) = digits(i + 1).filter(|&j| j < b.len() && b[j] == b':')
+                    && digits(j + 1).is_some_and(|k| k < b.len() && b[k] == b':')
+                {
+                    let line: usize = l[i + 1..j].parse().unwrap_or(0);
+                    // Start of the source name: after the last space before it.
+                    let name_start = l[..i].rfind(' ').map(|p| p + 1).unwrap_or(0);
+                    return format!("{}{}{}", &l[..name_start], self.locate(line), &l[j..]);
                 }
             }
             i += 1;
@@ -250,12 +250,12 @@ pub fn build(dev: &ClDevice, src: &ProgramSource) -> ClResult<Program> {
     )
     .as_bytes());
     let path = cache_dir().map(|d| d.join(format!("{key:016x}.bin")));
-    if let Some(p) = &path {
-        if let Ok(bin) = std::fs::read(p) {
-            let bins = [bin.as_slice()];
-            if let Ok(prog) = Program::create_and_build_from_binary(&dev.context, &bins, &options) {
-                return Ok(prog);
-            }
+    if let Some(p) = &path
+        && let Ok(bin) = std::fs::read(p)
+    {
+        let bins = [bin.as_slice()];
+        if let Ok(prog) = Program::create_and_build_from_binary(&dev.context, &bins, &options) {
+            return Ok(prog);
         }
     }
     let mut prog = api(
@@ -269,13 +269,13 @@ pub fn build(dev: &ClDevice, src: &ProgramSource) -> ClResult<Program> {
             log: src.map_log(&log),
         });
     }
-    if let (Some(p), Ok(bins)) = (&path, prog.get_binaries()) {
-        if let Some(b) = bins.first().filter(|b| !b.is_empty()) {
-            if let Some(dir) = p.parent() {
-                let _ = std::fs::create_dir_all(dir);
-            }
-            let _ = std::fs::write(p, b);
+    if let (Some(p), Ok(bins)) = (&path, prog.get_binaries())
+        && let Some(b) = bins.first().filter(|b| !b.is_empty())
+    {
+        if let Some(dir) = p.parent() {
+            let _ = std::fs::create_dir_all(dir);
         }
+        let _ = std::fs::write(p, b);
     }
     Ok(prog)
 }

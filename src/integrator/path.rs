@@ -58,10 +58,10 @@ pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &
             if depth == 0 && settings.hide_emitters {
                 break;
             }
-            if depth == 0 {
-                if let Some(b) = &scene.backdrop {
-                    l += beta * b.background(ray.d);
-                }
+            if depth == 0
+                && let Some(b) = &scene.backdrop
+            {
+                l += beta * b.background(ray.d);
             }
             l += beta * sc.escaped(prev_p, ray.d, prev_pdf, prev_delta);
             break;

@@ -175,10 +175,10 @@ pub fn cover_masks(node: &Node, leaves: &[SurfacePoint]) -> [u64; VIEW_LINES] {
                     if perp2 + along2 / (c * c) > rr * rr {
                         continue;
                     }
-                    if let Some((m, dist)) = p.clip {
-                        if (f.s * cu + f.t * cv + f.n * h).dot(m) > dist {
-                            continue;
-                        }
+                    if let Some((m, dist)) = p.clip
+                        && (f.s * cu + f.t * cv + f.n * h).dot(m) > dist
+                    {
+                        continue;
                     }
                     hit[k] = true;
                 }

@@ -734,7 +734,7 @@ mod tests {
         let mut curved = 0;
         h.visit(|i, n, first| {
             let node = &h.nodes[i as usize];
-            if n < 2 || n > 200 || node.cone_cos >= FLAT_CONE_COS {
+            if !(2..=200).contains(&n) || node.cone_cos >= FLAT_CONE_COS {
                 return;
             }
             curved += 1;

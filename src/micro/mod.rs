@@ -81,15 +81,15 @@ pub fn check_point_budget(scene: &Scene, params: &PointParams) -> crate::Result<
         )));
     }
     let need = n as u64 * BUILD_BYTES_PER_POINT;
-    if let Some(avail) = crate::film::available_memory() {
-        if need > avail {
-            return Err(crate::Error::Other(format!(
-                "{asked}, whose hierarchy needs about {:.1} GiB to build, and {:.1} GiB of memory \
+    if let Some(avail) = crate::film::available_memory()
+        && need > avail
+    {
+        return Err(crate::Error::Other(format!(
+            "{asked}, whose hierarchy needs about {:.1} GiB to build, and {:.1} GiB of memory \
                  is available; lower micro_points or micro_density",
-                need as f64 / (1u64 << 30) as f64,
-                avail as f64 / (1u64 << 30) as f64
-            )));
-        }
+            need as f64 / (1u64 << 30) as f64,
+            avail as f64 / (1u64 << 30) as f64
+        )));
     }
     Ok(())
 }

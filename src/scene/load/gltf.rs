@@ -142,7 +142,9 @@ impl Ctx<'_> {
             DataType::I16 | DataType::U16 => 2,
             DataType::U32 | DataType::F32 => 4,
         };
-        if (acc.offset() + view.offset()) % csize != 0 || view.stride().unwrap_or(0) % csize != 0 {
+        if !(acc.offset() + view.offset()).is_multiple_of(csize)
+            || view.stride().unwrap_or(0) % csize != 0
+        {
             // The spec's alignment rule: a misaligned float accessor read shifted bytes, and
             // the mesh vanished as degenerate.
             return Err(self.err(format!(
@@ -624,7 +626,7 @@ impl Ctx<'_> {
         };
         let mut tris: Vec<[u32; 3]> = match mode {
             Mode::Triangles => {
-                if flat.len() % 3 != 0 {
+                if !flat.len().is_multiple_of(3) {
                     // glTF-Validator warns of it; the leftover indices draw nothing, as in GL.
                     self.warn(format!(
                         "{what}: {} indices for triangles, not a multiple of 3; the last {} are ignored",
@@ -799,10 +801,10 @@ impl Ctx<'_> {
                 }
             }
         }
-        if let Some(cam) = node.camera() {
-            if self.camera.is_none() {
-                self.set_camera(&cam, world)?;
-            }
+        if let Some(cam) = node.camera()
+            && self.camera.is_none()
+        {
+            self.set_camera(&cam, world)?;
         }
         if let Some(light) = node.light() {
             self.light(&light, world)?;
@@ -1011,12 +1013,13 @@ fn percent_decode(s: &str) -> String {
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() {
-            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
-                out.push(h * 16 + l);
-                i += 3;
-                continue;
-            }
+        if b[i] == b'%'
+            && i + 2 < b.len()
+            && let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2]))
+        {
+            out.push(h * 16 + l);
+            i += 3;
+            continue;
         }
         out.push(b[i]);
         i += 1;

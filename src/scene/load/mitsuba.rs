@@ -302,17 +302,17 @@ impl State {
             .descendants()
             .filter(|n| n.is_element() && !n.has_tag_name("ref") && !n.has_tag_name("alias"))
         {
-            if let Some(id) = self.attr(&d, n, "id")? {
-                if let Some(prev) = d.decls.insert(id.clone(), n.id()) {
-                    let prev = doc.get_node(prev).unwrap();
-                    return Err(d.err(
-                        n,
-                        format!(
-                            "duplicate id \"{id}\" (first defined at line {})",
-                            d.line(prev)
-                        ),
-                    ));
-                }
+            if let Some(id) = self.attr(&d, n, "id")?
+                && let Some(prev) = d.decls.insert(id.clone(), n.id())
+            {
+                let prev = doc.get_node(prev).unwrap();
+                return Err(d.err(
+                    n,
+                    format!(
+                        "duplicate id \"{id}\" (first defined at line {})",
+                        d.line(prev)
+                    ),
+                ));
             }
         }
         for c in root.children().filter(|c| c.is_element()) {
@@ -1095,14 +1095,14 @@ impl State {
                 let raw = self.get_bool(d, &p, "raw", false)?;
                 // Filtering is always bilinear here; the setting does not change the mean.
                 let _ = p.get("filter_type");
-                if let Some(w) = self.get_str(d, &p, "wrap_mode")? {
-                    if w != "repeat" {
-                        d.warn(
-                            self,
-                            n,
-                            format!("wrap_mode '{w}' is not supported; using repeat"),
-                        );
-                    }
+                if let Some(w) = self.get_str(d, &p, "wrap_mode")?
+                    && w != "repeat"
+                {
+                    d.warn(
+                        self,
+                        n,
+                        format!("wrap_mode '{w}' is not supported; using repeat"),
+                    );
                 }
                 TexSrc::Bitmap { path, raw }
             }
@@ -1543,10 +1543,10 @@ impl State {
         }
         // References to ids the shape cannot use (unknown ids are caught here too).
         for x in &p.list {
-            if let PVal::Ref(id) = &x.val {
-                if !x.used.get() {
-                    self.resolve(d, p.node(d, x), id)?;
-                }
+            if let PVal::Ref(id) = &x.val
+                && !x.used.get()
+            {
+                self.resolve(d, p.node(d, x), id)?;
             }
         }
         Ok(match found {
@@ -2304,7 +2304,7 @@ pub fn spectrum_to_rgb(wl: &[f32], val: &[f32], bounded: bool) -> Rgb {
     }
     xyz /= ynorm;
     let rgb = Rgb::new(
-        3.240479 * xyz.x - 1.537150 * xyz.y - 0.498535 * xyz.z,
+        3.240479 * xyz.x - 1.537_15 * xyz.y - 0.498535 * xyz.z,
         -0.969256 * xyz.x + 1.875991 * xyz.y + 0.041556 * xyz.z,
         0.055648 * xyz.x - 0.204043 * xyz.y + 1.057311 * xyz.z,
     );

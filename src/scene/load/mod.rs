@@ -112,10 +112,10 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
 fn warn_details_without_uvs(scene: &mut Scene) {
     let mut without = vec![false; scene.materials.len()];
     for t in &scene.triangles {
-        if t.flags & crate::scene::TRI_UV == 0 {
-            if let Some(w) = without.get_mut(t.material as usize) {
-                *w = true;
-            }
+        if t.flags & crate::scene::TRI_UV == 0
+            && let Some(w) = without.get_mut(t.material as usize)
+        {
+            *w = true;
         }
     }
     for (m, _) in scene

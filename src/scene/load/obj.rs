@@ -287,13 +287,13 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
                     ),
                 ));
             }
-            "Ns" | "Ni" | "d" | "Tr" => {
-                if rest.first().and_then(|w| w.parse::<f32>().ok()).is_none() {
-                    return Err(bad(
-                        i,
-                        format!("`{key}` needs a number, got `{}`", rest.join(" ")),
-                    ));
-                }
+            "Ns" | "Ni" | "d" | "Tr"
+                if rest.first().and_then(|w| w.parse::<f32>().ok()).is_none() =>
+            {
+                return Err(bad(
+                    i,
+                    format!("`{key}` needs a number, got `{}`", rest.join(" ")),
+                ));
             }
             "newmtl" if rest.is_empty() => return Err(bad(i, "`newmtl` without a name".into())),
             k if (k.starts_with("map_") || k == "bump") && rest.is_empty() => {

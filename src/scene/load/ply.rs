@@ -184,7 +184,7 @@ mod tests {
             "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\nfoo 1 0\n",
         )
         .unwrap();
-        let err = load_mesh(&file).err().expect("refused").to_string();
+        let err = load_mesh(&file).expect_err("refused").to_string();
         let _ = std::fs::remove_dir_all(&dir);
         assert!(
             err.contains("bad.ply:10") && err.contains("'foo 1 0'"),

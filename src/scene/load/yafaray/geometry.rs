@@ -203,16 +203,16 @@ impl Builder<'_> {
                         ),
                     ));
                 }
-                if let Some(uv) = f.uv {
-                    if uv[k] >= nuv {
-                        return Err(self.err(
-                            f.line,
-                            format!(
-                                "face uv index {} is out of range: mesh '{}' has {nuv} uvs",
-                                uv[k], m.name
-                            ),
-                        ));
-                    }
+                if let Some(uv) = f.uv
+                    && uv[k] >= nuv
+                {
+                    return Err(self.err(
+                        f.line,
+                        format!(
+                            "face uv index {} is out of range: mesh '{}' has {nuv} uvs",
+                            uv[k], m.name
+                        ),
+                    ));
                 }
             }
             let splits: &[[usize; 3]] = if f.n == 4 {
@@ -387,10 +387,10 @@ impl Builder<'_> {
             let first = self.scene.triangles.len();
             let dropped = self.scene.add_mesh(&pos, &nrm, &uvs, &idx, mat_id, !smooth);
             self.dropped += dropped;
-            if let Some((radiance, two_sided)) = emission {
-                if radiance.max_element() > 0.0 {
-                    self.scene.make_area_lights(first, radiance, two_sided);
-                }
+            if let Some((radiance, two_sided)) = emission
+                && radiance.max_element() > 0.0
+            {
+                self.scene.make_area_lights(first, radiance, two_sided);
             }
         }
         Ok(())

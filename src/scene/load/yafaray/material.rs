@@ -407,18 +407,20 @@ impl Builder<'_> {
         param: &str,
         default: Rgb,
     ) -> Result<Col> {
-        if let Some(node) = l.str_opt(shader_param)? {
-            if !node.is_empty() {
-                if Self::node(nodes, node).is_none() {
-                    // A misspelt node would leave the slot's constant colour in silence.
-                    return Err(self.err(
-                        l.line_of(shader_param),
-                        format!("<{shader_param}> names '{node}', which is no shader node of this material"),
-                    ));
-                }
-                if let Some(c) = self.eval_node(nodes, node, 0)? {
-                    return Ok(c);
-                }
+        if let Some(node) = l.str_opt(shader_param)?
+            && !node.is_empty()
+        {
+            if Self::node(nodes, node).is_none() {
+                // A misspelt node would leave the slot's constant colour in silence.
+                return Err(self.err(
+                    l.line_of(shader_param),
+                    format!(
+                        "<{shader_param}> names '{node}', which is no shader node of this material"
+                    ),
+                ));
+            }
+            if let Some(c) = self.eval_node(nodes, node, 0)? {
+                return Ok(c);
             }
         }
         Ok(Col::Const(l.color(param, default)?))
@@ -648,16 +650,16 @@ impl Builder<'_> {
                     let mut w =
                         Tex::Const(Rgb::splat(l.float_within("blend_value", 0.5, 0.0, 1.0)?));
                     for s in ["mask", "blend_shader"] {
-                        if let Some(node) = l.str_opt(s)?.filter(|s| !s.is_empty()) {
-                            if let Some(c) = self.eval_node(nodes, node, 0)? {
-                                let mut m = None;
-                                w = match Self::tex_of(c, Rgb::ONE, &mut m) {
-                                    // A node folded to a constant: YafaRay clamps the weight.
-                                    Tex::Const(k) => Tex::Const(k.clamp(Rgb::ZERO, Rgb::ONE)),
-                                    t => t,
-                                };
-                                map = m;
-                            }
+                        if let Some(node) = l.str_opt(s)?.filter(|s| !s.is_empty())
+                            && let Some(c) = self.eval_node(nodes, node, 0)?
+                        {
+                            let mut m = None;
+                            w = match Self::tex_of(c, Rgb::ONE, &mut m) {
+                                // A node folded to a constant: YafaRay clamps the weight.
+                                Tex::Const(k) => Tex::Const(k.clamp(Rgb::ZERO, Rgb::ONE)),
+                                t => t,
+                            };
+                            map = m;
                         }
                     }
                     w

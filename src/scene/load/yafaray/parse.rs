@@ -463,10 +463,10 @@ impl<'a, 'd> Ctx<'a, 'd> {
     }
 
     fn v4(&mut self, root: Node) -> Result<()> {
-        if let Some(v) = root.attribute("format_version") {
-            if !v.trim().starts_with('4') {
-                self.warn(root, format!("format_version {v}: reading it as 4.0.0"));
-            }
+        if let Some(v) = root.attribute("format_version")
+            && !v.trim().starts_with('4')
+        {
+            self.warn(root, format!("format_version {v}: reading it as 4.0.0"));
         }
         let mut scenes = 0;
         for c in elements(root) {
