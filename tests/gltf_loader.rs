@@ -1118,7 +1118,7 @@ fn animations_pose_the_camera_and_meshes_at_the_time_asked() {
         still
             .warnings
             .iter()
-            .any(|w| w.contains("1 animation(s) not played")),
+            .any(|w| w.contains("1 animation(s) (keys from 0 s to 2 s) not played")),
         "{:?}",
         still.warnings
     );
@@ -1134,6 +1134,16 @@ fn animations_pose_the_camera_and_meshes_at_the_time_asked() {
         (7.0, 2.0, 3.0, true),
     ] {
         let sc = load_at(&doc, "posed", Some(t)).unwrap();
+        let outside = sc
+            .warnings
+            .iter()
+            .any(|w| w.contains("lies outside the animations"));
+        assert_eq!(
+            outside,
+            !(0.0..=2.0).contains(&t),
+            "t {t}: {:?}",
+            sc.warnings
+        );
         let o = sc.camera.to_world.w_axis.truncate();
         assert!(
             (o - Vec3::new(cam_x, 0.0, 5.0)).length() < 1e-5,

@@ -815,6 +815,23 @@ impl Ctx<'_> {
         Ok(())
     }
 
+    /// The first and last key time over all the file's animation channels (unreadable ones left
+    /// out), for telling the user the range `--time` spans.
+    fn key_span(&self) -> Option<(f32, f32)> {
+        let mut span: Option<(f32, f32)> = None;
+        for anim in self.doc.animations() {
+            for ch in anim.channels() {
+                let Ok(times) = self.read_f32(&ch.sampler().input(), 1, "key times") else {
+                    continue;
+                };
+                for t in times.into_iter().filter(|t| t.is_finite()) {
+                    span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+                }
+            }
+        }
+        span
+    }
+
     /// Every animated node's parts at time `t`, from all the file's animations (a part that
     /// several animate takes the first, with a warning in `warnings`).
     fn poses_at(&self, t: f32, warnings: &mut Vec<String>) -> Result<HashMap<usize, Pose>> {
@@ -1141,6 +1158,10 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         poses: HashMap::new(),
     };
     let animations = ctx.doc.animations().len();
+    let span = ctx.key_span();
+    let keys = span.map_or(String::new(), |(a, b)| {
+        format!(" (keys from {a} s to {b} s)")
+    });
     match opts.time {
         Some(t) if !t.is_finite() => return Err(err(file, format!("time {t} is not finite"))),
         Some(t) if animations > 0 => {
@@ -1149,10 +1170,15 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             for w in warnings {
                 ctx.warn(w);
             }
+            if span.is_some_and(|(a, b)| t < a || t > b) {
+                ctx.warn(format!(
+                    "--time {t} lies outside the animations{keys}: the nearest keys hold"
+                ));
+            }
         }
         Some(t) => ctx.warn(format!("--time {t}: the file has no animations")),
         None if animations > 0 => ctx.warn(format!(
-            "{animations} animation(s) not played: the nodes are rendered as they stand (--time SECONDS poses them)"
+            "{animations} animation(s){keys} not played: the nodes are rendered as they stand (--time SECONDS poses them)"
         )),
         None => {}
     }
