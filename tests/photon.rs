@@ -63,30 +63,41 @@ fn build_maps(scene: &Scene, s: &PhotonSettings, seed: u64) -> PhotonMaps {
     PhotonMaps::build(&sc, s, seed, true)
 }
 
+/// `f` of the photon integrator for `scene` with settings `s` over `maps` (its gather built).
+fn with_integrator<R>(
+    scene: &Scene,
+    s: &PhotonSettings,
+    maps: &PhotonMaps,
+    f: impl FnOnce(&PhotonIntegrator) -> R,
+) -> R {
+    let accel = Accel::build(scene);
+    let sc = SceneContext::new(scene, &accel);
+    let gather = FinalGather::new(s, &sc, maps, &mut vec![]).unwrap();
+    f(&PhotonIntegrator {
+        sc: &sc,
+        maps,
+        settings: s,
+        gather: &gather,
+    })
+}
+
 fn render_photon(
     scene: &Scene,
     s: &PhotonSettings,
     maps: &PhotonMaps,
     seed: u64,
 ) -> (Vec<Rgb>, EyeStats) {
-    let accel = Accel::build(scene);
-    let sc = SceneContext::new(scene, &accel);
-    let gather = FinalGather::new(s, &sc, maps, &mut vec![]).unwrap();
-    let pi = PhotonIntegrator {
-        sc: &sc,
-        maps,
-        settings: s,
-        gather: &gather,
-    };
-    let (out, eye) = pi.render(
-        scene.film.width,
-        scene.film.height,
-        scene.film.filter,
-        scene.spp,
-        seed,
-        true,
-    );
-    (out.film.pixels(), eye)
+    with_integrator(scene, s, maps, |pi| {
+        let (out, eye) = pi.render(
+            scene.film.width,
+            scene.film.height,
+            scene.film.filter,
+            scene.spp,
+            seed,
+            true,
+        );
+        (out.film.pixels(), eye)
+    })
 }
 
 fn render_path(scene: &Scene, spp: u32, seed: u64) -> Vec<Rgb> {
@@ -1129,37 +1140,31 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
         ],
     );
     let maps = build_maps(&scene, &s, 3);
-    let accel = Accel::build(&scene);
-    let sc = SceneContext::new(&scene, &accel);
-    let gather = FinalGather::new(&s, &sc, &maps, &mut vec![]).unwrap();
-    assert!(!gather.runs_on_gpus());
-    let pi = PhotonIntegrator {
-        sc: &sc,
-        maps: &maps,
-        settings: &s,
-        gather: &gather,
-    };
-    for threads in [1, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let [(a, ea), (b, eb)] = [false, true].map(|overlap| {
-            pool.install(|| {
-                let (out, eye) = pi.render_slices(80, 80, scene.film.filter, 1, 4, true, overlap);
-                (out.film.pixels(), eye)
-            })
-        });
-        eprintln!("{threads} threads: {} slices", eb.batches);
-        assert!(eb.batches >= 3, "{} slices: nothing overlapped", eb.batches);
-        assert_eq!(
-            (ea.gather_points, ea.camera_samples),
-            (eb.gather_points, eb.camera_samples)
-        );
-        let bits = |img: &[Rgb]| -> Vec<[u32; 3]> {
-            img.iter().map(|c| c.to_array().map(f32::to_bits)).collect()
-        };
-        assert!(a.iter().any(|c| c.max_element() > 0.0));
-        assert_eq!(bits(&a), bits(&b), "{threads} threads");
-    }
+    with_integrator(&scene, &s, &maps, |pi| {
+        assert!(!pi.gather.runs_on_gpus());
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let [(a, ea), (b, eb)] = [false, true].map(|overlap| {
+                pool.install(|| {
+                    let (out, eye) =
+                        pi.render_slices(80, 80, scene.film.filter, 1, 4, true, overlap);
+                    (out.film.pixels(), eye)
+                })
+            });
+            eprintln!("{threads} threads: {} slices", eb.batches);
+            assert!(eb.batches >= 3, "{} slices: nothing overlapped", eb.batches);
+            assert_eq!(
+                (ea.gather_points, ea.camera_samples),
+                (eb.gather_points, eb.camera_samples)
+            );
+            let bits = |img: &[Rgb]| -> Vec<[u32; 3]> {
+                img.iter().map(|c| c.to_array().map(f32::to_bits)).collect()
+            };
+            assert!(a.iter().any(|c| c.max_element() > 0.0));
+            assert_eq!(bits(&a), bits(&b), "{threads} threads");
+        }
+    });
 }

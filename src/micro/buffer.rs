@@ -23,7 +23,7 @@ pub const NO_NODE: u32 = u32::MAX;
 pub const MAX_POST: usize = 32;
 /// Deepest traversal stack: the tree is balanced, so 2·log2(leaves) + slack is plenty.
 pub const MAX_STACK: usize = 96;
-/// Relative depth margin of a tie ([`takes_pixel`]): coplanar nodes of one surface, overlapping
+/// Relative depth margin of a tie ([`claimed_depth`]): coplanar nodes of one surface, overlapping
 /// discs above all, meet a ray at the same depth up to rounding.
 pub const DEPTH_TIE: f32 = 1.0 - 1e-5;
 
@@ -470,17 +470,18 @@ pub fn boxed_away(node: &Node, q: Vec3, pad: f32) -> bool {
     q.cmplt(lo - pad).any() || q.cmpgt(hi + pad).any()
 }
 
-/// Whether node `i`, met at depth `t` by the ray `x + t·dir`, takes a pixel from node `shown`
-/// (met at `depth`): when nearer by more than the tie margin, or within it when its centre lies
-/// nearer the ray's hit than `shown`'s does. A winner within the margin keeps the nearer of the
-/// two depths, so that the margin cannot drift farther. So a pixel on overlapping coplanar discs
+/// The depth a pixel keeps when node `i`, met at depth `t` by the ray `x + t·dir`, takes it from
+/// node `shown` (met at `depth`); `None` when it does not. It takes the pixel when nearer by more
+/// than the tie margin, or within it when its centre lies nearer the ray's hit than `shown`'s
+/// does. A winner within the margin keeps the nearer of the two depths, so that the margin
+/// cannot drift farther. So a pixel on overlapping coplanar discs
 /// (their depths equal to rounding, far inside the margin) shows the disc nearest its hit, the
 /// point whose area share holds it, in any drawing order. Before, the first disc drawn kept
 /// the pixel, and the post-traversal list's exact depths left the pick to rounding: moving a
 /// gather point by one ulp changed single living-room buffers by up to 7.6 %, as much as the CPU
 /// and OpenCL gathers differed (BENCHMARKS, "Ties between overlapping discs").
 #[inline]
-pub fn takes_pixel(
+pub fn claimed_depth(
     nodes: &[Node],
     i: u32,
     t: f32,
@@ -488,16 +489,17 @@ pub fn takes_pixel(
     dir: Vec3,
     depth: f32,
     shown: u32,
-) -> bool {
+) -> Option<f32> {
     if t < depth * DEPTH_TIE {
-        return true;
+        return Some(t);
     }
     if t * DEPTH_TIE >= depth || shown == NO_NODE {
-        return false;
+        return None;
     }
     let hit = x + dir * t;
-    (hit - nodes[i as usize].center()).length_squared()
-        < (hit - nodes[shown as usize].center()).length_squared()
+    ((hit - nodes[i as usize].center()).length_squared()
+        < (hit - nodes[shown as usize].center()).length_squared())
+    .then_some(t.min(depth))
 }
 
 /// Splats node `i` into the 3×3 pixels around pixel `(pi, pj)` whose rays it actually covers
@@ -527,12 +529,12 @@ pub fn splat_where(
             }
             let dir = buf.dir[k];
             let t = coverage_depth_from(node, v, vv, x, dir);
-            // The common miss first: no nearer, not even within the tie margin.
-            if t * DEPTH_TIE < buf.depth[k]
-                && covers(dir * v.dot(dir) - v)
-                && takes_pixel(nodes, i, t, x, dir, buf.depth[k], buf.index[k])
-            {
-                buf.set(k, t.min(buf.depth[k]), i);
+            // The common miss first, before the mask: no nearer, not even within the tie margin.
+            if t * DEPTH_TIE >= buf.depth[k] || !covers(dir * v.dot(dir) - v) {
+                continue;
+            }
+            if let Some(d) = claimed_depth(nodes, i, t, x, dir, buf.depth[k], buf.index[k]) {
+                buf.set(k, d, i);
             }
         }
     }
@@ -589,7 +591,7 @@ pub fn occluded(node: &Node, x: Vec3, d: f32, buf: &mut MicroBuffer) -> bool {
         if tile.cos >= 0.0 && w.dot(tile.axis) < cb * tile.cos - sb * tile.sin {
             continue;
         }
-        // A node within the tie margin behind a pixel's depth may still take it (takes_pixel).
+        // A node within the tie margin behind a pixel's depth may still take it (claimed_depth).
         if buf.tile_max_depth(t) <= near * DEPTH_TIE {
             continue;
         }
@@ -792,10 +794,8 @@ pub fn resolve_leaf(nodes: &[Node], i: u32, x: Vec3, buf: &mut MicroBuffer) {
             continue;
         }
         let t = ray_disc(node, x, buf.dir[k]);
-        if t * DEPTH_TIE < buf.depth[k]
-            && takes_pixel(nodes, i, t, x, buf.dir[k], buf.depth[k], buf.index[k])
-        {
-            buf.set(k, t.min(buf.depth[k]), i);
+        if let Some(d) = claimed_depth(nodes, i, t, x, buf.dir[k], buf.depth[k], buf.index[k]) {
+            buf.set(k, d, i);
         }
     }
 }

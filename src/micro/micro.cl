@@ -208,25 +208,24 @@ inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
     return (int)((mask >> ((uint)y * MASK_SIDE + (uint)x)) & 1ul);
 }
 
-// Whether node i, met at depth t by the ray x + t·dir, takes a pixel from node `shown` (met at
-// depth d): nearer beyond the tie margin, or within it with its centre nearer the hit (buffer.rs
-// takes_pixel). A winner keeps the nearer depth.
-inline int takes_pixel(__global const Node* nodes, uint i, float t, float3 x, float3 dir, float d,
-                       uint shown) {
-    if (t < d * DEPTH_TIE) return 1;
-    if (t * DEPTH_TIE >= d || shown == NO_NODE) return 0;
+// The depth a pixel keeps when node i, met at depth t by the ray x + t·dir, takes it from node
+// `shown` (met at depth d), or INFINITY when it does not: nearer beyond the tie margin, or within
+// it with its centre nearer the hit, keeping the nearer depth (buffer.rs claimed_depth).
+inline float claimed_depth(__global const Node* nodes, uint i, float t, float3 x, float3 dir,
+                           float d, uint shown) {
+    if (t < d * DEPTH_TIE) return t;
+    if (t * DEPTH_TIE >= d || shown == NO_NODE) return INFINITY;
     float3 hit = x + dir * t;
     float3 a = hit - gld3(nodes[i].center), b = hit - gld3(nodes[shown].center);
-    return dot(a, a) < dot(b, b);
+    return dot(a, a) < dot(b, b) ? fmin(t, d) : INFINITY;
 }
 
 // Ray–disc tests of the post-traversal list's leaves against pixel k (inside DEFINE_GATHER).
 #define RESOLVE_POST(k, dir)                                                                          \
     for (uint e = 0; e < npost; e++) {                                                                \
         float t = ray_disc(nodes + post[e], q->x, dir);                                               \
-        if (t * DEPTH_TIE < depth[k] && takes_pixel(nodes, post[e], t, q->x, dir, depth[k], index[k])) { \
-            depth[k] = fmin(t, depth[k]); index[k] = post[e];                                         \
-        }                                                                                            \
+        float c = claimed_depth(nodes, post[e], t, q->x, dir, depth[k], index[k]);                   \
+        if (c < INFINITY) { depth[k] = c; index[k] = post[e]; }                                       \
     }
 
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
@@ -305,11 +304,12 @@ inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint
                     float3 dir, w;                                                                    \
                     if (!pixel_sample(q, k, &dir, &w)) continue;                                      \
                     float t = coverage_depth(node, q->x, dir);                                        \
-                    if (t * DEPTH_TIE < depth[k]                                                      \
-                        && (!masked || mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale))  \
-                        && takes_pixel(nodes, i, t, q->x, dir, depth[k], index[k])) {                 \
-                        depth[k] = fmin(t, depth[k]); index[k] = i;                                   \
-                    }                                                                                \
+                    /* The common miss first, before the mask. */                                     \
+                    if (t * DEPTH_TIE >= depth[k]                                                     \
+                        || (masked && !mask_covers(mask, line, dir * dot(v, dir) - v, mask_scale)))  \
+                        continue;                                                                     \
+                    float c = claimed_depth(nodes, i, t, q->x, dir, depth[k], index[k]);              \
+                    if (c < INFINITY) { depth[k] = c; index[k] = i; }                                 \
                 }                                                                                    \
         }                                                                                            \
     }                                                                                                \
