@@ -169,6 +169,15 @@ fn max_rel(a: &[Rgb], b: &[Rgb]) -> f64 {
     )
 }
 
+/// The point one ulp away along every coordinate of its position (towards +∞).
+fn nudged_by_one_ulp(gp: &GatherPoint) -> GatherPoint {
+    let p = gp.p;
+    GatherPoint {
+        p: crate::math::Vec3::new(p.x.next_up(), p.y.next_up(), p.z.next_up()),
+        ..*gp
+    }
+}
+
 fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
     if points.len() <= n {
         return points.to_vec();
@@ -330,6 +339,24 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 let t_check = make_tasks(&scene, &q_check);
                 let (cpu_sums, _) = gather_tasks(&h, &scene, &t_check, &params, &bg);
                 let cpu_check = accumulate(check.len(), &t_check, &cpu_sums);
+                // The CPU gather's own rounding sensitivity: the check points moved by one ulp.
+                // Where OpenCL differs from the CPU, this says whether the point is one whose
+                // buffer any rounding would move (a fragile pixel decision), or a real difference.
+                let nudged: Vec<GatherPoint> = check.iter().map(nudged_by_one_ulp).collect();
+                let q_nudged = crate::gather::micro::MicroGather::queries(&scene, &nudged);
+                let t_nudged = make_tasks(&scene, &q_nudged);
+                let (nudged_sums, _) = gather_tasks(&h, &scene, &t_nudged, &params, &bg);
+                let ulp_differences = rel_differences(
+                    &cpu_check,
+                    &accumulate(check.len(), &t_nudged, &nudged_sums),
+                );
+                let fragile = |d: f64| !(d <= 1e-3);
+                log(&format!(
+                    "  micro CPU R={res}: moved by one ulp, {} of {} points change by more than 1e-3 (worst {:.1e})",
+                    ulp_differences.iter().filter(|&&d| fragile(d)).count(),
+                    ulp_differences.len(),
+                    ulp_differences.iter().cloned().fold(0.0, f64::max)
+                ));
                 if cfg.cpu_micro {
                     let timed = subset(&points, cfg.cpu_points);
                     let q = crate::gather::micro::MicroGather::queries(&scene, &timed);
@@ -426,19 +453,25 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                     let differences = rel_differences(&cpu_check, &gpu_check);
                     // A NaN difference counts as disagreeing.
                     let above = |x: f64| differences.iter().filter(|&&d| !(d <= x)).count();
+                    let above_fragile = differences
+                        .iter()
+                        .zip(&ulp_differences)
+                        .filter(|&(&d, &u)| !(d <= 1e-2) && fragile(u))
+                        .count();
                     let (err, ratio) = (
                         relmse(&reference, &gpu_check),
                         mean_ratio(&reference, &gpu_check),
                     );
                     let dev = cl.device_names().join(" + ");
                     log(&format!(
-                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}, CPU agreement {agreement:.1e} ({} of {} points above 1e-3, {} above 1e-2)",
+                        "  micro OpenCL {mapping:?} R={res} on {dev}: {:.0} points/s (kernel {:.3}s), {:.0} visits/gather, relMSE {err:.5} mean ratio {ratio:.3}, CPU agreement {agreement:.1e} ({} of {} points above 1e-3, {} above 1e-2, of which {} move on the CPU by one ulp)",
                         points.len() as f64 / secs,
                         st.kernel_seconds,
                         st.visits as f64 / points.len() as f64,
                         above(1e-3),
                         differences.len(),
-                        above(1e-2)
+                        above(1e-2),
+                        above_fragile
                     ));
                     rows.push(Row {
                         scene: name.clone(),

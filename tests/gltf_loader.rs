@@ -1095,6 +1095,128 @@ fn animated_doc(times: [f32; 2], edit: impl FnOnce(&mut Value)) -> Value {
     doc
 }
 
+/// `animated_doc` with a point light above the triangle (node 2), so that frames have an image.
+fn lit(doc: &mut Value) {
+    doc["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+    doc["extensions"] =
+        json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 3000.0}]}});
+    doc["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"translation": [0.5, 1.5, 3.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    doc["scenes"][0]["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!(2));
+}
+
+/// Runs the `microrender` binary; returns its exit code and standard error.
+fn microrender_cli(args: &[&str]) -> (i32, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_microrender"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `--frames` renders an animation in one run. Frames where only the camera moves reuse the BVH,
+/// photon maps and point hierarchy; a frame where a mesh moved rebuilds them. Either way each
+/// frame is, bit for bit, the image a run of its own with `--time` makes.
+#[test]
+fn frames_render_in_one_run_as_runs_of_their_own_would() {
+    let dir = tmpdir("frames");
+    let camera_only = animated_doc([0.0, 2.0], |d| {
+        lit(d);
+        d["animations"][0]["channels"].as_array_mut().unwrap().pop();
+    });
+    let moving = animated_doc([0.0, 2.0], lit);
+    let common = [
+        "--fps",
+        "1",
+        "--width",
+        "24",
+        "--height",
+        "16",
+        "--spp",
+        "2",
+        "--gather",
+        "micro",
+        "--device",
+        "cpu",
+        "--param",
+        "diffuse_photons=4000",
+        "--param",
+        "micro_points=3000",
+        "--threads",
+        "2",
+        "-q",
+    ];
+    for (name, doc, rebuilds) in [("camera", camera_only, false), ("mesh", moving, true)] {
+        let scene = dir.join(format!("{name}.gltf"));
+        std::fs::write(&scene, serde_json::to_vec(&doc).unwrap()).unwrap();
+        let scene = scene.to_str().unwrap();
+        let template = dir.join(format!("{name}_##.exr"));
+        let mut args = vec![
+            "render",
+            scene,
+            "--frames",
+            "0..1",
+            "-o",
+            template.to_str().unwrap(),
+        ];
+        args.extend(common);
+        let (code, err) = microrender_cli(&args);
+        assert_eq!(code, 0, "{err}");
+        assert_eq!(
+            err.contains("reused from the previous frame"),
+            !rebuilds,
+            "{err}"
+        );
+        assert_eq!(err.contains("changed: rebuilding"), rebuilds, "{err}");
+        for frame in [0, 1] {
+            let single = dir.join(format!("{name}_single_{frame}.exr"));
+            let t = frame.to_string();
+            let mut args = vec![
+                "render",
+                scene,
+                "--time",
+                &t,
+                "-o",
+                single.to_str().unwrap(),
+            ];
+            args.extend(common.iter().filter(|&&a| a != "--fps" && a != "1"));
+            let (code, err) = microrender_cli(&args);
+            assert_eq!(code, 0, "{err}");
+            let framed = std::fs::read(dir.join(format!("{name}_0{frame}.exr"))).unwrap();
+            assert!(
+                framed == std::fs::read(&single).unwrap(),
+                "{name}: frame {frame} differs from its own run"
+            );
+            let (_, _, px) = microrender::film::read_image(&single).unwrap();
+            assert!(
+                px.iter().any(|p| p.max_element() > 0.0),
+                "{name}: frame {frame} is black"
+            );
+        }
+    }
+    // Usage errors (exit 2), before any work.
+    let scene = dir.join("camera.gltf");
+    for bad in [
+        &["--frames", "3..1"][..],
+        &["--frames", "1..x"],
+        &["--frames", "0..2", "--time", "1"],
+        &["--frames", "0..1", "--fps", "0"],
+    ] {
+        let mut args = vec!["render", scene.to_str().unwrap(), "-o", "/tmp/x_#.png"];
+        args.extend(bad);
+        let (code, err) = microrender_cli(&args);
+        assert_eq!(code, 2, "{bad:?}: {err}");
+    }
+}
+
 fn load_at(doc: &Value, name: &str, time: Option<f32>) -> microrender::Result<Scene> {
     let p = tmpdir("anim").join(format!("{name}.gltf"));
     std::fs::write(&p, serde_json::to_vec(doc).unwrap()).unwrap();

@@ -401,13 +401,9 @@ fn rel(a: f32, b: f32) -> f32 {
     (a - b).abs() / a.abs().max(b.abs()).max(1e-6)
 }
 
-/// Every snippet against its Rust model, lobe by lobe, on many (wo, u) over the whole sphere of
-/// `wo` (both sides: two-sided orientation, the dielectric's inside) — this catches formula drift
-/// directly, without the gather's refine decisions in between.
-#[test]
-fn opencl_lobes_match_the_rust_lobes() {
-    let Some(dev) = device() else { return };
-    let materials = vec![
+/// One material of every model the kernels carry (several variants of the microfacet ones).
+fn every_model() -> Vec<Material> {
+    vec![
         Material::diffuse("lambert", Rgb::new(0.5, 0.6, 0.7)),
         material("oren-nayar", oren_nayar(), false),
         material("conductor ggx", conductor(0.2, Microfacet::Ggx), false),
@@ -460,7 +456,32 @@ fn opencl_lobes_match_the_rust_lobes() {
         material("mirror", Bsdf::Mirror { color: Rgb::ONE }, false),
         material("smooth conductor", conductor(0.0, Microfacet::Ggx), false),
         material("null", Bsdf::Null, false),
-    ];
+    ]
+}
+
+/// Every helper of the assembled program is `static inline`: OpenCL C follows C99, where a
+/// plain `inline` definition emits no body of its own. A compiler that does not inline the call
+/// (the NVIDIA driver under `-cl-opt-disable`) then fails to link: "ptxas fatal: Unresolved
+/// extern function 'load_task'" (H200, 2026-12-24). Host-only; PoCL links either way.
+#[test]
+fn program_helpers_are_static_inline() {
+    let src = program::micro_program(&every_model(), 8, None).expect("snippets for all");
+    let plain: Vec<&str> = src
+        .text
+        .lines()
+        .filter(|l| l.trim_start().starts_with("inline "))
+        .collect();
+    assert!(plain.is_empty(), "plain inline definitions: {plain:#?}");
+    assert!(src.text.contains("static inline LobeQuery load_task("));
+}
+
+/// Every snippet against its Rust model, lobe by lobe, on many (wo, u) over the whole sphere of
+/// `wo` (both sides: two-sided orientation, the dielectric's inside) — this catches formula drift
+/// directly, without the gather's refine decisions in between.
+#[test]
+fn opencl_lobes_match_the_rust_lobes() {
+    let Some(dev) = device() else { return };
+    let materials = every_model();
     let ctx = BsdfCtx {
         images: &[],
         uv: Vec2::ZERO,

@@ -110,6 +110,16 @@ struct RenderArgs {
     /// f/F). Where only the camera moves, the photon and hierarchy caches serve every frame.
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     time: Option<f32>,
+    /// Renders glTF animation frames FIRST..LAST (inclusive; or one frame N) at --fps in one
+    /// run, frame f posed at f/fps seconds, to OUT numbered by its last run of `#`
+    /// (`walk_####.png`; without `#`, `_NNNN` before the extension). Where only the camera
+    /// moves, the BVH, photon maps and point hierarchy (and the OpenCL device's copy) serve
+    /// every frame; a frame whose meshes, lights or materials changed rebuilds them.
+    #[arg(long, value_name = "FIRST..LAST")]
+    frames: Option<String>,
+    /// Frames per second of --frames.
+    #[arg(long, default_value_t = 24.0)]
+    fps: f32,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
     /// written when the file does not exist; another run's cache is refused (delete it).
     #[arg(long, value_name = "FILE")]
@@ -480,6 +490,50 @@ fn split_kv(s: &str) -> Result<(String, String)> {
     Ok((k.trim().to_string(), v.trim().to_string()))
 }
 
+/// What a frame builds and the next frames reuse while their scene hashes the same (only the
+/// camera moved): the BVH and, for the photon integrator, its maps and final gather (the point
+/// hierarchy, and the OpenCL device with the hierarchy uploaded).
+struct Prepared {
+    scene_hash: u64,
+    accel: Accel,
+    photon: Option<PhotonPrepared>,
+}
+
+struct PhotonPrepared {
+    settings: PhotonSettings,
+    maps: PhotonMaps,
+    gather: FinalGather,
+    /// The build's summary lines (photon pass, hierarchy), shown with the frame that built them.
+    built: Vec<String>,
+}
+
+/// `--frames FIRST..LAST` (inclusive, like Blender's frame range) or a single frame `N`.
+fn parse_frames(s: &str) -> Result<(u32, u32)> {
+    let bad = || {
+        Usage(format!(
+            "--frames: expected FIRST..LAST or N (frame numbers), got '{s}'"
+        ))
+    };
+    let (first, last) = match s.split_once("..") {
+        Some((f, l)) => (f.trim(), l.trim()),
+        None => (s.trim(), s.trim()),
+    };
+    let (first, last): (u32, u32) = (
+        first.parse().map_err(|_| bad())?,
+        last.parse().map_err(|_| bad())?,
+    );
+    if first > last {
+        return Err(Usage(format!(
+            "--frames {s}: the first frame comes after the last"
+        ))
+        .into());
+    }
+    if last - first >= 1 << 20 {
+        return Err(Usage(format!("--frames {s}: more than 2^20 frames")).into());
+    }
+    Ok((first, last))
+}
+
 fn run_render(a: RenderArgs) -> Result<i32> {
     for (flag, v, max) in [
         ("--width", a.width, 32768),
@@ -508,8 +562,32 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .output
         .clone()
         .unwrap_or_else(|| PathBuf::from("render.png"));
+    // Frame numbers and their times (None: the file as it stands, or `--time`).
+    let frames: Vec<(Option<u32>, Option<f32>)> = match &a.frames {
+        Some(range) => {
+            if a.time.is_some() {
+                return Err(Usage("--frames and --time exclude each other".into()).into());
+            }
+            if !(a.fps > 0.0 && a.fps.is_finite()) {
+                return Err(Usage(format!("--fps {} must be a positive number", a.fps)).into());
+            }
+            if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
+                return Err(Usage(
+                    "--debug-view and --debug-microbuffer show one frame: use --time".into(),
+                )
+                .into());
+            }
+            let (first, last) = parse_frames(range)?;
+            (first..=last)
+                .map(|f| (Some(f), Some((f as f64 / a.fps as f64) as f32)))
+                .collect()
+        }
+        None => vec![(None, a.time)],
+    };
     // Before anything is rendered: an unwritable output would lose the whole render.
-    film::check_output_path(&out)?;
+    for (number, _) in &frames {
+        film::check_output_path(&number.map_or(out.clone(), |n| film::frame_path(&out, n)))?;
+    }
     // The debug flags' syntax, before the photon pass (their film range once the scene is read).
     if let Some(v) = a.debug_view.as_deref().filter(|v| *v != "points") {
         return Err(Usage(format!("--debug-view: unknown view '{v}' (points)")).into());
@@ -528,7 +606,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .build_global()
             .ok();
     }
-    let t0 = Instant::now();
     let opts = LoadOptions {
         defines: split_all(&a.define)?,
         camera_from: a
@@ -544,24 +621,69 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         fov: a.fov,
         time: a.time,
     };
-    if let Some(t) = a.time {
-        if !t.is_finite() {
-            return Err(Usage(format!("--time {t} must be a finite number of seconds")).into());
-        }
+    let flag = if a.frames.is_some() {
+        "--frames"
+    } else {
+        "--time"
+    };
+    if let Some(t) = a.time
+        && !t.is_finite()
+    {
+        return Err(Usage(format!("--time {t} must be a finite number of seconds")).into());
+    }
+    if a.time.is_some() || a.frames.is_some() {
         let gltf = a.scene.as_deref().map(scene::load::detect).transpose()?
             == Some(scene::load::Format::Gltf);
         if !gltf {
-            return Err(Usage(
-                "--time poses glTF animations: the scene must be .gltf or .glb".into(),
-            )
+            return Err(Usage(format!(
+                "{flag} poses glTF animations: the scene must be .gltf or .glb"
+            ))
             .into());
         }
     }
     if opts.camera_from.is_some() && opts.camera_from == opts.camera_to {
         return Err(Usage("--camera-from and --camera-to must differ".into()).into());
     }
+    let mut prepared: Option<Prepared> = None;
+    let mut warned = std::collections::HashSet::new();
+    for &(number, time) in &frames {
+        let t0 = Instant::now();
+        let opts = LoadOptions {
+            time,
+            ..opts.clone()
+        };
+        let sc = load_scene(&a, &opts, &mut warned)?;
+        let t_load = t0.elapsed().as_secs_f64();
+        if let Some((x, y)) =
+            debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height)
+        {
+            return Err(Usage(format!(
+                "--debug-microbuffer {x},{y}: outside the {}x{} film",
+                sc.film.width, sc.film.height
+            ))
+            .into());
+        }
+        let frame_out = number.map_or(out.clone(), |n| film::frame_path(&out, n));
+        if let (Some(n), Some(t)) = (number, time) {
+            eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
+        }
+        let code = render_frame(&a, &sc, &mut prepared, &frame_out, t_load)?;
+        if code != 0 {
+            return Ok(code);
+        }
+    }
+    Ok(0)
+}
+
+/// The scene of one frame, with the command line's film and camera overrides applied and
+/// checked; warnings not shown for an earlier frame are printed.
+fn load_scene(
+    a: &RenderArgs,
+    opts: &LoadOptions,
+    warned: &mut std::collections::HashSet<String>,
+) -> Result<scene::Scene> {
     let mut sc = match &a.scene {
-        Some(p) => scene::load::load(p, &opts)?,
+        Some(p) => scene::load::load(p, opts)?,
         None => {
             if !a.define.is_empty() {
                 eprintln!(
@@ -571,8 +693,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             scene::cornell::cornell_box()
         }
     };
-    for w in &sc.warnings {
-        eprintln!("warning: {w}");
+    let mut warn = |w: String| {
+        if warned.insert(w.clone()) {
+            eprintln!("warning: {w}");
+        }
+    };
+    for w in std::mem::take(&mut sc.warnings) {
+        warn(w);
     }
     if let Some(w) = a.width {
         sc.film.width = w;
@@ -592,29 +719,56 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         .into_iter()
         .flatten()
     {
-        eprintln!("warning: {w}");
+        warn(w);
     }
     if sc.spp == 0 || sc.spp > 1 << 20 {
         bail!("--spp {} is out of range (1..=1048576)", sc.spp);
     }
     microrender::film::check_film_memory(sc.film.width, sc.film.height)?;
-    if let Some((x, y)) = debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height) {
-        return Err(Usage(format!(
-            "--debug-microbuffer {x},{y}: outside the {}x{} film",
-            sc.film.width, sc.film.height
-        ))
-        .into());
-    }
+    Ok(sc)
+}
+
+/// Renders one frame of `sc` to `out`, building the BVH, photon maps and final gather unless
+/// `prepared` holds them for a scene of the same hash (an earlier frame where only the camera
+/// differed). The caches (`--photon-cache`, `--micro-cache`) serve the first build only: a later
+/// one is a scene whose meshes, lights or materials moved, which the caches were not made for.
+fn render_frame(
+    a: &RenderArgs,
+    sc: &scene::Scene,
+    prepared: &mut Option<Prepared>,
+    out: &Path,
+    t_load: f64,
+) -> Result<i32> {
     let integrator = a
         .integrator
         .clone()
         .or(sc.integrator.kind.clone())
         .unwrap_or_else(|| "photon".into());
-    let t_load = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
-    let accel = Accel::build(&sc);
-    let t_bvh = t1.elapsed().as_secs_f64();
-    let ctx = SceneContext::new(&sc, &accel);
+    let scene_hash = cache::scene_hash(sc);
+    let first_build = prepared.is_none();
+    let reuse = prepared
+        .as_ref()
+        .is_some_and(|p| p.scene_hash == scene_hash);
+    let mut summary = vec![format!("load {t_load:.2}s")];
+    if !reuse {
+        let t1 = Instant::now();
+        let accel = Accel::build(sc);
+        summary.push(format!("bvh {:.2}s", t1.elapsed().as_secs_f64()));
+        if !first_build {
+            eprintln!(
+                "the scene's meshes, lights or materials changed: rebuilding its BVH and maps"
+            );
+        }
+        *prepared = Some(Prepared {
+            scene_hash,
+            accel,
+            photon: None,
+        });
+    }
+    let reused =
+        |what: &str| format!("reused from the previous frame (only the camera moved): {what}");
+    let prep = prepared.as_mut().expect("built above");
+    let ctx = SceneContext::new(sc, &prep.accel);
     let (w, h) = (sc.film.width, sc.film.height);
     let mut cli_params: Vec<(String, String)> = split_all(&a.params)?;
     if let Some(g) = &a.gather {
@@ -641,7 +795,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     } else {
         &[]
     };
-    let mut summary = vec![format!("load {t_load:.2}s"), format!("bvh {t_bvh:.2}s")];
     let result = match integrator.as_str() {
         "path" => {
             if a.photon_cache.is_some() || a.micro_cache.is_some() {
@@ -657,6 +810,9 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                         .into(),
                 )
                 .into());
+            }
+            if reuse {
+                summary.push(reused("BVH"));
             }
             let mut p = Params::defaults("path")?;
             p.set("max_depth", &sc.integrator.max_depth.to_string(), "scene")?;
@@ -682,198 +838,44 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             r
         }
         "photon" => {
-            // Command-line mistakes are usage errors (exit 2), checked before any work.
-            let mut check = Params::defaults("photon")?;
-            check
-                .set_all(&cli_params, "--param")
-                .map_err(|e| Usage(e.to_string()))?;
-            let (settings, params) =
-                PhotonSettings::resolve_for(&sc, scene_params, &scene_origin, &cli_params)?;
-            for w in &params.warnings {
-                eprintln!("warning: {w}");
-            }
-            if a.micro_cache.is_some()
-                && settings.final_gather_method != microrender::photon::GatherMethod::Micro
-            {
-                return Err(Usage(
-                    "--micro-cache applies to the micro final gather (--gather micro)".into(),
-                )
-                .into());
-            }
-            // What would fail only after the photon pass and the hierarchy's build.
-            let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
-            if (a.debug_view.is_some() || a.debug_microbuffer.is_some())
-                && !(micro && settings.final_gather)
-            {
-                return Err(Usage(
-                    "--debug-view and --debug-microbuffer need --gather micro (and final_gather)"
-                        .into(),
-                )
-                .into());
-            }
-            if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache)
-                && p == m
-            {
-                return Err(Usage(format!(
-                    "--photon-cache and --micro-cache name the same file '{}'",
-                    p.display()
-                ))
-                .into());
-            }
-            if micro {
-                if !a.micro_cache.as_ref().is_some_and(|f| f.is_file()) {
-                    microrender::micro::check_point_budget(&sc, &settings.micro.params.points)?;
-                }
-                use microrender::cl::DeviceChoice;
-                let device = settings.micro.device;
-                let explicit = settings.micro.cl_device.is_some()
-                    || !matches!(device, DeviceChoice::Auto | DeviceChoice::Cpu);
-                if explicit {
-                    microrender::cl::select(device, settings.micro.cl_device).map_err(|e| {
-                        microrender::Error::Other(format!("OpenCL micro gather ({device:?}): {e}"))
-                    })?;
-                }
-            }
-            let changed = params.changed();
-            if !changed.is_empty() {
-                summary.push(format!("photon parameters: {changed}"));
-            }
-            let t2 = Instant::now();
-            let maps = match &a.photon_cache {
-                Some(file) => {
-                    let key = cache::CacheKey::new(&sc, &settings, a.seed);
-                    match cache::load(file, &key, &settings)? {
-                        Some(m) => {
-                            eprintln!("photon cache: loaded {}", file.display());
-                            m
-                        }
-                        None => {
-                            let m = PhotonMaps::build(&ctx, &settings, a.seed, a.quiet);
-                            // Incomplete maps (interrupted) must not be cached.
-                            if !render::cancelled() {
-                                // A cache that cannot be written costs the next run time,
-                                // not this run its image.
-                                match cache::save(file, &key, &m) {
-                                    Ok(()) => eprintln!("photon cache: wrote {}", file.display()),
-                                    Err(e) => eprintln!("warning: photon cache not written: {e}"),
-                                }
-                            }
-                            m
-                        }
+            if reuse && prep.photon.is_some() {
+                summary.push(reused("BVH, photon maps and final gather"));
+            } else {
+                let built = build_photon(
+                    a,
+                    sc,
+                    &ctx,
+                    scene_params,
+                    &scene_origin,
+                    &cli_params,
+                    first_build,
+                )?;
+                match built {
+                    Ok(p) => {
+                        summary.extend(p.built.iter().cloned());
+                        prep.photon = Some(p);
                     }
+                    Err(code) => return Ok(code),
                 }
-                None => PhotonMaps::build(&ctx, &settings, a.seed, a.quiet),
-            };
-            let t_maps = t2.elapsed().as_secs_f64();
-            if render::cancelled() {
-                eprintln!("interrupted while building the photon maps: no image written");
-                return Ok(130);
             }
-            let st = &maps.stats;
-            let mut notes = vec![];
-            // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
-            // a while, so say what is happening (unless a cache will serve it).
-            let cache_file = a.micro_cache.as_ref().filter(|f| f.exists());
-            if micro && settings.final_gather && !a.quiet && cache_file.is_none() {
-                eprintln!(
-                    "building the point hierarchy (diffuse leaves lit by {} rays each; --micro-cache keeps it)…",
-                    settings.micro.leaf_rays
-                );
-            }
-            let gather = match (&a.micro_cache, settings.final_gather_method) {
-                (Some(file), microrender::photon::GatherMethod::Micro) if settings.final_gather => {
-                    use microrender::micro::cache;
-                    let key = cache::MicroKey::new(
-                        microrender::photon::cache::CacheKey::new(&sc, &settings, a.seed),
-                        &settings.micro.params.points,
-                        &settings,
-                    );
-                    let cached = cache::load(file, &key)?;
-                    let loaded = cached.is_some();
-                    let stats = microrender::gather::GatherStats::default();
-                    let gctx = microrender::gather::GatherContext {
-                        sc: &ctx,
-                        maps: &maps,
-                        settings: &settings,
-                        stats: &stats,
-                    };
-                    let g =
-                        microrender::gather::micro::MicroGather::new(&gctx, cached, &mut notes)?;
-                    if loaded {
-                        eprintln!("micro cache: loaded {}", file.display());
-                    } else if !render::cancelled() {
-                        // An interrupted build left leaves unlit: never cache it.
-                        match cache::save(file, &key, &g.hierarchy) {
-                            Ok(()) => eprintln!("micro cache: wrote {}", file.display()),
-                            Err(e) => eprintln!("warning: micro cache not written: {e}"),
-                        }
-                    }
-                    FinalGather::Micro(Box::new(g))
-                }
-                (Some(_), microrender::photon::GatherMethod::RayTrace) => {
-                    bail!("--micro-cache applies to the micro final gather (--gather micro)")
-                }
-                _ => FinalGather::new(&settings, &ctx, &maps, &mut notes)?,
-            };
-            if render::cancelled() {
-                // Its leaves were left unlit: neither an image nor a debug view may come of it.
-                eprintln!("interrupted while building the point hierarchy: no image written");
-                return Ok(130);
-            }
-            for n in notes {
-                eprintln!("warning: {n}");
-            }
-            if let FinalGather::Micro(m) = &gather {
-                summary.push(format!(
-                    "point hierarchy {:.2}s ({} points, {:.1} MiB)",
-                    m.build_seconds,
-                    m.hierarchy.leaves,
-                    m.hierarchy.bytes() as f64 / 1048576.0
-                ));
-            }
+            let photon = prep.photon.as_ref().expect("built above");
+            let (settings, maps, gather) = (&photon.settings, &photon.maps, &photon.gather);
             if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
-                let FinalGather::Micro(m) = &gather else {
+                let FinalGather::Micro(m) = gather else {
                     return Err(Usage(
                         "--debug-view and --debug-microbuffer need --gather micro".into(),
                     )
                     .into());
                 };
-                return debug_views(&a, &sc, &ctx, &maps, m, &out);
+                return debug_views(a, sc, &ctx, maps, m, out);
             }
             let pi = PhotonIntegrator {
                 sc: &ctx,
-                maps: &maps,
-                settings: &settings,
-                gather: &gather,
+                maps,
+                settings,
+                gather,
             };
             let (r, eye) = pi.render(w, h, sc.film.filter, sc.spp, a.seed, a.quiet);
-            if st.from_cache {
-                summary.push(format!("photon cache load {t_maps:.2}s"));
-            } else {
-                let paths = st.diffuse_paths + st.caustic_paths;
-                summary.push(format!(
-                    "shoot {:.2}s ({} paths, {:.2} Mphotons/s)",
-                    st.shoot_s,
-                    paths,
-                    paths as f64 / st.shoot_s.max(1e-9) / 1e6
-                ));
-                summary.push(format!("kd-trees {:.2}s", st.tree_s));
-                if settings.wants_radiance_map() {
-                    summary.push(format!(
-                        "radiance map {:.2}s (thin {:.2}s, pre-gather {:.2}s)",
-                        st.thin_s + st.pregather_s,
-                        st.thin_s,
-                        st.pregather_s
-                    ));
-                }
-            }
-            summary.push(format!(
-                "maps: diffuse {} photons, caustic {}, radiance {} of {} candidates",
-                maps.diffuse.len(),
-                maps.caustic.len(),
-                maps.radiance.len(),
-                st.candidates
-            ));
             summary.push(format!(
                 "eye pass {:.2}s ({:.2} Msamples/s)",
                 eye.seconds,
@@ -882,7 +884,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             if eye.gather_points > 0 {
                 // Rays and lookups are the ray-traced gather's work; the micro gather's is its
                 // buffers and node visits (counted on the CPU; the OpenCL kernel counts none).
-                let work = match &gather {
+                let work = match gather {
                     microrender::gather::FinalGather::RayTraced(_) => format!(
                         "{} rays ({:.2} Mrays/s), {} lookups",
                         eye.gather_rays,
@@ -890,7 +892,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                         eye.lookups
                     ),
                     microrender::gather::FinalGather::Micro(m) => {
-                        let t = m.stats.lock().map(|t| *t).unwrap_or_default();
+                        // Counts accumulate over an animation's frames: this frame's are the
+                        // difference (taken and reset, so the next frame starts from zero).
+                        let t = m
+                            .stats
+                            .lock()
+                            .map(|mut t| std::mem::take(&mut *t))
+                            .unwrap_or_default();
                         if t.buffers > 0 {
                             format!(
                                 "{} micro-buffers, {:.0} node visits each, {:.1} % of pixels empty",
@@ -919,7 +927,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .into());
         }
     };
-    film::write_image(&out, w, h, &result.film.pixels())?;
+    film::write_image(out, w, h, &result.film.pixels())?;
     if result.film.non_finite > 0 {
         eprintln!(
             "warning: {} of {} samples were NaN or infinite and were dropped (their pixels keep \
@@ -950,6 +958,205 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         return Ok(130);
     }
     Ok(0)
+}
+
+/// The photon integrator's settings, maps and final gather for `sc`; `Err(exit code)` when
+/// interrupted before an image could come of them. Caches are used when `use_caches`.
+fn build_photon(
+    a: &RenderArgs,
+    sc: &scene::Scene,
+    ctx: &SceneContext,
+    scene_params: &[(String, String)],
+    scene_origin: &str,
+    cli_params: &[(String, String)],
+    use_caches: bool,
+) -> Result<std::result::Result<PhotonPrepared, i32>> {
+    // Command-line mistakes are usage errors (exit 2), checked before any work.
+    let mut check = Params::defaults("photon")?;
+    check
+        .set_all(cli_params, "--param")
+        .map_err(|e| Usage(e.to_string()))?;
+    let (settings, params) =
+        PhotonSettings::resolve_for(sc, scene_params, scene_origin, cli_params)?;
+    for w in &params.warnings {
+        eprintln!("warning: {w}");
+    }
+    if a.micro_cache.is_some()
+        && settings.final_gather_method != microrender::photon::GatherMethod::Micro
+    {
+        return Err(Usage(
+            "--micro-cache applies to the micro final gather (--gather micro)".into(),
+        )
+        .into());
+    }
+    // What would fail only after the photon pass and the hierarchy's build.
+    let micro = settings.final_gather_method == microrender::photon::GatherMethod::Micro;
+    if (a.debug_view.is_some() || a.debug_microbuffer.is_some())
+        && !(micro && settings.final_gather)
+    {
+        return Err(Usage(
+            "--debug-view and --debug-microbuffer need --gather micro (and final_gather)".into(),
+        )
+        .into());
+    }
+    if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache)
+        && p == m
+    {
+        return Err(Usage(format!(
+            "--photon-cache and --micro-cache name the same file '{}'",
+            p.display()
+        ))
+        .into());
+    }
+    let (photon_cache, micro_cache) = if use_caches {
+        (a.photon_cache.as_ref(), a.micro_cache.as_ref())
+    } else {
+        (None, None)
+    };
+    if micro {
+        if !micro_cache.is_some_and(|f| f.is_file()) {
+            microrender::micro::check_point_budget(sc, &settings.micro.params.points)?;
+        }
+        use microrender::cl::DeviceChoice;
+        let device = settings.micro.device;
+        let explicit = settings.micro.cl_device.is_some()
+            || !matches!(device, DeviceChoice::Auto | DeviceChoice::Cpu);
+        if explicit {
+            microrender::cl::select(device, settings.micro.cl_device).map_err(|e| {
+                microrender::Error::Other(format!("OpenCL micro gather ({device:?}): {e}"))
+            })?;
+        }
+    }
+    let mut built = vec![];
+    let changed = params.changed();
+    if !changed.is_empty() {
+        built.push(format!("photon parameters: {changed}"));
+    }
+    let t2 = Instant::now();
+    let maps = match photon_cache {
+        Some(file) => {
+            let key = cache::CacheKey::new(sc, &settings, a.seed);
+            match cache::load(file, &key, &settings)? {
+                Some(m) => {
+                    eprintln!("photon cache: loaded {}", file.display());
+                    m
+                }
+                None => {
+                    let m = PhotonMaps::build(ctx, &settings, a.seed, a.quiet);
+                    // Incomplete maps (interrupted) must not be cached.
+                    if !render::cancelled() {
+                        // A cache that cannot be written costs the next run time,
+                        // not this run its image.
+                        match cache::save(file, &key, &m) {
+                            Ok(()) => eprintln!("photon cache: wrote {}", file.display()),
+                            Err(e) => eprintln!("warning: photon cache not written: {e}"),
+                        }
+                    }
+                    m
+                }
+            }
+        }
+        None => PhotonMaps::build(ctx, &settings, a.seed, a.quiet),
+    };
+    let t_maps = t2.elapsed().as_secs_f64();
+    if render::cancelled() {
+        eprintln!("interrupted while building the photon maps: no image written");
+        return Ok(Err(130));
+    }
+    let mut notes = vec![];
+    // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
+    // a while, so say what is happening (unless a cache will serve it).
+    let cache_file = micro_cache.filter(|f| f.exists());
+    if micro && settings.final_gather && !a.quiet && cache_file.is_none() {
+        eprintln!(
+            "building the point hierarchy (diffuse leaves lit by {} rays each; --micro-cache keeps it)…",
+            settings.micro.leaf_rays
+        );
+    }
+    let gather = match (micro_cache, settings.final_gather_method) {
+        (Some(file), microrender::photon::GatherMethod::Micro) if settings.final_gather => {
+            use microrender::micro::cache;
+            let key = cache::MicroKey::new(
+                microrender::photon::cache::CacheKey::new(sc, &settings, a.seed),
+                &settings.micro.params.points,
+                &settings,
+            );
+            let cached = cache::load(file, &key)?;
+            let loaded = cached.is_some();
+            let stats = microrender::gather::GatherStats::default();
+            let gctx = microrender::gather::GatherContext {
+                sc: ctx,
+                maps: &maps,
+                settings: &settings,
+                stats: &stats,
+            };
+            let g = microrender::gather::micro::MicroGather::new(&gctx, cached, &mut notes)?;
+            if loaded {
+                eprintln!("micro cache: loaded {}", file.display());
+            } else if !render::cancelled() {
+                // An interrupted build left leaves unlit: never cache it.
+                match cache::save(file, &key, &g.hierarchy) {
+                    Ok(()) => eprintln!("micro cache: wrote {}", file.display()),
+                    Err(e) => eprintln!("warning: micro cache not written: {e}"),
+                }
+            }
+            FinalGather::Micro(Box::new(g))
+        }
+        (Some(_), microrender::photon::GatherMethod::RayTrace) => {
+            bail!("--micro-cache applies to the micro final gather (--gather micro)")
+        }
+        _ => FinalGather::new(&settings, ctx, &maps, &mut notes)?,
+    };
+    if render::cancelled() {
+        // Its leaves were left unlit: neither an image nor a debug view may come of it.
+        eprintln!("interrupted while building the point hierarchy: no image written");
+        return Ok(Err(130));
+    }
+    for n in notes {
+        eprintln!("warning: {n}");
+    }
+    let st = &maps.stats;
+    if st.from_cache {
+        built.push(format!("photon cache load {t_maps:.2}s"));
+    } else {
+        let paths = st.diffuse_paths + st.caustic_paths;
+        built.push(format!(
+            "shoot {:.2}s ({} paths, {:.2} Mphotons/s)",
+            st.shoot_s,
+            paths,
+            paths as f64 / st.shoot_s.max(1e-9) / 1e6
+        ));
+        built.push(format!("kd-trees {:.2}s", st.tree_s));
+        if settings.wants_radiance_map() {
+            built.push(format!(
+                "radiance map {:.2}s (thin {:.2}s, pre-gather {:.2}s)",
+                st.thin_s + st.pregather_s,
+                st.thin_s,
+                st.pregather_s
+            ));
+        }
+    }
+    built.push(format!(
+        "maps: diffuse {} photons, caustic {}, radiance {} of {} candidates",
+        maps.diffuse.len(),
+        maps.caustic.len(),
+        maps.radiance.len(),
+        st.candidates
+    ));
+    if let FinalGather::Micro(m) = &gather {
+        built.push(format!(
+            "point hierarchy {:.2}s ({} points, {:.1} MiB)",
+            m.build_seconds,
+            m.hierarchy.leaves,
+            m.hierarchy.bytes() as f64 / 1048576.0
+        ));
+    }
+    Ok(Ok(PhotonPrepared {
+        settings,
+        maps,
+        gather,
+        built,
+    }))
 }
 
 struct FlipArgs {

@@ -114,7 +114,7 @@ pub fn micro_program(
     typedefs.push_str(&cl_typedef::<GpuMaterial>());
     typedefs.push_str(&cl_typedef::<LobeTask>());
     typedefs.push_str(
-        "inline float3 mat_param3(__global const GpuMaterial* m, uint i) { return (float3)(m->params[i], m->params[i + 1], m->params[i + 2]); }\n",
+        "static inline float3 mat_param3(__global const GpuMaterial* m, uint i) { return (float3)(m->params[i], m->params[i + 1], m->params[i + 2]); }\n",
     );
     p.push("<generated structs>", &typedefs);
     p.push("src/sampling/warp.cl", include_str!("../sampling/warp.cl"));
@@ -190,7 +190,7 @@ fn dispatch(snippets: &[ClSnippet], name: &str, orient: bool) -> String {
         ("", "", "")
     };
     format!(
-        r#"inline int {name}_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+        r#"static inline int {name}_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                            float3* wi, float3* w, float* pdf) {{
 {flip_s}    int ok = 0;
     switch (m->tag) {{
@@ -198,12 +198,12 @@ fn dispatch(snippets: &[ClSnippet], name: &str, orient: bool) -> String {
     }}
 {unflip_s}    return ok;
 }}
-inline float {name}_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {{
+static inline float {name}_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {{
 {flip_pw}    switch (m->tag) {{
 {}        default: return 0.0f;
     }}
 }}
-inline int {name}_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {{
+static inline int {name}_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {{
 {flip_pw}    switch (m->tag) {{
 {}        default: return 0;
     }}

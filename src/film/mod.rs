@@ -4,7 +4,7 @@
 use crate::error::{Error, Result};
 use crate::math::{Rgb, Vec2};
 use crate::scene::Filter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Accumulated weighted radiance and filter weight of a rectangle of pixels.
 #[derive(Clone, Debug)]
@@ -177,6 +177,29 @@ pub fn check_output_path(path: &Path) -> Result<()> {
         }
         Err(e) => fail(format!("cannot write into '{}': {e}", dir.display())),
     }
+}
+
+/// The output file of animation frame `number` ([`check_output_path`] applies to it): the last
+/// run of `#` in the file name becomes the number, zero-padded to the run's length (Blender's
+/// convention: `walk_####.png` → `walk_0042.png`); a name without `#` gets `_` and four digits
+/// before its extension. A number too long for the run keeps all its digits.
+pub fn frame_path(template: &Path, number: u32) -> PathBuf {
+    let name = template
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let numbered = match name.rfind('#') {
+        Some(last) => {
+            let first = name[..=last].trim_end_matches('#').len();
+            let width = last + 1 - first;
+            format!("{}{number:0width$}{}", &name[..first], &name[last + 1..])
+        }
+        None => match name.rfind('.') {
+            Some(dot) if dot > 0 => format!("{}_{number:04}{}", &name[..dot], &name[dot..]),
+            _ => format!("{name}_{number:04}"),
+        },
+    };
+    template.with_file_name(numbered)
 }
 
 /// Bytes a `width × height` render holds at its peak: the film (sum and weight, 16 a pixel), the
@@ -360,6 +383,15 @@ pub fn read_image(path: &Path) -> Result<(u32, u32, Vec<Rgb>)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[test]
+    fn frame_paths_number_the_last_run_of_hashes() {
+        let f = |t: &str, n| frame_path(Path::new(t), n).to_string_lossy().into_owned();
+        assert_eq!(f("out/walk_####.png", 42), "out/walk_0042.png");
+        assert_eq!(f("a#b_##.exr", 7), "a#b_07.exr");
+        assert_eq!(f("f_#.exr", 123), "f_123.exr");
+        assert_eq!(f("shot.exr", 3), "shot_0003.exr");
+        assert_eq!(f("dir.v2/shot", 3), "dir.v2/shot_0003");
+    }
     #[test]
     fn filters_are_normalised_per_pixel() {
         for f in [Filter::Box, Filter::Tent, Filter::Gaussian { stddev: 0.5 }] {

@@ -7,7 +7,7 @@
 // a's and b's blocks, the lobes of a
 //         (the integers as bit patterns).
 
-inline __global const GpuMaterial* blend_child(__global const GpuMaterial* m, uint lobe, uint* l, float* s) {
+static inline __global const GpuMaterial* blend_child(__global const GpuMaterial* m, uint lobe, uint* l, float* s) {
     uint na = as_uint(m->params[P_BLEND_A_LOBES]);
     float w = m->params[P_BLEND_WEIGHT];
     if (lobe < na) {
@@ -20,7 +20,7 @@ inline __global const GpuMaterial* blend_child(__global const GpuMaterial* m, ui
     return m + as_uint(m->params[P_BLEND_B_OFFSET]);
 }
 
-inline int blend_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+static inline int blend_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                              float3* wi, float3* weight, float* pdf) {
     uint l;
     float s;
@@ -29,13 +29,13 @@ inline int blend_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint 
     *weight *= s;
     return 1;
 }
-inline float blend_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+static inline float blend_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     uint l;
     float s;
     __global const GpuMaterial* c = blend_child(m, lobe, &l, &s);
     return mat_leaf_lobe_pdf(c, albedo, l, wo, wi);
 }
-inline int blend_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {
+static inline int blend_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi, float2* u) {
     uint l;
     float s;
     __global const GpuMaterial* c = blend_child(m, lobe, &l, &s);

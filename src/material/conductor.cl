@@ -3,7 +3,7 @@
 //
 // params: P_CONDUCTOR_* slots (material/gpu.rs, `param_slots!`): eta, k, specular, alpha, distribution.
 
-inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 specular, float3 wo, float3 wi) {
+static inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 specular, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float3 h = normalize(wo + wi);
     float dg = distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
@@ -11,11 +11,11 @@ inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 
     return specular * fresnel_conductor(dot(wo, h), eta, k) * dg;
 }
 
-inline Distribution conductor_distribution(__global const GpuMaterial* m) {
+static inline Distribution conductor_distribution(__global const GpuMaterial* m) {
     return distribution_new(m->params[P_CONDUCTOR_DISTRIBUTION], m->params[P_CONDUCTOR_ALPHA]);
 }
 
-inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+static inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                                  float3* wi, float3* weight, float* pdf) {
     if (lobe != 0 || wo.z <= 0.0f) return 0;
     Distribution d = conductor_distribution(m);
@@ -31,12 +31,12 @@ inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 albedo, u
     return 1;
 }
 
-inline float conductor_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+static inline float conductor_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     if (lobe != 0 || wo.z <= 0.0f) return 0.0f;
     return dielectric_reflect_lobe_pdf(conductor_distribution(m), wo, wi);
 }
 
-inline int conductor_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+static inline int conductor_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
                                   float2* u) {
     if (lobe != 0 || wo.z <= 0.0f) return 0;
     return dielectric_reflect_lobe_inverse(conductor_distribution(m), wo, wi, u);

@@ -6,9 +6,9 @@
 // params: P_DIELECTRIC_* slots (material/gpu.rs, `param_slots!`): eta (interior / exterior), alpha,
 // distribution, reflect, transmit.
 
-inline float dielectric_eta_from(float eta, float3 wo) { return wo.z > 0.0f ? eta : 1.0f / eta; }
+static inline float dielectric_eta_from(float eta, float3 wo) { return wo.z > 0.0f ? eta : 1.0f / eta; }
 
-inline int dielectric_half_reflect(float3 wo, float3 wi, float3* h) {
+static inline int dielectric_half_reflect(float3 wo, float3 wi, float3* h) {
     if (wo.z * wi.z <= 0.0f) return 0;
     float3 v = normalize(wo + wi);
     if (v.z < 0.0f) v = -v;
@@ -16,7 +16,7 @@ inline int dielectric_half_reflect(float3 wo, float3 wi, float3* h) {
     return dot(wo, v) * wo.z > 0.0f && dot(wi, v) * wi.z > 0.0f && finite3(v);
 }
 
-inline int dielectric_half_refract(float eta, float3 wo, float3 wi, float3* h) {
+static inline int dielectric_half_refract(float eta, float3 wo, float3 wi, float3* h) {
     if (wo.z * wi.z >= 0.0f) return 0;
     float e = dielectric_eta_from(eta, wo);
     float3 v = normalize(wo + wi * e);
@@ -25,12 +25,12 @@ inline int dielectric_half_refract(float eta, float3 wo, float3 wi, float3* h) {
     return dot(wo, v) * wo.z > 0.0f && dot(wi, v) * wi.z > 0.0f && finite3(v);
 }
 
-inline float dielectric_refract_jacobian(float e, float3 wo, float3 wi, float3 h) {
+static inline float dielectric_refract_jacobian(float e, float3 wo, float3 wi, float3 h) {
     float den = dot(wo, h) + e * dot(wi, h);
     return fabs(e * e * dot(wi, h)) / (den * den);
 }
 
-inline float dielectric_rough_eval_r(Distribution d, float eta, float3 wo, float3 wi) {
+static inline float dielectric_rough_eval_r(Distribution d, float eta, float3 wo, float3 wi) {
     if (wo.z == 0.0f) return 0.0f;
     float3 h;
     if (!dielectric_half_reflect(wo, wi, &h)) return 0.0f;
@@ -38,7 +38,7 @@ inline float dielectric_rough_eval_r(Distribution d, float eta, float3 wo, float
     return f * distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * fabs(wo.z));
 }
 
-inline float dielectric_rough_eval_t(Distribution d, float eta, float3 wo, float3 wi) {
+static inline float dielectric_rough_eval_t(Distribution d, float eta, float3 wo, float3 wi) {
     if (wo.z == 0.0f) return 0.0f;
     float3 h;
     if (!dielectric_half_refract(eta, wo, wi, &h)) return 0.0f;
@@ -49,7 +49,7 @@ inline float dielectric_rough_eval_t(Distribution d, float eta, float3 wo, float
     return fabs((1.0f - f) * distribution_d(d, h) * distribution_g(d, wo, wi, h) * a * b / (wo.z * den * den));
 }
 
-inline int dielectric_reflect_lobe_sample(Distribution d, float3 wo, float2 u, float3* wi, float* pdf) {
+static inline int dielectric_reflect_lobe_sample(Distribution d, float3 wo, float2 u, float3* wi, float* pdf) {
     float3 h = distribution_sample_ndf(d, u);
     if (dot(wo, h) * wo.z <= 0.0f) return 0;
     float3 w = fresnel_reflect(wo, h);
@@ -60,19 +60,19 @@ inline int dielectric_reflect_lobe_sample(Distribution d, float3 wo, float2 u, f
     return p > 0.0f && isfinite(p);
 }
 
-inline float dielectric_reflect_lobe_pdf(Distribution d, float3 wo, float3 wi) {
+static inline float dielectric_reflect_lobe_pdf(Distribution d, float3 wo, float3 wi) {
     float3 h;
     return dielectric_half_reflect(wo, wi, &h) ? distribution_ndf_pdf(d, h) / (4.0f * fabs(dot(wi, h))) : 0.0f;
 }
 
-inline int dielectric_reflect_lobe_inverse(Distribution d, float3 wo, float3 wi, float2* u) {
+static inline int dielectric_reflect_lobe_inverse(Distribution d, float3 wo, float3 wi, float2* u) {
     float3 h;
     if (!dielectric_half_reflect(wo, wi, &h)) return 0;
     *u = distribution_ndf_inverse(d, h);
     return 1;
 }
 
-inline int dielectric_transmit_lobe_sample(Distribution d, float eta, float3 wo, float2 u, float3* wi, float* pdf) {
+static inline int dielectric_transmit_lobe_sample(Distribution d, float eta, float3 wo, float2 u, float3* wi, float* pdf) {
     float3 h = distribution_sample_ndf(d, u);
     if (dot(wo, h) * wo.z <= 0.0f) return 0;
     float cos_t, eta_it, eta_ti;
@@ -86,14 +86,14 @@ inline int dielectric_transmit_lobe_sample(Distribution d, float eta, float3 wo,
     return p > 0.0f && isfinite(p);
 }
 
-inline float dielectric_transmit_lobe_pdf(Distribution d, float eta, float3 wo, float3 wi) {
+static inline float dielectric_transmit_lobe_pdf(Distribution d, float eta, float3 wo, float3 wi) {
     float3 h;
     return dielectric_half_refract(eta, wo, wi, &h)
                ? distribution_ndf_pdf(d, h) * dielectric_refract_jacobian(dielectric_eta_from(eta, wo), wo, wi, h)
                : 0.0f;
 }
 
-inline int dielectric_transmit_lobe_inverse(Distribution d, float eta, float3 wo, float3 wi, float2* u) {
+static inline int dielectric_transmit_lobe_inverse(Distribution d, float eta, float3 wo, float3 wi, float2* u) {
     float3 h;
     if (!dielectric_half_refract(eta, wo, wi, &h)) return 0;
     *u = distribution_ndf_inverse(d, h);
@@ -102,11 +102,11 @@ inline int dielectric_transmit_lobe_inverse(Distribution d, float eta, float3 wo
 
 // ---- the rough dielectric material (Bsdf::lobe_* for Dielectric) ----
 
-inline Distribution dielectric_distribution(__global const GpuMaterial* m) {
+static inline Distribution dielectric_distribution(__global const GpuMaterial* m) {
     return distribution_new(m->params[P_DIELECTRIC_DISTRIBUTION], m->params[P_DIELECTRIC_ALPHA]);
 }
 
-inline float3 dielectric_lobe_eval(__global const GpuMaterial* m, uint lobe, float3 wo, float3 wi) {
+static inline float3 dielectric_lobe_eval(__global const GpuMaterial* m, uint lobe, float3 wo, float3 wi) {
     Distribution d = dielectric_distribution(m);
     float eta = m->params[P_DIELECTRIC_ETA];
     if (lobe == 0) return mat_param3(m, P_DIELECTRIC_REFLECT) * dielectric_rough_eval_r(d, eta, wo, wi);
@@ -114,7 +114,7 @@ inline float3 dielectric_lobe_eval(__global const GpuMaterial* m, uint lobe, flo
     return (float3)(0.0f);
 }
 
-inline int dielectric_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+static inline int dielectric_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                                   float3* wi, float3* weight, float* pdf) {
     Distribution d = dielectric_distribution(m);
     float3 w;
@@ -131,14 +131,14 @@ inline int dielectric_lobe_sample(__global const GpuMaterial* m, float3 albedo, 
     return 1;
 }
 
-inline float dielectric_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+static inline float dielectric_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     Distribution d = dielectric_distribution(m);
     if (lobe == 0) return dielectric_reflect_lobe_pdf(d, wo, wi);
     if (lobe == 1) return dielectric_transmit_lobe_pdf(d, m->params[P_DIELECTRIC_ETA], wo, wi);
     return 0.0f;
 }
 
-inline int dielectric_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+static inline int dielectric_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
                                    float2* u) {
     Distribution d = dielectric_distribution(m);
     if (lobe == 0) return dielectric_reflect_lobe_inverse(d, wo, wi, u);

@@ -1,10 +1,10 @@
 // OpenCL twin of material/fresnel.rs (the parts the lobes use): same names prefixed `fresnel_`,
 // same formulas. Helper: no entry points.
 
-inline int finite3(float3 v) { return isfinite(v.x) && isfinite(v.y) && isfinite(v.z); }
+static inline int finite3(float3 v) { return isfinite(v.x) && isfinite(v.y) && isfinite(v.z); }
 
 // Returns F; writes cos_t (signed, opposite side to cos_i, 0 under TIR), eta_it and eta_ti.
-inline float fresnel_dielectric(float cos_i, float eta, float* cos_t, float* eta_it, float* eta_ti) {
+static inline float fresnel_dielectric(float cos_i, float eta, float* cos_t, float* eta_it, float* eta_ti) {
     int outside = cos_i >= 0.0f;
     float e_it = outside ? eta : 1.0f / eta;
     float e_ti = outside ? 1.0f / eta : eta;
@@ -28,12 +28,12 @@ inline float fresnel_dielectric(float cos_i, float eta, float* cos_t, float* eta
 }
 
 // F only.
-inline float fresnel_dielectric_f(float cos_i, float eta) {
+static inline float fresnel_dielectric_f(float cos_i, float eta) {
     float ct, eit, eti;
     return fresnel_dielectric(cos_i, eta, &ct, &eit, &eti);
 }
 
-inline float fresnel_conductor1(float cos_i, float eta, float k) {
+static inline float fresnel_conductor1(float cos_i, float eta, float k) {
     float c2 = cos_i * cos_i;
     float s2 = 1.0f - c2;
     float s4 = s2 * s2;
@@ -49,13 +49,13 @@ inline float fresnel_conductor1(float cos_i, float eta, float k) {
     return 0.5f * (rs + rp);
 }
 
-inline float3 fresnel_conductor(float cos_i, float3 eta, float3 k) {
+static inline float3 fresnel_conductor(float cos_i, float3 eta, float3 k) {
     return (float3)(fresnel_conductor1(cos_i, eta.x, k.x), fresnel_conductor1(cos_i, eta.y, k.y),
                     fresnel_conductor1(cos_i, eta.z, k.z));
 }
 
-inline float3 fresnel_reflect(float3 w, float3 m) { return 2.0f * dot(w, m) * m - w; }
+static inline float3 fresnel_reflect(float3 w, float3 m) { return 2.0f * dot(w, m) * m - w; }
 
-inline float3 fresnel_refract(float3 w, float3 m, float cos_t, float eta_ti) {
+static inline float3 fresnel_refract(float3 w, float3 m, float cos_t, float eta_ti) {
     return m * (dot(w, m) * eta_ti + cos_t) - w * eta_ti;
 }

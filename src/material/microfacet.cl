@@ -8,14 +8,14 @@
 // alpha is already clamped to MIN_ALPHA on the host (Distribution::new).
 typedef struct { int kind; float alpha; } Distribution;
 
-inline Distribution distribution_new(float kind, float alpha) {
+static inline Distribution distribution_new(float kind, float alpha) {
     Distribution d;
     d.kind = kind != 0.0f ? MF_BECKMANN : MF_GGX;
     d.alpha = alpha;
     return d;
 }
 
-inline float distribution_d(Distribution d, float3 m) {
+static inline float distribution_d(Distribution d, float3 m) {
     float a2 = d.alpha * d.alpha;
     float c2 = m.z * m.z;
     float r;
@@ -28,7 +28,7 @@ inline float distribution_d(Distribution d, float3 m) {
     return (r * m.z > 1e-20f && isfinite(r)) ? r : 0.0f;
 }
 
-inline float distribution_g1(Distribution d, float3 v, float3 m) {
+static inline float distribution_g1(Distribution d, float3 v, float3 m) {
     if (dot(v, m) * v.z <= 0.0f) return 0.0f;
     float xy = d.alpha * d.alpha * (v.x * v.x + v.y * v.y);
     if (xy == 0.0f) return 1.0f;
@@ -40,17 +40,17 @@ inline float distribution_g1(Distribution d, float3 v, float3 m) {
     return 2.0f / (1.0f + sqrt(1.0f + t2));
 }
 
-inline float distribution_g(Distribution d, float3 wo, float3 wi, float3 m) {
+static inline float distribution_g(Distribution d, float3 wo, float3 wi, float3 m) {
     return distribution_g1(d, wo, m) * distribution_g1(d, wi, m);
 }
 
-inline float distribution_tan2_from_u1(Distribution d, float u1) {
+static inline float distribution_tan2_from_u1(Distribution d, float u1) {
     float a2 = d.alpha * d.alpha;
     u1 = clamp(u1, 0.0f, 1.0f - 1e-7f);
     return d.kind == MF_GGX ? a2 * u1 / (1.0f - u1) : -a2 * log1p(-u1);
 }
 
-inline float3 distribution_sample_ndf(Distribution d, float2 u) {
+static inline float3 distribution_sample_ndf(Distribution d, float2 u) {
     float t2 = distribution_tan2_from_u1(d, u.x);
     float c = 1.0f / sqrt(1.0f + t2);
     float s = sqrt(fmax(1.0f - c * c, 0.0f));
@@ -58,9 +58,9 @@ inline float3 distribution_sample_ndf(Distribution d, float2 u) {
     return (float3)(s * cos(phi), s * sin(phi), c);
 }
 
-inline float distribution_ndf_pdf(Distribution d, float3 m) { return distribution_d(d, m) * fmax(m.z, 0.0f); }
+static inline float distribution_ndf_pdf(Distribution d, float3 m) { return distribution_d(d, m) * fmax(m.z, 0.0f); }
 
-inline float2 distribution_ndf_inverse(Distribution d, float3 m) {
+static inline float2 distribution_ndf_inverse(Distribution d, float3 m) {
     float a2 = d.alpha * d.alpha;
     float t2 = (m.x * m.x + m.y * m.y) / fmax(m.z * m.z, 1e-30f);
     float u1 = d.kind == MF_GGX ? t2 / (a2 + t2) : -expm1(-t2 / a2);

@@ -3,7 +3,7 @@
 //
 // params: P_OREN_NAYAR_SIGMA (radians).
 
-inline float3 oren_nayar_eval(float3 rho, float sigma, float3 wo, float3 wi) {
+static inline float3 oren_nayar_eval(float3 rho, float sigma, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float s2 = sigma * sigma;
     float sin_o = sqrt(fmax(1.0f - wo.z * wo.z, 0.0f));
@@ -33,7 +33,7 @@ inline float3 oren_nayar_eval(float3 rho, float sigma, float3 wo, float3 wi) {
     return (single + dbl) * (M_1_PI_F * wi.z);
 }
 
-inline int oren_nayar_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+static inline int oren_nayar_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                                   float3* wi, float3* weight, float* pdf) {
     float3 w;
     float p;
@@ -45,10 +45,10 @@ inline int oren_nayar_lobe_sample(__global const GpuMaterial* m, float3 albedo, 
     *pdf = p;
     return 1;
 }
-inline float oren_nayar_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+static inline float oren_nayar_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     return lobe == 0 ? lambert_pdf(wo, wi) : 0.0f;
 }
-inline int oren_nayar_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+static inline int oren_nayar_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
                                    float2* u) {
     return lobe == 0 && lambert_inverse(wo, wi, u);
 }

@@ -9,7 +9,7 @@
 
 #define PLASTIC_TABLE_RES 64
 
-inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
+static inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
     x = clamp(x, 0.0f, 1.0f) * (float)(PLASTIC_TABLE_RES - 1);
     uint i = min((uint)x, (uint)(PLASTIC_TABLE_RES - 2));
     float w1 = x - (float)i;
@@ -17,18 +17,18 @@ inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
     return (1.0f - w1) * t[i] + w1 * t[i + 1];
 }
 
-inline float3 plastic_base(float3 rho, float r_int, int nonlinear) {
+static inline float3 plastic_base(float3 rho, float r_int, int nonlinear) {
     return nonlinear ? rho / (1.0f - rho * r_int) : rho / (1.0f - r_int);
 }
 
-inline float3 plastic_smooth_diffuse_eval(float3 rho, float eta, float fdr, int nonlinear, float3 wo, float3 wi) {
+static inline float3 plastic_smooth_diffuse_eval(float3 rho, float eta, float fdr, int nonlinear, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float fi = fresnel_dielectric_f(wo.z, eta);
     float fo = fresnel_dielectric_f(wi.z, eta);
     return plastic_base(rho, fdr, nonlinear) * ((1.0f - fi) * (1.0f - fo) * M_1_PI_F * wi.z / (eta * eta));
 }
 
-inline float3 plastic_rough_diffuse_eval(__global const GpuMaterial* m, float3 rho, float eta, int nonlinear,
+static inline float3 plastic_rough_diffuse_eval(__global const GpuMaterial* m, float3 rho, float eta, int nonlinear,
                                          float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float ti = plastic_transmittance(m, wo.z);
@@ -36,7 +36,7 @@ inline float3 plastic_rough_diffuse_eval(__global const GpuMaterial* m, float3 r
     return plastic_base(rho, m->params[P_PLASTIC_INT_REFLECTANCE], nonlinear) * (M_1_PI_F * wi.z * ti * to / (eta * eta));
 }
 
-inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 wi) {
+static inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return 0.0f;
     float3 h = normalize(wo + wi);
     float f = fresnel_dielectric_f(dot(wo, h), eta);
@@ -46,14 +46,14 @@ inline float plastic_coating_eval(Distribution d, float eta, float3 wo, float3 w
 // ---- the plastic material (Bsdf::lobe_* for Plastic): rough: lobe 0 coating, lobe 1 base;
 // smooth: lobe 0 base ----
 
-inline Distribution plastic_distribution(__global const GpuMaterial* m) {
+static inline Distribution plastic_distribution(__global const GpuMaterial* m) {
     return distribution_new(m->params[P_PLASTIC_DISTRIBUTION], m->params[P_PLASTIC_ALPHA]);
 }
-inline int plastic_rough(__global const GpuMaterial* m) { return m->params[P_PLASTIC_ALPHA] > 0.0f; }
-inline int plastic_is_coating(__global const GpuMaterial* m, uint lobe) { return plastic_rough(m) && lobe == 0; }
-inline int plastic_is_base(__global const GpuMaterial* m, uint lobe) { return lobe + 1 == m->lobes; }
+static inline int plastic_rough(__global const GpuMaterial* m) { return m->params[P_PLASTIC_ALPHA] > 0.0f; }
+static inline int plastic_is_coating(__global const GpuMaterial* m, uint lobe) { return plastic_rough(m) && lobe == 0; }
+static inline int plastic_is_base(__global const GpuMaterial* m, uint lobe) { return lobe + 1 == m->lobes; }
 
-inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho, uint lobe, float3 wo, float3 wi) {
+static inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho, uint lobe, float3 wo, float3 wi) {
     float eta = m->params[P_PLASTIC_ETA];
     if (plastic_is_coating(m, lobe))
         return mat_param3(m, P_PLASTIC_SPECULAR) * plastic_coating_eval(plastic_distribution(m), eta, wo, wi);
@@ -65,7 +65,7 @@ inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho, uint 
     return (float3)(0.0f);
 }
 
-inline int plastic_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
+static inline int plastic_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,
                                float3* wi, float3* weight, float* pdf) {
     float3 w;
     float p;
@@ -81,13 +81,13 @@ inline int plastic_lobe_sample(__global const GpuMaterial* m, float3 albedo, uin
     return 1;
 }
 
-inline float plastic_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
+static inline float plastic_lobe_pdf(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi) {
     if (plastic_is_coating(m, lobe)) return wo.z <= 0.0f ? 0.0f : dielectric_reflect_lobe_pdf(plastic_distribution(m), wo, wi);
     if (plastic_is_base(m, lobe)) return lambert_pdf(wo, wi);
     return 0.0f;
 }
 
-inline int plastic_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
+static inline int plastic_lobe_inverse(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float3 wi,
                                 float2* u) {
     if (plastic_is_coating(m, lobe)) return wo.z > 0.0f && dielectric_reflect_lobe_inverse(plastic_distribution(m), wo, wi, u);
     if (plastic_is_base(m, lobe)) return lambert_inverse(wo, wi, u);

@@ -8,8 +8,8 @@
 
 #define NPIX (RES * RES)
 
-inline float3 ld3(const float a[3]) { return (float3)(a[0], a[1], a[2]); }
-inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]); }
+static inline float3 ld3(const float a[3]) { return (float3)(a[0], a[1], a[2]); }
+static inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]); }
 
 typedef struct {
     float3 x, s, t, n, wo, hemi, albedo;
@@ -20,24 +20,24 @@ typedef struct {
     __global const GpuMaterial* m;
 } LobeQuery;
 
-inline float3 to_local(const LobeQuery* q, float3 v) { return (float3)(dot(v, q->s), dot(v, q->t), dot(v, q->n)); }
-inline float3 to_world(const LobeQuery* q, float3 v) { return q->s * v.x + q->t * v.y + q->n * v.z; }
+static inline float3 to_local(const LobeQuery* q, float3 v) { return (float3)(dot(v, q->s), dot(v, q->t), dot(v, q->n)); }
+static inline float3 to_world(const LobeQuery* q, float3 v) { return q->s * v.x + q->t * v.y + q->n * v.z; }
 
-inline float ray_epsilon(float3 p) { return 1e-4f * (1.0f + fmax(fabs(p.x), fmax(fabs(p.y), fabs(p.z)))); }
+static inline float ray_epsilon(float3 p) { return 1e-4f * (1.0f + fmax(fabs(p.x), fmax(fabs(p.y), fabs(p.z)))); }
 
-inline uint square_to_pixel(float2 sq) {
+static inline uint square_to_pixel(float2 sq) {
     int i = clamp((int)(sq.x * (float)RES), 0, RES - 1);
     int j = clamp((int)(sq.y * (float)RES), 0, RES - 1);
     return (uint)(j * RES + i);
 }
 
-inline float sphere_solid_angle(float r, float d) {
+static inline float sphere_solid_angle(float r, float d) {
     float s = fmin(r / d, 1.0f);
     return 2.0f * M_PI_F * s * s / (1.0f + sqrt(fmax(1.0f - s * s, 0.0f)));
 }
 
 // Direction and weight of pixel k (what setup_directions stores on the CPU). 0: no sample.
-inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight) {
+static inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight) {
     uint i = k % RES, j = k / RES;
     float2 sq = multi_jittered_at(i, j, RES, q->sub_col[j], q->sub_row[i], q->jitter);
     float2 u = square_to_polar_params(sq);
@@ -51,7 +51,7 @@ inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* weight)
     return 1;
 }
 
-inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
+static inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
     float3 c = gld3(node->center);
     float3 v = c - x;
     if (dot(v, hemi) < -node->radius) return 1;
@@ -73,7 +73,7 @@ inline int culled(__global const Node* node, float3 x, float3 hemi, float d) {
     return 0;
 }
 
-inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
+static inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
     float3 a = gld3(leaf->axis);
     return d < OVERHANG_RADII * leaf->radius && dot(x - gld3(leaf->center), a) < 0.0f
         && dot(hemi, a) > OVERHANG_FACING;
@@ -81,7 +81,7 @@ inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
 
 // Twin of buffer::clipped_away (with hierarchy::clip_distance / clip_direction_unnormalised):
 // h = point on the node's plane − centre.
-inline int clipped_away(__global const Node* node, float3 h, float slack) {
+static inline int clipped_away(__global const Node* node, float3 h, float slack) {
     uint f = node->flags;
     if ((f & NODE_CLIPPED) == 0u) return 0;
     float d = (float)((f >> 22) & 1023u) * (1.0f / 1023.0f) * node->radius + slack;
@@ -96,9 +96,9 @@ inline int clipped_away(__global const Node* node, float3 h, float slack) {
 }
 
 // Twins of hierarchy::has_box / unpack_box and buffer::box_span / boxed_away.
-inline int has_box(uint f) { return (f & NODE_CLIPPED) == 0u && (f >> 2) != 0u; }
+static inline int has_box(uint f) { return (f & NODE_CLIPPED) == 0u && (f >> 2) != 0u; }
 
-inline void unpack_box(__global const Node* node, float3* lo, float3* hi) {
+static inline void unpack_box(__global const Node* node, float3* lo, float3* hi) {
     uint f = node->flags;
     float step = 2.0f * node->radius / (float)BOX_STEPS;
     float3 c = gld3(node->center), r = (float3)(node->radius);
@@ -106,7 +106,7 @@ inline void unpack_box(__global const Node* node, float3* lo, float3* hi) {
     *hi = (c + r) - (float3)((float)((f >> 17) & BOX_STEPS), (float)((f >> 22) & BOX_STEPS), (float)((f >> 27) & BOX_STEPS)) * step;
 }
 
-inline float2 box_span(float3 lo, float3 hi, float3 x, float3 dir) {
+static inline float2 box_span(float3 lo, float3 hi, float3 x, float3 dir) {
     float3 d = select(dir, (float3)(1e-30f), fabs(dir) < (float3)(1e-30f));
     float3 a = (lo - x) / d, b = (hi - x) / d;
     float3 near = fmin(a, b), far = fmax(a, b);
@@ -115,7 +115,7 @@ inline float2 box_span(float3 lo, float3 hi, float3 x, float3 dir) {
 }
 
 // h = point on the node's plane − centre.
-inline int boxed_away(__global const Node* node, float3 h, float pad) {
+static inline int boxed_away(__global const Node* node, float3 h, float pad) {
     if (!has_box(node->flags)) return 0;
     float3 lo, hi;
     unpack_box(node, &lo, &hi);
@@ -123,7 +123,7 @@ inline int boxed_away(__global const Node* node, float3 h, float pad) {
     return any(q < lo - pad) || any(q > hi + pad);
 }
 
-inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
+static inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     float3 c = gld3(node->center);
     float3 v = c - x;
     float tc = dot(v, dir);
@@ -153,7 +153,7 @@ inline float coverage_depth(__global const Node* node, float3 x, float3 dir) {
     return span.x <= span.y ? clamp(tc, span.x, span.y) : INFINITY;
 }
 
-inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
+static inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
     float3 n = gld3(node->axis);
     float denom = dot(dir, n);
     if (fabs(denom) < 1e-8f) return INFINITY;
@@ -164,7 +164,7 @@ inline float ray_disc(__global const Node* node, float3 x, float3 dir) {
     return dot(p, p) <= node->radius * node->radius && !clipped_away(node, p, 0.0f) ? t : INFINITY;
 }
 
-inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
+static inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
     float s = fmin(sin_beta, 1.0f);
     float c = sqrt(fmax(1.0f - s * s, 0.0f));
     // Same basis as Frame::from_normal (Duff et al.).
@@ -182,7 +182,7 @@ inline float rim_pdf_max(const LobeQuery* q, float3 wl, float sin_beta) {
 }
 
 // The view line nearest direction d (cover.rs nearest_view): the first of equals in table order.
-inline uint nearest_view(float3 d) {
+static inline uint nearest_view(float3 d) {
     float3 a = fabs(d);
     int px = d.x >= 0.0f, py = d.y >= 0.0f, pz = d.z >= 0.0f;
     float best = a.x, c;
@@ -199,7 +199,7 @@ inline uint nearest_view(float3 d) {
 
 // Whether cover mask `mask` of view line `line` covers offset m (from the node's centre to the
 // pixel ray's closest approach); scale = MASK_SIDE / 2r (cover.rs MaskView::covers).
-inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
+static inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
     float3 s = (float3)(VIEW_FRAMES[line][3], VIEW_FRAMES[line][4], VIEW_FRAMES[line][5]);
     float3 t = (float3)(VIEW_FRAMES[line][6], VIEW_FRAMES[line][7], VIEW_FRAMES[line][8]);
     float half_side = (float)MASK_SIDE * 0.5f;
@@ -211,7 +211,7 @@ inline int mask_covers(ulong mask, uint line, float3 m, float scale) {
 // The depth a pixel keeps when node i, met at depth t by the ray x + t·dir, takes it from node
 // `shown` (met at depth d), or INFINITY when it does not: nearer beyond the tie margin, or within
 // it with its centre nearer the hit, keeping the nearer depth (buffer.rs claimed_depth).
-inline float claimed_depth(__global const Node* nodes, uint i, float t, float3 x, float3 dir,
+static inline float claimed_depth(__global const Node* nodes, uint i, float t, float3 x, float3 dir,
                            float d, uint shown) {
     if (t < d * DEPTH_TIE) return t;
     if (t * DEPTH_TIE >= d || shown == NO_NODE) return INFINITY;
@@ -231,7 +231,7 @@ inline float claimed_depth(__global const Node* nodes, uint i, float t, float3 x
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
 // address spaces, since OpenCL C 1.2 has no generic pointers.
 #define DEFINE_GATHER(NAME, AS)                                                                       \
-inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint use_masks,        \
+static inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint use_masks, \
                    uint leaves,                                                                      \
                    const LobeQuery* q, float threshold,                                              \
                    AS float* depth, AS uint* index, uint* visits_out) {                              \
@@ -331,7 +331,7 @@ inline float3 NAME(__global const Node* nodes, __global const ulong* masks, uint
 DEFINE_GATHER(gather_private, __private)
 DEFINE_GATHER(gather_local, __local)
 
-inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMaterial* mats) {
+static inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMaterial* mats) {
     LobeQuery q;
     q.x = gld3(t->x); q.s = gld3(t->s); q.t = gld3(t->t); q.n = gld3(t->n);
     q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo);

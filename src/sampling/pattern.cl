@@ -1,6 +1,6 @@
 // OpenCL twins of sampling/pattern.rs (same names, same integer steps): micro-buffer pixel samples.
 
-inline uint scramble(uint x, uint mask, uint seed) {
+static inline uint scramble(uint x, uint mask, uint seed) {
     x ^= seed & mask;
     x = (x * 0x2545f491u) & mask;
     x ^= x >> 1;
@@ -13,7 +13,7 @@ inline uint scramble(uint x, uint mask, uint seed) {
     return x;
 }
 
-inline uint permute(uint i, uint len, uint seed) {
+static inline uint permute(uint i, uint len, uint seed) {
     if (len <= 1u) return 0u;
     uint mask = 0xffffffffu >> clz(len - 1u);
     uint x = i;
@@ -22,15 +22,15 @@ inline uint permute(uint i, uint len, uint seed) {
 }
 
 // Seeds of the two permutations (sub-columns along rows, sub-rows along columns).
-inline uint pattern_seed_x(uint seed) { return seed; }
-inline uint pattern_seed_y(uint seed) { return rotate(seed, 16u) ^ 0x68e31da5u; }
+static inline uint pattern_seed_x(uint seed) { return seed; }
+static inline uint pattern_seed_y(uint seed) { return rotate(seed, 16u) ^ 0x68e31da5u; }
 
 // Sample of cell (i, j) given its sub-column (permute(j)) and sub-row (permute(i)).
-inline float2 multi_jittered_at(uint i, uint j, uint n, uint sub_col, uint sub_row, float2 jitter) {
+static inline float2 multi_jittered_at(uint i, uint j, uint n, uint sub_col, uint sub_row, float2 jitter) {
     float nn = (float)(n * n);
     return (float2)(((float)(i * n + sub_col) + jitter.x) / nn, ((float)(j * n + sub_row) + jitter.y) / nn);
 }
 
-inline float2 multi_jittered(uint i, uint j, uint n, uint seed, float2 jitter) {
+static inline float2 multi_jittered(uint i, uint j, uint n, uint seed, float2 jitter) {
     return multi_jittered_at(i, j, n, permute(j, n, pattern_seed_x(seed)), permute(i, n, pattern_seed_y(seed)), jitter);
 }
