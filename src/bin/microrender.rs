@@ -645,6 +645,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         return Err(Usage("--camera-from and --camera-to must differ".into()).into());
     }
     let mut prepared: Option<Prepared> = None;
+    let mut pending: PendingWrite = None;
     let mut warned = std::collections::HashSet::new();
     for &(number, time) in &frames {
         let t0 = Instant::now();
@@ -667,12 +668,28 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         if let (Some(n), Some(t)) = (number, time) {
             eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
         }
-        let code = render_frame(&a, &sc, &mut prepared, &frame_out, t_load)?;
-        if code != 0 {
-            return Ok(code);
+        let writer = a.frames.is_some().then_some(&mut pending);
+        let code = render_frame(&a, &sc, &mut prepared, &frame_out, t_load, writer);
+        if !matches!(code, Ok(0)) {
+            finish_write(&mut pending)?;
+            return code;
         }
     }
+    finish_write(&mut pending)?;
     Ok(0)
+}
+
+/// An animation frame's image being written while the next frame renders (the PNG encoder
+/// runs on one core, a few tenths of a second at 1080p, while the GPU waits otherwise).
+type PendingWrite = Option<std::thread::JoinHandle<microrender::Result<()>>>;
+
+/// Waits for the image being written, with its error (which names the file).
+fn finish_write(pending: &mut PendingWrite) -> Result<()> {
+    if let Some(h) = pending.take() {
+        h.join()
+            .map_err(|_| anyhow::anyhow!("the image writer thread panicked"))??;
+    }
+    Ok(())
 }
 
 /// The scene of one frame, with the command line's film and camera overrides applied and
@@ -738,6 +755,7 @@ fn render_frame(
     prepared: &mut Option<Prepared>,
     out: &Path,
     t_load: f64,
+    writer: Option<&mut PendingWrite>,
 ) -> Result<i32> {
     let integrator = a
         .integrator
@@ -927,7 +945,18 @@ fn render_frame(
             .into());
         }
     };
-    film::write_image(out, w, h, &result.film.pixels())?;
+    match writer {
+        // A finished animation frame is written beside the next frame's render; an interrupted
+        // one before the run stops.
+        Some(pending) if result.complete() => {
+            finish_write(pending)?;
+            let (out, pixels) = (out.to_path_buf(), result.film.pixels());
+            *pending = Some(std::thread::spawn(move || {
+                film::write_image(&out, w, h, &pixels)
+            }));
+        }
+        _ => film::write_image(out, w, h, &result.film.pixels())?,
+    }
     if result.film.non_finite > 0 {
         eprintln!(
             "warning: {} of {} samples were NaN or infinite and were dropped (their pixels keep \
