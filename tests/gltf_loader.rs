@@ -1209,6 +1209,8 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         &["--frames", "1..x"],
         &["--frames", "0..2", "--time", "1"],
         &["--frames", "0..1", "--fps", "0"],
+        &["--time", "1", "--fps", "12"],
+        &["--frames", "0..1000", "--fps", "1e-40"],
     ] {
         let mut args = vec!["render", scene.to_str().unwrap(), "-o", "/tmp/x_#.png"];
         args.extend(bad);

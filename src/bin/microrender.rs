@@ -117,9 +117,9 @@ struct RenderArgs {
     /// every frame; a frame whose meshes, lights or materials changed rebuilds them.
     #[arg(long, value_name = "FIRST..LAST")]
     frames: Option<String>,
-    /// Frames per second of --frames.
-    #[arg(long, default_value_t = 24.0)]
-    fps: f32,
+    /// Frames per second of --frames (default 24).
+    #[arg(long)]
+    fps: Option<f32>,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
     /// written when the file does not exist; another run's cache is refused (delete it).
     #[arg(long, value_name = "FILE")]
@@ -568,8 +568,9 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             if a.time.is_some() {
                 return Err(Usage("--frames and --time exclude each other".into()).into());
             }
-            if !(a.fps > 0.0 && a.fps.is_finite()) {
-                return Err(Usage(format!("--fps {} must be a positive number", a.fps)).into());
+            let fps = a.fps.unwrap_or(24.0);
+            if !(fps > 0.0 && fps.is_finite()) {
+                return Err(Usage(format!("--fps {fps} must be a positive number")).into());
             }
             if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
                 return Err(Usage(
@@ -578,16 +579,22 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 .into());
             }
             let (first, last) = parse_frames(range)?;
-            (first..=last)
-                .map(|f| (Some(f), Some((f as f64 / a.fps as f64) as f32)))
-                .collect()
+            let time = |f: u32| (f as f64 / fps as f64) as f32;
+            if !time(last).is_finite() {
+                return Err(Usage(format!(
+                    "--frames {range} at --fps {fps}: frame {last}'s time is not a finite number of seconds"
+                ))
+                .into());
+            }
+            (first..=last).map(|f| (Some(f), Some(time(f)))).collect()
         }
-        None => vec![(None, a.time)],
+        None => {
+            if a.fps.is_some() {
+                return Err(Usage("--fps applies to --frames".into()).into());
+            }
+            vec![(None, a.time)]
+        }
     };
-    // Before anything is rendered: an unwritable output would lose the whole render.
-    for (number, _) in &frames {
-        film::check_output_path(&number.map_or(out.clone(), |n| film::frame_path(&out, n)))?;
-    }
     // The debug flags' syntax, before the photon pass (their film range once the scene is read).
     if let Some(v) = a.debug_view.as_deref().filter(|v| *v != "points") {
         return Err(Usage(format!("--debug-view: unknown view '{v}' (points)")).into());
@@ -644,10 +651,27 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     if opts.camera_from.is_some() && opts.camera_from == opts.camera_to {
         return Err(Usage("--camera-from and --camera-to must differ".into()).into());
     }
+    // Before anything is rendered: an unwritable output would lose the whole render. Frames
+    // differ only in their number, so the first frame's file stands for all.
+    let frame_out = |number: Option<u32>| number.map_or(out.clone(), |n| film::frame_path(&out, n));
+    film::check_output_path(&frame_out(frames[0].0))?;
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
     let mut warned = std::collections::HashSet::new();
     for &(number, time) in &frames {
+        if render::cancelled() {
+            // Ctrl-C between frames: the frames before are whole (and written), none is begun.
+            finish_write(&mut pending)?;
+            eprintln!(
+                "interrupted: stopped before frame {}",
+                number.unwrap_or_default()
+            );
+            return Ok(130);
+        }
+        let frame_out = frame_out(number);
+        if let (Some(n), Some(t)) = (number, time) {
+            eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
+        }
         let t0 = Instant::now();
         let opts = LoadOptions {
             time,
@@ -664,12 +688,16 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             ))
             .into());
         }
-        let frame_out = number.map_or(out.clone(), |n| film::frame_path(&out, n));
-        if let (Some(n), Some(t)) = (number, time) {
-            eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
-        }
         let writer = a.frames.is_some().then_some(&mut pending);
-        let code = render_frame(&a, &sc, &mut prepared, &frame_out, t_load, writer);
+        let code = render_frame(
+            &a,
+            &sc,
+            &mut prepared,
+            &frame_out,
+            t_load,
+            writer,
+            &mut warned,
+        );
         if !matches!(code, Ok(0)) {
             finish_write(&mut pending)?;
             return code;
@@ -682,6 +710,27 @@ fn run_render(a: RenderArgs) -> Result<i32> {
 /// An animation frame's image being written while the next frame renders (the PNG encoder
 /// runs on one core, a few tenths of a second at 1080p, while the GPU waits otherwise).
 type PendingWrite = Option<std::thread::JoinHandle<microrender::Result<()>>>;
+
+/// Writes the image under a temporary name beside `out` and renames it into place, so that a
+/// second Ctrl-C (which exits at once) cannot leave a frame half written under its own name.
+fn write_image_whole(
+    out: &Path,
+    w: u32,
+    h: u32,
+    pixels: &[microrender::math::Rgb],
+) -> microrender::Result<()> {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let part = out.with_file_name(format!(".{name}.part.{ext}"));
+    film::write_image(&part, w, h, pixels)?;
+    std::fs::rename(&part, out).map_err(|e| microrender::Error::io(out, e))
+}
 
 /// Waits for the image being written, with its error (which names the file).
 fn finish_write(pending: &mut PendingWrite) -> Result<()> {
@@ -756,13 +805,20 @@ fn render_frame(
     out: &Path,
     t_load: f64,
     writer: Option<&mut PendingWrite>,
+    warned: &mut std::collections::HashSet<String>,
 ) -> Result<i32> {
     let integrator = a
         .integrator
         .clone()
         .or(sc.integrator.kind.clone())
         .unwrap_or_else(|| "photon".into());
-    let scene_hash = cache::scene_hash(sc);
+    // Only an animation's later frames compare it (a single render needs no hash: 0.2 s for the
+    // living room's arenas).
+    let scene_hash = if a.frames.is_some() {
+        cache::scene_hash(sc)
+    } else {
+        0
+    };
     let first_build = prepared.is_none();
     let reuse = prepared
         .as_ref()
@@ -774,7 +830,8 @@ fn render_frame(
         summary.push(format!("bvh {:.2}s", t1.elapsed().as_secs_f64()));
         if !first_build {
             eprintln!(
-                "the scene's meshes, lights or materials changed: rebuilding its BVH and maps"
+                "the scene's meshes, lights or materials changed: rebuilding its BVH, maps and \
+                 hierarchy (in memory: the caches hold the first frame's scene)"
             );
         }
         *prepared = Some(Prepared {
@@ -867,6 +924,7 @@ fn render_frame(
                     &scene_origin,
                     &cli_params,
                     first_build,
+                    warned,
                 )?;
                 match built {
                     Ok(p) => {
@@ -949,11 +1007,13 @@ fn render_frame(
         // A finished animation frame is written beside the next frame's render; an interrupted
         // one before the run stops.
         Some(pending) if result.complete() => {
-            finish_write(pending)?;
+            let previous = pending.take();
             let (out, pixels) = (out.to_path_buf(), result.film.pixels());
             *pending = Some(std::thread::spawn(move || {
-                film::write_image(&out, w, h, &pixels)
+                write_image_whole(&out, w, h, &pixels)
             }));
+            // The previous frame's write error, after this frame's write has begun.
+            finish_write(&mut { previous })?;
         }
         _ => film::write_image(out, w, h, &result.film.pixels())?,
     }
@@ -991,6 +1051,7 @@ fn render_frame(
 
 /// The photon integrator's settings, maps and final gather for `sc`; `Err(exit code)` when
 /// interrupted before an image could come of them. Caches are used when `use_caches`.
+#[allow(clippy::too_many_arguments)]
 fn build_photon(
     a: &RenderArgs,
     sc: &scene::Scene,
@@ -999,7 +1060,14 @@ fn build_photon(
     scene_origin: &str,
     cli_params: &[(String, String)],
     use_caches: bool,
+    warned: &mut std::collections::HashSet<String>,
 ) -> Result<std::result::Result<PhotonPrepared, i32>> {
+    // A rebuilt animation frame would repeat them.
+    let mut warn = |w: &str| {
+        if warned.insert(w.to_string()) {
+            eprintln!("warning: {w}");
+        }
+    };
     // Command-line mistakes are usage errors (exit 2), checked before any work.
     let mut check = Params::defaults("photon")?;
     check
@@ -1008,7 +1076,7 @@ fn build_photon(
     let (settings, params) =
         PhotonSettings::resolve_for(sc, scene_params, scene_origin, cli_params)?;
     for w in &params.warnings {
-        eprintln!("warning: {w}");
+        warn(w);
     }
     if a.micro_cache.is_some()
         && settings.final_gather_method != microrender::photon::GatherMethod::Micro
@@ -1098,8 +1166,13 @@ fn build_photon(
     let cache_file = micro_cache.filter(|f| f.exists());
     if micro && settings.final_gather && !a.quiet && cache_file.is_none() {
         eprintln!(
-            "building the point hierarchy (diffuse leaves lit by {} rays each; --micro-cache keeps it)…",
-            settings.micro.leaf_rays
+            "building the point hierarchy (diffuse leaves lit by {} rays each{})…",
+            settings.micro.leaf_rays,
+            if use_caches {
+                "; --micro-cache keeps it"
+            } else {
+                ""
+            }
         );
     }
     let gather = match (micro_cache, settings.final_gather_method) {
@@ -1141,8 +1214,8 @@ fn build_photon(
         eprintln!("interrupted while building the point hierarchy: no image written");
         return Ok(Err(130));
     }
-    for n in notes {
-        eprintln!("warning: {n}");
+    for n in &notes {
+        warn(n);
     }
     let st = &maps.stats;
     if st.from_cache {

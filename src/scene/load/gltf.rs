@@ -1172,11 +1172,11 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             }
             if span.is_some_and(|(a, b)| t < a || t > b) {
                 ctx.warn(format!(
-                    "--time {t} lies outside the animations{keys}: the nearest keys hold"
+                    "time {t} s lies outside the animations{keys}: the nearest keys hold"
                 ));
             }
         }
-        Some(t) => ctx.warn(format!("--time {t}: the file has no animations")),
+        Some(_) => ctx.warn("the file has no animations: --time and --frames pose nothing"),
         None if animations > 0 => ctx.warn(format!(
             "{animations} animation(s){keys} not played: the nodes are rendered as they stand (--time SECONDS poses them)"
         )),
