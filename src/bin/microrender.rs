@@ -658,57 +658,62 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
     let mut warned = std::collections::HashSet::new();
-    for &(number, time) in &frames {
-        if render::cancelled() {
-            // Ctrl-C between frames: the frames before are whole (and written), none is begun.
-            finish_write(&mut pending)?;
-            eprintln!(
-                "interrupted: stopped before frame {}",
-                number.unwrap_or_default()
+    // Every way out of the loop, errors included, waits for the frame being written.
+    let mut frames_loop = || -> Result<i32> {
+        for &(number, time) in &frames {
+            if render::cancelled() {
+                // Ctrl-C between frames: the frames before are whole (and written), none is begun.
+                eprintln!(
+                    "interrupted: stopped before frame {}",
+                    number.unwrap_or_default()
+                );
+                return Ok(130);
+            }
+            let frame_out = frame_out(number);
+            if let (Some(n), Some(t)) = (number, time) {
+                eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
+            }
+            let t0 = Instant::now();
+            let opts = LoadOptions {
+                time,
+                ..opts.clone()
+            };
+            let sc = load_scene(&a, &opts, &mut warned)?;
+            let t_load = t0.elapsed().as_secs_f64();
+            if let Some((x, y)) =
+                debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height)
+            {
+                return Err(Usage(format!(
+                    "--debug-microbuffer {x},{y}: outside the {}x{} film",
+                    sc.film.width, sc.film.height
+                ))
+                .into());
+            }
+            let writer = a.frames.is_some().then_some(&mut pending);
+            let code = render_frame(
+                &a,
+                &sc,
+                &mut prepared,
+                &frame_out,
+                t_load,
+                writer,
+                &mut warned,
             );
-            return Ok(130);
+            if !matches!(code, Ok(0)) {
+                return code;
+            }
         }
-        let frame_out = frame_out(number);
-        if let (Some(n), Some(t)) = (number, time) {
-            eprintln!("frame {n} (t = {t} s) → {}", frame_out.display());
-        }
-        let t0 = Instant::now();
-        let opts = LoadOptions {
-            time,
-            ..opts.clone()
-        };
-        let sc = load_scene(&a, &opts, &mut warned)?;
-        let t_load = t0.elapsed().as_secs_f64();
-        if let Some((x, y)) =
-            debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height)
-        {
-            return Err(Usage(format!(
-                "--debug-microbuffer {x},{y}: outside the {}x{} film",
-                sc.film.width, sc.film.height
-            ))
-            .into());
-        }
-        let writer = a.frames.is_some().then_some(&mut pending);
-        let code = render_frame(
-            &a,
-            &sc,
-            &mut prepared,
-            &frame_out,
-            t_load,
-            writer,
-            &mut warned,
-        );
-        if !matches!(code, Ok(0)) {
-            finish_write(&mut pending)?;
-            return code;
-        }
-    }
-    finish_write(&mut pending)?;
-    Ok(0)
+        Ok(0)
+    };
+    let code = frames_loop();
+    let written = finish_write(&mut pending);
+    let code = code?;
+    written?;
+    Ok(code)
 }
 
 /// An animation frame's image being written while the next frame renders (the PNG encoder
-/// runs on one core, a few tenths of a second at 1080p, while the GPU waits otherwise).
+/// runs on one core, about 0.1 s at 1080p, while the GPU waits otherwise).
 type PendingWrite = Option<std::thread::JoinHandle<microrender::Result<()>>>;
 
 /// Writes the image under a temporary name beside `out` and renames it into place, so that a
