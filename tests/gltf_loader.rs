@@ -340,7 +340,7 @@ fn metallic_roughness_uvs_and_punctual_lights_convert_as_documented() {
     let lights = json!([
         {"translation": [0, 0, 2], "extensions": {"KHR_lights_punctual": {"light": 0}}},
         // Rotated 90° about x: its −z points along +y.
-        {"rotation": [0.7071068, 0.0, 0.0, 0.7071068], "extensions": {"KHR_lights_punctual": {"light": 1}}},
+        {"rotation": [std::f32::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f32::consts::FRAC_1_SQRT_2], "extensions": {"KHR_lights_punctual": {"light": 1}}},
         {"translation": [1, 2, 3], "extensions": {"KHR_lights_punctual": {"light": 2}}},
         {"translation": [0, 0, 5], "children": [5]},
         {"translation": [1, 0, 0], "camera": 0}

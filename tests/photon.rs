@@ -763,22 +763,22 @@ fn deterministic_across_thread_counts() {
     assert_eq!(i1, i2);
 }
 
+/// A small CPU micro gather: the determinism tests' settings.
+const SMALL_CPU_MICRO: [(&str, &str); 5] = [
+    ("diffuse_photons", "20000"),
+    ("final_gather_method", "micro"),
+    ("device", "cpu"),
+    ("micro_points", "20000"),
+    ("micro_resolution", "8"),
+];
+
 /// The micro gather's image (points, hierarchy build, leaf lighting and gather, all inside each
 /// pool) is bit-identical with 1, 2 and 7 threads. 20000 points: the build splits in parallel
 /// above 8192.
 #[test]
 fn micro_gather_deterministic_across_thread_counts() {
     let scene = small_cornell(16, 1);
-    let s = settings(
-        &scene,
-        &[
-            ("diffuse_photons", "20000"),
-            ("final_gather_method", "micro"),
-            ("device", "cpu"),
-            ("micro_points", "20000"),
-            ("micro_resolution", "8"),
-        ],
-    );
+    let s = settings(&scene, &SMALL_CPU_MICRO);
     let (_, one) = maps_and_image_bits(&scene, &s, 1);
     assert!(
         one.iter()
@@ -1129,16 +1129,7 @@ fn no_hierarchy_is_built_when_nothing_gathers() {
 fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
     // 80×80 in 16×16 tiles: 25 tiles, in slices that start at a tile per thread.
     let scene = small_cornell(80, 1);
-    let s = settings(
-        &scene,
-        &[
-            ("diffuse_photons", "20000"),
-            ("final_gather_method", "micro"),
-            ("device", "cpu"),
-            ("micro_points", "20000"),
-            ("micro_resolution", "8"),
-        ],
-    );
+    let s = settings(&scene, &SMALL_CPU_MICRO);
     let maps = build_maps(&scene, &s, 3);
     with_integrator(&scene, &s, &maps, |pi| {
         assert!(!pi.gather.runs_on_gpus());

@@ -21,7 +21,8 @@ for line in open(obj):
 # The light: corner (-10, 15.6, -3), edges (20, 0, 0) and (0, 0, 6), facing down.
 base = len(verts)
 verts += [(-10, 15.6, -3), (10, 15.6, -3), (10, 15.6, 3), (-10, 15.6, 3)]
-light = [(base, base + 1, base + 2), (base, base + 2, base + 3)]  # normal (0, -1, 0)? check below
+# Wound so that the normal faces down (−y): flipped if the cross product points up.
+light = [(base, base + 1, base + 2), (base, base + 2, base + 3)]
 e1 = [verts[base + 1][i] - verts[base][i] for i in range(3)]
 e2 = [verts[base + 2][i] - verts[base][i] for i in range(3)]
 ny = e1[2] * e2[0] - e1[0] * e2[2]
