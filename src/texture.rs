@@ -6,7 +6,9 @@
 use crate::error::{Error, Result};
 use crate::math::Rgb;
 use glam::Vec2;
+use std::collections::HashMap;
 use std::path::Path;
+use std::sync::{Arc, Mutex, OnceLock};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Image {
@@ -15,6 +17,10 @@ pub struct Image {
     /// Row-major, row 0 at the top, linear RGB.
     pub rgb: Vec<Rgb>,
     pub alpha: Option<Vec<f32>>,
+    /// The content's hash, computed once ([`crate::photon::cache::scene_hash`]): an animation's
+    /// frames share their decoded images ([`ImageCache`]) and so hash their texels only once.
+    #[serde(skip)]
+    pub(crate) digest: OnceLock<u64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -68,13 +74,19 @@ const HALF_MAX: f32 = 65504.0;
 pub const MAX_TEXELS: usize = 1 << 28;
 
 impl Image {
-    pub fn constant(c: Rgb) -> Self {
+    pub fn new(width: usize, height: usize, rgb: Vec<Rgb>, alpha: Option<Vec<f32>>) -> Self {
+        debug_assert_eq!(rgb.len(), width * height);
         Image {
-            width: 1,
-            height: 1,
-            rgb: vec![c],
-            alpha: None,
+            width,
+            height,
+            rgb,
+            alpha,
+            digest: OnceLock::new(),
         }
+    }
+
+    pub fn constant(c: Rgb) -> Self {
+        Image::new(1, 1, vec![c], None)
     }
 
     /// Loads PNG, JPEG, TGA, TIFF, HDR, EXR. Float formats are linear whatever `cs` says.
@@ -162,12 +174,7 @@ impl Image {
                 msg: format!("{non_finite} of {} texels are NaN or −∞", w * h),
             });
         }
-        Ok(Image {
-            width: w,
-            height: h,
-            rgb,
-            alpha: has_alpha.then_some(alpha),
-        })
+        Ok(Image::new(w, h, rgb, has_alpha.then_some(alpha)))
     }
 
     fn texel(&self, x: i64, y: i64) -> usize {
@@ -239,6 +246,74 @@ impl Image {
     }
 }
 
+/// Decoded images kept across the loads of one run, so that an animation's frames, each of which
+/// reads its glTF again, decode every texture once (and hash its texels once, see
+/// [`Image::digest`]). Cloning shares the cache. A file's entry is keyed by its path, size and
+/// modification time, so a texture rewritten during the run is read again; an embedded image's by
+/// a hash of its encoded bytes.
+#[derive(Clone, Debug, Default)]
+pub struct ImageCache {
+    images: Arc<Mutex<HashMap<String, Arc<Image>>>>,
+    reused: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl ImageCache {
+    /// The cached image under `key`, or the one `make` returns, which is then kept.
+    pub fn get_or_make(
+        &self,
+        key: String,
+        make: impl FnOnce() -> Result<Image>,
+    ) -> Result<Arc<Image>> {
+        if let Some(img) = self.lock().get(&key) {
+            self.reused
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return Ok(img.clone());
+        }
+        // Decoded without the lock: loaders are free to run side by side.
+        let img = Arc::new(make()?);
+        self.lock().insert(key, img.clone());
+        Ok(img)
+    }
+
+    /// Loads the image file `path` ([`Image::load`]) through the cache.
+    pub fn load(&self, path: &Path, cs: ColorSpace) -> Result<Arc<Image>> {
+        let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+        let stamp = meta.modified().ok();
+        let key = format!("file {cs:?} {} {stamp:?} {}", meta.len(), path.display());
+        self.get_or_make(key, || Image::load(path, cs))
+    }
+
+    /// Decodes encoded image bytes ([`Image::decode`]) through the cache.
+    pub fn decode(&self, bytes: &[u8], path: &Path, cs: ColorSpace) -> Result<Arc<Image>> {
+        let key = format!(
+            "bytes {cs:?} {} {:016x} {}",
+            bytes.len(),
+            crate::photon::cache::bytes_hash(bytes),
+            path.display()
+        );
+        self.get_or_make(key, || Image::decode(bytes, path, cs))
+    }
+
+    /// How many requests the cache has answered with an image it held.
+    pub fn reused(&self) -> usize {
+        self.reused.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// How many images the cache holds.
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Image>>> {
+        // A loader that panicked mid-insert leaves a whole map behind: entries go in whole.
+        self.images.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
 /// Opacity of alpha `a`: itself, or with a `cutoff` (glTF `MASK`) 1 where it reaches the cutoff
 /// and 0 below.
 pub fn alpha_coverage(a: f32, cutoff: Option<f32>) -> f32 {
@@ -262,7 +337,7 @@ pub enum Tex {
 }
 
 impl Tex {
-    pub fn eval(&self, images: &[Image], uv: Vec2) -> Rgb {
+    pub fn eval(&self, images: &[Arc<Image>], uv: Vec2) -> Rgb {
         match *self {
             Tex::Const(c) => c,
             Tex::Image { id, scale } => images[id as usize].eval(uv) * scale,
@@ -272,7 +347,7 @@ impl Tex {
         }
     }
     /// Mean value over the texture (power estimates, photon flux checks).
-    pub fn mean(&self, images: &[Image]) -> Rgb {
+    pub fn mean(&self, images: &[Arc<Image>]) -> Rgb {
         match *self {
             Tex::Const(c) => c,
             Tex::Image { id, scale } => images[id as usize].mean() * scale,

@@ -1133,6 +1133,14 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         d["animations"][0]["channels"].as_array_mut().unwrap().pop();
     });
     let moving = animated_doc([0.0, 2.0], lit);
+    // Textured (a file and an embedded metallic-roughness map of varying metal): the frames
+    // after the first take the images the first decoded.
+    std::fs::write(dir.join("base.png"), png_2x2()).unwrap();
+    let textured = animated_doc([0.0, 2.0], |d| {
+        lit(d);
+        d["animations"][0]["channels"].as_array_mut().unwrap().pop();
+        textured_material(d, "base.png");
+    });
     let common = [
         "--fps",
         "1",
@@ -1154,7 +1162,11 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         "2",
         "-q",
     ];
-    for (name, doc, rebuilds) in [("camera", camera_only, false), ("mesh", moving, true)] {
+    for (name, doc, rebuilds) in [
+        ("camera", camera_only, false),
+        ("mesh", moving, true),
+        ("textured", textured, false),
+    ] {
         let scene = dir.join(format!("{name}.gltf"));
         std::fs::write(&scene, serde_json::to_vec(&doc).unwrap()).unwrap();
         let scene = scene.to_str().unwrap();
@@ -1176,6 +1188,11 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
             "{err}"
         );
         assert_eq!(err.contains("changed: rebuilding"), rebuilds, "{err}");
+        assert_eq!(
+            err.contains("(3 images already decoded)"),
+            name == "textured",
+            "{err}"
+        );
         for frame in [0, 1] {
             let single = dir.join(format!("{name}_single_{frame}.exr"));
             let t = frame.to_string();
@@ -1217,6 +1234,56 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         let (code, err) = microrender_cli(&args);
         assert_eq!(code, 2, "{bad:?}: {err}");
     }
+}
+
+/// Gives the document's material a base colour texture from the file `base` (beside the
+/// document) and an embedded metallic-roughness map whose metal (blue) varies.
+fn textured_material(d: &mut Value, base: &str) {
+    let mr = png(2, 1, vec![0, 255, 0, 0, 128, 255]);
+    d["images"] = json!([
+        {"uri": base},
+        {"uri": format!("data:image/png;base64,{}", b64(&mr))}
+    ]);
+    d["textures"] = json!([{"source": 0}, {"source": 1}]);
+    d["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+    d["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"] = json!({"index": 1});
+}
+
+/// Loads that share their options share an image cache (`--frames`): a second load takes the
+/// first one's decoded images, the metal weights derived from them included, and its scene hash
+/// is the same; a texture file rewritten in between is read again.
+#[test]
+fn loads_with_shared_options_decode_each_image_once() {
+    let dir = tmpdir("imgcache");
+    std::fs::write(dir.join("base.png"), png_2x2()).unwrap();
+    let (doc, _) = minimal(json!([]), |d| textured_material(d, "base.png"));
+    let p = dir.join("scene.gltf");
+    std::fs::write(&p, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let opts = LoadOptions::default();
+    let a = load(&p, &opts).unwrap();
+    assert_eq!(
+        a.images.len(),
+        3,
+        "base colour, metallic-roughness, metal weight"
+    );
+    assert_eq!(opts.images.reused(), 0);
+    let b = load(&p, &opts.clone()).unwrap();
+    assert_eq!(opts.images.reused(), 3);
+    for (x, y) in a.images.iter().zip(&b.images) {
+        assert!(std::sync::Arc::ptr_eq(x, y));
+    }
+    let hash = microrender::photon::cache::scene_hash;
+    assert_eq!(hash(&a), hash(&b));
+    // Without the shared cache: decoded anew, the same hash.
+    let fresh = load(&p, &LoadOptions::default()).unwrap();
+    assert!(!std::sync::Arc::ptr_eq(&a.images[0], &fresh.images[0]));
+    assert_eq!(hash(&a), hash(&fresh));
+    // The base colour rewritten (another size): read again, and the hash follows it.
+    std::fs::write(dir.join("base.png"), png(1, 1, vec![10, 20, 30])).unwrap();
+    let c = load(&p, &opts).unwrap();
+    assert_eq!((c.images[0].width, c.images[0].height), (1, 1));
+    assert_ne!(hash(&a), hash(&c));
+    assert!(std::sync::Arc::ptr_eq(&a.images[1], &c.images[1]));
 }
 
 fn load_at(doc: &Value, name: &str, time: Option<f32>) -> microrender::Result<Scene> {

@@ -627,6 +627,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .transpose()?,
         fov: a.fov,
         time: a.time,
+        images: Default::default(),
     };
     let flag = if a.frames.is_some() {
         "--frames"
@@ -678,8 +679,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 time,
                 ..opts.clone()
             };
+            let reused_before = opts.images.reused();
             let sc = load_scene(&a, &opts, &mut warned)?;
-            let t_load = t0.elapsed().as_secs_f64();
+            let mut load = format!("load {:.2}s", t0.elapsed().as_secs_f64());
+            match opts.images.reused() - reused_before {
+                0 => {}
+                1 => load += " (1 image already decoded)",
+                n => load += &format!(" ({n} images already decoded)"),
+            }
             if let Some((x, y)) =
                 debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height)
             {
@@ -695,7 +702,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 &sc,
                 &mut prepared,
                 &frame_out,
-                t_load,
+                load,
                 writer,
                 &mut warned,
             );
@@ -808,7 +815,7 @@ fn render_frame(
     sc: &scene::Scene,
     prepared: &mut Option<Prepared>,
     out: &Path,
-    t_load: f64,
+    load: String,
     writer: Option<&mut PendingWrite>,
     warned: &mut std::collections::HashSet<String>,
 ) -> Result<i32> {
@@ -828,7 +835,7 @@ fn render_frame(
     let reuse = prepared
         .as_ref()
         .is_some_and(|p| p.scene_hash == scene_hash);
-    let mut summary = vec![format!("load {t_load:.2}s")];
+    let mut summary = vec![load];
     if !reuse {
         let t1 = Instant::now();
         let accel = Accel::build(sc);

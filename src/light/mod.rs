@@ -504,13 +504,7 @@ mod tests {
                 rgb[y * w + x] = Rgb::splat(500.0);
             }
         }
-        let image = Image {
-            width: w,
-            height: h,
-            rgb,
-            alpha: None,
-        };
-        EnvMap::new(image, 1.0, Mat3::IDENTITY)
+        EnvMap::new(Image::new(w, h, rgb, None), 1.0, Mat3::IDENTITY)
     }
 
     #[test]

@@ -32,7 +32,7 @@ use microfacet::Distribution;
 /// Texture lookups need the images and the hit's UV.
 #[derive(Clone, Copy)]
 pub struct BsdfCtx<'a> {
-    pub images: &'a [Image],
+    pub images: &'a [std::sync::Arc<Image>],
     pub uv: Vec2,
 }
 
@@ -345,7 +345,7 @@ impl Material {
     }
 
     /// Opacity at the hit (1 when the material has no mask).
-    pub fn opacity(&self, images: &[Image], uv: Vec2) -> f32 {
+    pub fn opacity(&self, images: &[std::sync::Arc<Image>], uv: Vec2) -> f32 {
         self.opacity
             .as_ref()
             .map(|t| crate::math::avg(t.eval(images, uv)).clamp(0.0, 1.0))

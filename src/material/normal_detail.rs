@@ -40,7 +40,14 @@ impl NormalDetail {
     /// The unit shading normal `n` moved by the detail at `uv`, given the surface's ∂p/∂u and
     /// ∂p/∂v there. Returns `n` itself where the tangent frame degenerates or the map points
     /// below the surface.
-    pub fn apply(&self, images: &[Image], n: Vec3, dpdu: Vec3, dpdv: Vec3, uv: Vec2) -> Vec3 {
+    pub fn apply(
+        &self,
+        images: &[std::sync::Arc<Image>],
+        n: Vec3,
+        dpdu: Vec3,
+        dpdv: Vec3,
+        uv: Vec2,
+    ) -> Vec3 {
         // Both tangents in the plane of `n`, so that a flat map returns `n` exactly.
         let su = dpdu - n * n.dot(dpdu);
         let sv = dpdv - n * n.dot(dpdv);
@@ -99,8 +106,8 @@ mod tests {
     #[test]
     fn flat_maps_keep_the_normal() {
         let images = vec![
-            Image::constant(Rgb::new(0.5, 0.5, 1.0)),
-            Image::constant(Rgb::splat(0.3)),
+            Image::constant(Rgb::new(0.5, 0.5, 1.0)).into(),
+            Image::constant(Rgb::splat(0.3)).into(),
         ];
         let (n, du, dv) = frame();
         for d in [
@@ -122,7 +129,7 @@ mod tests {
     #[test]
     fn a_tilted_normal_map_tilts_towards_u_and_v() {
         // (x, y, z) = (0.6, 0, 0.8) in the tangent frame: towards +u (= +x here).
-        let images = vec![Image::constant(Rgb::new(0.8, 0.5, 0.9))];
+        let images = vec![Image::constant(Rgb::new(0.8, 0.5, 0.9)).into()];
         let (n, du, dv) = frame();
         let m = NormalDetail::NormalMap {
             image: 0,
@@ -131,7 +138,7 @@ mod tests {
         .apply(&images, n, du, dv, Vec2::ZERO);
         assert!((m - Vec3::new(0.6, 0.0, 0.8)).length() < 1e-5, "{m}");
         // Mirrored v: green keeps pointing along +v.
-        let images = vec![Image::constant(Rgb::new(0.5, 0.8, 0.9))];
+        let images = vec![Image::constant(Rgb::new(0.5, 0.8, 0.9)).into()];
         let m = NormalDetail::NormalMap {
             image: 0,
             scale: 1.0,
@@ -145,16 +152,16 @@ mod tests {
         // h = u across a 64-texel ramp; the surface moves by scale·u along z while x = 2u, so
         // its slope dz/dx is scale / 2 and the normal is (−slope, 0, 1) normalised.
         let w = 64;
-        let ramp = Image {
-            width: w,
-            height: 1,
-            rgb: (0..w)
+        let ramp = Image::new(
+            w,
+            1,
+            (0..w)
                 .map(|i| Rgb::splat((i as f32 + 0.5) / w as f32))
                 .collect(),
-            alpha: None,
-        };
+            None,
+        );
         let (n, du, dv) = frame();
-        let images = [ramp];
+        let images = [ramp.into()];
         let bump = |scale, in_texels| NormalDetail::Bump {
             image: 0,
             scale,

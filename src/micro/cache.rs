@@ -14,9 +14,10 @@ use std::path::Path;
 /// edges; 6: leaves lit along their shading normals; 7: points thinned by opacity masks, none on
 /// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed;
 /// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box;
-/// 11: diffuse leaves lit by a gather of their own; 12: curved nodes carry cover masks), so an
-/// older cache is refused rather than silently reused.
-const HEADER: &[u8; 8] = b"MRMICR12";
+/// 11: diffuse leaves lit by a gather of their own; 12: curved nodes carry cover masks; 13: the
+/// scene hash takes each texture by its own hash), so an older cache is refused rather than
+/// silently reused.
+const HEADER: &[u8; 8] = b"MRMICR13";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

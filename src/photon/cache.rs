@@ -12,11 +12,13 @@ use super::radiance_map::{RadianceMap, RadiancePoint};
 use super::{BuildStats, PhotonMaps, PhotonSettings};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
+use crate::texture::Image;
 use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &str = "microrender-photon-cache";
-const VERSION: u32 = 1;
+/// Bumped when the key changes meaning (2: the scene hash takes each texture by its own hash).
+const VERSION: u32 = 2;
 /// Raw bytes in front of the bincode body, so foreign files are refused before decoding.
 /// (2: the body carries a checksum.)
 const HEADER: &[u8; 8] = b"MRPHOTO2";
@@ -164,8 +166,35 @@ pub fn scene_hash(scene: &Scene) -> u64 {
     put(&scene.tangents);
     put(&scene.triangles);
     put(&scene.materials);
-    put(&scene.images);
+    // Each image by its content's hash, computed once per decoded image: an animation's frames
+    // share them (`ImageCache`), so its textures are hashed once, not on every frame.
+    let digests: Vec<u64> = scene.images.iter().map(|im| image_digest(im)).collect();
+    put(&digests);
     put(&scene.lights);
+    h.finish()
+}
+
+/// Hash of an image's size and texels, kept in the image.
+fn image_digest(img: &Image) -> u64 {
+    *img.digest.get_or_init(|| {
+        let mut h = Hasher::new();
+        let size = [img.width as u64, img.height as u64];
+        h.write_all(bytemuck::cast_slice(&size))
+            .expect("hashing cannot fail");
+        h.write_all(bytemuck::cast_slice(&img.rgb))
+            .expect("hashing cannot fail");
+        if let Some(a) = &img.alpha {
+            h.write_all(bytemuck::cast_slice(a))
+                .expect("hashing cannot fail");
+        }
+        h.finish()
+    })
+}
+
+/// The same stable hash over raw bytes (an embedded image's encoded data, [`ImageCache`]).
+pub fn bytes_hash(bytes: &[u8]) -> u64 {
+    let mut h = Hasher::new();
+    h.write_all(bytes).expect("hashing cannot fail");
     h.finish()
 }
 

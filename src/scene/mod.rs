@@ -104,7 +104,8 @@ pub struct Scene {
     pub tangents: Vec<Vec4>,
     pub triangles: Vec<Triangle>,
     pub materials: Vec<Material>,
-    pub images: Vec<Image>,
+    /// Shared: an animation's frames hold the same decoded images ([`crate::texture::ImageCache`]).
+    pub images: Vec<std::sync::Arc<Image>>,
     pub lights: Vec<Light>,
     pub camera: Camera,
     pub film: FilmSettings,

@@ -31,7 +31,7 @@ use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::{TangentMesh, mikktspace};
-use crate::texture::{ColorSpace, Image, Tex, alpha_coverage};
+use crate::texture::{ColorSpace, Image, ImageCache, Tex, alpha_coverage};
 use glam::{Affine2, Quat, Vec4};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -66,6 +66,8 @@ struct Ctx<'a> {
     camera: Option<Camera>,
     aspect: Option<f32>,
     max_triangles: usize,
+    /// Decoded images kept across loads (`LoadOptions::images`).
+    image_cache: ImageCache,
     /// glTF node index → its animated parts at `--time` (empty without it).
     poses: HashMap<usize, Pose>,
 }
@@ -269,6 +271,7 @@ impl Ctx<'_> {
             return Ok(id);
         }
         let what = format!("image {}", img.index());
+        let cache = &self.image_cache;
         let decoded = match img.source() {
             gltf::image::Source::View { view, mime_type } => {
                 let bytes = self.view_bytes(&view, &what)?;
@@ -277,18 +280,15 @@ impl Ctx<'_> {
                     "image/png" => "png",
                     _ => "bin",
                 };
-                Image::decode(
-                    bytes,
-                    &self.file.with_extension(format!("{}.{ext}", img.index())),
-                    cs,
-                )
+                let name = self.file.with_extension(format!("{}.{ext}", img.index()));
+                cache.decode(bytes, &name, cs)
             }
             gltf::image::Source::Uri { uri, .. } => {
                 if uri.starts_with("data:") {
                     let data =
                         gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
                             .map_err(|e| self.err(format!("{what}: bad data URI: {e}")))?;
-                    Image::decode(&data.0, &self.file.with_extension("embedded"), cs)
+                    cache.decode(&data.0, &self.file.with_extension("embedded"), cs)
                 } else {
                     let path = self.dir.join(percent_decode(uri));
                     if !path.is_file() {
@@ -296,7 +296,7 @@ impl Ctx<'_> {
                             self.err(format!("{what}: file '{}' not found", path.display()))
                         );
                     }
-                    Image::load(&path, cs)
+                    cache.load(&path, cs)
                 }
             }
         }
@@ -345,7 +345,8 @@ impl Ctx<'_> {
         if let Some(info) = pbr.metallic_roughness_texture() {
             self.warn_tex_coord(&name, "metallic-roughness", info.tex_coord());
             let id = self.image(info.texture().source(), ColorSpace::Linear)?;
-            let im = &self.scene.images[id as usize];
+            let im = self.scene.images[id as usize].clone();
+            let metallic_factor = metallic;
             let texels = im.rgb.len().max(1) as f32;
             let metal: Vec<Rgb> = im
                 .rgb
@@ -364,13 +365,19 @@ impl Ctx<'_> {
             let uniform = metal.iter().all(|c| c.x == metal[0].x);
             let varies = im.rgb.iter().any(|c| (c.y - im.rgb[0].y).abs() > 1e-3);
             if !uniform {
+                // Kept with the decoded images, under the source's address (the cache holds the
+                // source, so the address stays its own): a frame shares the last frame's copy,
+                // hashed once.
+                let key = format!(
+                    "metal weight ×{:08x} of {:p}",
+                    metallic_factor.to_bits(),
+                    std::sync::Arc::as_ptr(&im)
+                );
                 let (width, height) = (im.width, im.height);
-                self.scene.images.push(Image {
-                    width,
-                    height,
-                    rgb: metal,
-                    alpha: None,
-                });
+                let weight = self
+                    .image_cache
+                    .get_or_make(key, || Ok(Image::new(width, height, metal, None)))?;
+                self.scene.images.push(weight);
                 metal_weight = Some(Tex::Image {
                     id: self.scene.images.len() as u32 - 1,
                     scale: Rgb::ONE,
@@ -1153,6 +1160,7 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         materials: HashMap::new(),
         uv_transforms: HashMap::new(),
         images: HashMap::new(),
+        image_cache: opts.images.clone(),
         camera: None,
         aspect: None,
         poses: HashMap::new(),

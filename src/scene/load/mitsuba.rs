@@ -1064,7 +1064,7 @@ impl State {
                     }
                     img.alpha = None;
                 }
-                self.scene.images.push(img);
+                self.scene.images.push(img.into());
                 let id = self.scene.images.len() as u32 - 1;
                 self.images.insert(key, id);
                 Ok(Tex::Image {

@@ -24,6 +24,9 @@ pub struct LoadOptions {
     /// Time in seconds at which a glTF scene's animations pose its nodes (`--time`); `None`:
     /// the nodes as they stand.
     pub time: Option<f32>,
+    /// Decoded textures shared by the loads that clone these options (`--frames`: every frame
+    /// reads its glTF again, but decodes no texture twice). Only the glTF loader uses it.
+    pub images: crate::texture::ImageCache,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

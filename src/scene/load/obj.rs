@@ -566,7 +566,7 @@ fn map_options(spec: &str) -> (String, f32) {
 fn convert_mtl(
     m: &tobj::Material,
     dir: &Path,
-    images: &mut Vec<Image>,
+    images: &mut Vec<std::sync::Arc<Image>>,
     image_ids: &mut HashMap<(PathBuf, bool), u32>,
     mtl_file: &Path,
 ) -> Result<MtlOut> {
@@ -638,7 +638,7 @@ fn convert_mtl(
                 format!("material '{}': {key}: {e}", m.name),
             )
         })?;
-        images.push(img);
+        images.push(img.into());
         let id = images.len() as u32 - 1;
         image_ids.insert(k, id);
         Ok(id)

@@ -50,12 +50,7 @@ fn bake_env(w: usize, h: usize, f: impl Fn(Vec3) -> Rgb) -> Image {
             });
         }
     }
-    Image {
-        width: w,
-        height: h,
-        rgb,
-        alpha: None,
-    }
+    Image::new(w, h, rgb, None)
 }
 
 /// Preetham, Shirley & Smits (1999) daylight, as YafaRay's `sunsky` evaluates it: xyY from the

@@ -188,7 +188,7 @@ impl Builder<'_> {
         }
         let img = Image::load(&path, cs).map_err(|e| self.err(line, e.to_string()))?;
         let id = self.scene.images.len() as u32;
-        self.scene.images.push(img);
+        self.scene.images.push(img.into());
         self.image_cache.insert(key, id);
         Ok(id)
     }
@@ -227,14 +227,9 @@ impl Builder<'_> {
                         .collect(),
                     None => src.rgb.iter().map(|&p| f(p * scale, 1.0)).collect(),
                 };
-                let img = Image {
-                    width: src.width,
-                    height: src.height,
-                    rgb,
-                    alpha: src.alpha.clone(),
-                };
+                let img = Image::new(src.width, src.height, rgb, src.alpha.clone());
                 let nid = self.scene.images.len() as u32;
-                self.scene.images.push(img);
+                self.scene.images.push(img.into());
                 Col::Img {
                     id: nid,
                     scale: Rgb::ONE,
