@@ -16,6 +16,7 @@ pub mod compare;
 pub mod error;
 pub mod film;
 pub mod gather;
+pub mod hash;
 pub mod integrator;
 pub mod light;
 pub mod material;

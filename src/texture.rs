@@ -6,9 +6,8 @@
 use crate::error::{Error, Result};
 use crate::math::Rgb;
 use glam::Vec2;
-use std::collections::HashMap;
 use std::path::Path;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, OnceLock};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Image {
@@ -17,10 +16,10 @@ pub struct Image {
     /// Row-major, row 0 at the top, linear RGB.
     pub rgb: Vec<Rgb>,
     pub alpha: Option<Vec<f32>>,
-    /// The content's hash, computed once ([`crate::photon::cache::scene_hash`]): an animation's
-    /// frames share their decoded images ([`ImageCache`]) and so hash their texels only once.
+    /// [`Image::digest`], computed once: an animation's frames share their decoded images
+    /// ([`crate::scene::load::reuse`]), so their texels are hashed once, not every frame.
     #[serde(skip)]
-    pub(crate) digest: OnceLock<u64>,
+    digest: OnceLock<u64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -244,73 +243,18 @@ impl Image {
     pub fn mean(&self) -> Rgb {
         self.rgb.iter().copied().sum::<Rgb>() / self.rgb.len() as f32
     }
-}
 
-/// Decoded images kept across the loads of one run, so that an animation's frames, each of which
-/// reads its glTF again, decode every texture once (and hash its texels once, see
-/// [`Image::digest`]). Cloning shares the cache. A file's entry is keyed by its path, size and
-/// modification time, so a texture rewritten during the run is read again; an embedded image's by
-/// a hash of its encoded bytes.
-#[derive(Clone, Debug, Default)]
-pub struct ImageCache {
-    images: Arc<Mutex<HashMap<String, Arc<Image>>>>,
-    reused: Arc<std::sync::atomic::AtomicUsize>,
-}
-
-impl ImageCache {
-    /// The cached image under `key`, or the one `make` returns, which is then kept.
-    pub fn get_or_make(
-        &self,
-        key: String,
-        make: impl FnOnce() -> Result<Image>,
-    ) -> Result<Arc<Image>> {
-        if let Some(img) = self.lock().get(&key) {
-            self.reused
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            return Ok(img.clone());
-        }
-        // Decoded without the lock: loaders are free to run side by side.
-        let img = Arc::new(make()?);
-        self.lock().insert(key, img.clone());
-        Ok(img)
-    }
-
-    /// Loads the image file `path` ([`Image::load`]) through the cache.
-    pub fn load(&self, path: &Path, cs: ColorSpace) -> Result<Arc<Image>> {
-        let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-        let stamp = meta.modified().ok();
-        let key = format!("file {cs:?} {} {stamp:?} {}", meta.len(), path.display());
-        self.get_or_make(key, || Image::load(path, cs))
-    }
-
-    /// Decodes encoded image bytes ([`Image::decode`]) through the cache.
-    pub fn decode(&self, bytes: &[u8], path: &Path, cs: ColorSpace) -> Result<Arc<Image>> {
-        let key = format!(
-            "bytes {cs:?} {} {:016x} {}",
-            bytes.len(),
-            crate::photon::cache::bytes_hash(bytes),
-            path.display()
-        );
-        self.get_or_make(key, || Image::decode(bytes, path, cs))
-    }
-
-    /// How many requests the cache has answered with an image it held.
-    pub fn reused(&self) -> usize {
-        self.reused.load(std::sync::atomic::Ordering::Relaxed)
-    }
-
-    /// How many images the cache holds.
-    pub fn len(&self) -> usize {
-        self.lock().len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Image>>> {
-        // A loader that panicked mid-insert leaves a whole map behind: entries go in whole.
-        self.images.lock().unwrap_or_else(|e| e.into_inner())
+    /// A stable hash of the size and texels (the scene hash's share of a texture).
+    pub fn digest(&self) -> u64 {
+        *self.digest.get_or_init(|| {
+            let size = [self.width as u64, self.height as u64];
+            let alpha: &[f32] = self.alpha.as_deref().unwrap_or(&[]);
+            crate::hash::slices_hash(&[
+                bytemuck::cast_slice(&size),
+                bytemuck::cast_slice(&self.rgb),
+                bytemuck::cast_slice(alpha),
+            ])
+        })
     }
 }
 

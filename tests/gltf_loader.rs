@@ -850,6 +850,14 @@ fn normal_mapped_quad_with(
     n: Vec3,
     edit: impl FnOnce(&mut Value),
 ) -> Scene {
+    let mut doc = normal_mapped_quad_doc(uv, tangents, n);
+    edit(&mut doc);
+    load_doc(&doc, &format!("tangents{}", tangents.is_some())).unwrap()
+}
+
+/// A unit quad in z = 0 with normals, UVs `uv`, optionally tangents, and a one-texel normal map
+/// of normal `n`.
+fn normal_mapped_quad_doc(uv: [[f32; 2]; 4], tangents: Option<[[f32; 4]; 4]>, n: Vec3) -> Value {
     let enc = |x: f32| ((x + 1.0) * 0.5 * 255.0).round() as u8;
     let image = png(1, 1, vec![enc(n.x), enc(n.y), enc(n.z)]);
     let pos: [f32; 12] = [0., 0., 0., 1., 0., 0., 1., 1., 0., 0., 1., 0.];
@@ -879,7 +887,7 @@ fn normal_mapped_quad_with(
         accessors.push(json!({"bufferView": 4, "componentType": 5126, "count": 4, "type": "VEC4"}));
         views.push(json!({"buffer": 0, "byteOffset": tangent_offset, "byteLength": 64}));
     }
-    let mut doc = json!({
+    json!({
         "asset": {"version": "2.0"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
@@ -891,9 +899,7 @@ fn normal_mapped_quad_with(
         "accessors": accessors,
         "bufferViews": views,
         "buffers": [{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}]
-    });
-    edit(&mut doc);
-    load_doc(&doc, &format!("tangents{}", tangents.is_some())).unwrap()
+    })
 }
 
 /// The mapped shading normal where a ray straight down meets the quad at (x, y).
@@ -1189,7 +1195,7 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         );
         assert_eq!(err.contains("changed: rebuilding"), rebuilds, "{err}");
         assert_eq!(
-            err.contains("(3 images already decoded)"),
+            err.contains("(kept from earlier frames: 3 images)"),
             name == "textured",
             "{err}"
         );
@@ -1249,11 +1255,11 @@ fn textured_material(d: &mut Value, base: &str) {
     d["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"] = json!({"index": 1});
 }
 
-/// Loads that share their options share an image cache (`--frames`): a second load takes the
+/// Loads that share their options share a cache (`--frames`): a second load takes the
 /// first one's decoded images, the metal weights derived from them included, and its scene hash
 /// is the same; a texture file rewritten in between is read again.
 #[test]
-fn loads_with_shared_options_decode_each_image_once() {
+fn loads_with_shared_options_reuse_images_and_tangents() {
     let dir = tmpdir("imgcache");
     std::fs::write(dir.join("base.png"), png_2x2()).unwrap();
     let (doc, _) = minimal(json!([]), |d| textured_material(d, "base.png"));
@@ -1266,9 +1272,9 @@ fn loads_with_shared_options_decode_each_image_once() {
         3,
         "base colour, metallic-roughness, metal weight"
     );
-    assert_eq!(opts.images.reused(), 0);
+    assert_eq!(opts.cache.reused(), (0, 0));
     let b = load(&p, &opts.clone()).unwrap();
-    assert_eq!(opts.images.reused(), 3);
+    assert_eq!(opts.cache.reused(), (3, 0));
     for (x, y) in a.images.iter().zip(&b.images) {
         assert!(std::sync::Arc::ptr_eq(x, y));
     }
@@ -1284,6 +1290,21 @@ fn loads_with_shared_options_decode_each_image_once() {
     assert_eq!((c.images[0].width, c.images[0].height), (1, 1));
     assert_ne!(hash(&a), hash(&c));
     assert!(std::sync::Arc::ptr_eq(&a.images[1], &c.images[1]));
+    // MikkTSpace tangents (a normal map without TANGENT) are kept too, and equal a fresh load's.
+    let doc = normal_mapped_quad_doc(
+        [[0., 1.], [1., 1.], [1., 0.], [0., 0.3]],
+        None,
+        Vec3::new(0.6, 0.0, 0.8),
+    );
+    std::fs::write(&p, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let opts = LoadOptions::default();
+    let first = load(&p, &opts).unwrap();
+    let again = load(&p, &opts).unwrap();
+    assert_eq!(opts.cache.reused(), (1, 1));
+    assert!(!first.tangents.is_empty());
+    assert_eq!(first.tangents, again.tangents);
+    assert_eq!(first.positions, again.positions);
+    assert_eq!(hash(&first), hash(&again));
 }
 
 fn load_at(doc: &Value, name: &str, time: Option<f32>) -> microrender::Result<Scene> {

@@ -627,7 +627,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             .transpose()?,
         fov: a.fov,
         time: a.time,
-        images: Default::default(),
+        cache: Default::default(),
     };
     let flag = if a.frames.is_some() {
         "--frames"
@@ -679,13 +679,20 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 time,
                 ..opts.clone()
             };
-            let reused_before = opts.images.reused();
+            let before = opts.cache.reused();
             let sc = load_scene(&a, &opts, &mut warned)?;
             let mut load = format!("load {:.2}s", t0.elapsed().as_secs_f64());
-            match opts.images.reused() - reused_before {
-                0 => {}
-                1 => load += " (1 image already decoded)",
-                n => load += &format!(" ({n} images already decoded)"),
+            let after = opts.cache.reused();
+            let reused = [
+                (after.0 - before.0, "image", "images"),
+                (after.1 - before.1, "mesh's tangents", "meshes' tangents"),
+            ]
+            .into_iter()
+            .filter(|&(n, _, _)| n > 0)
+            .map(|(n, one, many)| format!("{n} {}", if n == 1 { one } else { many }))
+            .collect::<Vec<_>>();
+            if !reused.is_empty() {
+                load += &format!(" (kept from earlier frames: {})", reused.join(", "));
             }
             if let Some((x, y)) =
                 debug_pixel.filter(|&(x, y)| x >= sc.film.width || y >= sc.film.height)

@@ -11,9 +11,8 @@ use super::map::{Photon, PhotonMap};
 use super::radiance_map::{RadianceMap, RadiancePoint};
 use super::{BuildStats, PhotonMaps, PhotonSettings};
 use crate::error::{Error, Result};
+use crate::hash::StableHasher;
 use crate::scene::Scene;
-use crate::texture::Image;
-use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &str = "microrender-photon-cache";
@@ -92,72 +91,10 @@ struct CacheFile {
     candidates: usize,
 }
 
-/// A fast 64-bit hash over a byte stream (word-wise SplitMix mixing): stable across platforms and
-/// Rust versions, unlike `DefaultHasher`.
-struct Hasher {
-    h: u64,
-    buf: [u8; 8],
-    n: usize,
-    len: u64,
-}
-
-impl Hasher {
-    fn new() -> Self {
-        Hasher {
-            h: 0x243F_6A88_85A3_08D3,
-            buf: [0; 8],
-            n: 0,
-            len: 0,
-        }
-    }
-    fn word(&mut self, w: u64) {
-        self.h = crate::sampling::hash_u64(self.h ^ w).wrapping_add(self.h.rotate_left(23));
-    }
-    fn finish(mut self) -> u64 {
-        if self.n > 0 {
-            let mut b = [0u8; 8];
-            b[..self.n].copy_from_slice(&self.buf[..self.n]);
-            self.word(u64::from_le_bytes(b));
-        }
-        let len = self.len;
-        self.word(len);
-        self.h
-    }
-}
-
-impl Write for Hasher {
-    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
-        self.len += data.len() as u64;
-        let mut d = data;
-        if self.n > 0 {
-            let take = (8 - self.n).min(d.len());
-            self.buf[self.n..self.n + take].copy_from_slice(&d[..take]);
-            self.n += take;
-            d = &d[take..];
-            if self.n == 8 {
-                let w = u64::from_le_bytes(self.buf);
-                self.word(w);
-                self.n = 0;
-            }
-        }
-        let mut chunks = d.chunks_exact(8);
-        for c in &mut chunks {
-            self.word(u64::from_le_bytes(c.try_into().unwrap()));
-        }
-        let rest = chunks.remainder();
-        self.buf[..rest.len()].copy_from_slice(rest);
-        self.n = rest.len();
-        Ok(data.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// Hash of what photon shooting sees: geometry, materials, textures and lights (not the camera
 /// or film, so camera moves reuse the cache).
 pub fn scene_hash(scene: &Scene) -> u64 {
-    let mut h = Hasher::new();
+    let mut h = StableHasher::new();
     let mut put = |v: &dyn erased::Ser| v.ser(&mut h);
     put(&scene.positions);
     put(&scene.normals);
@@ -168,43 +105,19 @@ pub fn scene_hash(scene: &Scene) -> u64 {
     put(&scene.materials);
     // Each image by its content's hash, computed once per decoded image: an animation's frames
     // share them (`ImageCache`), so its textures are hashed once, not on every frame.
-    let digests: Vec<u64> = scene.images.iter().map(|im| image_digest(im)).collect();
+    let digests: Vec<u64> = scene.images.iter().map(|im| im.digest()).collect();
     put(&digests);
     put(&scene.lights);
-    h.finish()
-}
-
-/// Hash of an image's size and texels, kept in the image.
-fn image_digest(img: &Image) -> u64 {
-    *img.digest.get_or_init(|| {
-        let mut h = Hasher::new();
-        let size = [img.width as u64, img.height as u64];
-        h.write_all(bytemuck::cast_slice(&size))
-            .expect("hashing cannot fail");
-        h.write_all(bytemuck::cast_slice(&img.rgb))
-            .expect("hashing cannot fail");
-        if let Some(a) = &img.alpha {
-            h.write_all(bytemuck::cast_slice(a))
-                .expect("hashing cannot fail");
-        }
-        h.finish()
-    })
-}
-
-/// The same stable hash over raw bytes (an embedded image's encoded data, [`ImageCache`]).
-pub fn bytes_hash(bytes: &[u8]) -> u64 {
-    let mut h = Hasher::new();
-    h.write_all(bytes).expect("hashing cannot fail");
     h.finish()
 }
 
 mod erased {
     /// Lets `scene_hash` feed differently typed arenas through one closure.
     pub trait Ser {
-        fn ser(&self, w: &mut super::Hasher);
+        fn ser(&self, w: &mut crate::hash::StableHasher);
     }
     impl<T: serde::Serialize> Ser for T {
-        fn ser(&self, w: &mut super::Hasher) {
+        fn ser(&self, w: &mut crate::hash::StableHasher) {
             bincode::serialize_into(w, self).expect("hashing cannot fail");
         }
     }

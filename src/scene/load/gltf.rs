@@ -24,14 +24,15 @@
 
 use super::LoadOptions;
 use super::animation::{Interpolation, Pose, Track};
+use super::reuse::LoadCache;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
 use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
-use crate::scene::tangents::{TangentMesh, mikktspace};
-use crate::texture::{ColorSpace, Image, ImageCache, Tex, alpha_coverage};
+use crate::scene::tangents::TangentMesh;
+use crate::texture::{ColorSpace, Image, Tex, alpha_coverage};
 use glam::{Affine2, Quat, Vec4};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -50,6 +51,9 @@ fn max_triangles(input_bytes: usize) -> usize {
         .min(50_000_000)
 }
 
+/// A scene material id and its emission (radiance, two-sided) when it emits.
+type MaterialEntry = (u32, Option<(Rgb, bool)>);
+
 struct Ctx<'a> {
     file: &'a Path,
     dir: PathBuf,
@@ -57,7 +61,7 @@ struct Ctx<'a> {
     buffers: Vec<Vec<u8>>,
     scene: Scene,
     /// glTF material index (or `None`: the default material) → (scene material id, emission).
-    materials: HashMap<Option<usize>, (u32, Option<(Rgb, bool)>)>,
+    materials: HashMap<Option<usize>, MaterialEntry>,
     /// glTF material index → its KHR_texture_transform, applied to the UVs of the primitives
     /// that use the material (the scene's textures have no transform of their own).
     uv_transforms: HashMap<Option<usize>, Affine2>,
@@ -66,8 +70,8 @@ struct Ctx<'a> {
     camera: Option<Camera>,
     aspect: Option<f32>,
     max_triangles: usize,
-    /// Decoded images kept across loads (`LoadOptions::images`).
-    image_cache: ImageCache,
+    /// What loads of one run share (`LoadOptions::cache`).
+    cache: LoadCache,
     /// glTF node index → its animated parts at `--time` (empty without it).
     poses: HashMap<usize, Pose>,
 }
@@ -271,7 +275,7 @@ impl Ctx<'_> {
             return Ok(id);
         }
         let what = format!("image {}", img.index());
-        let cache = &self.image_cache;
+        let cache = &self.cache;
         let decoded = match img.source() {
             gltf::image::Source::View { view, mime_type } => {
                 let bytes = self.view_bytes(&view, &what)?;
@@ -281,14 +285,14 @@ impl Ctx<'_> {
                     _ => "bin",
                 };
                 let name = self.file.with_extension(format!("{}.{ext}", img.index()));
-                cache.decode(bytes, &name, cs)
+                cache.image_bytes(bytes, &name, cs)
             }
             gltf::image::Source::Uri { uri, .. } => {
                 if uri.starts_with("data:") {
                     let data =
                         gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), None)
                             .map_err(|e| self.err(format!("{what}: bad data URI: {e}")))?;
-                    cache.decode(&data.0, &self.file.with_extension("embedded"), cs)
+                    cache.image_bytes(&data.0, &self.file.with_extension("embedded"), cs)
                 } else {
                     let path = self.dir.join(percent_decode(uri));
                     if !path.is_file() {
@@ -296,7 +300,7 @@ impl Ctx<'_> {
                             self.err(format!("{what}: file '{}' not found", path.display()))
                         );
                     }
-                    cache.load(&path, cs)
+                    cache.image_file(&path, cs)
                 }
             }
         }
@@ -307,7 +311,7 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    fn material(&mut self, m: gltf::Material) -> Result<(u32, Option<(Rgb, bool)>)> {
+    fn material(&mut self, m: gltf::Material) -> Result<MaterialEntry> {
         let key = m.index();
         if let Some(&v) = self.materials.get(&key) {
             return Ok(v);
@@ -365,18 +369,19 @@ impl Ctx<'_> {
             let uniform = metal.iter().all(|c| c.x == metal[0].x);
             let varies = im.rgb.iter().any(|c| (c.y - im.rgb[0].y).abs() > 1e-3);
             if !uniform {
-                // Kept with the decoded images, under the source's address (the cache holds the
-                // source, so the address stays its own): a frame shares the last frame's copy,
-                // hashed once.
+                // Kept with the decoded images, under the source's content: a frame shares the
+                // last frame's copy, hashed once.
                 let key = format!(
-                    "metal weight ×{:08x} of {:p}",
+                    "metal weight ×{:08x} of {:016x} {}×{}",
                     metallic_factor.to_bits(),
-                    std::sync::Arc::as_ptr(&im)
+                    im.digest(),
+                    im.width,
+                    im.height
                 );
                 let (width, height) = (im.width, im.height);
                 let weight = self
-                    .image_cache
-                    .get_or_make(key, || Ok(Image::new(width, height, metal, None)))?;
+                    .cache
+                    .image(key, || Ok(Image::new(width, height, metal, None)))?;
                 self.scene.images.push(weight);
                 metal_weight = Some(Tex::Image {
                     id: self.scene.images.len() as u32 - 1,
@@ -691,6 +696,7 @@ impl Ctx<'_> {
                 },
                 None => None,
             };
+            let (computed, computed_shared);
             let mesh = match file_tangents {
                 Some(t) => {
                     // Tangents are directions on the surface: they move with the mesh. A
@@ -704,19 +710,24 @@ impl Ctx<'_> {
                             xyz.normalize_or_zero().extend(w)
                         })
                         .collect();
-                    TangentMesh {
+                    computed = TangentMesh {
                         positions,
                         normals,
                         uvs,
                         tangents,
                         tris,
-                    }
+                    };
+                    &computed
                 }
                 // glTF: without TANGENT, the frame is MikkTSpace's (the faces wind
-                // counter-clockwise in world space here, after the mirror swap above).
-                None => mikktspace(&positions, &normals, &uvs, &tris),
+                // counter-clockwise in world space here, after the mirror swap above). Kept
+                // across an animation's frames: the same inputs give the same tangents.
+                None => {
+                    computed_shared = self.cache.tangents(&positions, &normals, &uvs, &tris);
+                    &*computed_shared
+                }
             };
-            self.scene.add_tangent_mesh(&mesh, mat);
+            self.scene.add_tangent_mesh(mesh, mat);
         } else {
             self.scene
                 .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
@@ -1053,6 +1064,7 @@ fn percent_decode(s: &str) -> String {
 
 /// Loads a glTF scene from bytes (`file` names it in messages and anchors relative URIs).
 pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene> {
+    opts.cache.begin_load();
     // The gltf crate subtracts the header size from the GLB's declared length unchecked (found by
     // fuzzing); refuse such headers first.
     if bytes.len() >= 12 && &bytes[..4] == b"glTF" {
@@ -1160,7 +1172,7 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
         materials: HashMap::new(),
         uv_transforms: HashMap::new(),
         images: HashMap::new(),
-        image_cache: opts.images.clone(),
+        cache: opts.cache.clone(),
         camera: None,
         aspect: None,
         poses: HashMap::new(),

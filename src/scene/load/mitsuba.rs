@@ -1738,7 +1738,7 @@ impl State {
                 let intensity = self.get_rgb(d, &p, "intensity", Rgb::ONE)?;
                 let cutoff = self.get_f32(d, &p, "cutoff_angle", 20.0)?;
                 let beam = self.get_f32(d, &p, "beam_width", cutoff * 0.75)?;
-                if !(cutoff > 0.0 && cutoff <= 180.0) || !(beam > 0.0) {
+                if !(cutoff > 0.0 && cutoff <= 180.0 && beam > 0.0) {
                     return Err(d.err(n, "spot emitter: angles must be in (0°, 180°]"));
                 }
                 let dir = m.transform_vector3(Vec3::Z).normalize_or_zero();

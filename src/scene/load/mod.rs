@@ -5,6 +5,7 @@ pub mod gltf;
 pub mod mitsuba;
 pub mod obj;
 pub mod ply;
+pub mod reuse;
 pub mod yafaray;
 
 use crate::error::{Error, Result};
@@ -24,9 +25,10 @@ pub struct LoadOptions {
     /// Time in seconds at which a glTF scene's animations pose its nodes (`--time`); `None`:
     /// the nodes as they stand.
     pub time: Option<f32>,
-    /// Decoded textures shared by the loads that clone these options (`--frames`: every frame
-    /// reads its glTF again, but decodes no texture twice). Only the glTF loader uses it.
-    pub images: crate::texture::ImageCache,
+    /// What the loads that clone these options share ([`reuse`]; `--frames`: every frame reads
+    /// its glTF again, but decodes no texture and computes no mesh's tangents twice). Only the
+    /// glTF loader uses it.
+    pub cache: reuse::LoadCache,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
