@@ -5,7 +5,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A scene file problem: names the file, the place (line or element) and what is wrong.
-    #[error("{file}:{line}: {msg}", file = .file.display(), line = .line.map(|l| l.to_string()).unwrap_or_else(|| "?".into()))]
+    #[error("{file}{line}: {msg}", file = .file.display(), line = .line.map(|l| format!(":{l}")).unwrap_or_default())]
     Scene {
         file: PathBuf,
         line: Option<u32>,

@@ -175,7 +175,8 @@ pub const PHOTON: &[ParamDef] = &[
         name: "micro_points",
         aliases: &[],
         default: "1000000",
-        kind: int(1, 1 << 31),
+        // Leaf ids are 32-bit with the top bit free: at most 2³¹ − 1 points.
+        kind: int(1, (1 << 31) - 1),
         help: "microrendering: surface points (discs) in the hierarchy, spread in proportion to area",
     },
     ParamDef {

@@ -327,6 +327,7 @@ fn load_doc(doc: &Value, name: &str) -> microrender::Result<Scene> {
     load(&p, &LoadOptions::default())
 }
 
+#[track_caller]
 fn err_msg(r: microrender::Result<Scene>) -> String {
     match r {
         Err(Error::Scene { msg, .. }) => msg,
@@ -1408,4 +1409,126 @@ fn malformed_animations_are_errors_naming_the_channel() {
     assert!((sc.camera.to_world.w_axis.truncate() - Vec3::new(1.0, 0.0, 5.0)).length() < 1e-5);
     // The same files load without --time: nothing is sampled.
     assert!(load_at(&backwards, "backwards_still", None).is_ok());
+    // A channel aimed at a node that does not exist, or at no property we know, is refused
+    // with or without --time (the gltf crate unwrapped the node: a panic).
+    for (target, expect) in [
+        (
+            json!({"node": 50, "path": "translation"}),
+            "targets node 50 of",
+        ),
+        (
+            json!({"node": 1, "path": "pointer"}),
+            "targets a property other than",
+        ),
+    ] {
+        let bad = animated_doc([0.0, 2.0], |d| {
+            d["animations"][0]["channels"][0]["target"] = target;
+        });
+        for time in [None, Some(0.5)] {
+            let m = err_msg(load_at(&bad, "bad_target", time));
+            assert!(
+                m.contains("animation 0 channel 0") && m.contains(expect),
+                "{m}"
+            );
+        }
+    }
+}
+
+/// Values glTF bounds, out of their bounds, are errors naming the material or light (they were
+/// clamped without a word: a roughness of −1 rendered a mirror).
+#[test]
+fn out_of_range_factors_and_cone_angles_are_errors() {
+    for (edit, expect) in [
+        (
+            json!({"roughnessFactor": -1.0}),
+            "roughnessFactor -1 lies outside [0, 1]",
+        ),
+        (
+            json!({"roughnessFactor": 5.0}),
+            "roughnessFactor 5 lies outside",
+        ),
+        (
+            json!({"metallicFactor": 1.5}),
+            "metallicFactor 1.5 lies outside",
+        ),
+    ] {
+        let (doc, _) = minimal(json!([]), |d| {
+            for (k, v) in edit.as_object().unwrap() {
+                d["materials"][0]["pbrMetallicRoughness"][k] = v.clone();
+            }
+        });
+        let m = err_msg(load_doc(&doc, "factor"));
+        assert!(
+            m.contains("material 'material 0'") && m.contains(expect),
+            "{m}"
+        );
+    }
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_transmission"]);
+        d["materials"][0]["extensions"] =
+            json!({"KHR_materials_transmission": {"transmissionFactor": 2.0}});
+    });
+    let m = err_msg(load_doc(&doc, "transmission"));
+    assert!(m.contains("transmissionFactor 2 lies outside"), "{m}");
+    let (doc, _) = minimal(json!([]), |d| {
+        d["materials"][0]["alphaMode"] = json!("MASK");
+        d["materials"][0]["alphaCutoff"] = json!(-1.0);
+    });
+    let m = err_msg(load_doc(&doc, "cutoff"));
+    assert!(m.contains("alphaCutoff -1 is negative"), "{m}");
+    let (doc, _) = minimal(
+        json!([{"extensions": {"KHR_lights_punctual": {"light": 0}}}]),
+        |d| {
+            d["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+            d["extensions"] = json!({"KHR_lights_punctual": {"lights": [{"type": "spot",
+                "spot": {"innerConeAngle": 0.7, "outerConeAngle": 0.5}}]}});
+        },
+    );
+    let m = err_msg(load_doc(&doc, "cone"));
+    assert!(
+        m.contains("spot cone angles inner 0.7 and outer 0.5"),
+        "{m}"
+    );
+}
+
+/// An emitting primitive whose triangles are all degenerate is an error: its light was lost and
+/// the scene lit by the white-sky fallback instead. A byte-order mark before the JSON is
+/// skipped, and a buffer is read no further than its byteLength (`/dev/zero` never ends).
+#[test]
+fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["materials"][0]["emissiveFactor"] = json!([1.0, 1.0, 1.0]);
+        // All three corners on one line.
+        let flat: Vec<f32> = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0];
+        let mut bin: Vec<u8> = flat.iter().flat_map(|x| x.to_le_bytes()).collect();
+        bin.extend([0u8; 24]);
+        bin.extend([0u16, 1, 2, 0].iter().flat_map(|x| x.to_le_bytes()));
+        d["buffers"][0]["uri"] = json!(format!(
+            "data:application/octet-stream;base64,{}",
+            b64(&bin)
+        ));
+        d["accessors"][0]["max"] = json!([2, 0, 0]);
+    });
+    let m = err_msg(load_doc(&doc, "degenerate_emitter"));
+    assert!(
+        m.contains("mesh 0 primitive 0") && m.contains("degenerate: its light would be lost"),
+        "{m}"
+    );
+    let (doc, _) = minimal(json!([]), |_| {});
+    let p = tmpdir("bom").join("bom.gltf");
+    let mut bytes = b"\xEF\xBB\xBF".to_vec();
+    bytes.extend(serde_json::to_vec(&doc).unwrap());
+    std::fs::write(&p, bytes).unwrap();
+    assert_eq!(
+        load(&p, &LoadOptions::default()).unwrap().triangles.len(),
+        1
+    );
+    if Path::new("/dev/zero").exists() {
+        let (mut doc, _) = minimal(json!([]), |_| {});
+        doc["buffers"][0]["uri"] = json!("/dev/zero");
+        // Zeros: every vertex at the origin, so nothing is left; but the load ends.
+        let sc = load_doc(&doc, "devzero").unwrap();
+        assert!(sc.triangles.is_empty());
+        assert_eq!(sc.degenerate, 1);
+    }
 }

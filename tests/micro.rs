@@ -1405,3 +1405,34 @@ fn a_gather_point_moved_by_one_ulp_keeps_its_buffers() {
         );
     }
 }
+
+/// The OpenCL device and program come before the hierarchy: a device that cannot be had (here a
+/// device index no machine has) fails the micro gather at once, not after the build, which takes
+/// a minute for 10⁶ points on 2 cores. The points asked for here would not even fit in memory,
+/// so a build first would have failed on that instead.
+#[test]
+fn an_unusable_opencl_device_fails_before_the_hierarchy_is_built() {
+    use microrender::integrator::SceneContext;
+    let scene = microrender::scene::cornell::cornell_box();
+    let accel = microrender::accel::Accel::build(&scene);
+    let sc = SceneContext::new(&scene, &accel);
+    let (settings, maps) = photon_maps(
+        &sc,
+        &[
+            ("final_gather_method", "micro"),
+            ("device", "opencl-cpu"),
+            ("cl_device", "999"),
+            ("micro_points", "2000000000"),
+            ("diffuse_photons", "1000"),
+        ],
+    );
+    let stats = microrender::gather::GatherStats::default();
+    let gctx = gather_context(&sc, &maps, &settings, &stats);
+    let mut warnings = vec![];
+    let e = match microrender::gather::micro::MicroGather::new(&gctx, None, &mut warnings) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("an OpenCL device index 999 was found"),
+    };
+    assert!(e.contains("OpenCL micro gather"), "{e}");
+    assert!(!e.contains("micro_points"), "the build came first: {e}");
+}

@@ -759,6 +759,51 @@ fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
     let obj = obj_with_mtl("v2", "v 1 2\n", "newmtl A\nKd 1 1 1\n");
     let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
     assert_err_at(&e, &obj, 6, "`v` needs 3 numbers");
+    // Seven numbers, and colours on some vertices only (tobj named no line); a bad MTL value
+    // at its own line, not at its material's `newmtl`.
+    for (case, obj_tail, mtl, in_mtl, line, needle) in [
+        (
+            "v7",
+            "v 1 2 3 4 5 6 7\n",
+            "newmtl A\n",
+            false,
+            6,
+            "`v` has 7 numbers",
+        ),
+        (
+            "vrgb",
+            "v 1 2 3 1 0 0\n",
+            "newmtl A\n",
+            false,
+            6,
+            "colour are mixed (line 2",
+        ),
+        (
+            "ns",
+            "",
+            "newmtl A\nKd 1 1 1\nillum 2\nNs -5\n",
+            true,
+            4,
+            "Ns -5",
+        ),
+        (
+            "kd",
+            "",
+            "newmtl A\nillum 2\nKd -1 0 0\n",
+            true,
+            3,
+            "Kd -1 0 0",
+        ),
+    ] {
+        let obj = obj_with_mtl(case, obj_tail, mtl);
+        let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+        let file = if in_mtl {
+            obj.with_file_name("m.mtl")
+        } else {
+            obj
+        };
+        assert_err_at(&e, &file, line, needle);
+    }
     // A `usemtl` the MTL does not define falls back with a warning naming it.
     let obj = obj_with_mtl("unknown", "", "newmtl B\nKd 1 1 1\n");
     let sc = load(&obj, &LoadOptions::default()).unwrap();
@@ -768,6 +813,41 @@ fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
             .any(|w| w.contains("usemtl A") && w.contains(":6:")),
         "{:?}",
         sc.warnings
+    );
+}
+
+/// Windows editors start files with a byte-order mark: tobj read it into the first keyword and
+/// lost the line (the `mtllib`, so every material; or the MTL's first `newmtl`).
+#[test]
+fn byte_order_marks_in_obj_and_mtl_files_are_skipped() {
+    let obj = obj_with_mtl("bom", "", "\u{feff}newmtl A\nKd 0.25 0.5 0.75\n");
+    let text = std::fs::read_to_string(&obj).unwrap();
+    std::fs::write(&obj, format!("\u{feff}{text}")).unwrap();
+    let sc = load(&obj, &LoadOptions::default()).unwrap();
+    assert!(sc.warnings.is_empty() || !sc.warnings.iter().any(|w| w.contains("usemtl")));
+    let m = &sc.materials[sc.triangles[0].material as usize];
+    let bctx = microrender::material::BsdfCtx {
+        images: &sc.images,
+        uv: microrender::math::Vec2::ZERO,
+    };
+    assert_eq!(m.diffuse_reflectance(&bctx), Rgb::new(0.25, 0.5, 0.75));
+}
+
+/// An emitting object whose triangles are all degenerate is an error: its light was lost and
+/// the scene lit by the white-sky fallback instead.
+#[test]
+fn a_degenerate_emitter_in_an_obj_is_an_error() {
+    let dir = tmpdir("objdegenerate");
+    write(&dir, "m.mtl", "newmtl L\nKe 5 5 5\n");
+    let obj = write(
+        &dir,
+        "s.obj",
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 2 0 0\nusemtl L\nf 1 2 3\n",
+    );
+    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    assert!(
+        e.contains("material 'L' has Ke") && e.contains("its light would be lost"),
+        "{e}"
     );
 }
 

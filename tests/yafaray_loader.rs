@@ -422,6 +422,60 @@ fn impossible_light_and_material_values_are_errors_at_their_line() {
     }
 }
 
+/// A vertex with a coordinate missing, a negative aperture and a light mesh whose triangles are
+/// all degenerate are errors at their lines (they read as 0, as no lens, and as a white sky); a
+/// second section of a name, which lookups never reach, is warned of.
+#[test]
+fn half_given_vertices_negative_apertures_and_repeated_names() {
+    let text = v3(&format!(
+        "{V3_LIGHT}{}",
+        V3_QUAD.replace("<p x=\"1\" y=\"1\" z=\"0\"/>", "\n<p x=\"1\" z=\"0\"/>")
+    ));
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(msg.contains("<p> lacks attribute y (x, z given)"), "{msg}");
+    let expect = text
+        .lines()
+        .position(|l| l.starts_with("<p x=\"1\" z"))
+        .unwrap() as u32
+        + 1;
+    assert_eq!(line, Some(expect));
+    let text = v3(&format!("{V3_QUAD}{V3_LIGHT}")).replace(
+        "<focal fval=\"1\"/>",
+        "<focal fval=\"1\"/>\n<aperture fval=\"-1\"/>",
+    );
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(msg.contains("aperture"), "{msg}");
+    let expect = text.lines().position(|l| l.contains("<aperture")).unwrap() as u32 + 1;
+    assert_eq!(line, Some(expect));
+    let lamp = r#"<material name="lm"><type sval="light_mat"/><power fval="10"/></material>
+<mesh id="2" vertices="3" faces="1" has_orco="false" has_uv="false" type="0">
+<p x="0" y="0" z="1"/><p x="0" y="0" z="1"/><p x="1" y="1" z="1"/>
+<set_material sval="lm"/><f a="0" b="1" c="2"/></mesh>
+"#;
+    let text = v3(&format!("{V3_QUAD}{lamp}"));
+    let (msg, line) = scene_err(load_str(&text));
+    assert!(
+        msg.contains("mesh '2' emits") && msg.contains("light would be lost"),
+        "{msg}"
+    );
+    let expect = text
+        .lines()
+        .position(|l| l.starts_with("<mesh id=\"2\""))
+        .unwrap() as u32
+        + 1;
+    assert_eq!(line, Some(expect));
+    let again = r#"<material name="m"><type sval="shinydiffusemat"/><color r="0" g="0" b="1"/></material>
+"#;
+    let sc = load_str(&v3(&format!("{again}{V3_QUAD}{V3_LIGHT}"))).unwrap();
+    assert!(
+        sc.warnings.iter().any(|w| w.contains(
+            "<material name=\"m\"> repeats a name first defined at line 2; the first is used"
+        )),
+        "{:?}",
+        sc.warnings
+    );
+}
+
 #[test]
 fn wrong_parameter_type_names_parameter_and_line() {
     let text = v3(&format!(

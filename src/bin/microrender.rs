@@ -119,7 +119,7 @@ struct RenderArgs {
     frames: Option<String>,
     /// Frames per second of --frames (default 24).
     #[arg(long)]
-    fps: Option<f32>,
+    fps: Option<f64>,
     /// Photon maps cache: loaded when it was made for this scene and these photon parameters,
     /// written when the file does not exist; another run's cache is refused (delete it).
     #[arg(long, value_name = "FILE")]
@@ -569,8 +569,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 return Err(Usage("--frames and --time exclude each other".into()).into());
             }
             let fps = a.fps.unwrap_or(24.0);
+            // As given, in scientific notation where plain notation would run long.
+            let fps_text = if fps == 0.0 || (1e-3..1e7).contains(&fps.abs()) {
+                format!("{fps}")
+            } else {
+                format!("{fps:e}")
+            };
             if !(fps > 0.0 && fps.is_finite()) {
-                return Err(Usage(format!("--fps {fps} must be a positive number")).into());
+                return Err(Usage(format!("--fps {fps_text} must be a positive number")).into());
             }
             if a.debug_view.is_some() || a.debug_microbuffer.is_some() {
                 return Err(Usage(
@@ -579,10 +585,10 @@ fn run_render(a: RenderArgs) -> Result<i32> {
                 .into());
             }
             let (first, last) = parse_frames(range)?;
-            let time = |f: u32| (f as f64 / fps as f64) as f32;
+            let time = |f: u32| (f as f64 / fps) as f32;
             if !time(last).is_finite() {
                 return Err(Usage(format!(
-                    "--frames {range} at --fps {fps}: frame {last}'s time is not a finite number of seconds"
+                    "--frames {range} at --fps {fps_text}: frame {last}'s time is not a finite number of seconds"
                 ))
                 .into());
             }
@@ -655,6 +661,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     // Before anything is rendered: an unwritable output would lose the whole render. Frames
     // differ only in their number, so the first frame's file stands for all.
     let frame_out = |number: Option<u32>| number.map_or(out.clone(), |n| film::frame_path(&out, n));
+    if out
+        .as_os_str()
+        .to_string_lossy()
+        .ends_with(std::path::is_separator)
+    {
+        // The frame's name is built from the file name, which would drop the slash.
+        film::check_output_path(&out)?;
+    }
     film::check_output_path(&frame_out(frames[0].0))?;
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
@@ -730,27 +744,6 @@ fn run_render(a: RenderArgs) -> Result<i32> {
 /// runs on one core, about 0.1 s at 1080p, while the GPU waits otherwise).
 type PendingWrite = Option<std::thread::JoinHandle<microrender::Result<()>>>;
 
-/// Writes the image under a temporary name beside `out` and renames it into place, so that a
-/// second Ctrl-C (which exits at once) cannot leave a frame half written under its own name.
-fn write_image_whole(
-    out: &Path,
-    w: u32,
-    h: u32,
-    pixels: &[microrender::math::Rgb],
-) -> microrender::Result<()> {
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = out
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let part = out.with_file_name(format!(".{name}.part.{ext}"));
-    film::write_image(&part, w, h, pixels)?;
-    std::fs::rename(&part, out).map_err(|e| microrender::Error::io(out, e))
-}
-
 /// Waits for the image being written, with its error (which names the file).
 fn finish_write(pending: &mut PendingWrite) -> Result<()> {
     if let Some(h) = pending.take() {
@@ -768,7 +761,21 @@ fn load_scene(
     warned: &mut std::collections::HashSet<String>,
 ) -> Result<scene::Scene> {
     let mut sc = match &a.scene {
-        Some(p) => scene::load::load(p, opts)?,
+        Some(p) => {
+            if !a.define.is_empty()
+                && scene::load::detect(p).is_ok_and(|f| f != scene::load::Format::Mitsuba)
+            {
+                let w = format!(
+                    "-D is ignored: it substitutes Mitsuba <default> parameters, and {} is no \
+                     Mitsuba scene",
+                    p.display()
+                );
+                if warned.insert(w.clone()) {
+                    eprintln!("warning: {w}");
+                }
+            }
+            scene::load::load(p, opts)?
+        }
         None => {
             if !a.define.is_empty() {
                 eprintln!(
@@ -1029,7 +1036,7 @@ fn render_frame(
             let previous = pending.take();
             let (out, pixels) = (out.to_path_buf(), result.film.pixels());
             *pending = Some(std::thread::spawn(move || {
-                write_image_whole(&out, w, h, &pixels)
+                film::write_image(&out, w, h, &pixels)
             }));
             // The previous frame's write error, after this frame's write has begun.
             finish_write(&mut { previous })?;
@@ -1374,6 +1381,8 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
 
 fn main() {
     let cli = Cli::parse();
+    // Ctrl-C, and SIGTERM and SIGHUP too (`timeout`, `kill`, a batch scheduler, a closed
+    // terminal): each stops the render as Ctrl-C does, with the partial image written.
     ctrlc::set_handler(|| {
         if render::cancelled() {
             std::process::exit(130);

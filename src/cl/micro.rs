@@ -78,23 +78,40 @@ pub struct MicroGatherCl {
     pub stats: ClStats,
 }
 
-impl MicroGatherCl {
-    /// Builds the program for `materials` and uploads `h` on every device in `infos`.
-    pub fn new(
-        infos: Vec<DeviceInfo>,
-        materials: &[Material],
-        h: &Hierarchy,
-        params: &MicroParams,
-        mapping: Mapping,
-        inject: Option<&str>,
-    ) -> ClResult<Self> {
-        let res = params.resolution.clamp(4, 32);
-        let src = micro_program(materials, res, inject)?;
-        let gpu_mats: Vec<GpuMaterial> = gpu_materials(materials);
+/// The devices of a [`MicroGatherCl`] with their programs built and materials uploaded,
+/// waiting for the hierarchy ([`MicroGatherCl::compile`]).
+pub struct CompiledMicroCl {
+    devices: Vec<CompiledDevice>,
+    resolution: u32,
+    threshold: f32,
+    mapping: Mapping,
+}
+
+struct CompiledDevice {
+    dev: ClDevice,
+    queue: CommandQueue,
+    program: Program,
+    kernel: Kernel,
+    mats: Buffer<GpuMaterial>,
+}
+
+// As for `DeviceState`: thread-safe handles, each used by one thread at a time.
+unsafe impl Send for CompiledDevice {}
+
+impl CompiledMicroCl {
+    /// Uploads the hierarchy `h` on every device: the gather is ready.
+    pub fn upload(self, h: &Hierarchy) -> ClResult<MicroGatherCl> {
+        let CompiledMicroCl {
+            devices: compiled,
+            resolution: res,
+            threshold,
+            mapping,
+        } = self;
         let node_bytes = (h.nodes.len().max(1) * std::mem::size_of::<Node>()) as u64;
         let mask_bytes = (h.cover_masks.len().max(1) * 8) as u64;
         let mut devices = vec![];
-        for info in infos {
+        for c in compiled {
+            let info = &c.dev.info;
             if node_bytes.max(mask_bytes) > info.max_alloc
                 || node_bytes + mask_bytes > info.global_mem * 9 / 10
             {
@@ -106,21 +123,9 @@ impl MicroGatherCl {
                     info.global_mem as f64 / 1048576.0
                 )));
             }
-            let dev = ClDevice::open(info)?;
-            let program = build(&dev, &src)?;
-            let name = match mapping {
-                Mapping::WorkItem => "micro_gather",
-                Mapping::LocalMemory => "micro_gather_local",
-            };
-            let kernel = api("clCreateKernel", Kernel::create(&program, name))?;
-            #[allow(deprecated)]
-            let queue = api(
-                "clCreateCommandQueue",
-                CommandQueue::create_default(&dev.context, CL_QUEUE_PROFILING_ENABLE),
-            )?;
             let mut nodes = api("clCreateBuffer(nodes)", unsafe {
                 Buffer::<Node>::create(
-                    &dev.context,
+                    &c.dev.context,
                     CL_MEM_READ_ONLY,
                     h.nodes.len().max(1),
                     ptr::null_mut(),
@@ -128,7 +133,7 @@ impl MicroGatherCl {
             })?;
             let mut masks = api("clCreateBuffer(cover masks)", unsafe {
                 Buffer::<cl_ulong>::create(
-                    &dev.context,
+                    &c.dev.context,
                     CL_MEM_READ_ONLY,
                     h.cover_masks.len().max(1),
                     ptr::null_mut(),
@@ -136,46 +141,32 @@ impl MicroGatherCl {
             })?;
             if !h.cover_masks.is_empty() {
                 api("upload cover masks", unsafe {
-                    queue.enqueue_write_buffer(&mut masks, CL_BLOCKING, 0, &h.cover_masks, &[])
+                    c.queue
+                        .enqueue_write_buffer(&mut masks, CL_BLOCKING, 0, &h.cover_masks, &[])
                 })?;
             }
-            let mut mats = api("clCreateBuffer(materials)", unsafe {
-                Buffer::<GpuMaterial>::create(
-                    &dev.context,
-                    CL_MEM_READ_ONLY,
-                    gpu_mats.len().max(1),
-                    ptr::null_mut(),
-                )
-            })?;
             if !h.nodes.is_empty() {
                 api("upload nodes", unsafe {
-                    queue.enqueue_write_buffer(&mut nodes, CL_BLOCKING, 0, &h.nodes, &[])
-                })?;
-            }
-            if !gpu_mats.is_empty() {
-                api("upload materials", unsafe {
-                    queue.enqueue_write_buffer(&mut mats, CL_BLOCKING, 0, &gpu_mats, &[])
+                    c.queue
+                        .enqueue_write_buffer(&mut nodes, CL_BLOCKING, 0, &h.nodes, &[])
                 })?;
             }
             let npix = (res * res) as u64;
             let local_items =
-                ((dev.info.local_mem.saturating_sub(1024)) / (npix * 8)).clamp(1, 32) as usize;
+                ((c.dev.info.local_mem.saturating_sub(1024)) / (npix * 8)).clamp(1, 32) as usize;
             devices.push(DeviceState {
-                dev,
-                queue,
-                _program: program,
-                kernel,
+                dev: c.dev,
+                queue: c.queue,
+                _program: c.program,
+                kernel: c.kernel,
                 nodes,
                 masks,
                 use_masks: !h.cover_masks.is_empty(),
-                mats,
+                mats: c.mats,
                 pacing: ChunkPacing::default(),
                 local_items,
                 npix: npix as usize,
             });
-        }
-        if devices.is_empty() {
-            return Err(ClError::NoDevice("none selected".into()));
         }
         // A first launch with no work on every device, all at once: drivers that finish compiling
         // a kernel at its first launch (PoCL specialises it for the work-group size then) pay
@@ -183,7 +174,7 @@ impl MicroGatherCl {
         let warmed: Vec<ClResult<()>> = std::thread::scope(|s| {
             let handles: Vec<_> = devices
                 .iter_mut()
-                .map(|d| s.spawn(move || warm_up(d, h.leaves, params.threshold, mapping)))
+                .map(|d| s.spawn(move || warm_up(d, h.leaves, threshold, mapping)))
                 .collect();
             handles
                 .into_iter()
@@ -196,10 +187,83 @@ impl MicroGatherCl {
         Ok(MicroGatherCl {
             devices,
             leaves: h.leaves,
-            threshold: params.threshold,
+            threshold,
             mapping,
             batch,
             stats: ClStats::default(),
+        })
+    }
+}
+
+impl MicroGatherCl {
+    /// Builds the program for `materials` and uploads `h` on every device in `infos`.
+    pub fn new(
+        infos: Vec<DeviceInfo>,
+        materials: &[Material],
+        h: &Hierarchy,
+        params: &MicroParams,
+        mapping: Mapping,
+        inject: Option<&str>,
+    ) -> ClResult<Self> {
+        Self::compile(infos, materials, params, mapping, inject)?.upload(h)
+    }
+
+    /// Opens the devices in `infos`, builds the program for `materials` and uploads them: all
+    /// that needs no hierarchy, so that a kernel that does not build fails before the minutes a
+    /// hierarchy build may take, not after ([`CompiledMicroCl::upload`] finishes).
+    pub fn compile(
+        infos: Vec<DeviceInfo>,
+        materials: &[Material],
+        params: &MicroParams,
+        mapping: Mapping,
+        inject: Option<&str>,
+    ) -> ClResult<CompiledMicroCl> {
+        let res = params.resolution.clamp(4, 32);
+        let src = micro_program(materials, res, inject)?;
+        let gpu_mats: Vec<GpuMaterial> = gpu_materials(materials);
+        let mut devices = vec![];
+        for info in infos {
+            let dev = ClDevice::open(info)?;
+            let program = build(&dev, &src)?;
+            let name = match mapping {
+                Mapping::WorkItem => "micro_gather",
+                Mapping::LocalMemory => "micro_gather_local",
+            };
+            let kernel = api("clCreateKernel", Kernel::create(&program, name))?;
+            #[allow(deprecated)]
+            let queue = api(
+                "clCreateCommandQueue",
+                CommandQueue::create_default(&dev.context, CL_QUEUE_PROFILING_ENABLE),
+            )?;
+            let mut mats = api("clCreateBuffer(materials)", unsafe {
+                Buffer::<GpuMaterial>::create(
+                    &dev.context,
+                    CL_MEM_READ_ONLY,
+                    gpu_mats.len().max(1),
+                    ptr::null_mut(),
+                )
+            })?;
+            if !gpu_mats.is_empty() {
+                api("upload materials", unsafe {
+                    queue.enqueue_write_buffer(&mut mats, CL_BLOCKING, 0, &gpu_mats, &[])
+                })?;
+            }
+            devices.push(CompiledDevice {
+                dev,
+                queue,
+                program,
+                kernel,
+                mats,
+            });
+        }
+        if devices.is_empty() {
+            return Err(ClError::NoDevice("none selected".into()));
+        }
+        Ok(CompiledMicroCl {
+            devices,
+            resolution: res,
+            threshold: params.threshold,
+            mapping,
         })
     }
 

@@ -149,6 +149,15 @@ pub fn check_output_path(path: &Path) -> Result<()> {
             msg,
         })
     };
+    // `Path` forgets a trailing slash (`out.png/` has the extension png), the file system does
+    // not: it names a directory, and the finished render could not be written.
+    if path
+        .as_os_str()
+        .to_string_lossy()
+        .ends_with(std::path::is_separator)
+    {
+        return fail("ends with a path separator: that names a directory, not an image".into());
+    }
     let ext = output_extension(path);
     if ext.is_empty() {
         return fail("no extension to pick the output format by (use .exr, .png or .hdr)".into());
@@ -165,6 +174,9 @@ pub fn check_output_path(path: &Path) -> Result<()> {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
+    if dir.exists() && !dir.is_dir() {
+        return fail(format!("'{}' is a file, not a directory", dir.display()));
+    }
     if !dir.is_dir() {
         return fail(format!("directory '{}' does not exist", dir.display()));
     }
@@ -306,21 +318,52 @@ pub fn check_film_memory(width: u32, height: u32) -> Result<()> {
 }
 
 /// Writes linear RGB `pixels` to `path`; the extension picks the format.
+///
+/// The image goes to a hidden file beside `path` (`.NAME.part.EXT`) that is renamed over `path`
+/// once whole: a write that fails (a full disk) or is cut short (a second Ctrl-C) leaves the
+/// previous image standing, never a truncated one, and the hidden file is removed on failure.
+/// Paths that are not plain files (a symlink, `/dev/stdout`, a pipe) are written in place.
 pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
     let ext = output_extension(path);
     let io = |msg: String| Error::ImageWrite {
         path: path.into(),
         msg,
     };
-    let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
+    let in_place = std::fs::symlink_metadata(path).is_ok_and(|m| !m.is_file());
+    if in_place {
+        return encode_to_file(path, &ext, width, height, pixels).map_err(io);
+    }
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let part = path.with_file_name(format!(".{name}.part.{ext}"));
+    let written = encode_to_file(&part, &ext, width, height, pixels)
+        .and_then(|()| std::fs::rename(&part, path).map_err(|e| e.to_string()));
+    if let Err(msg) = written {
+        let _ = std::fs::remove_file(&part);
+        return Err(io(msg));
+    }
+    Ok(())
+}
+
+/// Creates `path` and writes the image into it in the format of extension `ext`.
+fn encode_to_file(
+    path: &Path,
+    ext: &str,
+    width: u32,
+    height: u32,
+    pixels: &[Rgb],
+) -> std::result::Result<(), String> {
+    let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
     // Our own buffer, flushed and synced with its errors checked: the encoders' `save` drops the
     // error of a small image's only flush (a full disk gave exit 0 and no image), and a quota or
     // NFS may report it at the sync.
     let mut out = std::io::BufWriter::new(file);
-    encode_image(&ext, width, height, pixels, &mut out).map_err(io)?;
-    let file = out.into_inner().map_err(|e| io(e.error().to_string()))?;
+    encode_image(ext, width, height, pixels, &mut out)?;
+    let file = out.into_inner().map_err(|e| e.error().to_string())?;
     if file.metadata().is_ok_and(|m| m.is_file()) {
-        file.sync_all().map_err(|e| io(e.to_string()))?;
+        file.sync_all().map_err(|e| e.to_string())?;
     }
     Ok(())
 }
@@ -478,5 +521,56 @@ mod tests {
             assert!(std::fs::metadata(&ok).unwrap().len() > 0);
             let _ = std::fs::remove_dir_all(&dir);
         }
+    }
+
+    /// Output paths that could not take the image are refused before any work, each saying why.
+    #[test]
+    fn output_paths_that_cannot_take_an_image_are_refused() {
+        let dir = std::env::temp_dir().join(format!("mr-outpath-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("d.png")).unwrap();
+        std::fs::write(dir.join("plain"), b"").unwrap();
+        let d = dir.display();
+        for (path, why) in [
+            (format!("{d}/noext"), "no extension"),
+            (format!("{d}/x.bmp"), "unknown output format '.bmp'"),
+            (format!("{d}/d.png"), "is a directory"),
+            // `Path` drops the slash; the file system would not, after the whole render.
+            (format!("{d}/out.png/"), "ends with a path separator"),
+            (format!("{d}/plain/x.png"), "is a file, not a directory"),
+            (format!("{d}/missing/x.png"), "does not exist"),
+        ] {
+            let e = check_output_path(Path::new(&path)).unwrap_err().to_string();
+            assert!(e.contains(why), "{path}: {e}");
+        }
+        check_output_path(&dir.join("ok.exr")).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A write that fails leaves the previous image whole (it was a truncated file before),
+    /// names the image, not its hidden temporary file, and leaves no temporary file behind.
+    #[test]
+    fn a_failed_write_keeps_the_previous_image() {
+        let dir = std::env::temp_dir().join(format!("mr-atomic-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("frame.png");
+        let grey = vec![Rgb::splat(0.5); 8 * 8];
+        write_image(&out, 8, 8, &grey).unwrap();
+        let before = std::fs::read(&out).unwrap();
+        // The temporary file's place taken by a directory: the write cannot begin.
+        let part = dir.join(".frame.png.part.png");
+        std::fs::create_dir(&part).unwrap();
+        let err = write_image(&out, 8, 8, &vec![Rgb::ONE; 64])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("frame.png: cannot write image"), "{err}");
+        assert_eq!(std::fs::read(&out).unwrap(), before);
+        std::fs::remove_dir(&part).unwrap();
+        write_image(&out, 8, 8, &vec![Rgb::ONE; 64]).unwrap();
+        assert_ne!(std::fs::read(&out).unwrap(), before);
+        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+        assert_eq!(names.len(), 1, "only the image: {names:?}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

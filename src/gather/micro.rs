@@ -5,7 +5,7 @@
 use super::raytrace::RayTracedGather;
 use super::{GatherContext, GatherPoint};
 use crate::accel::{Hit, SurfaceHit};
-use crate::cl::micro::{Mapping, MicroGatherCl};
+use crate::cl::micro::{CompiledMicroCl, Mapping, MicroGatherCl};
 use crate::cl::{ClError, DeviceChoice};
 use crate::error::{Error, Result};
 use crate::integrator::Interaction;
@@ -190,6 +190,33 @@ impl MicroGather {
         warnings: &mut Vec<String>,
     ) -> Result<Self> {
         let (scene, settings) = (ctx.sc.scene, &ctx.settings.micro);
+        let choice = settings.device;
+        let fallback = choice == DeviceChoice::Auto && settings.cl_device.is_none();
+        let mut unavailable = |e: ClError| -> Result<()> {
+            if fallback {
+                warnings.push(format!(
+                    "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
+                ));
+                Ok(())
+            } else {
+                Err(Error::Other(format!(
+                    "OpenCL micro gather ({choice:?}): {e}"
+                )))
+            }
+        };
+        // Devices and program first: a kernel that does not build must not cost the hierarchy
+        // build before it (a minute for 10⁶ points on 2 cores), nor, with an explicit device,
+        // be found only after it.
+        let compiled = match choice {
+            DeviceChoice::Cpu => None,
+            _ => match Self::compile_cl(scene, settings, choice) {
+                Ok(c) => Some(c),
+                Err(e) => {
+                    unavailable(e)?;
+                    None
+                }
+            },
+        };
         let t0 = std::time::Instant::now();
         let hierarchy = match hierarchy {
             Some(h) => h,
@@ -201,23 +228,13 @@ impl MicroGather {
             }
         };
         let build_seconds = t0.elapsed().as_secs_f64();
-        let backend = match settings.device {
-            DeviceChoice::Cpu => Backend::Cpu,
-            choice => match Self::open_cl(scene, &hierarchy, settings, choice) {
-                Ok(g) => Backend::OpenCl(Mutex::new(g)),
-                Err(e) if choice == DeviceChoice::Auto && settings.cl_device.is_none() => {
-                    warnings.push(format!(
-                        "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
-                    ));
-                    Backend::Cpu
-                }
-                Err(e) => {
-                    return Err(Error::Other(format!(
-                        "OpenCL micro gather ({:?}): {e}",
-                        choice
-                    )));
-                }
-            },
+        let backend = match compiled.map(|c| c.upload(&hierarchy)) {
+            None => Backend::Cpu,
+            Some(Ok(g)) => Backend::OpenCl(Mutex::new(g)),
+            Some(Err(e)) => {
+                unavailable(e)?;
+                Backend::Cpu
+            }
         };
         Ok(MicroGather {
             hierarchy,
@@ -228,14 +245,13 @@ impl MicroGather {
         })
     }
 
-    fn open_cl(
+    fn compile_cl(
         scene: &Scene,
-        h: &Hierarchy,
         s: &MicroSettings,
         choice: DeviceChoice,
-    ) -> std::result::Result<MicroGatherCl, ClError> {
+    ) -> std::result::Result<CompiledMicroCl, ClError> {
         let devices = crate::cl::select(choice, s.cl_device)?;
-        MicroGatherCl::new(devices, &scene.materials, h, &s.params, s.mapping, None)
+        MicroGatherCl::compile(devices, &scene.materials, &s.params, s.mapping, None)
     }
 
     pub fn name(&self) -> String {

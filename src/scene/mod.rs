@@ -104,7 +104,7 @@ pub struct Scene {
     pub tangents: Vec<Vec4>,
     pub triangles: Vec<Triangle>,
     pub materials: Vec<Material>,
-    /// Shared: an animation's frames hold the same decoded images ([`crate::texture::ImageCache`]).
+    /// Shared: an animation's frames hold the same decoded images ([`crate::scene::load::reuse`]).
     pub images: Vec<std::sync::Arc<Image>>,
     pub lights: Vec<Light>,
     pub camera: Camera,
@@ -116,6 +116,9 @@ pub struct Scene {
     /// but that lights nothing: YafaRay backgrounds without `ibl`. A `Constant` or `Env` light
     /// evaluated with [`Light::background`]; `None`: black.
     pub backdrop: Option<Light>,
+    /// Triangles the meshes brought that were dropped as degenerate (zero area or non-finite):
+    /// [`Scene::validate`] says so when nothing else is left.
+    pub degenerate: usize,
 }
 
 impl Scene {
@@ -146,6 +149,7 @@ impl Scene {
             },
             warnings: vec![],
             backdrop: None,
+            degenerate: 0,
         }
     }
 
@@ -233,6 +237,7 @@ impl Scene {
                 flags,
             });
         }
+        self.degenerate += dropped;
         dropped
     }
 
@@ -387,7 +392,15 @@ impl Scene {
     pub fn validate(&self) -> crate::Result<()> {
         let err = |m: String| crate::Error::scene(&self.source, None, m);
         if self.triangles.is_empty() && !self.lights.iter().any(|l| l.is_infinite()) {
-            return Err(err("scene has no geometry".into()));
+            return Err(err(if self.degenerate > 0 {
+                format!(
+                    "scene has no geometry: all its {} triangles are degenerate (zero area or \
+                     non-finite vertices)",
+                    self.degenerate
+                )
+            } else {
+                "scene has no geometry".into()
+            }));
         }
         if self.lights.is_empty() {
             return Err(err(

@@ -296,9 +296,12 @@ impl Ctx<'_> {
                 } else {
                     let path = self.dir.join(percent_decode(uri));
                     if !path.is_file() {
-                        return Err(
-                            self.err(format!("{what}: file '{}' not found", path.display()))
-                        );
+                        let why = if path.is_dir() {
+                            "is a directory"
+                        } else {
+                            "not found"
+                        };
+                        return Err(self.err(format!("{what}: file '{}' {why}", path.display())));
                     }
                     cache.image_file(&path, cs)
                 }
@@ -340,8 +343,20 @@ impl Ctx<'_> {
             }
             None => Tex::Const(base_rgb),
         };
-        let mut metallic = pbr.metallic_factor().clamp(0.0, 1.0);
-        let mut rough = pbr.roughness_factor().clamp(0.0, 1.0);
+        // glTF bounds its factors to [0, 1]; one outside is a broken file, and clamped in
+        // silence a roughness of −1 became a mirror.
+        let unit = |what: &str, v: f32| -> Result<f32> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(err(
+                    self.file,
+                    format!("material '{name}': {what} {v} lies outside [0, 1]"),
+                ))
+            }
+        };
+        let mut metallic = unit("metallicFactor", pbr.metallic_factor())?;
+        let mut rough = unit("roughnessFactor", pbr.roughness_factor())?;
         let mut alpha = (rough * rough).max(1e-3);
         // Metalness textured (blue channel, the weight of the metal lobe); roughness (green) as the
         // mean α over the texture, since lobes keep one roughness.
@@ -409,10 +424,10 @@ impl Ctx<'_> {
         }
         let eta = ior.max(1.0001);
         let ggx = Microfacet::Ggx;
-        let coat = m
-            .specular()
-            .map_or(1.0, |s| s.specular_factor())
-            .clamp(0.0, 1.0);
+        let coat = unit(
+            "KHR_materials_specular specularFactor",
+            m.specular().map_or(1.0, |s| s.specular_factor()),
+        )?;
         let dielectric_base = if coat == 0.0 {
             Bsdf::Diffuse { reflectance: base }
         } else {
@@ -457,7 +472,10 @@ impl Ctx<'_> {
         }
         let mut transmissive = false;
         if let Some(t) = m.transmission() {
-            let tf = t.transmission_factor().clamp(0.0, 1.0);
+            let tf = unit(
+                "KHR_materials_transmission transmissionFactor",
+                t.transmission_factor(),
+            )?;
             if t.transmission_texture().is_some() {
                 self.warn(format!(
                     "material '{name}': the transmission texture is ignored"
@@ -491,6 +509,11 @@ impl Ctx<'_> {
             mode => {
                 let cutoff = (mode == gltf::material::AlphaMode::Mask)
                     .then(|| m.alpha_cutoff().unwrap_or(0.5));
+                if let Some(c) = cutoff
+                    && !(c >= 0.0)
+                {
+                    return Err(self.err(format!("material '{name}': alphaCutoff {c} is negative")));
+                }
                 match base_alpha_tex {
                     Some(id) => Some(Tex::Alpha { id, cutoff }),
                     None => {
@@ -666,7 +689,8 @@ impl Ctx<'_> {
                 t.swap(1, 2);
             }
         }
-        if self.scene.triangles.len() + tris.len() > self.max_triangles {
+        let ntris = tris.len();
+        if self.scene.triangles.len() + ntris > self.max_triangles {
             return Err(self.err(format!(
                 "the scene expands to more than {} triangles (meshes instanced by many nodes); the limit is 1 M + 100 per byte of input",
                 self.max_triangles
@@ -732,8 +756,14 @@ impl Ctx<'_> {
             self.scene
                 .add_mesh(&positions, &normals, &uvs, &tris, mat, normals.is_empty());
         }
-        if let Some((e, two)) = emission {
-            self.scene.make_area_lights(first, e, two);
+        if let Some((e, two)) = emission
+            && self.scene.make_area_lights(first, e, two) == 0
+            && ntris > 0
+        {
+            return Err(self.err(format!(
+                "{what}: its material emits but all its {ntris} triangles are degenerate: its \
+                 light would be lost"
+            )));
         }
         Ok(())
     }
@@ -1004,8 +1034,20 @@ impl Ctx<'_> {
                 inner_cone_angle,
                 outer_cone_angle,
             } => {
-                let outer = outer_cone_angle.clamp(1e-4, std::f32::consts::FRAC_PI_2);
-                let inner = inner_cone_angle.clamp(0.0, outer);
+                let half_pi = std::f32::consts::FRAC_PI_2;
+                if !(0.0 <= inner_cone_angle
+                    && inner_cone_angle <= outer_cone_angle
+                    && outer_cone_angle <= half_pi)
+                {
+                    return Err(self.err(format!(
+                        "light {} '{}': spot cone angles inner {inner_cone_angle} and outer \
+                         {outer_cone_angle} must satisfy 0 ≤ inner ≤ outer ≤ π/2",
+                        l.index(),
+                        l.name().unwrap_or("")
+                    )));
+                }
+                let outer = outer_cone_angle.max(1e-4);
+                let inner = inner_cone_angle.min(outer);
                 Light::Spot {
                     pos,
                     dir,
@@ -1065,6 +1107,8 @@ fn percent_decode(s: &str) -> String {
 /// Loads a glTF scene from bytes (`file` names it in messages and anchors relative URIs).
 pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene> {
     opts.cache.begin_load();
+    // glTF forbids a byte-order mark but lets readers ignore one; serde_json refuses it.
+    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     // The gltf crate subtracts the header size from the GLB's declared length unchecked (found by
     // fuzzing); refuse such headers first.
     if bytes.len() >= 12 && &bytes[..4] == b"glTF" {
@@ -1115,6 +1159,23 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             }
         }
     }
+    // Nor does it check what animation channels target (the crate then unwraps them).
+    for (ai, anim) in root.animations.iter().enumerate() {
+        for (ci, ch) in anim.channels.iter().enumerate() {
+            let node = ch.target.node.value();
+            let problem = if node >= root.nodes.len() {
+                format!("targets node {node} of {}", root.nodes.len())
+            } else if !matches!(ch.target.path, gltf::json::validation::Checked::Valid(_)) {
+                "targets a property other than translation, rotation, scale or weights".into()
+            } else {
+                continue;
+            };
+            return Err(err(
+                file,
+                format!("not a valid glTF file: animation {ai} channel {ci} {problem}"),
+            ));
+        }
+    }
     let gltf::Gltf { document, blob } = g;
     let document = gltf::Document::from_json(document.into_json())
         .map_err(|e| err(file, format!("not a valid glTF file: {e}")))?;
@@ -1140,12 +1201,21 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             }
             gltf::buffer::Source::Uri(uri) => {
                 let p = dir.join(percent_decode(uri));
-                std::fs::read(&p).map_err(|e| {
-                    err(
-                        file,
-                        format!("buffer {}: cannot read '{}': {e}", b.index(), p.display()),
-                    )
-                })?
+                // Only the bytes the buffer declares: a URI naming a device or a pipe
+                // (`/dev/zero`) would read without end.
+                let mut data = vec![];
+                std::fs::File::open(&p)
+                    .and_then(|f| {
+                        use std::io::Read;
+                        f.take(b.length() as u64).read_to_end(&mut data)
+                    })
+                    .map_err(|e| {
+                        err(
+                            file,
+                            format!("buffer {}: cannot read '{}': {e}", b.index(), p.display()),
+                        )
+                    })?;
+                data
             }
         };
         if data.len() < b.length() {

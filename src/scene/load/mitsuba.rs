@@ -328,7 +328,10 @@ impl State {
                 let f = self.req_attr(d, n, "filename")?;
                 let p = self.resolve_file(d, &f);
                 if !p.is_file() {
-                    return Err(d.err(n, format!("included file \"{}\" not found", p.display())));
+                    return Err(d.err(
+                        n,
+                        format!("included file \"{}\" {}", p.display(), missing(&p)),
+                    ));
                 }
                 if self.include_depth >= MAX_INCLUDE_DEPTH {
                     return Err(d.err(n, "<include> nested too deeply (a cycle?)"));
@@ -1089,7 +1092,11 @@ impl State {
                 if !path.is_file() {
                     return Err(d.err(
                         n,
-                        format!("bitmap texture file \"{}\" not found", path.display()),
+                        format!(
+                            "bitmap texture file \"{}\" {}",
+                            path.display(),
+                            missing(&path)
+                        ),
                     ));
                 }
                 let raw = self.get_bool(d, &p, "raw", false)?;
@@ -1581,7 +1588,10 @@ impl State {
                     .ok_or_else(|| d.err(n, format!("{} shape lacks 'filename'", p.kind)))?;
                 let path = self.resolve_file(d, &f);
                 if !path.is_file() {
-                    return Err(d.err(n, format!("mesh file \"{}\" not found", path.display())));
+                    return Err(d.err(
+                        n,
+                        format!("mesh file \"{}\" {}", path.display(), missing(&path)),
+                    ));
                 }
                 let m = if p.kind == "obj" {
                     let _ = p.get("flip_tex_coords");
@@ -1781,7 +1791,10 @@ impl State {
                     .ok_or_else(|| d.err(n, "envmap lacks 'filename'"))?;
                 let path = self.resolve_file(d, &f);
                 if !path.is_file() {
-                    return Err(d.err(n, format!("envmap file \"{}\" not found", path.display())));
+                    return Err(d.err(
+                        n,
+                        format!("envmap file \"{}\" {}", path.display(), missing(&path)),
+                    ));
                 }
                 let img = Image::load(&path, ColorSpace::Srgb)
                     .map_err(|e| d.err(n, format!("envmap: {e}")))?;
@@ -2312,6 +2325,15 @@ pub fn spectrum_to_rgb(wl: &[f32], val: &[f32], bounded: bool) -> Rgb {
         rgb.clamp(Rgb::ZERO, Rgb::ONE)
     } else {
         rgb.max(Rgb::ZERO)
+    }
+}
+
+/// Why a file the scene names cannot be read: "not found", or "is a directory".
+fn missing(p: &Path) -> &'static str {
+    if p.is_dir() {
+        "is a directory"
+    } else {
+        "not found"
     }
 }
 

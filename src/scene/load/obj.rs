@@ -93,10 +93,13 @@ fn numbered_lines(path: &Path) -> Option<impl Iterator<Item = (usize, String)>> 
 
 /// A reader that passes a file on line by line as UTF-8, bytes that are not (a Latin-1 `ü` in
 /// an exporter's comment) replaced by U+FFFD: tobj refused the whole file for one such byte.
+/// A UTF-8 byte-order mark (Windows editors write one) is dropped: tobj read it as part of the
+/// first keyword and lost the line, an `mtllib` or a vertex.
 struct LossyLines<R> {
     inner: std::io::BufReader<R>,
     line: Vec<u8>,
     pos: usize,
+    first: bool,
 }
 
 impl<R: std::io::Read> LossyLines<R> {
@@ -105,6 +108,7 @@ impl<R: std::io::Read> LossyLines<R> {
             inner: std::io::BufReader::new(r),
             line: Vec::new(),
             pos: 0,
+            first: true,
         }
     }
 }
@@ -128,6 +132,9 @@ impl<R: std::io::Read> std::io::BufRead for LossyLines<R> {
         if self.pos >= self.line.len() {
             let mut raw = Vec::new();
             self.inner.read_until(b'\n', &mut raw)?;
+            if std::mem::take(&mut self.first) && raw.starts_with(UTF8_BOM) {
+                raw.drain(..UTF8_BOM.len());
+            }
             self.line = match String::from_utf8(raw) {
                 Ok(s) => s.into_bytes(),
                 Err(e) => String::from_utf8_lossy(e.as_bytes())
@@ -237,9 +244,12 @@ enum MtlFailure {
 /// spec's grey) is widened to three, and lines tobj would refuse or panic on (a colour with two
 /// numbers or none, a spectral or CIE XYZ colour, a scalar or map without its value, `newmtl`
 /// without a name) are errors naming the line.
+/// The UTF-8 byte-order mark.
+const UTF8_BOM: &[u8] = b"\xEF\xBB\xBF";
+
 fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, MtlFailure> {
     let text = std::fs::read(path).map_err(|_| MtlFailure::Open)?;
-    let text = String::from_utf8_lossy(&text);
+    let text = String::from_utf8_lossy(text.strip_prefix(UTF8_BOM).unwrap_or(&text));
     let bad = |line: usize, msg: String| {
         MtlFailure::Malformed(Error::scene(
             path,
@@ -311,6 +321,8 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
 /// number, or a value that is not finite, and the first `usemtl` without a name: tobj names
 /// neither the line nor, for NaN and infinity, the fault.
 fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
+    // The first `v` line's number, and whether it carries a colour (tobj wants all or none).
+    let mut coloured: Option<(usize, bool)> = None;
     for (i, line) in numbered_lines(path)? {
         let mut w = line.split_whitespace();
         let key = w.next().unwrap_or("");
@@ -325,8 +337,22 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
         };
         let words: Vec<&str> = w.collect();
         let values: Vec<Option<f32>> = words.iter().map(|x| x.parse().ok()).collect();
+        let colour = key == "v" && values.len() == 6;
         let fault = if values.len() < need {
             Some(format!("`{key}` needs {need} numbers"))
+        } else if key == "v" && (values.len() == 5 || values.len() > 6) {
+            Some(format!(
+                "`v` has {} numbers; it takes 3 (x y z), 4 (x y z w) or 6 (x y z r g b)",
+                values.len()
+            ))
+        } else if key == "v"
+            && let (at, c) = *coloured.get_or_insert((i + 1, colour))
+            && c != colour
+        {
+            Some(format!(
+                "`v` lines with and without a colour are mixed (line {at} {} one)",
+                if c { "has" } else { "has none, this" }
+            ))
         } else if values.iter().take(need).any(|v| v.is_none()) {
             Some(format!("`{key}` has a word that is not a number"))
         } else if values.iter().flatten().any(|v| !v.is_finite()) {
@@ -346,6 +372,21 @@ fn newmtl_line(mtl_file: &Path, name: &str) -> Option<u32> {
     numbered_lines(mtl_file)?
         .find(|(_, l)| keyed_value(l, "newmtl") == Some(name))
         .map(|(i, _)| i as u32 + 1)
+}
+
+/// The line of statement `key` in material `name` of the MTL (its last, as the last wins), or
+/// else the material's `newmtl` line.
+fn mtl_key_line(mtl_file: &Path, name: &str, key: &str) -> Option<u32> {
+    let mut inside = false;
+    let mut found = None;
+    for (i, l) in numbered_lines(mtl_file)? {
+        if let Some(n) = keyed_value(&l, "newmtl") {
+            inside = n == name;
+        } else if inside && keyed_value(&l, key).is_some() {
+            found = Some(i as u32 + 1);
+        }
+    }
+    found.or_else(|| newmtl_line(mtl_file, name))
 }
 
 /// The first `usemtl` naming a material the MTL does not define (tobj leaves such faces without
@@ -518,7 +559,7 @@ fn mtl_colour(
     if !c.is_finite() || c.min_element() < 0.0 {
         return Err(Error::scene(
             mtl_file,
-            newmtl_line(mtl_file, &m.name),
+            mtl_key_line(mtl_file, &m.name, key),
             format!(
                 "material '{}': {key} {} {} {} must be finite and not negative",
                 m.name, c.x, c.y, c.z
@@ -601,7 +642,7 @@ fn convert_mtl(
         if let Some(why) = bad {
             return Err(Error::scene(
                 mtl_file,
-                newmtl_line(mtl_file, &m.name),
+                mtl_key_line(mtl_file, &m.name, key),
                 format!(
                     "material '{}': {key} {} {why}",
                     m.name,
@@ -634,7 +675,7 @@ fn convert_mtl(
         let img = Image::load(&k.0, cs).map_err(|e| {
             Error::scene(
                 mtl_file,
-                newmtl_line(mtl_file, &m.name),
+                mtl_key_line(mtl_file, &m.name, key),
                 format!("material '{}': {key}: {e}", m.name),
             )
         })?;
@@ -899,8 +940,21 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
                 false,
             )
         };
-        if let Some(le) = mat.1 {
-            scene.make_area_lights(first, le, false);
+        if let Some(le) = mat.1
+            && scene.make_area_lights(first, le, false) == 0
+            && !mesh.indices.is_empty()
+        {
+            let name = &scene.materials[mat.0 as usize].name;
+            return Err(Error::scene(
+                path,
+                None,
+                format!(
+                    "object '{}' emits (material '{name}' has Ke) but all its {} triangles are \
+                     degenerate: its light would be lost",
+                    model.name,
+                    mesh.indices.len()
+                ),
+            ));
         }
     }
     if dropped > 0 {

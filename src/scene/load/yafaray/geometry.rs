@@ -389,8 +389,19 @@ impl Builder<'_> {
             self.dropped += dropped;
             if let Some((radiance, two_sided)) = emission
                 && radiance.max_element() > 0.0
+                && self.scene.make_area_lights(first, radiance, two_sided) == 0
+                && !idx.is_empty()
             {
-                self.scene.make_area_lights(first, radiance, two_sided);
+                let m = &self.doc.meshes[mi];
+                return Err(self.err(
+                    m.line,
+                    format!(
+                        "mesh '{}' emits, but all its {} triangles are degenerate: its light \
+                         would be lost",
+                        m.name,
+                        idx.len()
+                    ),
+                ));
             }
         }
         Ok(())

@@ -172,7 +172,7 @@ impl Builder<'_> {
                 ));
             }
         };
-        let aperture = l.float("aperture", 0.0)?.max(0.0);
+        let aperture = l.float_at_least("aperture", 0.0, 0.0)?;
         let dof = l.float("dof_distance", 0.0)?;
         self.scene.camera = Camera {
             to_world: Camera::look_at(from, to, up),

@@ -162,16 +162,35 @@ impl<'a, 'd> Ctx<'a, 'd> {
             .transpose()
     }
 
+    /// The vector in attributes `names`: none of them (`None`) or all three. A vertex with a
+    /// coordinate missing is a broken file, not one at zero.
     fn vec3(&self, n: Node, names: [&str; 3]) -> Result<Option<Vec3>> {
         let mut v = Vec3::ZERO;
-        let mut any = false;
+        let mut missing = vec![];
         for (i, a) in names.iter().enumerate() {
-            if let Some(x) = self.attr_f32(n, a)? {
-                v[i] = x;
-                any = true;
+            match self.attr_f32(n, a)? {
+                Some(x) => v[i] = x,
+                None => missing.push(*a),
             }
         }
-        Ok(any.then_some(v))
+        match missing.len() {
+            0 => Ok(Some(v)),
+            3 => Ok(None),
+            _ => Err(self.err(
+                n,
+                format!(
+                    "<{}> lacks attribute {} ({} given)",
+                    n.tag_name().name(),
+                    missing.join(" and "),
+                    names
+                        .iter()
+                        .filter(|a| !missing.contains(a))
+                        .copied()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )),
+        }
     }
 
     fn material_ref(&mut self, n: Node) -> Result<u32> {
@@ -606,5 +625,29 @@ pub fn parse(file: &Path, text: &str) -> Result<Doc> {
             ));
         }
     }
-    Ok(ctx.out)
+    let mut out = ctx.out;
+    // Sections are looked up by name, so a second one of a name is never read: say so.
+    let mut twice = vec![];
+    for list in [
+        &out.images,
+        &out.textures,
+        &out.materials,
+        &out.lights,
+        &out.cameras,
+    ] {
+        let mut first: HashMap<&str, u32> = HashMap::new();
+        for sec in list {
+            let line = sec.params.line;
+            if let Some(&at) = first.get(sec.name.as_str()) {
+                twice.push(format!(
+                    "{line}: {} repeats a name first defined at line {at}; the first is used",
+                    sec.params.what
+                ));
+            } else {
+                first.insert(&sec.name, line);
+            }
+        }
+    }
+    out.warnings.extend(twice);
+    Ok(out)
 }

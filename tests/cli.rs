@@ -1,0 +1,103 @@
+//! The command line as a user meets it: the `microrender` binary itself.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("microrender-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn microrender() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_microrender"))
+}
+
+/// SIGTERM and SIGHUP (`timeout`, `kill`, a batch scheduler, a closed terminal) stop a render
+/// the way Ctrl-C does: the finished tiles are written and the exit code is 130. Before, the
+/// default action killed the process and the render was lost.
+#[test]
+fn termination_signals_write_the_finished_tiles() {
+    let dir = tmpdir("signals");
+    for signal in ["INT", "TERM", "HUP"] {
+        let out = dir.join(format!("{signal}.png"));
+        // Seconds of samples, in tiles that each take a fraction of one: a stop finishes the
+        // tiles in flight.
+        let mut child = microrender()
+            .args([
+                "render",
+                "--integrator",
+                "path",
+                "--width",
+                "128",
+                "--height",
+                "128",
+            ])
+            .args(["--spp", "1000", "--threads", "2", "-o"])
+            .arg(&out)
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Until the render reports progress: by then the handler is installed.
+        let mut stderr = child.stderr.take().unwrap();
+        let reader = std::thread::spawn(move || {
+            use std::io::Read;
+            let mut all = vec![];
+            let mut buf = [0u8; 256];
+            let mut signalled = false;
+            while let Ok(n) = stderr.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                all.extend_from_slice(&buf[..n]);
+                if !signalled && String::from_utf8_lossy(&all).contains("render:") {
+                    signalled = true;
+                    let pid = child.id().to_string();
+                    Command::new("kill")
+                        .args([&format!("-{signal}"), &pid])
+                        .status()
+                        .unwrap();
+                }
+            }
+            (
+                child.wait().unwrap(),
+                String::from_utf8_lossy(&all).into_owned(),
+            )
+        });
+        let t0 = Instant::now();
+        while !reader.is_finished() && t0.elapsed() < Duration::from_secs(120) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        assert!(reader.is_finished(), "{signal}: the render did not stop");
+        let (status, err) = reader.join().unwrap();
+        assert_eq!(status.code(), Some(130), "{signal}: {err}");
+        assert!(err.contains("interrupted: wrote the"), "{signal}: {err}");
+        let (w, h, _) = microrender::film::read_image(&out).unwrap();
+        assert_eq!((w, h), (128, 128), "{signal}");
+    }
+}
+
+/// `-D` substitutes Mitsuba `<default>` parameters: for another format it is said to be
+/// ignored, not dropped in silence.
+#[test]
+fn defines_for_a_scene_that_is_not_mitsuba_are_warned_of() {
+    let dir = tmpdir("defines");
+    let obj = dir.join("tri.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let out = microrender()
+        .arg("render")
+        .arg(&obj)
+        .args([
+            "-D", "spp=4", "--width", "8", "--height", "8", "--spp", "1", "-q", "-o",
+        ])
+        .arg(dir.join("tri.png"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("-D is ignored") && err.contains("no Mitsuba scene"),
+        "{err}"
+    );
+}
