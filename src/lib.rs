@@ -7,6 +7,16 @@
 // `partial_cmp` spelled out would hide that in noise.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+/// Status lines on standard error that cannot panic (this shadows `std`'s, for every module
+/// below): after a hangup (SIGHUP, a closed terminal) writing to stderr fails, and `std`'s
+/// `eprintln!` would panic a render that the hangup only asked to stop, losing its image.
+macro_rules! eprintln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 pub mod accel;
 pub mod bench;
 pub mod cachefile;

@@ -1491,8 +1491,8 @@ fn out_of_range_factors_and_cone_angles_are_errors() {
     );
 }
 
-/// An emitting primitive whose triangles are all degenerate is an error: its light was lost and
-/// the scene lit by the white-sky fallback instead. A byte-order mark before the JSON is
+/// An emitting primitive whose triangles are all degenerate emits nothing, which is warned of;
+/// the white-sky fallback no longer lights such a scene in its place. A byte-order mark before the JSON is
 /// skipped, and a buffer is read no further than its byteLength (`/dev/zero` never ends).
 #[test]
 fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
@@ -1503,17 +1503,51 @@ fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
         let mut bin: Vec<u8> = flat.iter().flat_map(|x| x.to_le_bytes()).collect();
         bin.extend([0u8; 24]);
         bin.extend([0u16, 1, 2, 0].iter().flat_map(|x| x.to_le_bytes()));
+        // A second, whole triangle of another material: the scene keeps some geometry.
+        let whole: Vec<f32> = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+        bin.extend(whole.iter().flat_map(|x| x.to_le_bytes()));
         d["buffers"][0]["uri"] = json!(format!(
             "data:application/octet-stream;base64,{}",
             b64(&bin)
         ));
+        d["buffers"][0]["byteLength"] = json!(bin.len());
         d["accessors"][0]["max"] = json!([2, 0, 0]);
+        d["bufferViews"]
+            .as_array_mut()
+            .unwrap()
+            .push(json!({"buffer": 0, "byteOffset": 68, "byteLength": 36}));
+        d["accessors"].as_array_mut().unwrap().push(json!({"bufferView": 3,
+            "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]}));
+        d["meshes"][0]["primitives"]
+            .as_array_mut()
+            .unwrap()
+            .push(json!({"attributes": {"POSITION": 3}, "indices": 2, "material": 1}));
+        d["materials"].as_array_mut().unwrap().push(json!({}));
     });
+    // No white sky stands in for it: the scene has no light then, and the error says why.
     let m = err_msg(load_doc(&doc, "degenerate_emitter"));
+    assert!(m.contains("its 1 emitting meshes have no area"), "{m}");
+    // Beside another light it is warned of (an animation scales a lamp to 0 to switch it off).
+    let mut doc = doc;
+    doc["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+    doc["extensions"] =
+        json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 10.0}]}});
+    doc["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"translation": [0.0, 0.0, 2.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    doc["scenes"][0]["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!(1));
+    let sc = load_doc(&doc, "degenerate_emitter_lit").unwrap();
     assert!(
-        m.contains("mesh 0 primitive 0") && m.contains("degenerate: its light would be lost"),
-        "{m}"
+        sc.warnings.iter().any(|w| w.contains("mesh 0 primitive 0")
+            && w.contains("degenerate: it emits nothing")),
+        "{:?}",
+        sc.warnings
     );
+    assert_eq!(sc.lights.len(), 1);
     let (doc, _) = minimal(json!([]), |_| {});
     let p = tmpdir("bom").join("bom.gltf");
     let mut bytes = b"\xEF\xBB\xBF".to_vec();

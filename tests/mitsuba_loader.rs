@@ -833,22 +833,41 @@ fn byte_order_marks_in_obj_and_mtl_files_are_skipped() {
     assert_eq!(m.diffuse_reflectance(&bctx), Rgb::new(0.25, 0.5, 0.75));
 }
 
-/// An emitting object whose triangles are all degenerate is an error: its light was lost and
-/// the scene lit by the white-sky fallback instead.
+/// An emitting object whose triangles are all degenerate emits nothing, which is warned of; the
+/// white-sky fallback no longer lights the scene in its place (it did, saying there was no
+/// emissive material), so validation names the missing light.
 #[test]
-fn a_degenerate_emitter_in_an_obj_is_an_error() {
+fn a_degenerate_emitter_in_an_obj_is_warned_of() {
     let dir = tmpdir("objdegenerate");
-    write(&dir, "m.mtl", "newmtl L\nKe 5 5 5\n");
-    let obj = write(
+    write(
         &dir,
-        "s.obj",
-        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 2 0 0\nusemtl L\nf 1 2 3\n",
+        "m.mtl",
+        "newmtl L\nKe 5 5 5\nnewmtl W\nKd 0.5 0.5 0.5\n",
     );
-    let e = load(&obj, &LoadOptions::default()).unwrap_err().to_string();
+    let obj = |wall: &str| {
+        write(
+            &dir,
+            "s.obj",
+            &format!(
+                "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\no lamp\nusemtl L\nf 1 2 3\n\
+                 o wall\nusemtl {wall}\nf 1 2 4\n"
+            ),
+        )
+    };
+    let e = load(&obj("W"), &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("its 1 emitting meshes have no area"), "{e}");
+    // Beside a lamp that has an area, the flat one is warned of.
+    let sc = load(&obj("L"), &LoadOptions::default()).unwrap();
     assert!(
-        e.contains("material 'L' has Ke") && e.contains("its light would be lost"),
-        "{e}"
+        sc.warnings.iter().any(|w| w.contains("object 'lamp'")
+            && w.contains("material 'L' has Ke")
+            && w.contains("it emits nothing")),
+        "{:?}",
+        sc.warnings
     );
+    assert_eq!(sc.lights.len(), 1);
 }
 
 #[test]
@@ -902,17 +921,24 @@ fn bad_obj_index_names_obj_line() {
     assert_err_at(&e, &obj, 5, "vertex 9");
 }
 
+/// A lamp of zero area emits nothing: warned of at its line, and a scene with no other light
+/// says why it has none.
 #[test]
-fn zero_area_light_is_an_error() {
-    let (e, p) = load_err(
-        "zeroarea",
-        &scene_xml(
-            "<shape type=\"rectangle\"><transform name=\"to_world\"><scale value=\"0\"/></transform>\
-             <emitter type=\"area\"><rgb name=\"radiance\" value=\"1\"/></emitter></shape>",
-        ),
-        &[],
+fn zero_area_light_is_warned_of() {
+    let lamp = "<shape type=\"rectangle\"><transform name=\"to_world\"><scale value=\"0\"/></transform>\
+                <emitter type=\"area\"><rgb name=\"radiance\" value=\"1\"/></emitter></shape>";
+    let unlit = scene_xml(&format!("{lamp}<shape type=\"rectangle\"/>"))
+        .replace("<emitter type=\"constant\"/>\n", "");
+    let (e, _) = load_err("zeroarea", &unlit, &[]);
+    assert!(e.contains("its 1 emitting meshes have no area"), "{e}");
+    let sc = load_ok("zeroarea_lit", &scene_xml(lamp), &[]);
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains(":3:") && w.contains("zero area") && w.contains("emits nothing")),
+        "{:?}",
+        sc.warnings
     );
-    assert_err_at(&e, &p, 3, "zero area");
 }
 
 /// A NaN or a projective matrix (bottom row not 0 0 0 1: points and normals are transformed

@@ -422,23 +422,30 @@ fn impossible_light_and_material_values_are_errors_at_their_line() {
     }
 }
 
-/// A vertex with a coordinate missing, a negative aperture and a light mesh whose triangles are
-/// all degenerate are errors at their lines (they read as 0, as no lens, and as a white sky); a
-/// second section of a name, which lookups never reach, is warned of.
+/// A negative aperture is an error at its line (it read as no lens), a vertex with a coordinate
+/// missing is warned of (read as 0, as YafaRay does); so are a light mesh whose triangles are
+/// all degenerate, and a second section of a name, which is ignored (two lights of one name
+/// both lit the scene).
 #[test]
 fn half_given_vertices_negative_apertures_and_repeated_names() {
     let text = v3(&format!(
         "{V3_LIGHT}{}",
         V3_QUAD.replace("<p x=\"1\" y=\"1\" z=\"0\"/>", "\n<p x=\"1\" z=\"0\"/>")
     ));
-    let (msg, line) = scene_err(load_str(&text));
-    assert!(msg.contains("<p> lacks attribute y (x, z given)"), "{msg}");
-    let expect = text
+    let sc = load_str(&text).unwrap();
+    let at = text
         .lines()
         .position(|l| l.starts_with("<p x=\"1\" z"))
-        .unwrap() as u32
+        .unwrap()
         + 1;
-    assert_eq!(line, Some(expect));
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains(&format!(":{at}: <p> lacks attribute y (x, z given)"))),
+        "{:?}",
+        sc.warnings
+    );
+    assert!(sc.positions.iter().any(|p| *p == Vec3::new(1.0, 0.0, 0.0)));
     let text = v3(&format!("{V3_QUAD}{V3_LIGHT}")).replace(
         "<focal fval=\"1\"/>",
         "<focal fval=\"1\"/>\n<aperture fval=\"-1\"/>",
@@ -452,24 +459,29 @@ fn half_given_vertices_negative_apertures_and_repeated_names() {
 <p x="0" y="0" z="1"/><p x="0" y="0" z="1"/><p x="1" y="1" z="1"/>
 <set_material sval="lm"/><f a="0" b="1" c="2"/></mesh>
 "#;
-    let text = v3(&format!("{V3_QUAD}{lamp}"));
-    let (msg, line) = scene_err(load_str(&text));
-    assert!(
-        msg.contains("mesh '2' emits") && msg.contains("light would be lost"),
-        "{msg}"
-    );
-    let expect = text
+    // With a light of its own the scene loads, warned of the lamp; without, no light is left.
+    let text = v3(&format!("{V3_QUAD}{lamp}{V3_LIGHT}"));
+    let sc = load_str(&text).unwrap();
+    let at = text
         .lines()
         .position(|l| l.starts_with("<mesh id=\"2\""))
-        .unwrap() as u32
+        .unwrap()
         + 1;
-    assert_eq!(line, Some(expect));
+    assert!(
+        sc.warnings.iter().any(
+            |w| w.contains(&format!(":{at}: mesh '2' emits")) && w.contains("it emits nothing")
+        ),
+        "{:?}",
+        sc.warnings
+    );
+    let (msg, _) = scene_err(load_str(&v3(&format!("{V3_QUAD}{lamp}"))));
+    assert!(msg.contains("its 1 emitting meshes have no area"), "{msg}");
     let again = r#"<material name="m"><type sval="shinydiffusemat"/><color r="0" g="0" b="1"/></material>
 "#;
     let sc = load_str(&v3(&format!("{again}{V3_QUAD}{V3_LIGHT}"))).unwrap();
     assert!(
         sc.warnings.iter().any(|w| w.contains(
-            "<material name=\"m\"> repeats a name first defined at line 2; the first is used"
+            "<material name=\"m\"> repeats a name first defined at line 2; it is ignored"
         )),
         "{:?}",
         sc.warnings

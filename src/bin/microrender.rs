@@ -17,6 +17,28 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+// Output that cannot panic (these shadow `std`'s): after a hangup (SIGHUP, a closed terminal)
+// writing to stderr fails, and `std`'s macros would panic a render that the hangup only asked
+// to stop, losing its image; stdout may be a pipe its reader closed (`params photon | head`).
+macro_rules! eprintln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+macro_rules! println {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+macro_rules! print {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 #[derive(Parser)]
 #[command(
     name = "microrender",
@@ -1382,15 +1404,25 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
 fn main() {
     let cli = Cli::parse();
     // Ctrl-C, and SIGTERM and SIGHUP too (`timeout`, `kill`, a batch scheduler, a closed
-    // terminal): each stops the render as Ctrl-C does, with the partial image written.
-    ctrlc::set_handler(|| {
-        if render::cancelled() {
-            std::process::exit(130);
-        }
-        eprintln!("\ninterrupt: finishing the tiles in flight, then writing the partial image (Ctrl-C again to abort)");
-        render::CANCEL.store(true, std::sync::atomic::Ordering::SeqCst);
-    })
-    .ok();
+    // terminal): each stops a render or bench as Ctrl-C does, with the partial image written.
+    // The other subcommands have nothing to keep and no point to stop at: the signals' default
+    // ends them at once.
+    if matches!(cli.cmd, Some(Cmd::Render(_) | Cmd::Bench(_))) {
+        ctrlc::set_handler(|| {
+            if render::cancelled() {
+                std::process::exit(130);
+            }
+            // The flag first: after a hangup stderr fails, and `eprintln!` would panic the
+            // handler's thread before it, leaving every later signal unheard.
+            render::CANCEL.store(true, std::sync::atomic::Ordering::SeqCst);
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "\ninterrupt: finishing the tiles in flight, then writing the partial image (Ctrl-C again to abort)"
+            );
+        })
+        .ok();
+    }
     if cli.list_devices {
         print!("{}", microrender::cl::describe_devices());
         std::process::exit(0);

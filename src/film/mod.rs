@@ -320,29 +320,67 @@ pub fn check_film_memory(width: u32, height: u32) -> Result<()> {
 /// Writes linear RGB `pixels` to `path`; the extension picks the format.
 ///
 /// The image goes to a hidden file beside `path` (`.NAME.part.EXT`) that is renamed over `path`
-/// once whole: a write that fails (a full disk) or is cut short (a second Ctrl-C) leaves the
-/// previous image standing, never a truncated one, and the hidden file is removed on failure.
-/// Paths that are not plain files (a symlink, `/dev/stdout`, a pipe) are written in place.
+/// once whole: a write that fails (a full disk) leaves the previous image standing, never a
+/// truncated one, and the hidden file is removed. The new file takes the old one's permissions.
+/// Written in place instead: paths that are not plain files (a symlink, `/dev/stdout`, a pipe),
+/// files with other hard links (they would keep the old image), and where the hidden file
+/// cannot be made (a name at the length limit) or renamed (a bind-mounted single file); if that
+/// write fails too, the whole image stays in the hidden file, which the error names.
 pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[Rgb]) -> Result<()> {
     let ext = output_extension(path);
     let io = |msg: String| Error::ImageWrite {
         path: path.into(),
         msg,
     };
-    let in_place = std::fs::symlink_metadata(path).is_ok_and(|m| !m.is_file());
-    if in_place {
-        return encode_to_file(path, &ext, width, height, pixels).map_err(io);
+    let in_place = |why: &str| {
+        encode_to_file(path, &ext, width, height, pixels)
+            .map(|_| ())
+            .map_err(|e| io(format!("{e}{why}")))
+    };
+    let old = std::fs::symlink_metadata(path).ok();
+    #[cfg(unix)]
+    let linked = old.as_ref().is_some_and(|m| {
+        use std::os::unix::fs::MetadataExt;
+        m.nlink() > 1
+    });
+    #[cfg(not(unix))]
+    let linked = false;
+    if old.as_ref().is_some_and(|m| !m.is_file()) || linked {
+        return in_place("");
     }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let part = path.with_file_name(format!(".{name}.part.{ext}"));
-    let written = encode_to_file(&part, &ext, width, height, pixels)
-        .and_then(|()| std::fs::rename(&part, path).map_err(|e| e.to_string()));
-    if let Err(msg) = written {
-        let _ = std::fs::remove_file(&part);
-        return Err(io(msg));
+    let file = match encode_to_file(&part, &ext, width, height, pixels) {
+        Ok(file) => file,
+        Err(e) if !part.exists() => {
+            // Not made at all: nothing stands in the way of writing in place.
+            return in_place(&format!(
+                " (and a temporary file beside it could not be made: {e})"
+            ));
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&part);
+            return Err(io(e));
+        }
+    };
+    if let Some(m) = &old {
+        let _ = file.set_permissions(m.permissions());
+    }
+    drop(file);
+    if std::fs::rename(&part, path).is_err() {
+        return match in_place("") {
+            Ok(()) => {
+                let _ = std::fs::remove_file(&part);
+                Ok(())
+            }
+            Err(e) => Err(io(format!(
+                "{e}; the whole image is in '{}'",
+                part.display()
+            ))),
+        };
     }
     Ok(())
 }
@@ -354,7 +392,7 @@ fn encode_to_file(
     width: u32,
     height: u32,
     pixels: &[Rgb],
-) -> std::result::Result<(), String> {
+) -> std::result::Result<std::fs::File, String> {
     let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
     // Our own buffer, flushed and synced with its errors checked: the encoders' `save` drops the
     // error of a small image's only flush (a full disk gave exit 0 and no image), and a quota or
@@ -365,7 +403,7 @@ fn encode_to_file(
     if file.metadata().is_ok_and(|m| m.is_file()) {
         file.sync_all().map_err(|e| e.to_string())?;
     }
-    Ok(())
+    Ok(file)
 }
 
 /// Writes `pixels` to `out` in the format of extension `ext`.
@@ -521,6 +559,28 @@ mod tests {
             assert!(std::fs::metadata(&ok).unwrap().len() > 0);
             let _ = std::fs::remove_dir_all(&dir);
         }
+    }
+
+    /// A replaced image keeps its file's permissions, and one with a second hard link is written
+    /// in place, so that both names show the new image.
+    #[cfg(unix)]
+    #[test]
+    fn a_replaced_image_keeps_its_permissions_and_hard_links() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("mr-replace-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("private.png");
+        write_image(&out, 4, 4, &[Rgb::ZERO; 16]).unwrap();
+        std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o600)).unwrap();
+        write_image(&out, 4, 4, &[Rgb::ONE; 16]).unwrap();
+        let mode = std::fs::metadata(&out).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+        let link = dir.join("link.png");
+        std::fs::hard_link(&out, &link).unwrap();
+        write_image(&out, 4, 4, &[Rgb::splat(0.5); 16]).unwrap();
+        assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&link).unwrap());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Output paths that could not take the image are refused before any work, each saying why.

@@ -119,6 +119,10 @@ pub struct Scene {
     /// Triangles the meshes brought that were dropped as degenerate (zero area or non-finite):
     /// [`Scene::validate`] says so when nothing else is left.
     pub degenerate: usize,
+    /// Emitting meshes whose triangles were all degenerate, so that they emit nothing (an
+    /// animation scales a lamp to 0 to switch it off). Loaders warn of each, and do not light a
+    /// scene without lights by their fallback when it has one of these.
+    pub dark_emitters: usize,
 }
 
 impl Scene {
@@ -150,6 +154,7 @@ impl Scene {
             warnings: vec![],
             backdrop: None,
             degenerate: 0,
+            dark_emitters: 0,
         }
     }
 
@@ -401,6 +406,12 @@ impl Scene {
             } else {
                 "scene has no geometry".into()
             }));
+        }
+        if self.lights.is_empty() && self.dark_emitters > 0 {
+            return Err(err(format!(
+                "scene has no light source: its {} emitting meshes have no area",
+                self.dark_emitters
+            )));
         }
         if self.lights.is_empty() {
             return Err(err(

@@ -760,10 +760,11 @@ impl Ctx<'_> {
             && self.scene.make_area_lights(first, e, two) == 0
             && ntris > 0
         {
-            return Err(self.err(format!(
-                "{what}: its material emits but all its {ntris} triangles are degenerate: its \
-                 light would be lost"
-            )));
+            self.warn(format!(
+                "{what}: its material emits but all its {ntris} triangles are degenerate: it \
+                 emits nothing"
+            ));
+            self.scene.dark_emitters += 1;
         }
         Ok(())
     }
@@ -1034,10 +1035,11 @@ impl Ctx<'_> {
                 inner_cone_angle,
                 outer_cone_angle,
             } => {
+                // π/2 as tools write it rounded (1.5708) lies above f32's π/2: allowed.
                 let half_pi = std::f32::consts::FRAC_PI_2;
                 if !(0.0 <= inner_cone_angle
                     && inner_cone_angle <= outer_cone_angle
-                    && outer_cone_angle <= half_pi)
+                    && outer_cone_angle <= half_pi + 1e-3)
                 {
                     return Err(self.err(format!(
                         "light {} '{}': spot cone angles inner {inner_cone_angle} and outer \
@@ -1046,7 +1048,7 @@ impl Ctx<'_> {
                         l.name().unwrap_or("")
                     )));
                 }
-                let outer = outer_cone_angle.max(1e-4);
+                let outer = outer_cone_angle.clamp(1e-4, half_pi);
                 let inner = inner_cone_angle.min(outer);
                 Light::Spot {
                     pos,
@@ -1345,7 +1347,7 @@ pub fn load_bytes(file: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<Scene
             format!("light {i} has a non-finite position, direction or intensity"),
         ));
     }
-    if scene.lights.is_empty() {
+    if scene.lights.is_empty() && scene.dark_emitters == 0 {
         scene.warnings.push(format!(
             "{}: no light in the file; a uniform white background of radiance 1 lights it",
             file.display()

@@ -1674,21 +1674,26 @@ impl State {
             e.1 += 1;
         }
         if added == 0 {
-            if !emitters.is_empty() {
-                return Err(d.err(
+            if emitters.is_empty() {
+                d.warn(
+                    self,
+                    n,
+                    format!("the {} shape has no non-degenerate triangles", p.kind),
+                );
+            } else {
+                // Warned of, as in the other formats: it emits nothing (a lamp scaled to 0).
+                d.warn(
+                    self,
                     n,
                     format!(
-                        "the emitting {} shape has zero area (all {} triangles degenerate): its light would be lost",
+                        "the emitting {} shape has zero area (all {} triangles degenerate): it \
+                         emits nothing",
                         p.kind,
                         mesh.indices.len()
                     ),
-                ));
+                );
+                self.scene.dark_emitters += 1;
             }
-            d.warn(
-                self,
-                n,
-                format!("the {} shape has no non-degenerate triangles", p.kind),
-            );
         }
         if let Some(&le) = emitters.first() {
             if emitters.len() > 1 {

@@ -945,16 +945,15 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             && !mesh.indices.is_empty()
         {
             let name = &scene.materials[mat.0 as usize].name;
-            return Err(Error::scene(
-                path,
-                None,
-                format!(
-                    "object '{}' emits (material '{name}' has Ke) but all its {} triangles are \
-                     degenerate: its light would be lost",
-                    model.name,
-                    mesh.indices.len()
-                ),
-            ));
+            let w = format!(
+                "{}: object '{}' emits (material '{name}' has Ke) but all its {} triangles are \
+                 degenerate: it emits nothing",
+                path.display(),
+                model.name,
+                mesh.indices.len()
+            );
+            scene.warnings.push(w);
+            scene.dark_emitters += 1;
         }
     }
     if dropped > 0 {
@@ -973,7 +972,7 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     if scene.triangles.is_empty() {
         return Err(Error::scene(path, None, "OBJ file has no faces"));
     }
-    if scene.lights.is_empty() {
+    if scene.lights.is_empty() && scene.dark_emitters == 0 {
         scene.warnings.push(format!(
             "{}: no emissive material (Ke); lighting with a constant white background",
             path.display()

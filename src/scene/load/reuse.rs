@@ -64,12 +64,24 @@ impl LoadCache {
         Ok(img)
     }
 
-    /// The image file `path` ([`Image::load`]), kept under its path, size and modification time:
-    /// a texture rewritten during the run is read again.
+    /// The image file `path` ([`Image::load`]), kept under its path, size, modification time
+    /// and (on Unix) inode and change time: a texture rewritten or replaced during the run is
+    /// read again, even within a coarse clock's tick when the rewrite renames a new file in.
     pub fn image_file(&self, path: &Path, cs: ColorSpace) -> Result<Arc<Image>> {
         let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
         let stamp = meta.modified().ok();
-        let key = format!("file {cs:?} {} {stamp:?} {}", meta.len(), path.display());
+        #[cfg(unix)]
+        let node = {
+            use std::os::unix::fs::MetadataExt;
+            (meta.dev(), meta.ino(), meta.ctime(), meta.ctime_nsec())
+        };
+        #[cfg(not(unix))]
+        let node = ();
+        let key = format!(
+            "file {cs:?} {} {stamp:?} {node:?} {}",
+            meta.len(),
+            path.display()
+        );
         self.image(key, || Image::load(path, cs))
     }
 

@@ -393,15 +393,13 @@ impl Builder<'_> {
                 && !idx.is_empty()
             {
                 let m = &self.doc.meshes[mi];
-                return Err(self.err(
-                    m.line,
-                    format!(
-                        "mesh '{}' emits, but all its {} triangles are degenerate: its light \
-                         would be lost",
-                        m.name,
-                        idx.len()
-                    ),
-                ));
+                let w = format!(
+                    "mesh '{}' emits, but all its {} triangles are degenerate: it emits nothing",
+                    m.name,
+                    idx.len()
+                );
+                self.warn(m.line, w);
+                self.scene.dark_emitters += 1;
             }
         }
         Ok(())

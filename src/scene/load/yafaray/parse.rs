@@ -162,9 +162,9 @@ impl<'a, 'd> Ctx<'a, 'd> {
             .transpose()
     }
 
-    /// The vector in attributes `names`: none of them (`None`) or all three. A vertex with a
-    /// coordinate missing is a broken file, not one at zero.
-    fn vec3(&self, n: Node, names: [&str; 3]) -> Result<Option<Vec3>> {
+    /// The vector in attributes `names`, `None` when none is given. A coordinate missing reads
+    /// as 0, as in YafaRay, with a warning: the file is likely broken.
+    fn vec3(&mut self, n: Node, names: [&str; 3]) -> Result<Option<Vec3>> {
         let mut v = Vec3::ZERO;
         let mut missing = vec![];
         for (i, a) in names.iter().enumerate() {
@@ -176,20 +176,21 @@ impl<'a, 'd> Ctx<'a, 'd> {
         match missing.len() {
             0 => Ok(Some(v)),
             3 => Ok(None),
-            _ => Err(self.err(
-                n,
-                format!(
-                    "<{}> lacks attribute {} ({} given)",
+            _ => {
+                let given: Vec<&str> = names
+                    .iter()
+                    .filter(|a| !missing.contains(a))
+                    .copied()
+                    .collect();
+                let msg = format!(
+                    "<{}> lacks attribute {} ({} given); read as 0, as YafaRay does",
                     n.tag_name().name(),
                     missing.join(" and "),
-                    names
-                        .iter()
-                        .filter(|a| !missing.contains(a))
-                        .copied()
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-            )),
+                    given.join(", ")
+                );
+                self.warn(n, msg);
+                Ok(Some(v))
+            }
         }
     }
 
@@ -626,27 +627,34 @@ pub fn parse(file: &Path, text: &str) -> Result<Doc> {
         }
     }
     let mut out = ctx.out;
-    // Sections are looked up by name, so a second one of a name is never read: say so.
+    // A name stands for one section, the first (as in YafaRay, which refuses to create a second
+    // one): later ones are dropped, with a warning. Lookups took the first already, but every
+    // light was built, and a mesh light named twice took the last.
     let mut twice = vec![];
     for list in [
-        &out.images,
-        &out.textures,
-        &out.materials,
-        &out.lights,
-        &out.cameras,
+        &mut out.images,
+        &mut out.textures,
+        &mut out.materials,
+        &mut out.lights,
+        &mut out.cameras,
     ] {
-        let mut first: HashMap<&str, u32> = HashMap::new();
-        for sec in list {
+        let mut first: HashMap<String, u32> = HashMap::new();
+        list.retain(|sec| {
             let line = sec.params.line;
-            if let Some(&at) = first.get(sec.name.as_str()) {
-                twice.push(format!(
-                    "{line}: {} repeats a name first defined at line {at}; the first is used",
-                    sec.params.what
-                ));
-            } else {
-                first.insert(&sec.name, line);
+            match first.get(&sec.name) {
+                Some(&at) => {
+                    twice.push(format!(
+                        "{line}: {} repeats a name first defined at line {at}; it is ignored",
+                        sec.params.what
+                    ));
+                    false
+                }
+                None => {
+                    first.insert(sec.name.clone(), line);
+                    true
+                }
             }
-        }
+        });
     }
     out.warnings.extend(twice);
     Ok(out)
