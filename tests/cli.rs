@@ -17,10 +17,15 @@ fn microrender() -> Command {
 /// SIGTERM and SIGHUP (`timeout`, `kill`, a batch scheduler, a closed terminal) stop a render
 /// the way Ctrl-C does: the finished tiles are written and the exit code is 130. Before, the
 /// default action killed the process and the render was lost.
+#[cfg(unix)]
 #[test]
 fn termination_signals_write_the_finished_tiles() {
     let dir = tmpdir("signals");
-    for signal in ["INT", "TERM", "HUP"] {
+    for (signal, number) in [
+        ("INT", libc::SIGINT),
+        ("TERM", libc::SIGTERM),
+        ("HUP", libc::SIGHUP),
+    ] {
         let out = dir.join(format!("{signal}.png"));
         // Seconds of samples, in tiles that each take a fraction of one: a stop finishes the
         // tiles in flight.
@@ -53,11 +58,8 @@ fn termination_signals_write_the_finished_tiles() {
                 all.extend_from_slice(&buf[..n]);
                 if !signalled && String::from_utf8_lossy(&all).contains("render:") {
                     signalled = true;
-                    let pid = child.id().to_string();
-                    Command::new("kill")
-                        .args([&format!("-{signal}"), &pid])
-                        .status()
-                        .unwrap();
+                    // SAFETY: signalling a child that has not been waited for (its pid is live).
+                    assert_eq!(unsafe { libc::kill(child.id() as i32, number) }, 0);
                 }
             }
             (
