@@ -19,14 +19,25 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 /// The shared store of one run; cloning shares it (the load options carry it from frame to
 /// frame). Loaders that do not use it lose nothing.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Default)]
 pub struct LoadCache {
     inner: Arc<Mutex<Inner>>,
     reused_images: Arc<AtomicUsize>,
     reused_tangents: Arc<AtomicUsize>,
 }
 
-#[derive(Debug, Default)]
+/// What it holds, not its texels: the options that carry it are printed in messages.
+impl std::fmt::Debug for LoadCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (images, tangents) = self.held();
+        write!(
+            f,
+            "LoadCache {{ {images} images, {tangents} tangent meshes }}"
+        )
+    }
+}
+
+#[derive(Default)]
 struct Inner {
     /// Counts loads ([`LoadCache::begin_load`]).
     load: u64,
