@@ -399,8 +399,8 @@ impl Scene {
         if self.triangles.is_empty() && !self.lights.iter().any(|l| l.is_infinite()) {
             return Err(err(if self.degenerate > 0 {
                 format!(
-                    "scene has no geometry: all its {} triangles are degenerate (zero area or \
-                     non-finite vertices)",
+                    "scene has no geometry: all its {} triangles are degenerate (zero area, an area \
+                     too large for f32, or non-finite vertices)",
                     self.degenerate
                 )
             } else {
