@@ -80,6 +80,71 @@ fn termination_signals_write_the_finished_tiles() {
     }
 }
 
+/// A signal before any tile is finished (here during the BVH build of a large mesh, right after
+/// the load's warning) writes no image: a black one would only have replaced the file's
+/// previous content.
+#[cfg(unix)]
+#[test]
+fn a_signal_before_the_first_tile_leaves_the_old_image() {
+    use std::fmt::Write as _;
+    let dir = tmpdir("early");
+    // 400 × 400 quads (320 k triangles) and no light: the load warns, then the BVH takes a while.
+    let n = 400;
+    let mut obj = String::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            writeln!(obj, "v {i} {j} {}", (i * j) % 7).unwrap();
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            let a = j * (n + 1) + i + 1;
+            writeln!(obj, "f {a} {} {}", a + 1, a + n + 2).unwrap();
+            writeln!(obj, "f {a} {} {}", a + n + 2, a + n + 1).unwrap();
+        }
+    }
+    let scene = dir.join("grid.obj");
+    std::fs::write(&scene, obj).unwrap();
+    let out = dir.join("old.png");
+    std::fs::write(&out, b"the previous image").unwrap();
+    let mut child = microrender()
+        .arg("render")
+        .arg(&scene)
+        .args([
+            "--integrator",
+            "path",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "-o",
+        ])
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let mut all = vec![];
+    let mut buf = [0u8; 256];
+    let mut signalled = false;
+    while let Ok(k) = std::io::Read::read(&mut stderr, &mut buf) {
+        if k == 0 {
+            break;
+        }
+        all.extend_from_slice(&buf[..k]);
+        if !signalled && String::from_utf8_lossy(&all).contains("no emissive material") {
+            signalled = true;
+            // SAFETY: signalling a child that has not been waited for (its pid is live).
+            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+        }
+    }
+    let status = child.wait().unwrap();
+    let err = String::from_utf8_lossy(&all);
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("before any tile was finished"), "{err}");
+    assert_eq!(std::fs::read(&out).unwrap(), b"the previous image");
+}
+
 /// `-D` substitutes Mitsuba `<default>` parameters: for another format it is said to be
 /// ignored, not dropped in silence.
 #[test]

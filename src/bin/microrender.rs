@@ -1051,6 +1051,15 @@ fn render_frame(
             .into());
         }
     };
+    if result.tiles_done == 0 && result.tiles_total > 0 {
+        // Stopped before a single tile was finished (a signal during the load): a black image
+        // would only replace what the file held.
+        eprintln!(
+            "interrupted before any tile was finished: no image written ({} left as it was)",
+            out.display()
+        );
+        return Ok(130);
+    }
     match writer {
         // A finished animation frame is written beside the next frame's render; an interrupted
         // one before the run stops.
