@@ -1107,14 +1107,13 @@ fn lit(doc: &mut Value) {
     doc["extensionsUsed"] = json!(["KHR_lights_punctual"]);
     doc["extensions"] =
         json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 3000.0}]}});
-    doc["nodes"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!({"translation": [0.5, 1.5, 3.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    let nodes = doc["nodes"].as_array_mut().unwrap();
+    nodes.push(json!({"translation": [0.5, 1.5, 3.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    let index = nodes.len() - 1;
     doc["scenes"][0]["nodes"]
         .as_array_mut()
         .unwrap()
-        .push(json!(2));
+        .push(json!(index));
 }
 
 /// Runs the `microrender` binary; returns its exit code and standard error.
@@ -1529,17 +1528,7 @@ fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
     assert!(m.contains("its 1 emitting meshes have no area"), "{m}");
     // Beside another light it is warned of (an animation scales a lamp to 0 to switch it off).
     let mut doc = doc;
-    doc["extensionsUsed"] = json!(["KHR_lights_punctual"]);
-    doc["extensions"] =
-        json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 10.0}]}});
-    doc["nodes"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!({"translation": [0.0, 0.0, 2.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}));
-    doc["scenes"][0]["nodes"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!(1));
+    lit(&mut doc);
     let sc = load_doc(&doc, "degenerate_emitter_lit").unwrap();
     assert!(
         sc.warnings.iter().any(|w| w.contains("mesh 0 primitive 0")
