@@ -9,7 +9,7 @@ use glam::Vec2;
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
 pub struct Image {
     pub width: usize,
     pub height: usize,
@@ -71,6 +71,19 @@ const HALF_MAX: f32 = 65504.0;
 /// Largest texture accepted, in texels (16384², a 16K environment map): a small PNG can declare
 /// a huge image, and a 20000² one took 11 GB to load.
 pub const MAX_TEXELS: usize = 1 << 28;
+
+/// A clone starts without the digest: its texels are public, and a clone changed after the
+/// copy must not carry the original's hash.
+impl Clone for Image {
+    fn clone(&self) -> Self {
+        Image::new(
+            self.width,
+            self.height,
+            self.rgb.clone(),
+            self.alpha.clone(),
+        )
+    }
+}
 
 impl Image {
     pub fn new(width: usize, height: usize, rgb: Vec<Rgb>, alpha: Option<Vec<f32>>) -> Self {
