@@ -428,23 +428,23 @@ fn impossible_light_and_material_values_are_errors_at_their_line() {
 /// both lit the scene).
 #[test]
 fn half_given_vertices_negative_apertures_and_repeated_names() {
+    // The 1-based line of `text` that starts with `start`.
+    let line_of =
+        |text: &str, start: &str| text.lines().position(|l| l.starts_with(start)).unwrap() + 1;
+    let warned = |sc: &Scene, needle: &str| {
+        assert!(
+            sc.warnings.iter().any(|w| w.contains(needle)),
+            "{needle}: {:?}",
+            sc.warnings
+        )
+    };
     let text = v3(&format!(
         "{V3_LIGHT}{}",
         V3_QUAD.replace("<p x=\"1\" y=\"1\" z=\"0\"/>", "\n<p x=\"1\" z=\"0\"/>")
     ));
     let sc = load_str(&text).unwrap();
-    let at = text
-        .lines()
-        .position(|l| l.starts_with("<p x=\"1\" z"))
-        .unwrap()
-        + 1;
-    assert!(
-        sc.warnings
-            .iter()
-            .any(|w| w.contains(&format!(":{at}: <p> lacks attribute y (x, z given)"))),
-        "{:?}",
-        sc.warnings
-    );
+    let at = line_of(&text, "<p x=\"1\" z");
+    warned(&sc, &format!(":{at}: <p> lacks attribute y (x, z given)"));
     assert!(sc.positions.iter().any(|p| *p == Vec3::new(1.0, 0.0, 0.0)));
     let text = v3(&format!("{V3_QUAD}{V3_LIGHT}")).replace(
         "<focal fval=\"1\"/>",
@@ -462,29 +462,19 @@ fn half_given_vertices_negative_apertures_and_repeated_names() {
     // With a light of its own the scene loads, warned of the lamp; without, no light is left.
     let text = v3(&format!("{V3_QUAD}{lamp}{V3_LIGHT}"));
     let sc = load_str(&text).unwrap();
-    let at = text
-        .lines()
-        .position(|l| l.starts_with("<mesh id=\"2\""))
-        .unwrap()
-        + 1;
-    assert!(
-        sc.warnings.iter().any(
-            |w| w.contains(&format!(":{at}: mesh '2' emits")) && w.contains("it emits nothing")
-        ),
-        "{:?}",
-        sc.warnings
+    let at = line_of(&text, "<mesh id=\"2\"");
+    warned(
+        &sc,
+        &format!(":{at}: mesh '2' emits, but all its 1 triangles are degenerate: it emits nothing"),
     );
     let (msg, _) = scene_err(load_str(&v3(&format!("{V3_QUAD}{lamp}"))));
     assert!(msg.contains("its 1 emitting meshes have no area"), "{msg}");
     let again = r#"<material name="m"><type sval="shinydiffusemat"/><color r="0" g="0" b="1"/></material>
 "#;
     let sc = load_str(&v3(&format!("{again}{V3_QUAD}{V3_LIGHT}"))).unwrap();
-    assert!(
-        sc.warnings.iter().any(|w| w.contains(
-            "<material name=\"m\"> repeats a name first defined at line 2; it is ignored"
-        )),
-        "{:?}",
-        sc.warnings
+    warned(
+        &sc,
+        "<material name=\"m\"> repeats a name first defined at line 2; it is ignored",
     );
 }
 

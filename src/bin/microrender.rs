@@ -682,16 +682,13 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     }
     // Before anything is rendered: an unwritable output would lose the whole render. Frames
     // differ only in their number, so the first frame's file stands for all.
+    // (`OUT` itself first: a frame's name is built from its file name, which drops a trailing
+    // slash.)
     let frame_out = |number: Option<u32>| number.map_or(out.clone(), |n| film::frame_path(&out, n));
-    if out
-        .as_os_str()
-        .to_string_lossy()
-        .ends_with(std::path::is_separator)
-    {
-        // The frame's name is built from the file name, which would drop the slash.
-        film::check_output_path(&out)?;
+    film::check_output_path(&out)?;
+    if frames[0].0.is_some() {
+        film::check_output_path(&frame_out(frames[0].0))?;
     }
-    film::check_output_path(&frame_out(frames[0].0))?;
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
     let mut warned = std::collections::HashSet::new();
@@ -1421,12 +1418,10 @@ fn main() {
             if render::cancelled() {
                 std::process::exit(130);
             }
-            // The flag first: after a hangup stderr fails, and `eprintln!` would panic the
-            // handler's thread before it, leaving every later signal unheard.
+            // The flag first: nothing the message meets (stderr is gone after a hangup) may keep
+            // it from being set.
             render::CANCEL.store(true, std::sync::atomic::Ordering::SeqCst);
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
+            eprintln!(
                 "\ninterrupt: finishing the tiles in flight, then writing the partial image (Ctrl-C again to abort)"
             );
         })

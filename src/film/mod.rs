@@ -561,15 +561,21 @@ mod tests {
         }
     }
 
+    /// An empty directory of this process's for test `name`.
+    fn fresh_dir(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("mr-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
     /// A replaced image keeps its file's permissions, and one with a second hard link is written
     /// in place, so that both names show the new image.
     #[cfg(unix)]
     #[test]
     fn a_replaced_image_keeps_its_permissions_and_hard_links() {
         use std::os::unix::fs::PermissionsExt;
-        let dir = std::env::temp_dir().join(format!("mr-replace-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("replace");
         let out = dir.join("private.png");
         write_image(&out, 4, 4, &[Rgb::ZERO; 16]).unwrap();
         std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o600)).unwrap();
@@ -586,8 +592,7 @@ mod tests {
     /// Output paths that could not take the image are refused before any work, each saying why.
     #[test]
     fn output_paths_that_cannot_take_an_image_are_refused() {
-        let dir = std::env::temp_dir().join(format!("mr-outpath-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = fresh_dir("outpath");
         std::fs::create_dir_all(dir.join("d.png")).unwrap();
         std::fs::write(dir.join("plain"), b"").unwrap();
         let d = dir.display();
@@ -611,9 +616,7 @@ mod tests {
     /// names the image, not its hidden temporary file, and leaves no temporary file behind.
     #[test]
     fn a_failed_write_keeps_the_previous_image() {
-        let dir = std::env::temp_dir().join(format!("mr-atomic-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("atomic");
         let out = dir.join("frame.png");
         let grey = vec![Rgb::splat(0.5); 8 * 8];
         write_image(&out, 8, 8, &grey).unwrap();

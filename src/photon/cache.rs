@@ -104,7 +104,7 @@ pub fn scene_hash(scene: &Scene) -> u64 {
     put(&scene.triangles);
     put(&scene.materials);
     // Each image by its content's hash, computed once per decoded image: an animation's frames
-    // share them (`ImageCache`), so its textures are hashed once, not on every frame.
+    // share them (`scene::load::reuse`), so its textures are hashed once, not on every frame.
     let digests: Vec<u64> = scene.images.iter().map(|im| im.digest()).collect();
     put(&digests);
     put(&scene.lights);

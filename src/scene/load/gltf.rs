@@ -296,11 +296,7 @@ impl Ctx<'_> {
                 } else {
                     let path = self.dir.join(percent_decode(uri));
                     if !path.is_file() {
-                        let why = if path.is_dir() {
-                            "is a directory"
-                        } else {
-                            "not found"
-                        };
+                        let why = super::missing(&path);
                         return Err(self.err(format!("{what}: file '{}' {why}", path.display())));
                     }
                     cache.image_file(&path, cs)

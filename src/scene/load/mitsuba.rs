@@ -330,7 +330,7 @@ impl State {
                 if !p.is_file() {
                     return Err(d.err(
                         n,
-                        format!("included file \"{}\" {}", p.display(), missing(&p)),
+                        format!("included file \"{}\" {}", p.display(), super::missing(&p)),
                     ));
                 }
                 if self.include_depth >= MAX_INCLUDE_DEPTH {
@@ -1095,7 +1095,7 @@ impl State {
                         format!(
                             "bitmap texture file \"{}\" {}",
                             path.display(),
-                            missing(&path)
+                            super::missing(&path)
                         ),
                     ));
                 }
@@ -1590,7 +1590,7 @@ impl State {
                 if !path.is_file() {
                     return Err(d.err(
                         n,
-                        format!("mesh file \"{}\" {}", path.display(), missing(&path)),
+                        format!("mesh file \"{}\" {}", path.display(), super::missing(&path)),
                     ));
                 }
                 let m = if p.kind == "obj" {
@@ -1798,7 +1798,11 @@ impl State {
                 if !path.is_file() {
                     return Err(d.err(
                         n,
-                        format!("envmap file \"{}\" {}", path.display(), missing(&path)),
+                        format!(
+                            "envmap file \"{}\" {}",
+                            path.display(),
+                            super::missing(&path)
+                        ),
                     ));
                 }
                 let img = Image::load(&path, ColorSpace::Srgb)
@@ -2330,15 +2334,6 @@ pub fn spectrum_to_rgb(wl: &[f32], val: &[f32], bounded: bool) -> Rgb {
         rgb.clamp(Rgb::ZERO, Rgb::ONE)
     } else {
         rgb.max(Rgb::ZERO)
-    }
-}
-
-/// Why a file the scene names cannot be read: "not found", or "is a directory".
-fn missing(p: &Path) -> &'static str {
-    if p.is_dir() {
-        "is a directory"
-    } else {
-        "not found"
     }
 }
 

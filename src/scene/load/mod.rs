@@ -31,6 +31,15 @@ pub struct LoadOptions {
     pub cache: reuse::LoadCache,
 }
 
+/// Why a file that a scene names is not a file to read: "not found", or "is a directory".
+pub(crate) fn missing(p: &Path) -> &'static str {
+    if p.is_dir() {
+        "is a directory"
+    } else {
+        "not found"
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
     Mitsuba,

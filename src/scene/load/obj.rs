@@ -91,6 +91,9 @@ fn numbered_lines(path: &Path) -> Option<impl Iterator<Item = (usize, String)>> 
     Some(reader.lines().map_while(|l| l.ok()).enumerate())
 }
 
+/// The UTF-8 byte-order mark.
+const UTF8_BOM: &[u8] = b"\xEF\xBB\xBF";
+
 /// A reader that passes a file on line by line as UTF-8, bytes that are not (a Latin-1 `ü` in
 /// an exporter's comment) replaced by U+FFFD: tobj refused the whole file for one such byte.
 /// A UTF-8 byte-order mark (Windows editors write one) is dropped: tobj read it as part of the
@@ -244,9 +247,6 @@ enum MtlFailure {
 /// spec's grey) is widened to three, and lines tobj would refuse or panic on (a colour with two
 /// numbers or none, a spectral or CIE XYZ colour, a scalar or map without its value, `newmtl`
 /// without a name) are errors naming the line.
-/// The UTF-8 byte-order mark.
-const UTF8_BOM: &[u8] = b"\xEF\xBB\xBF";
-
 fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, MtlFailure> {
     let text = std::fs::read(path).map_err(|_| MtlFailure::Open)?;
     let text = String::from_utf8_lossy(text.strip_prefix(UTF8_BOM).unwrap_or(&text));
@@ -350,8 +350,12 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
             && c != colour
         {
             Some(format!(
-                "`v` lines with and without a colour are mixed (line {at} {} one)",
-                if c { "has" } else { "has none, this" }
+                "`v` lines with and without a colour are mixed (line {at} {})",
+                if c {
+                    "has a colour, this one none"
+                } else {
+                    "has no colour, this one has"
+                }
             ))
         } else if values.iter().take(need).any(|v| v.is_none()) {
             Some(format!("`{key}` has a word that is not a number"))
@@ -871,7 +875,6 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     let mut converted: Vec<Option<(u32, Option<Rgb>)>> = vec![None; materials.len()];
     let mut default_mat: Option<u32> = None;
     let mut dropped = 0;
-    let mut degenerate = 0;
     for model in &models {
         let mat = match model.mesh.material_id.filter(|&i| i < materials.len()) {
             Some(i) => match converted[i] {
@@ -925,11 +928,12 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             scene.materials[mat.0 as usize].normal_detail,
             Some(NormalDetail::NormalMap { .. })
         );
-        degenerate += if normal_mapped && mesh.uvs.len() == mesh.positions.len() {
+        // Degenerate triangles are counted in `scene.degenerate`.
+        if normal_mapped && mesh.uvs.len() == mesh.positions.len() {
             // Blender bakes normal maps in MikkTSpace, and its OBJ export names them in `norm`
             // or `map_Bump`.
             let t = mikktspace(&mesh.positions, &mesh.normals, &mesh.uvs, &mesh.indices);
-            scene.add_tangent_mesh(&t, mat.0)
+            scene.add_tangent_mesh(&t, mat.0);
         } else {
             scene.add_mesh(
                 &mesh.positions,
@@ -938,8 +942,8 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
                 &mesh.indices,
                 mat.0,
                 false,
-            )
-        };
+            );
+        }
         if let Some(le) = mat.1
             && scene.make_area_lights(first, le, false) == 0
             && !mesh.indices.is_empty()
@@ -963,10 +967,11 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
             format!("malformed OBJ: {dropped} faces refer to missing vertices"),
         ));
     }
-    if degenerate > 0 {
+    if scene.degenerate > 0 {
         scene.warnings.push(format!(
-            "{}: dropped {degenerate} degenerate triangles",
-            path.display()
+            "{}: dropped {} degenerate triangles",
+            path.display(),
+            scene.degenerate
         ));
     }
     if scene.triangles.is_empty() {

@@ -37,13 +37,15 @@ impl std::fmt::Debug for LoadCache {
     }
 }
 
+/// Key → an entry and the last load that used it.
+type Kept<K, V> = HashMap<K, (Arc<V>, u64)>;
+
 #[derive(Default)]
 struct Inner {
     /// Counts loads ([`LoadCache::begin_load`]).
     load: u64,
-    /// Key → the image and the last load that used it.
-    images: HashMap<String, (Arc<Image>, u64)>,
-    tangents: HashMap<(u64, [usize; 4]), (Arc<TangentMesh>, u64)>,
+    images: Kept<String, Image>,
+    tangents: Kept<u64, TangentMesh>,
 }
 
 impl LoadCache {
@@ -59,20 +61,32 @@ impl LoadCache {
     /// The image under `key`, or the one `make` returns, which is then kept. `make` runs without
     /// the lock held. Errors are not kept: a file fixed during the run is read again.
     pub fn image(&self, key: String, make: impl FnOnce() -> Result<Image>) -> Result<Arc<Image>> {
+        self.kept(|g| &mut g.images, &self.reused_images, key, make)
+    }
+
+    /// The entry under `key` in the map `map` picks, marked as used by this load (and counted in
+    /// `reused`), or the one `make` returns, which is then kept.
+    fn kept<K: std::hash::Hash + Eq, V>(
+        &self,
+        map: fn(&mut Inner) -> &mut Kept<K, V>,
+        reused: &AtomicUsize,
+        key: K,
+        make: impl FnOnce() -> Result<V>,
+    ) -> Result<Arc<V>> {
         {
             let mut g = self.lock();
             let load = g.load;
-            if let Some((img, used)) = g.images.get_mut(&key) {
+            if let Some((v, used)) = map(&mut g).get_mut(&key) {
                 *used = load;
-                self.reused_images.fetch_add(1, Ordering::Relaxed);
-                return Ok(img.clone());
+                reused.fetch_add(1, Ordering::Relaxed);
+                return Ok(v.clone());
             }
         }
-        let img = Arc::new(make()?);
+        let v = Arc::new(make()?);
         let mut g = self.lock();
         let load = g.load;
-        g.images.insert(key, (img.clone(), load));
-        Ok(img)
+        map(&mut g).insert(key, (v.clone(), load));
+        Ok(v)
     }
 
     /// The image file `path` ([`Image::load`]), kept under its path, size, modification time
@@ -108,7 +122,7 @@ impl LoadCache {
         self.image(key, || Image::decode(bytes, name, cs))
     }
 
-    /// [`mikktspace`] of a mesh, kept under a hash of its inputs (and their lengths).
+    /// [`mikktspace`] of a mesh, kept under a hash of its inputs (each with its length).
     pub fn tangents(
         &self,
         positions: &[Vec3],
@@ -116,30 +130,19 @@ impl LoadCache {
         uvs: &[Vec2],
         tris: &[[u32; 3]],
     ) -> Arc<TangentMesh> {
-        let hash = slices_hash(&[
+        let key = slices_hash(&[
             bytemuck::cast_slice(positions),
             bytemuck::cast_slice(normals),
             bytemuck::cast_slice(uvs),
             bytemuck::cast_slice(tris),
         ]);
-        let key = (
-            hash,
-            [positions.len(), normals.len(), uvs.len(), tris.len()],
+        let made = self.kept(
+            |g| &mut g.tangents,
+            &self.reused_tangents,
+            key,
+            || Ok(mikktspace(positions, normals, uvs, tris)),
         );
-        {
-            let mut g = self.lock();
-            let load = g.load;
-            if let Some((mesh, used)) = g.tangents.get_mut(&key) {
-                *used = load;
-                self.reused_tangents.fetch_add(1, Ordering::Relaxed);
-                return mesh.clone();
-            }
-        }
-        let mesh = Arc::new(mikktspace(positions, normals, uvs, tris));
-        let mut g = self.lock();
-        let load = g.load;
-        g.tangents.insert(key, (mesh.clone(), load));
-        mesh
+        made.expect("MikkTSpace cannot fail")
     }
 
     /// How many images, and how many meshes' tangents, loads have taken from the cache.
