@@ -3,7 +3,9 @@
 
 use std::io::Write;
 
-/// A fast 64-bit hash over a byte stream (word-wise SplitMix mixing).
+/// A fast 64-bit hash over a byte stream (word-wise SplitMix mixing). A clone finishes the
+/// stream so far while the original goes on (a prefix's hash and the whole one's in one pass).
+#[derive(Clone)]
 pub struct StableHasher {
     h: u64,
     buf: [u8; 8],

@@ -1129,8 +1129,9 @@ fn microrender_cli(args: &[&str]) -> (i32, String) {
 }
 
 /// `--frames` renders an animation in one run. Frames where only the camera moves reuse the BVH,
-/// photon maps and point hierarchy; a frame where a mesh moved rebuilds them. Either way each
-/// frame is, bit for bit, the image a run of its own with `--time` makes.
+/// photon maps and point hierarchy; a frame where only a light moved keeps the BVH and relights
+/// the hierarchy; a frame where a mesh moved rebuilds them. Either way each frame is, bit for
+/// bit, the image a run of its own with `--time` makes.
 #[test]
 fn frames_render_in_one_run_as_runs_of_their_own_would() {
     let dir = tmpdir("frames");
@@ -1139,6 +1140,12 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         d["animations"][0]["channels"].as_array_mut().unwrap().pop();
     });
     let moving = animated_doc([0.0, 2.0], lit);
+    // The camera's translation keys move the light (node 2) instead: from (0, 0, 5) to (2, 0, 5).
+    let light = animated_doc([0.0, 2.0], |d| {
+        lit(d);
+        d["animations"][0]["channels"] =
+            json!([{"sampler": 0, "target": {"node": 2, "path": "translation"}}]);
+    });
     // Textured (a file and an embedded metallic-roughness map of varying metal): the frames
     // after the first take the images the first decoded.
     std::fs::write(dir.join("base.png"), png_2x2()).unwrap();
@@ -1171,6 +1178,7 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
     for (name, doc, rebuilds) in [
         ("camera", camera_only, false),
         ("mesh", moving, true),
+        ("light", light, false),
         ("textured", textured, false),
     ] {
         let scene = dir.join(format!("{name}.gltf"));
@@ -1194,6 +1202,17 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
             "{err}"
         );
         assert_eq!(err.contains("changed: rebuilding"), rebuilds, "{err}");
+        let relit = name == "light";
+        assert_eq!(
+            err.contains("(only the lights changed): BVH") && err.contains("point hierarchy relit"),
+            relit,
+            "{err}"
+        );
+        assert_eq!(
+            err.contains("(only the camera moved)"),
+            !rebuilds && !relit,
+            "{err}"
+        );
         assert_eq!(
             err.contains("(kept from earlier frames: 3 images)"),
             name == "textured",

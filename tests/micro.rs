@@ -419,31 +419,47 @@ fn occlusion_culling_changes_no_pixel() {
 fn gather_batch_is_deterministic_and_matches_single_points() {
     let scene = microrender::scene::cornell::cornell_box();
     let accel = Accel::build(&scene);
-    let params = MicroParams {
-        points: PointParams {
-            points: 30_000,
-            ..Default::default()
-        },
-        resolution: 8,
-        threshold: 1.0,
+    let points = PointParams {
+        points: 30_000,
+        ..Default::default()
     };
     let f = Field::new(&scene);
-    let h = build_hierarchy(&scene, &params.points, |p| shade(&scene, &f, p));
+    let h = build_hierarchy(&scene, &points, |p| shade(&scene, &f, p));
     let q = gather_points(&scene, &accel, 600, 5);
     let bg = |_: Vec3| Rgb::ZERO;
-    let one = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap()
-        .install(|| gather_batch(&h, &scene, &q, &params, &bg).0);
-    let two = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap()
-        .install(|| gather_batch(&h, &scene, &q, &params, &bg).0);
-    assert_eq!(one, two);
-    assert!(one.iter().all(|c| c.is_finite() && c.min_element() >= 0.0));
-    assert!(one.iter().any(|c| c.max_element() > 0.0));
+    for threshold in [1.0, 16.0] {
+        let params = MicroParams {
+            points,
+            resolution: 8,
+            threshold,
+        };
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| gather_batch(&h, &scene, &q, &params, &bg).0);
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap()
+            .install(|| gather_batch(&h, &scene, &q, &params, &bg).0);
+        assert_eq!(one, two);
+        assert!(one.iter().all(|c| c.is_finite() && c.min_element() >= 0.0));
+        assert!(one.iter().any(|c| c.max_element() > 0.0));
+        // Each point alone (a fresh buffer, no point before it) gathers what it gathers in the
+        // batch: a render's slices group the points as its timing goes.
+        let alone: Vec<Rgb> = q
+            .iter()
+            .map(|p| gather_batch(&h, &scene, std::slice::from_ref(p), &params, &bg).0[0])
+            .collect();
+        let differ = one.iter().zip(&alone).filter(|(a, b)| a != b).count();
+        assert_eq!(
+            differ,
+            0,
+            "threshold {threshold}: {differ} of {} points differ alone",
+            q.len()
+        );
+    }
 }
 
 #[test]

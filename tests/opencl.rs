@@ -822,3 +822,92 @@ fn opencl_pixel_pattern_matches_the_rust_pattern() {
         }
     }
 }
+
+/// A frame of `--frames` whose lights alone changed relights the previous frame's hierarchy
+/// (`MicroGather::relight`): on the CPU and on the OpenCL device, the relit gather holds node for
+/// node and gathers bit for bit what a fresh build for the new lights does, and not what it
+/// gathered before.
+#[test]
+fn a_relit_micro_gather_matches_a_fresh_build_for_the_new_lights() {
+    use microrender::gather::micro::{Backend, MicroGather};
+    use microrender::gather::{GatherContext, GatherStats};
+    use microrender::integrator::SceneContext;
+    use microrender::light::Light;
+    use microrender::photon::{PhotonMaps, PhotonSettings};
+    let before = microrender::scene::cornell::cornell_box();
+    let mut after = before.clone();
+    for l in &mut after.lights {
+        if let Light::Area { radiance, .. } = l {
+            *radiance *= Rgb::new(0.5, 1.0, 2.0);
+        }
+    }
+    let accel = Accel::build(&before);
+    let (sc_before, sc_after) = (
+        SceneContext::new(&before, &accel),
+        SceneContext::new(&after, &accel),
+    );
+    let tasks = make_tasks(&before, &queries(&before, 300));
+    let mut devices = vec!["cpu"];
+    if device().is_some() {
+        devices.push("opencl-cpu");
+    }
+    for dev in devices {
+        let over: Vec<(String, String)> = [
+            ("diffuse_photons", "4000"),
+            ("final_gather_method", "micro"),
+            ("micro_points", "4000"),
+            ("micro_resolution", "8"),
+            ("device", dev),
+        ]
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+        let s = PhotonSettings::resolve(&before.integrator.params, "scene", &over)
+            .unwrap()
+            .0;
+        let stats = GatherStats::default();
+        let ctx = |sc, maps| GatherContext {
+            sc,
+            maps,
+            settings: &s,
+            stats: &stats,
+        };
+        let gather = |g: &MicroGather| match &g.backend {
+            Backend::Cpu => {
+                gather_tasks(&g.hierarchy, &after, &tasks, &s.micro.params, &|_| {
+                    Rgb::ZERO
+                })
+                .0
+            }
+            Backend::OpenCl(cl) => cl.lock().unwrap().gather_tasks(&tasks).unwrap(),
+        };
+        let maps_before = PhotonMaps::build(&sc_before, &s, 1, true);
+        let maps_after = PhotonMaps::build(&sc_after, &s, 1, true);
+        let mut relit =
+            MicroGather::new(&ctx(&sc_before, &maps_before), None, &mut vec![]).unwrap();
+        let old = gather(&relit);
+        let mut warnings = vec![];
+        relit
+            .relight(&ctx(&sc_after, &maps_after), &mut warnings)
+            .unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        let fresh = MicroGather::new(&ctx(&sc_after, &maps_after), None, &mut vec![]).unwrap();
+        assert_eq!(
+            matches!(relit.backend, Backend::OpenCl(_)),
+            dev != "cpu",
+            "{dev}"
+        );
+        assert!(relit.hierarchy.nodes == fresh.hierarchy.nodes, "{dev}");
+        let (new, want) = (gather(&relit), gather(&fresh));
+        assert!(
+            new == want,
+            "{dev}: the relit gather differs from a fresh build"
+        );
+        let moved = old.iter().zip(&new).filter(|(a, b)| a != b).count();
+        assert!(
+            moved * 2 > tasks.len(),
+            "{dev}: relighting moved only {moved} of {} tasks",
+            tasks.len()
+        );
+    }
+}

@@ -3,12 +3,16 @@
 where it is; the output goes to an ignored folder): the geometry of sponza.obj, one grey
 double-sided diffuse material (as sponza.xml; KHR_materials_specular 0: no coat), its area
 light as an emissive quad under the roof, and sponza.xml's camera flying 3 units towards its
-target over 2 s (LINEAR keys).
+target over 2 s (LINEAR keys). With --moving-light the camera stands, and a point light
+(KHR_lights_punctual, 10⁵ cd: about 146 W/sr) crosses the atrium at 4 units' height from x = −8
+to x = 8 over the 2 s instead: frames where the lights alone change.
     tools/sponza-flythrough-gltf.py ../shared/scenes/sponza-dabrovic/sponza.obj .bench/flythrough.gltf
+    tools/sponza-flythrough-gltf.py ../shared/scenes/sponza-dabrovic/sponza.obj .bench/lamp.gltf --moving-light
 """
 import base64, json, math, struct, sys
 
 obj, out = sys.argv[1], sys.argv[2]
+moving_light = '--moving-light' in sys.argv[3:]
 verts, tris = [], []
 for line in open(obj):
     if line.startswith('v '):
@@ -47,7 +51,8 @@ w = math.sqrt(max(0.0, 1 + m[0][0] + m[1][1] + m[2][2])) / 2
 q = [(m[2][1] - m[1][2]) / (4 * w), (m[0][2] - m[2][0]) / (4 * w), (m[1][0] - m[0][1]) / (4 * w), w]
 times = struct.pack('<2f', 0.0, 2.0)
 end = tuple(origin[i] + 3.0 * d[i] for i in range(3))
-trans = struct.pack('<6f', *origin, *end)
+lamp_from, lamp_to = (-8.0, 4.0, 0.0), (8.0, 4.0, 0.0)
+trans = struct.pack('<6f', *(lamp_from + lamp_to if moving_light else origin + end))
 blob = pos + ib + il + times + trans
 views, off = [], 0
 for part in (pos, ib, il, times, trans):
@@ -82,6 +87,15 @@ doc = {
     "animations": [{"name": "fly", "samplers": [{"input": 3, "output": 4, "interpolation": "LINEAR"}],
                     "channels": [{"sampler": 0, "target": {"node": 2, "path": "translation"}}]}],
 }
+if moving_light:
+    doc["extensionsUsed"].append("KHR_lights_punctual")
+    doc["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 1e5}]}}
+    doc["nodes"].append({"translation": list(lamp_from), "extensions": {"KHR_lights_punctual": {"light": 0}}})
+    doc["scenes"][0]["nodes"].append(3)
+    doc["animations"][0]["channels"][0]["target"]["node"] = 3
 open(out.rsplit('.', 1)[0] + '.bin', 'wb').write(blob)
 json.dump(doc, open(out, 'w'))
-print(f"{out}: {len(tris)} triangles, camera {origin} → {tuple(round(x, 3) for x in end)} over 2 s")
+if moving_light:
+    print(f"{out}: {len(tris)} triangles, a point light {lamp_from} → {lamp_to} over 2 s")
+else:
+    print(f"{out}: {len(tris)} triangles, camera {origin} → {tuple(round(x, 3) for x in end)} over 2 s")

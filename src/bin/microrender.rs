@@ -514,9 +514,10 @@ fn split_kv(s: &str) -> Result<(String, String)> {
 
 /// What a frame builds and the next frames reuse while their scene hashes the same (only the
 /// camera moved): the BVH and, for the photon integrator, its maps and final gather (the point
-/// hierarchy, and the OpenCL device with the hierarchy uploaded).
+/// hierarchy, and the OpenCL device with the hierarchy uploaded). Where only the lights changed
+/// (the unlit hash is the same), the BVH stays and the micro gather is relit.
 struct Prepared {
-    scene_hash: u64,
+    hashes: cache::SceneHashes,
     accel: Accel,
     photon: Option<PhotonPrepared>,
 }
@@ -857,36 +858,55 @@ fn render_frame(
         .clone()
         .or(sc.integrator.kind.clone())
         .unwrap_or_else(|| "photon".into());
-    // Only an animation's later frames compare it (a single render needs no hash: 0.2 s for the
-    // living room's arenas).
-    let scene_hash = if a.frames.is_some() {
-        cache::scene_hash(sc)
+    // Only an animation's later frames compare them (a single render needs no hash: 0.2 s for
+    // the living room's arenas).
+    let hashes = if a.frames.is_some() {
+        cache::scene_hashes(sc)
     } else {
-        0
+        cache::SceneHashes { unlit: 0, scene: 0 }
     };
     let first_build = prepared.is_none();
-    let reuse = prepared
-        .as_ref()
-        .is_some_and(|p| p.scene_hash == scene_hash);
+    let reuse = prepared.as_ref().is_some_and(|p| p.hashes == hashes);
+    // Only the lights changed: geometry, materials and textures are as they were.
+    let relit = !reuse
+        && prepared
+            .as_ref()
+            .is_some_and(|p| p.hashes.unlit == hashes.unlit);
     let mut summary = vec![load];
-    if !reuse {
+    // The previous frame's micro gather, for a frame whose lights alone changed to relight.
+    let mut relight = None;
+    if relit {
+        eprintln!(
+            "the scene's lights alone changed: keeping its BVH (and a micro gather's points, tree \
+             and cover masks), lighting the rest anew"
+        );
+        let p = prepared.as_mut().expect("compared above");
+        p.hashes = hashes;
+        relight = p.photon.take().map(|p| p.gather);
+    } else if !reuse {
         let t1 = Instant::now();
         let accel = Accel::build(sc);
         summary.push(format!("bvh {:.2}s", t1.elapsed().as_secs_f64()));
         if !first_build {
             eprintln!(
-                "the scene's meshes, lights or materials changed: rebuilding its BVH, maps and \
+                "the scene's meshes or materials changed: rebuilding its BVH, maps and \
                  hierarchy (in memory: the caches hold the first frame's scene)"
             );
         }
         *prepared = Some(Prepared {
-            scene_hash,
+            hashes,
             accel,
             photon: None,
         });
     }
-    let reused =
-        |what: &str| format!("reused from the previous frame (only the camera moved): {what}");
+    let reused = |what: &str| {
+        let why = if relit {
+            "only the lights changed"
+        } else {
+            "only the camera moved"
+        };
+        format!("reused from the previous frame ({why}): {what}")
+    };
     let prep = prepared.as_mut().expect("built above");
     let ctx = SceneContext::new(sc, &prep.accel);
     let (w, h) = (sc.film.width, sc.film.height);
@@ -931,7 +951,7 @@ fn render_frame(
                 )
                 .into());
             }
-            if reuse {
+            if reuse || relit {
                 summary.push(reused("BVH"));
             }
             let mut p = Params::defaults("path")?;
@@ -961,6 +981,9 @@ fn render_frame(
             if reuse && prep.photon.is_some() {
                 summary.push(reused("BVH, photon maps and final gather"));
             } else {
+                if relit {
+                    summary.push(reused("BVH"));
+                }
                 let built = build_photon(
                     a,
                     sc,
@@ -969,6 +992,7 @@ fn render_frame(
                     &scene_origin,
                     &cli_params,
                     first_build,
+                    relight,
                     warned,
                 )?;
                 match built {
@@ -1114,6 +1138,7 @@ fn build_photon(
     scene_origin: &str,
     cli_params: &[(String, String)],
     use_caches: bool,
+    relight: Option<FinalGather>,
     warned: &mut std::collections::HashSet<String>,
 ) -> Result<std::result::Result<PhotonPrepared, i32>> {
     // A rebuilt animation frame would repeat them.
@@ -1215,12 +1240,17 @@ fn build_photon(
         return Ok(Err(130));
     }
     let mut notes = vec![];
+    // A frame whose lights alone changed relights the previous frame's hierarchy when its micro
+    // settings are the same.
+    let relit = matches!(&relight, Some(FinalGather::Micro(g))
+        if micro && settings.final_gather && g.can_relight(&settings.micro));
     // The hierarchy's leaves are lit by gathers of their own: with 10⁶ points that takes
     // a while, so say what is happening (unless a cache will serve it).
     let cache_file = micro_cache.filter(|f| f.exists());
     if micro && settings.final_gather && !a.quiet && cache_file.is_none() {
         eprintln!(
-            "building the point hierarchy (diffuse leaves lit by {} rays each{})…",
+            "{} the point hierarchy (diffuse leaves lit by {} rays each{})…",
+            if relit { "relighting" } else { "building" },
             settings.micro.leaf_rays,
             if use_caches {
                 "; --micro-cache keeps it"
@@ -1229,6 +1259,13 @@ fn build_photon(
             }
         );
     }
+    let stats = microrender::gather::GatherStats::default();
+    let gctx = microrender::gather::GatherContext {
+        sc: ctx,
+        maps: &maps,
+        settings: &settings,
+        stats: &stats,
+    };
     let gather = match (micro_cache, settings.final_gather_method) {
         (Some(file), microrender::photon::GatherMethod::Micro) if settings.final_gather => {
             use microrender::micro::cache;
@@ -1239,13 +1276,6 @@ fn build_photon(
             );
             let cached = cache::load(file, &key)?;
             let loaded = cached.is_some();
-            let stats = microrender::gather::GatherStats::default();
-            let gctx = microrender::gather::GatherContext {
-                sc: ctx,
-                maps: &maps,
-                settings: &settings,
-                stats: &stats,
-            };
             let g = microrender::gather::micro::MicroGather::new(&gctx, cached, &mut notes)?;
             if loaded {
                 eprintln!("micro cache: loaded {}", file.display());
@@ -1261,7 +1291,14 @@ fn build_photon(
         (Some(_), microrender::photon::GatherMethod::RayTrace) => {
             bail!("--micro-cache applies to the micro final gather (--gather micro)")
         }
-        _ => FinalGather::new(&settings, ctx, &maps, &mut notes)?,
+        _ => match relight {
+            // A frame whose lights alone changed, with the previous frame's micro settings.
+            Some(FinalGather::Micro(mut g)) if relit => {
+                g.relight(&gctx, &mut notes)?;
+                FinalGather::Micro(g)
+            }
+            _ => FinalGather::new(&settings, ctx, &maps, &mut notes)?,
+        },
     };
     if render::cancelled() {
         // Its leaves were left unlit: neither an image nor a debug view may come of it.
@@ -1301,7 +1338,8 @@ fn build_photon(
     ));
     if let FinalGather::Micro(m) = &gather {
         built.push(format!(
-            "point hierarchy {:.2}s ({} points, {:.1} MiB)",
+            "point hierarchy {}{:.2}s ({} points, {:.1} MiB)",
+            if relit { "relit " } else { "" },
             m.build_seconds,
             m.hierarchy.leaves,
             m.hierarchy.bytes() as f64 / 1048576.0

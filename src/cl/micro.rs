@@ -267,6 +267,28 @@ impl MicroGatherCl {
         })
     }
 
+    /// Writes the nodes of `h` over those uploaded, on every device: a relit hierarchy
+    /// ([`Hierarchy::relight`]) keeps its tree and cover masks, so only the nodes' radiance moved.
+    pub fn replace_nodes(&mut self, h: &Hierarchy) -> ClResult<()> {
+        // The buffers hold 2·leaves − 1 nodes.
+        if h.leaves != self.leaves {
+            return Err(ClError::Memory(format!(
+                "a relit hierarchy must keep its tree: {} leaves uploaded, {} given",
+                self.leaves, h.leaves
+            )));
+        }
+        if h.nodes.is_empty() {
+            return Ok(());
+        }
+        for d in &mut self.devices {
+            api("upload nodes", unsafe {
+                d.queue
+                    .enqueue_write_buffer(&mut d.nodes, CL_BLOCKING, 0, &h.nodes, &[])
+            })?;
+        }
+        Ok(())
+    }
+
     /// Whether every device is a GPU: the gather then leaves the host's cores free.
     pub fn all_gpus(&self) -> bool {
         self.devices.iter().all(|d| d.dev.info.is_gpu)

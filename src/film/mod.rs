@@ -421,7 +421,13 @@ fn encode_image<W: std::io::Write + std::io::Seek>(
                 let c = pixels[y * width as usize + x];
                 (c.x, c.y, c.z)
             });
-            Image::from_channels((width as usize, height as usize), channels)
+            // Tiles in increasing order: the default leaves the order to the parallel
+            // compressor's finishing order, so the same pixels made different files.
+            let encoding = Encoding {
+                line_order: LineOrder::Increasing,
+                ..Encoding::FAST_LOSSLESS
+            };
+            Image::from_encoded_channels((width as usize, height as usize), encoding, channels)
                 .write()
                 .to_buffered(&mut *out)
                 .map_err(|e| e.to_string())?;
@@ -567,6 +573,28 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    /// The same pixels make the same file: the EXR encoder compresses tiles in parallel, and
+    /// its default order put them in the file as they finished (a render's image differed from
+    /// its rerun's byte for byte in 3 of 8 runs at 96×96, pixels the same).
+    #[test]
+    fn the_same_pixels_make_the_same_exr_file() {
+        let dir = fresh_dir("exr-order");
+        let (w, h) = (512u32, 256u32);
+        let mut rng = crate::sampling::Pcg32::new(7, 1);
+        let px: Vec<Rgb> = (0..w * h)
+            .map(|_| Rgb::new(rng.next_f32(), rng.next_f32(), rng.next_f32()))
+            .collect();
+        let first = dir.join("a.exr");
+        write_image(&first, w, h, &px).unwrap();
+        let want = std::fs::read(&first).unwrap();
+        for k in 0..6 {
+            let again = dir.join(format!("b{k}.exr"));
+            write_image(&again, w, h, &px).unwrap();
+            assert!(std::fs::read(&again).unwrap() == want, "write {k} differs");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// A replaced image keeps its file's permissions, and one with a second hard link is written

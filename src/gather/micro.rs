@@ -245,6 +245,56 @@ impl MicroGather {
         })
     }
 
+    /// Whether [`relight`](Self::relight) serves `settings` (the micro settings of a frame
+    /// whose lights alone changed): the points, the tree and the device are theirs.
+    pub fn can_relight(&self, settings: &MicroSettings) -> bool {
+        self.settings == *settings
+    }
+
+    /// Lights the hierarchy anew from `ctx`, whose maps were shot for new lights on the same
+    /// geometry and materials: the leaves are shaded again and the inner nodes averaged again,
+    /// while the points, the tree and the cover masks stay. Those are most of a build whose
+    /// leaves read the photon maps (`micro_leaf_rays=0`: Sponza's 3·10⁵ points, 3.1–3.7 s → 0.9–1.3 s
+    /// on 2 cores) and little of one with 8 leaf rays, whose gathers are the rest (18 s → 16–18 s).
+    /// OpenCL devices get the new nodes; where that fails, `device=auto` goes on on the CPU with
+    /// a warning. Node for node what [`MicroGather::new`] would build for that frame: each leaf's
+    /// rays are seeded by its position, not by its place in the order.
+    pub fn relight(&mut self, ctx: &GatherContext, warnings: &mut Vec<String>) -> Result<()> {
+        let t0 = std::time::Instant::now();
+        let leaf_rays = self.settings.leaf_rays;
+        let shade = crate::micro::hierarchy::shade_points(&self.hierarchy.points, |p| {
+            shade_leaf(ctx, p, leaf_rays)
+        });
+        self.hierarchy.relight(&shade);
+        self.build_seconds = t0.elapsed().as_secs_f64();
+        let Backend::OpenCl(g) = &self.backend else {
+            return Ok(());
+        };
+        let replaced = match g.lock() {
+            Ok(mut g) => g.replace_nodes(&self.hierarchy),
+            Err(_) => Err(ClError::Memory(
+                "the OpenCL gather's lock is poisoned".into(),
+            )),
+        };
+        match replaced {
+            Ok(()) => Ok(()),
+            Err(e)
+                if self.settings.device == DeviceChoice::Auto
+                    && self.settings.cl_device.is_none() =>
+            {
+                warnings.push(format!(
+                    "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
+                ));
+                self.backend = Backend::Cpu;
+                Ok(())
+            }
+            Err(e) => Err(Error::Other(format!(
+                "OpenCL micro gather ({:?}): {e}",
+                self.settings.device
+            ))),
+        }
+    }
+
     fn compile_cl(
         scene: &Scene,
         s: &MicroSettings,

@@ -94,21 +94,41 @@ struct CacheFile {
 /// Hash of what photon shooting sees: geometry, materials, textures and lights (not the camera
 /// or film, so camera moves reuse the cache).
 pub fn scene_hash(scene: &Scene) -> u64 {
+    scene_hashes(scene).scene
+}
+
+/// [`scene_hash`], and beside it the hash of the same minus the lights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SceneHashes {
+    /// What the BVH and the micro hierarchy's points, tree and cover masks are made from:
+    /// geometry, materials and textures (materials cut points where their opacity masks are
+    /// open, and they decide which discs are two-sided).
+    pub unlit: u64,
+    /// The same and the lights: what photons and lit leaves depend on.
+    pub scene: u64,
+}
+
+/// Both hashes of `scene` in one pass over its arenas.
+pub fn scene_hashes(scene: &Scene) -> SceneHashes {
     let mut h = StableHasher::new();
-    let mut put = |v: &dyn erased::Ser| v.ser(&mut h);
-    put(&scene.positions);
-    put(&scene.normals);
-    put(&scene.uvs);
+    let put = |v: &dyn erased::Ser, h: &mut StableHasher| v.ser(h);
+    put(&scene.positions, &mut h);
+    put(&scene.normals, &mut h);
+    put(&scene.uvs, &mut h);
     // Normal maps turn photons in their tangent frames.
-    put(&scene.tangents);
-    put(&scene.triangles);
-    put(&scene.materials);
+    put(&scene.tangents, &mut h);
+    put(&scene.triangles, &mut h);
+    put(&scene.materials, &mut h);
     // Each image by its content's hash, computed once per decoded image: an animation's frames
     // share them (`scene::load::reuse`), so its textures are hashed once, not on every frame.
     let digests: Vec<u64> = scene.images.iter().map(|im| im.digest()).collect();
-    put(&digests);
-    put(&scene.lights);
-    h.finish()
+    put(&digests, &mut h);
+    let unlit = h.clone().finish();
+    put(&scene.lights, &mut h);
+    SceneHashes {
+        unlit,
+        scene: h.finish(),
+    }
 }
 
 mod erased {
