@@ -6,7 +6,9 @@ use microrender::accel::{Accel, SurfaceHit};
 use microrender::compare;
 use microrender::gather::FinalGather;
 use microrender::integrator::path::{PathSettings, radiance};
-use microrender::integrator::photon::{EyeStats, PhotonIntegrator, Shadows, direct_light, nee};
+use microrender::integrator::photon::{
+    EyeStats, PhotonIntegrator, Shadows, Slicing, direct_light, nee,
+};
 use microrender::integrator::{Interaction, SceneContext};
 use microrender::light::Light;
 use microrender::material::{Bsdf, Material};
@@ -1139,9 +1141,14 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
                 .build()
                 .unwrap();
             let [(a, ea), (b, eb)] = [false, true].map(|overlap| {
+                // Paced slices from a tile per thread, so that several overlap.
+                let slicing = Slicing {
+                    overlap,
+                    min_samples: 0,
+                };
                 pool.install(|| {
                     let (out, eye) =
-                        pi.render_slices(80, 80, scene.film.filter, 1, 4, true, overlap);
+                        pi.render_slices(80, 80, scene.film.filter, 1, 4, true, slicing);
                     (out.film.pixels(), eye)
                 })
             });
@@ -1156,6 +1163,22 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
             };
             assert!(a.iter().any(|c| c.max_element() > 0.0));
             assert_eq!(bits(&a), bits(&b), "{threads} threads");
+            // Slices of at least ten tiles' samples (as GPU gathers get whole batches): at most
+            // three slices of the 25 tiles, and the same image.
+            let (c, ec) = pool.install(|| {
+                let slicing = Slicing {
+                    overlap: true,
+                    min_samples: 10 * 16 * 16,
+                };
+                let (out, eye) = pi.render_slices(80, 80, scene.film.filter, 1, 4, true, slicing);
+                (out.film.pixels(), eye)
+            });
+            assert!(
+                ec.batches <= 3,
+                "{} slices of at least 10 tiles",
+                ec.batches
+            );
+            assert_eq!(bits(&a), bits(&c), "{threads} threads, large slices");
         }
     });
 }

@@ -259,6 +259,34 @@ pub const BATCH_SAMPLES: usize = 1 << 18;
 /// give or take one slice's misjudged cost.
 pub const SLICE_SECONDS: f64 = 0.5;
 
+/// How [`PhotonIntegrator::render_slices`] cuts a frame into slices of tiles.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slicing {
+    /// Each slice's gather runs beside the next slice's eye pass (a gather that leaves the
+    /// host's cores idle), not after it.
+    pub overlap: bool,
+    /// Camera samples a slice holds at least (up to [`BATCH_SAMPLES`]), whatever it takes.
+    pub min_samples: usize,
+}
+
+impl Slicing {
+    /// A gather on the host's cores: slices in turn, paced by time from a tile per thread.
+    pub const CPU: Slicing = Slicing {
+        overlap: false,
+        min_samples: 0,
+    };
+    /// A gather on GPUs: overlapped, and always whole batches. A GPU is filled only by launches
+    /// of a hundred thousand work-items or more (an H100 holds 132 × 2048 threads), and slices
+    /// paced to half a second hand it far fewer where points are costly: at the default
+    /// threshold 1 and R = 16, a render of Sponza gathered 13 k points/s on an H200, where the
+    /// bench's launches of 10⁶ points run at 128 k/s on an H100 (BENCHMARKS). A Ctrl-C then
+    /// waits for up to a batch's gather (seconds).
+    pub const GPU: Slicing = Slicing {
+        overlap: true,
+        min_samples: BATCH_SAMPLES,
+    };
+}
+
 /// The next slice's tile count after `tiles` took `seconds`: sized to [`SLICE_SECONDS`] by that
 /// rate, at most doubled (cheap tiles, e.g. sky, would otherwise announce a huge slice of
 /// expensive ones) and never below `floor` (a tile per thread: fewer tiles than threads leave
@@ -522,14 +550,18 @@ impl<'a> PhotonIntegrator<'a> {
         seed: u64,
         quiet: bool,
     ) -> (RenderOutput, EyeStats) {
-        let overlap = self.gather.runs_on_gpus();
-        self.render_slices(width, height, filter, spp, seed, quiet, overlap)
+        let slicing = if self.gather.runs_on_gpus() {
+            Slicing::GPU
+        } else {
+            Slicing::CPU
+        };
+        self.render_slices(width, height, filter, spp, seed, quiet, slicing)
     }
 
     /// [`Self::render`], with each slice's gather run beside the next slice's eye pass
-    /// (`overlap`; `rayon::join` in the current pool, so `--threads` holds, the gather's thread
-    /// waiting on the device among them) or after it. The image is the same either way: gather
-    /// results depend on each point alone, and slices merge in tile order.
+    /// (`slicing.overlap`; `rayon::join` in the current pool, so `--threads` holds, the gather's
+    /// thread waiting on the device among them) or after it. The image is the same either way:
+    /// gather results depend on each point alone, and slices merge in tile order.
     #[allow(clippy::too_many_arguments)]
     pub fn render_slices(
         &self,
@@ -539,8 +571,9 @@ impl<'a> PhotonIntegrator<'a> {
         spp: u32,
         seed: u64,
         quiet: bool,
-        overlap: bool,
+        slicing: Slicing,
     ) -> (RenderOutput, EyeStats) {
+        let overlap = slicing.overlap;
         let start = Instant::now();
         let rects = tiles(width, height);
         let per_tile = (TILE * TILE * spp.max(1)) as usize;
@@ -559,10 +592,13 @@ impl<'a> PhotonIntegrator<'a> {
         let mut tiles_done = 0usize;
         // Tiles go through the eye pass and the gather in slices paced to about
         // SLICE_SECONDS each, so that a Ctrl-C is honoured within a slice: a whole batch can
-        // take minutes on an OpenCL CPU device. A fast GPU soon gets whole batches. Gather
-        // results depend on each point alone, so the slicing does not change the image.
+        // take minutes on an OpenCL CPU device. GPUs get whole batches ([`Slicing::GPU`]).
+        // Gather results depend on each point alone, so the slicing does not change the image.
         let threads = rayon::current_num_threads();
-        let mut slice = threads.min(tiles_per_batch);
+        let floor = threads
+            .max(slicing.min_samples.div_ceil(per_tile))
+            .min(tiles_per_batch);
+        let mut slice = floor;
         let mut next = 0usize;
         // Overlapped, the slice time below is the longer of this eye pass and the previous
         // slice's gather, and a Ctrl-C waits for both.
@@ -616,7 +652,7 @@ impl<'a> PhotonIntegrator<'a> {
                 pending = Some((work, all));
             }
             if !batch.is_empty() {
-                slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), threads)
+                slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), floor)
                     .min(tiles_per_batch);
             }
         }
