@@ -877,8 +877,8 @@ fn render_frame(
     let mut relight = None;
     if relit {
         eprintln!(
-            "the scene's lights alone changed: keeping its BVH (and a micro gather's points, tree \
-             and cover masks), lighting the rest anew"
+            "the scene's lights alone changed: keeping its BVH (the micro gather relights its \
+             hierarchy), shooting its photons anew"
         );
         let p = prepared.as_mut().expect("compared above");
         p.hashes = hashes;
@@ -1297,7 +1297,11 @@ fn build_photon(
                 g.relight(&gctx, &mut notes)?;
                 FinalGather::Micro(g)
             }
-            _ => FinalGather::new(&settings, ctx, &maps, &mut notes)?,
+            other => {
+                // Not relit: the old hierarchy and its device buffers go before the new ones come.
+                drop(other);
+                FinalGather::new(&settings, ctx, &maps, &mut notes)?
+            }
         },
     };
     if render::cancelled() {

@@ -588,6 +588,13 @@ mod tests {
             .collect();
         let first = dir.join("a.exr");
         write_image(&first, w, h, &px).unwrap();
+        // The order is in the header; the rewrites below show it only when the compressor's
+        // threads happen to finish out of order.
+        let meta = exr::meta::MetaData::read_from_file(&first, false).unwrap();
+        assert_eq!(
+            meta.headers[0].line_order,
+            exr::meta::attribute::LineOrder::Increasing
+        );
         let want = std::fs::read(&first).unwrap();
         for k in 0..6 {
             let again = dir.join(format!("b{k}.exr"));

@@ -280,7 +280,7 @@ impl Slicing {
     /// paced to half a second hand it far fewer where points are costly: at the default
     /// threshold 1 and R = 16, a render of Sponza gathered 13 k points/s on an H200, where the
     /// bench's launches of 10⁶ points run at 128 k/s on an H100 (BENCHMARKS). A Ctrl-C then
-    /// waits for up to a batch's gather (seconds).
+    /// waits for the batch the device is gathering (at 13 k points/s, about 20 s).
     pub const GPU: Slicing = Slicing {
         overlap: true,
         min_samples: BATCH_SAMPLES,
@@ -605,6 +605,12 @@ impl<'a> PhotonIntegrator<'a> {
         let mut pending: Option<(Vec<TileWork>, Vec<GatherPoint>)> = None;
         loop {
             let stop = cancelled();
+            if stop {
+                // The slice traced but not yet gathered is dropped (its tiles are missing from
+                // the partial image): on a GPU its gather is a whole batch, and a Ctrl-C would
+                // wait for it after the one in flight.
+                pending = None;
+            }
             let batch = if stop || next >= rects.len() {
                 &rects[..0]
             } else {
