@@ -167,6 +167,22 @@ fn leaf_interaction<'a>(
 /// Gather paths per side of a leaf without a diffuse part (see [`shade_leaf`]).
 pub const LEAF_VIEWS: u32 = 16;
 
+/// An OpenCL failure before the gather starts: with `device=auto` (no device named) a warning,
+/// and the CPU gather goes on; with an explicit device, the error.
+fn cl_unavailable(settings: &MicroSettings, e: ClError, warnings: &mut Vec<String>) -> Result<()> {
+    if settings.device == DeviceChoice::Auto && settings.cl_device.is_none() {
+        warnings.push(format!(
+            "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
+        ));
+        Ok(())
+    } else {
+        Err(Error::Other(format!(
+            "OpenCL micro gather ({:?}): {e}",
+            settings.device
+        )))
+    }
+}
+
 pub enum Backend {
     Cpu,
     OpenCl(Mutex<MicroGatherCl>),
@@ -191,19 +207,7 @@ impl MicroGather {
     ) -> Result<Self> {
         let (scene, settings) = (ctx.sc.scene, &ctx.settings.micro);
         let choice = settings.device;
-        let fallback = choice == DeviceChoice::Auto && settings.cl_device.is_none();
-        let mut unavailable = |e: ClError| -> Result<()> {
-            if fallback {
-                warnings.push(format!(
-                    "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
-                ));
-                Ok(())
-            } else {
-                Err(Error::Other(format!(
-                    "OpenCL micro gather ({choice:?}): {e}"
-                )))
-            }
-        };
+        let mut unavailable = |e: ClError| cl_unavailable(settings, e, warnings);
         // Devices and program first: a kernel that does not build must not cost the hierarchy
         // build before it (a minute for 10⁶ points on 2 cores), nor, with an explicit device,
         // be found only after it.
@@ -276,23 +280,11 @@ impl MicroGather {
                 "the OpenCL gather's lock is poisoned".into(),
             )),
         };
-        match replaced {
-            Ok(()) => Ok(()),
-            Err(e)
-                if self.settings.device == DeviceChoice::Auto
-                    && self.settings.cl_device.is_none() =>
-            {
-                warnings.push(format!(
-                    "OpenCL micro gather unavailable ({e}); using the CPU micro gather"
-                ));
-                self.backend = Backend::Cpu;
-                Ok(())
-            }
-            Err(e) => Err(Error::Other(format!(
-                "OpenCL micro gather ({:?}): {e}",
-                self.settings.device
-            ))),
+        if let Err(e) = replaced {
+            cl_unavailable(&self.settings, e, warnings)?;
+            self.backend = Backend::Cpu;
         }
+        Ok(())
     }
 
     fn compile_cl(

@@ -111,36 +111,28 @@ pub struct SceneHashes {
 /// Both hashes of `scene` in one pass over its arenas.
 pub fn scene_hashes(scene: &Scene) -> SceneHashes {
     let mut h = StableHasher::new();
-    let put = |v: &dyn erased::Ser, h: &mut StableHasher| v.ser(h);
-    put(&scene.positions, &mut h);
-    put(&scene.normals, &mut h);
-    put(&scene.uvs, &mut h);
+    put(&mut h, &scene.positions);
+    put(&mut h, &scene.normals);
+    put(&mut h, &scene.uvs);
     // Normal maps turn photons in their tangent frames.
-    put(&scene.tangents, &mut h);
-    put(&scene.triangles, &mut h);
-    put(&scene.materials, &mut h);
+    put(&mut h, &scene.tangents);
+    put(&mut h, &scene.triangles);
+    put(&mut h, &scene.materials);
     // Each image by its content's hash, computed once per decoded image: an animation's frames
     // share them (`scene::load::reuse`), so its textures are hashed once, not on every frame.
     let digests: Vec<u64> = scene.images.iter().map(|im| im.digest()).collect();
-    put(&digests, &mut h);
+    put(&mut h, &digests);
     let unlit = h.clone().finish();
-    put(&scene.lights, &mut h);
+    put(&mut h, &scene.lights);
     SceneHashes {
         unlit,
         scene: h.finish(),
     }
 }
 
-mod erased {
-    /// Lets `scene_hash` feed differently typed arenas through one closure.
-    pub trait Ser {
-        fn ser(&self, w: &mut crate::hash::StableHasher);
-    }
-    impl<T: serde::Serialize> Ser for T {
-        fn ser(&self, w: &mut crate::hash::StableHasher) {
-            bincode::serialize_into(w, self).expect("hashing cannot fail");
-        }
-    }
+/// Feeds `v`'s serialised bytes to the hash.
+fn put(h: &mut StableHasher, v: &impl serde::Serialize) {
+    bincode::serialize_into(h, v).expect("hashing cannot fail");
 }
 
 /// Writes `maps` to `path` under `key`.
