@@ -30,6 +30,18 @@ fn device() -> Option<DeviceInfo> {
     }
 }
 
+/// The scene's photon settings for a micro gather with `over` on top.
+fn micro_settings(scene: &Scene, over: &[(&str, &str)]) -> microrender::photon::PhotonSettings {
+    let over: Vec<(String, String)> = [("final_gather_method", "micro")]
+        .iter()
+        .chain(over)
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    microrender::photon::PhotonSettings::resolve(&scene.integrator.params, "scene", &over)
+        .unwrap()
+        .0
+}
+
 fn probe<T: ClLayout>(dev: &DeviceInfo) -> Vec<u32> {
     use opencl3::command_queue::CommandQueue;
     use opencl3::kernel::{ExecuteKernel, Kernel};
@@ -621,25 +633,21 @@ fn an_unavailable_device_is_refused() {
 fn auto_falls_back_to_the_cpu_gather_and_explicit_devices_refuse() {
     use microrender::gather::FinalGather;
     use microrender::gather::micro::Backend;
-    use microrender::photon::{PhotonMaps, PhotonSettings};
+    use microrender::photon::PhotonMaps;
     let mut scene = microrender::scene::cornell::cornell_box();
     scene.materials[0].bsdf = blend(blend(oren_nayar(), Bsdf::Null, 0.5), oren_nayar(), 0.5);
     scene.materials[0].name = "nested".into();
     let accel = microrender::accel::Accel::build(&scene);
     let sc = microrender::integrator::SceneContext::new(&scene, &accel);
     let settings = |device: &str| {
-        let over: Vec<(String, String)> = [
-            ("diffuse_photons", "2000"),
-            ("final_gather_method", "micro"),
-            ("micro_points", "2000"),
-            ("device", device),
-        ]
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.to_string()))
-        .collect();
-        PhotonSettings::resolve(&scene.integrator.params, "scene", &over)
-            .unwrap()
-            .0
+        micro_settings(
+            &scene,
+            &[
+                ("diffuse_photons", "2000"),
+                ("micro_points", "2000"),
+                ("device", device),
+            ],
+        )
     };
     let s = settings("auto");
     let maps = PhotonMaps::build(&sc, &s, 1, true);
@@ -833,7 +841,7 @@ fn a_relit_micro_gather_matches_a_fresh_build_for_the_new_lights() {
     use microrender::gather::{GatherContext, GatherStats};
     use microrender::integrator::SceneContext;
     use microrender::light::Light;
-    use microrender::photon::{PhotonMaps, PhotonSettings};
+    use microrender::photon::PhotonMaps;
     let before = microrender::scene::cornell::cornell_box();
     let mut after = before.clone();
     for l in &mut after.lights {
@@ -852,19 +860,15 @@ fn a_relit_micro_gather_matches_a_fresh_build_for_the_new_lights() {
         devices.push("opencl-cpu");
     }
     for dev in devices {
-        let over: Vec<(String, String)> = [
-            ("diffuse_photons", "4000"),
-            ("final_gather_method", "micro"),
-            ("micro_points", "4000"),
-            ("micro_resolution", "8"),
-            ("device", dev),
-        ]
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.to_string()))
-        .collect();
-        let s = PhotonSettings::resolve(&before.integrator.params, "scene", &over)
-            .unwrap()
-            .0;
+        let s = micro_settings(
+            &before,
+            &[
+                ("diffuse_photons", "4000"),
+                ("micro_points", "4000"),
+                ("micro_resolution", "8"),
+                ("device", dev),
+            ],
+        );
         let stats = GatherStats::default();
         let ctx = |sc, maps| GatherContext {
             sc,
@@ -910,4 +914,84 @@ fn a_relit_micro_gather_matches_a_fresh_build_for_the_new_lights() {
             tasks.len()
         );
     }
+}
+
+/// A device whose gather fails mid-render loses nothing: the CPU gathers the failed slice and
+/// every later one, the device is not tried again, the slices go back to the CPU's pacing (in
+/// turn, from a tile per thread, not whole GPU batches), and the image is the CPU gather's, bit
+/// for bit.
+#[test]
+fn a_device_failing_mid_render_hands_the_rest_of_the_frame_to_the_cpu() {
+    let Some(_) = device() else { return };
+    use microrender::gather::FinalGather;
+    use microrender::gather::micro::Backend;
+    use microrender::integrator::photon::{PhotonIntegrator, Slicing};
+    use microrender::photon::PhotonMaps;
+    // 160×160 in 16×16 tiles: 100 tiles, in GPU-style slices of at least 10 (each at most
+    // double the last: 10, 20, 40, 30).
+    let mut scene = microrender::scene::cornell::cornell_box();
+    (scene.film.width, scene.film.height) = (160, 160);
+    let accel = Accel::build(&scene);
+    let sc = microrender::integrator::SceneContext::new(&scene, &accel);
+    let settings = |device: &str| {
+        micro_settings(
+            &scene,
+            &[
+                ("diffuse_photons", "5000"),
+                ("micro_points", "5000"),
+                ("micro_resolution", "8"),
+                ("device", device),
+            ],
+        )
+    };
+    let gpu_slices = Slicing {
+        overlap: true,
+        min_samples: 10 * 16 * 16,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let render = |device: &str, fail: bool| {
+        let s = settings(device);
+        let maps = PhotonMaps::build(&sc, &s, 1, true);
+        let gather = FinalGather::new(&s, &sc, &maps, &mut vec![]).unwrap();
+        let FinalGather::Micro(m) = &gather else {
+            panic!("not the micro gather")
+        };
+        match &m.backend {
+            Backend::OpenCl(g) => g.lock().unwrap().simulate_failure = fail,
+            Backend::Cpu => assert_eq!(device, "cpu", "{device}: no OpenCL backend"),
+        }
+        let pi = PhotonIntegrator {
+            sc: &sc,
+            maps: &maps,
+            settings: &s,
+            gather: &gather,
+        };
+        let (out, eye) =
+            pool.install(|| pi.render_slices(160, 160, scene.film.filter, 1, 4, true, gpu_slices));
+        let bits: Vec<[u32; 3]> = out
+            .film
+            .pixels()
+            .iter()
+            .map(|c| c.to_array().map(f32::to_bits))
+            .collect();
+        (bits, eye, out.tiles_done, m.device_failed(), gather.name())
+    };
+    let (want, _, _, cpu_failed, _) = render("cpu", false);
+    assert!(!cpu_failed);
+    let (got, eye, tiles, failed, name) = render("auto", true);
+    assert!(failed, "the simulated failure was not seen");
+    assert!(name.contains("failed"), "{name}");
+    assert_eq!(tiles, 100, "tiles lost");
+    // The first slice (10 tiles) failed on the device, the one traced beside it (10 or more)
+    // was gathered alone, and the next one was a tile per thread: GPU slices never go below 10
+    // tiles but for the frame's last.
+    let slices = &eye.slice_tiles;
+    assert!(
+        slices.len() > 3 && slices[0] == 10 && slices[1] >= 10 && slices[2] == 2,
+        "slices {slices:?}"
+    );
+    assert!(got == want, "the image differs from the CPU gather's");
 }

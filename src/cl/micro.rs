@@ -76,6 +76,10 @@ pub struct MicroGatherCl {
     pub mapping: Mapping,
     pub batch: usize,
     pub stats: ClStats,
+    /// Makes every later [`gather_tasks`](Self::gather_tasks) fail as a device that runs out of
+    /// resources would: how tests reach the fallback of a GPU that fails mid-render.
+    #[doc(hidden)]
+    pub simulate_failure: bool,
 }
 
 /// The devices of a [`MicroGatherCl`] with their programs built and materials uploaded,
@@ -191,6 +195,7 @@ impl CompiledMicroCl {
             mapping,
             batch,
             stats: ClStats::default(),
+            simulate_failure: false,
         })
     }
 }
@@ -303,6 +308,12 @@ impl MicroGatherCl {
 
     /// Per-task buffer sums, in task order.
     pub fn gather_tasks(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
+        if self.simulate_failure {
+            return Err(ClError::Api {
+                what: "clEnqueueNDRangeKernel (simulated)".into(),
+                code: -5,
+            });
+        }
         let t0 = Instant::now();
         let out = if self.devices.len() == 1 {
             let mut out = Vec::with_capacity(tasks.len());

@@ -20,6 +20,7 @@ use crate::params::Params;
 use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The microrendering parameters of the photon integrator (`micro_*`, `device`, `cl_*`).
 #[derive(Clone, Debug, PartialEq)]
@@ -194,6 +195,8 @@ pub struct MicroGather {
     pub backend: Backend,
     pub build_seconds: f64,
     pub stats: Mutex<TraversalStats>,
+    /// The OpenCL gather failed mid-render: the CPU gathers from then on (see [`Self::gather`]).
+    device_failed: AtomicBool,
 }
 
 impl MicroGather {
@@ -246,6 +249,7 @@ impl MicroGather {
             backend,
             build_seconds,
             stats: Mutex::new(TraversalStats::default()),
+            device_failed: AtomicBool::new(false),
         })
     }
 
@@ -299,13 +303,24 @@ impl MicroGather {
     pub fn name(&self) -> String {
         match &self.backend {
             Backend::Cpu => "micro (CPU)".into(),
-            Backend::OpenCl(g) => format!(
-                "micro (OpenCL: {})",
-                g.lock()
+            Backend::OpenCl(g) => {
+                let names = g
+                    .lock()
                     .map(|g| g.device_names().join(", "))
-                    .unwrap_or_default()
-            ),
+                    .unwrap_or_default();
+                if self.device_failed() {
+                    format!("micro (CPU, after OpenCL on {names} failed)")
+                } else {
+                    format!("micro (OpenCL: {names})")
+                }
+            }
         }
+    }
+
+    /// Whether the OpenCL gather failed during a gather, so that the CPU gathers the rest of the
+    /// run: the render then paces its slices for the CPU again.
+    pub fn device_failed(&self) -> bool {
+        self.device_failed.load(Ordering::Relaxed)
     }
 
     pub fn queries(scene: &Scene, points: &[GatherPoint]) -> Vec<MicroQuery> {
@@ -330,40 +345,40 @@ impl MicroGather {
         // Light that escapes is sampled by next-event estimation at the gather point already, so
         // empty pixels add nothing (they would count the background twice).
         let background = |_: Vec3| Rgb::ZERO;
-        let sums = match &self.backend {
-            Backend::Cpu => {
-                let (sums, st) = gather_tasks(
-                    &self.hierarchy,
-                    scene,
-                    &tasks,
-                    &self.settings.params,
-                    &background,
-                );
-                if let Ok(mut s) = self.stats.lock() {
-                    s.add(&st);
-                }
-                sums
+        let on_cpu = || {
+            let (sums, st) = gather_tasks(
+                &self.hierarchy,
+                scene,
+                &tasks,
+                &self.settings.params,
+                &background,
+            );
+            if let Ok(mut s) = self.stats.lock() {
+                s.add(&st);
             }
-            Backend::OpenCl(g) => {
+            sums
+        };
+        let sums = match &self.backend {
+            Backend::OpenCl(g) if !self.device_failed() => {
                 let mut g = g.lock().unwrap_or_else(|e| e.into_inner());
                 match g.gather_tasks(&tasks) {
                     Ok(s) => s,
                     Err(e) => {
-                        // A device failure mid-render must not lose the frame: finish on the CPU.
-                        eprintln!(
-                            "warning: OpenCL gather failed ({e}); this batch runs on the CPU"
-                        );
-                        gather_tasks(
-                            &self.hierarchy,
-                            scene,
-                            &tasks,
-                            &self.settings.params,
-                            &background,
-                        )
-                        .0
+                        // A device failure mid-render must not lose the frame: the CPU gathers
+                        // this batch and the rest of the run. A device that failed once is not
+                        // tried again, batch after batch: on the CPU each whole GPU-sized batch
+                        // can take a minute.
+                        if !self.device_failed.swap(true, Ordering::Relaxed) {
+                            eprintln!(
+                                "warning: OpenCL gather failed ({e}); the CPU gathers the rest of the run"
+                            );
+                        }
+                        drop(g);
+                        on_cpu()
                     }
                 }
             }
+            _ => on_cpu(),
         };
         accumulate(points.len(), &tasks, &sums)
     }

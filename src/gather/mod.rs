@@ -123,6 +123,14 @@ impl FinalGather {
         }
     }
 
+    /// Whether a device gather failed mid-render and the CPU gathers the rest of the run.
+    pub fn device_failed(&self) -> bool {
+        match self {
+            FinalGather::Micro(m) => m.device_failed(),
+            FinalGather::RayTraced(_) => false,
+        }
+    }
+
     /// Indirect radiance towards `wo` for every point (see the module comment), in order.
     pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
         ctx.stats

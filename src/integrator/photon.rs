@@ -236,6 +236,8 @@ pub struct EyeStats {
     pub gather_rays: u64,
     pub lookups: u64,
     pub batches: usize,
+    /// Tiles of each gathered slice, in order.
+    pub slice_tiles: Vec<usize>,
 }
 
 /// A slice's gather points, tile after tile.
@@ -573,7 +575,7 @@ impl<'a> PhotonIntegrator<'a> {
         quiet: bool,
         slicing: Slicing,
     ) -> (RenderOutput, EyeStats) {
-        let overlap = slicing.overlap;
+        let mut overlap = slicing.overlap;
         let start = Instant::now();
         let rects = tiles(width, height);
         let per_tile = (TILE * TILE * spp.max(1)) as usize;
@@ -595,10 +597,11 @@ impl<'a> PhotonIntegrator<'a> {
         // take minutes on an OpenCL CPU device. GPUs get whole batches ([`Slicing::GPU`]).
         // Gather results depend on each point alone, so the slicing does not change the image.
         let threads = rayon::current_num_threads();
-        let floor = threads
+        let mut floor = threads
             .max(slicing.min_samples.div_ceil(per_tile))
             .min(tiles_per_batch);
         let mut slice = floor;
+        let mut failed_over = false;
         let mut next = 0usize;
         // Overlapped, the slice time below is the longer of this eye pass and the previous
         // slice's gather, and a Ctrl-C waits for both.
@@ -611,7 +614,18 @@ impl<'a> PhotonIntegrator<'a> {
                 // wait for it after the one in flight.
                 pending = None;
             }
-            let batch = if stop || next >= rects.len() {
+            if !failed_over && self.gather.device_failed() {
+                // The GPU failed and the CPU gathers from now on: slices paced for it again, in
+                // turn, from a tile per thread (a whole GPU batch on the CPU can take a minute,
+                // and a Ctrl-C would wait for it). The slice traced for the GPU is gathered first.
+                failed_over = true;
+                overlap = false;
+                floor = threads.min(tiles_per_batch);
+                slice = floor;
+            }
+            // Slices in turn, and one traced for the overlap still waits: gather it alone.
+            let flush = !overlap && pending.is_some();
+            let batch = if stop || flush || next >= rects.len() {
                 &rects[..0]
             } else {
                 let b = &rects[next..(next + slice).min(rects.len())];
@@ -639,6 +653,8 @@ impl<'a> PhotonIntegrator<'a> {
                 let p = pending.take();
                 let (g, w) = rayon::join(|| gather_pending(p), eye_pass);
                 (w, g)
+            } else if flush {
+                (vec![], gather_pending(pending.take()))
             } else {
                 let w = eye_pass();
                 let all = gather_points_of(&w);
@@ -647,6 +663,7 @@ impl<'a> PhotonIntegrator<'a> {
             if let Some((done, ind, secs)) = gathered {
                 eye.gather_s += secs;
                 eye.batches += 1;
+                eye.slice_tiles.push(done.len());
                 eye.camera_samples += done.iter().map(|w| w.samples.len() as u64).sum::<u64>();
                 for t in &self.film_tiles(&done, &ind, &filter, &progress) {
                     film.merge(t);
