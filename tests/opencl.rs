@@ -960,7 +960,7 @@ fn a_device_failing_mid_render_hands_the_rest_of_the_frame_to_the_cpu() {
             panic!("not the micro gather")
         };
         match &m.backend {
-            Backend::OpenCl(g) => g.lock().unwrap().simulate_failure = fail,
+            Backend::OpenCl(g) => g.lock().unwrap().simulate_failure = fail.then_some(0),
             Backend::Cpu => assert_eq!(device, "cpu", "{device}: no OpenCL backend"),
         }
         let pi = PhotonIntegrator {
@@ -977,20 +977,23 @@ fn a_device_failing_mid_render_hands_the_rest_of_the_frame_to_the_cpu() {
             .iter()
             .map(|c| c.to_array().map(f32::to_bits))
             .collect();
-        (bits, eye, out.tiles_done, m.device_failed(), gather.name())
+        let device_calls = match &m.backend {
+            Backend::OpenCl(g) => g.lock().unwrap().simulate_failure,
+            Backend::Cpu => None,
+        };
+        (bits, eye, out.tiles_done, device_calls, gather.name())
     };
-    let (want, _, _, cpu_failed, _) = render("cpu", false);
-    assert!(!cpu_failed);
-    let (got, eye, tiles, failed, name) = render("auto", true);
-    assert!(failed, "the simulated failure was not seen");
+    let (want, _, _, _, _) = render("cpu", false);
+    let (got, eye, tiles, device_calls, name) = render("auto", true);
+    assert_eq!(device_calls, Some(1), "the failed device was asked again");
     assert!(name.contains("failed"), "{name}");
     assert_eq!(tiles, 100, "tiles lost");
-    // The first slice (10 tiles) failed on the device, the one traced beside it (10 or more)
-    // was gathered alone, and the next one was a tile per thread: GPU slices never go below 10
-    // tiles but for the frame's last.
+    // The first slice (10 tiles) failed on the device; the one traced beside it (10 or more)
+    // waited, and was gathered in slices from a tile per thread (2), as were the rest. GPU
+    // slices never go below 10 tiles but for the frame's last.
     let slices = &eye.slice_tiles;
     assert!(
-        slices.len() > 3 && slices[0] == 10 && slices[1] >= 10 && slices[2] == 2,
+        slices.len() > 3 && slices[0] == 10 && slices[1] == 2,
         "slices {slices:?}"
     );
     assert!(got == want, "the image differs from the CPU gather's");

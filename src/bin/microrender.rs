@@ -1045,8 +1045,14 @@ fn render_frame(
                             .map(|mut t| std::mem::take(&mut *t))
                             .unwrap_or_default();
                         if t.buffers > 0 {
+                            // After a device failure only the CPU's share is counted.
+                            let share = if m.device_failed() {
+                                " gathered on the CPU"
+                            } else {
+                                ""
+                            };
                             format!(
-                                "{} micro-buffers, {:.0} node visits each, {:.1} % of pixels empty",
+                                "{} micro-buffers{share}, {:.0} node visits each, {:.1} % of pixels empty",
                                 t.buffers,
                                 t.visits as f64 / t.buffers as f64,
                                 100.0 * t.empty_pixels as f64 / t.pixels.max(1) as f64

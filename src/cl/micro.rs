@@ -76,10 +76,11 @@ pub struct MicroGatherCl {
     pub mapping: Mapping,
     pub batch: usize,
     pub stats: ClStats,
-    /// Makes every later [`gather_tasks`](Self::gather_tasks) fail as a device that runs out of
-    /// resources would: how tests reach the fallback of a GPU that fails mid-render.
+    /// `Some(calls)`: every later [`gather_tasks`](Self::gather_tasks) fails as a device that
+    /// runs out of resources would, and counts itself in `calls`. How tests reach the fallback
+    /// of a GPU that fails mid-render.
     #[doc(hidden)]
-    pub simulate_failure: bool,
+    pub simulate_failure: Option<u32>,
 }
 
 /// The devices of a [`MicroGatherCl`] with their programs built and materials uploaded,
@@ -195,7 +196,7 @@ impl CompiledMicroCl {
             mapping,
             batch,
             stats: ClStats::default(),
-            simulate_failure: false,
+            simulate_failure: None,
         })
     }
 }
@@ -308,7 +309,8 @@ impl MicroGatherCl {
 
     /// Per-task buffer sums, in task order.
     pub fn gather_tasks(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
-        if self.simulate_failure {
+        if let Some(calls) = &mut self.simulate_failure {
+            *calls += 1;
             return Err(ClError::Api {
                 what: "clEnqueueNDRangeKernel (simulated)".into(),
                 code: -5,

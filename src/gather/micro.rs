@@ -275,9 +275,13 @@ impl MicroGather {
         });
         self.hierarchy.relight(&shade);
         self.build_seconds = t0.elapsed().as_secs_f64();
+        // A device that failed is not used again: nothing to upload to it.
         let Backend::OpenCl(g) = &self.backend else {
             return Ok(());
         };
+        if self.device_failed() {
+            return Ok(());
+        }
         let replaced = match g.lock() {
             Ok(mut g) => g.replace_nodes(&self.hierarchy),
             Err(_) => Err(ClError::Memory(
@@ -365,12 +369,13 @@ impl MicroGather {
                     Ok(s) => s,
                     Err(e) => {
                         // A device failure mid-render must not lose the frame: the CPU gathers
-                        // this batch and the rest of the run. A device that failed once is not
-                        // tried again, batch after batch: on the CPU each whole GPU-sized batch
-                        // can take a minute.
+                        // this batch and every later one of this gather (the frames that reuse
+                        // it included; a new hierarchy opens the device anew). A device that
+                        // failed once is not tried again, batch after batch: on the CPU each
+                        // whole GPU-sized batch can take a minute.
                         if !self.device_failed.swap(true, Ordering::Relaxed) {
                             eprintln!(
-                                "warning: OpenCL gather failed ({e}); the CPU gathers the rest of the run"
+                                "warning: OpenCL gather failed ({e}); the CPU gathers the rest of this hierarchy's batches"
                             );
                         }
                         drop(g);

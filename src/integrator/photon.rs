@@ -617,14 +617,17 @@ impl<'a> PhotonIntegrator<'a> {
             if !failed_over && self.gather.device_failed() {
                 // The GPU failed and the CPU gathers from now on: slices paced for it again, in
                 // turn, from a tile per thread (a whole GPU batch on the CPU can take a minute,
-                // and a Ctrl-C would wait for it). The slice traced for the GPU is gathered first.
+                // and a Ctrl-C would wait for it). The slice traced for the GPU is gathered first,
+                // in such slices.
                 failed_over = true;
                 overlap = false;
                 floor = threads.min(tiles_per_batch);
                 slice = floor;
             }
-            // Slices in turn, and one traced for the overlap still waits: gather it alone.
+            // Slices in turn, and one traced for the overlap still waits: gather it (or its first
+            // tiles) alone.
             let flush = !overlap && pending.is_some();
+            let mut flushed = 0;
             let batch = if stop || flush || next >= rects.len() {
                 &rects[..0]
             } else {
@@ -654,7 +657,16 @@ impl<'a> PhotonIntegrator<'a> {
                 let (g, w) = rayon::join(|| gather_pending(p), eye_pass);
                 (w, g)
             } else if flush {
-                (vec![], gather_pending(pending.take()))
+                // In slices paced for the CPU too: the one traced for the GPU may be a whole batch.
+                let (mut w, _) = pending.take().expect("a flush has a slice waiting");
+                let rest = w.split_off(slice.min(w.len()));
+                if !rest.is_empty() {
+                    let all = gather_points_of(&rest);
+                    pending = Some((rest, all));
+                }
+                flushed = w.len();
+                let all = gather_points_of(&w);
+                (vec![], gather_pending(Some((w, all))))
             } else {
                 let w = eye_pass();
                 let all = gather_points_of(&w);
@@ -674,8 +686,9 @@ impl<'a> PhotonIntegrator<'a> {
                 let all = gather_points_of(&work);
                 pending = Some((work, all));
             }
-            if !batch.is_empty() {
-                slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), floor)
+            let paced = if flush { flushed } else { batch.len() };
+            if paced > 0 {
+                slice = next_slice(slice, paced, t_slice.elapsed().as_secs_f64(), floor)
                     .min(tiles_per_batch);
             }
         }
