@@ -80,6 +80,28 @@ fn render_path_hiding(s: &Scene, spp: u32, seed: u64, hide_emitters: bool) -> Ve
     .pixels()
 }
 
+/// `max_depth` counts path segments as Mitsuba does: inside an emitting furnace of albedo ρ, paths
+/// of at most k segments gather 1 + ρ + … + ρ^(k−1); none (k = 0) gather nothing at all.
+#[test]
+fn max_depth_truncates_the_furnace_series() {
+    let rho = 0.5f32;
+    for depth in 0..4 {
+        let mut s = furnace_box(rho, 1.0);
+        s.integrator.max_depth = depth;
+        let img = render_path(&s, 16, 1);
+        let mean: f64 = img
+            .iter()
+            .map(|c| (c.x + c.y + c.z) as f64 / 3.0)
+            .sum::<f64>()
+            / img.len() as f64;
+        let expected: f64 = (0..depth).map(|i| (rho as f64).powi(i)).sum();
+        assert!(
+            (mean - expected).abs() < 0.01 * expected.max(1.0),
+            "max_depth {depth}: mean {mean}, expected {expected}"
+        );
+    }
+}
+
 #[test]
 fn white_furnace_diffuse_box() {
     for rho in [0.3f32, 0.5, 0.8] {

@@ -683,6 +683,42 @@ fn bad_number_names_line() {
     assert_err_at(&e, &p, 3, "12.5");
 }
 
+/// Negative spectra (a reflectance the RGB conversion would clamp to black, a radiance) and a
+/// negative envmap scale are errors naming the line, as negative RGB colours are.
+#[test]
+fn negative_spectra_and_envmap_scales_name_the_line() {
+    let (e, p) = load_err(
+        "spectrum",
+        &scene_xml(
+            "<shape type=\"sphere\"><bsdf type=\"diffuse\">\n\
+             <spectrum name=\"reflectance\" value=\"400:-1, 700:-1\"/></bsdf></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 4, "negative");
+    let (e, p) = load_err(
+        "spectrum_emitter",
+        &scene_xml(
+            "<shape type=\"sphere\"><emitter type=\"area\">\n\
+             <spectrum name=\"radiance\" value=\"400:1, 700:-2\"/></emitter></shape>",
+        ),
+        &[],
+    );
+    assert_err_at(&e, &p, 4, "negative");
+    let (e, p) = load_err(
+        "envmap_scale",
+        &scene_xml(
+            "<emitter type=\"envmap\"><string name=\"filename\" value=\"sky.hdr\"/>\n\
+             <float name=\"scale\" value=\"-2\"/></emitter>",
+        ),
+        &[(
+            "sky.hdr",
+            "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 1 +X 1\n\u{80}\u{80}\u{80}\u{81}",
+        )],
+    );
+    assert_err_at(&e, &p, 3, "scale");
+}
+
 #[test]
 fn missing_mesh_file_names_line() {
     let (e, p) = load_err(

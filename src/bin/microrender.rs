@@ -1159,7 +1159,14 @@ fn build_photon(
         .set_all(cli_params, "--param")
         .map_err(|e| Usage(e.to_string()))?;
     let (settings, params) =
-        PhotonSettings::resolve_for(sc, scene_params, scene_origin, cli_params)?;
+        match PhotonSettings::resolve_for(sc, scene_params, scene_origin, cli_params) {
+            Ok(v) => v,
+            // A combination the flags alone make invalid (diffuse_radius=0) is theirs too.
+            Err(e) if PhotonSettings::from_params(&check).is_err() => {
+                return Err(Usage(e.to_string()).into());
+            }
+            Err(e) => return Err(e.into()),
+        };
     for w in &params.warnings {
         warn(w);
     }

@@ -43,6 +43,10 @@ pub fn direct_light(sc: &SceneContext, it: &Interaction, rng: &mut Pcg32) -> Rgb
 
 /// One path sample along the camera ray.
 pub fn radiance(sc: &SceneContext, settings: &PathSettings, mut ray: Ray, rng: &mut Pcg32) -> Rgb {
+    // Paths of no segment carry nothing, emitters seen directly included (Mitsuba's meaning).
+    if settings.max_depth == 0 {
+        return Rgb::ZERO;
+    }
     let scene = sc.scene;
     let mut l = Rgb::ZERO;
     let mut beta = Rgb::ONE;

@@ -755,6 +755,11 @@ impl State {
                 "spectrum needs two or more wavelengths in increasing order",
             ));
         }
+        // No reflectance, radiance or index is negative; the RGB conversion would clamp a
+        // negative reflectance to a silent black.
+        if let Some(v) = val.iter().find(|v| **v < 0.0) {
+            return Err(d.err(n, format!("spectrum value {v} of '{name}' is negative")));
+        }
         let unbounded = emitter || matches!(name, "eta" | "k" | "int_ior" | "ext_ior");
         Ok(spectrum_to_rgb(&wl, &val, !unbounded))
     }
@@ -1808,6 +1813,9 @@ impl State {
                 let img = Image::load(&path, ColorSpace::Srgb)
                     .map_err(|e| d.err(n, format!("envmap: {e}")))?;
                 let scale = self.get_f32(d, &p, "scale", 1.0)?;
+                if scale < 0.0 {
+                    return Err(d.err(n, format!("envmap emitter: scale {scale} is negative")));
+                }
                 let m = self.get_transform(d, &p, "to_world")?;
                 let r = Mat3::from_mat4(m);
                 let cols = [r.x_axis, r.y_axis, r.z_axis];
