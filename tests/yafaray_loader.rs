@@ -365,7 +365,8 @@ fn truncated_file_is_an_error_with_line() {
 /// Values no light or surface can have are errors at their line, not clamped or dropped in
 /// silence: a negative power blackened the image, a negative `emit` vanished, a negative cone
 /// angle gave a black spot, a negative roughness rendered 7× too bright; a shader slot naming
-/// no node kept the constant colour.
+/// no node kept the constant colour, a colour without g and b read them as 0, an integrator
+/// parameter out of range was named without its line.
 #[test]
 fn impossible_light_and_material_values_are_errors_at_their_line() {
     let mat = |inner: &str| {
@@ -408,6 +409,20 @@ fn impossible_light_and_material_values_are_errors_at_their_line() {
             "<cone_angle>",
         ),
         (spot(r#"<power fval="-10"/>"#), "<power>"),
+        (
+            mat(r#"<type sval="shinydiffusemat"/><color r="-0.9" g="0.5" b="0.5"/>"#),
+            "negative",
+        ),
+        (
+            mat(r#"<type sval="shinydiffusemat"/><color r="0.5" a="1"/>"#),
+            "no 'g'",
+        ),
+        (
+            format!(
+                "{V3_QUAD}{V3_LIGHT}<integrator name=\"bad\">\n<type sval=\"photonmapping\"/><photons ival=\"-5\"/>\n</integrator>"
+            ),
+            "diffuse_photons",
+        ),
     ] {
         let text = v3(&body);
         let (msg, line) = scene_err(load_str(&text));
@@ -415,7 +430,15 @@ fn impossible_light_and_material_values_are_errors_at_their_line() {
         // The offending parameter sits on the line after the section's opening tag.
         let expect = text
             .lines()
-            .position(|l| l.contains("<material name=\"bad\">") || l.contains("<light name=\"s\">"))
+            .position(|l| {
+                [
+                    "<material name=\"bad\">",
+                    "<light name=\"s\">",
+                    "<integrator name=\"bad\">",
+                ]
+                .iter()
+                .any(|tag| l.contains(tag))
+            })
             .unwrap() as u32
             + 2;
         assert_eq!(line, Some(expect), "{what}: {msg}");

@@ -285,11 +285,22 @@ impl Builder<'_> {
                 it.kind = Some("photon".into());
                 // `type` chose the integrator (and `name` is the section's); neither is a
                 // parameter of it.
-                let given: Vec<(String, String)> = sec
+                let own: Vec<_> = sec
                     .params
                     .params
                     .iter()
                     .filter(|p| p.name != "type" && p.name != "name")
+                    .collect();
+                // Checked here, where each value still has its line (a render resolves them
+                // later, as a list without places).
+                let mut check = crate::params::Params::defaults("photon")?;
+                for p in &own {
+                    if let Err(e) = check.set(&p.name, &p.raw, "<integrator>") {
+                        return Err(Error::scene(self.file, Some(p.line), e.to_string()));
+                    }
+                }
+                let given: Vec<(String, String)> = own
+                    .iter()
                     .map(|p| (p.name.clone(), p.raw.clone()))
                     .collect();
                 it.params = if doc.version == 3 {

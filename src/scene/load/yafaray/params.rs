@@ -126,8 +126,22 @@ pub fn parse_param(file: &Path, doc: &roxmltree::Document, n: Node) -> Result<Op
     } else if ["r", "g", "b"].iter().any(|a| attr(a).is_some()) {
         let mut c = Rgb::ZERO;
         for (i, a) in ["r", "g", "b"].iter().enumerate() {
-            if let Some(s) = attr(a) {
-                c[i] = parse_f32(file, line, &name, a, s)?;
+            // A component left out would read as 0 in silence: a red for a grey.
+            let s = attr(a).ok_or_else(|| {
+                Error::scene(
+                    file,
+                    Some(line),
+                    format!("<{name}> colour has no '{a}' attribute (r, g and b are all needed)"),
+                )
+            })?;
+            c[i] = parse_f32(file, line, &name, a, s)?;
+            // No surface, light or background has a negative colour.
+            if c[i] < 0.0 {
+                return Err(Error::scene(
+                    file,
+                    Some(line),
+                    format!("<{name}> attribute {a}=\"{s}\" is negative"),
+                ));
             }
         }
         let alpha = match attr("a") {
