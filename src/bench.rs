@@ -236,6 +236,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         };
         let (settings, _) =
             PhotonSettings::resolve_for(&scene, &file_params, "scene", &cfg.params)?;
+        crate::photon::check_photon_budget(&settings, crate::film::available_memory())?;
         let t2 = Instant::now();
         let maps = PhotonMaps::build(&sc, &settings, cfg.seed, true);
         let photons_s = t2.elapsed().as_secs_f64();

@@ -1182,3 +1182,29 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
         }
     });
 }
+
+/// Photon counts whose maps cannot fit the memory left are refused before a photon is shot (at
+/// 10⁹ paths the pass ran until an allocation failed and the process aborted); the passes that
+/// are off count nothing, and no limit known means no refusal.
+#[test]
+fn photon_counts_beyond_the_memory_left_are_refused() {
+    use microrender::photon::check_photon_budget;
+    let scene = small_cornell(8, 1);
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", "100000000"),
+            ("caustic_photons", "1000"),
+        ],
+    );
+    let gib = 1u64 << 30;
+    let err = check_photon_budget(&s, Some(gib)).unwrap_err().to_string();
+    assert!(err.contains("diffuse_photons 100000000"), "{err}");
+    assert!(check_photon_budget(&s, Some(16 * gib)).is_ok());
+    assert!(check_photon_budget(&s, None).is_ok());
+    let off = settings(
+        &scene,
+        &[("diffuse_photons", "100000000"), ("diffuse", "false")],
+    );
+    assert!(check_photon_budget(&off, Some(gib)).is_ok());
+}

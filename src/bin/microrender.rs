@@ -1221,6 +1221,7 @@ fn build_photon(
     if !changed.is_empty() {
         built.push(format!("photon parameters: {changed}"));
     }
+    microrender::photon::check_photon_budget(&settings, microrender::film::available_memory())?;
     let t2 = Instant::now();
     let maps = match photon_cache {
         Some(file) => {

@@ -230,11 +230,35 @@ pub fn available_memory() -> Option<u64> {
         let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
         Some(kib * 1024)
     });
-    let cgroup = cgroup_headroom(&read);
-    match (system, cgroup) {
-        (Some(a), Some(b)) => Some(a.min(b)),
-        (a, b) => a.or(b),
-    }
+    [cgroup_headroom(&read), address_space_headroom(&read)]
+        .into_iter()
+        .fold(system, |least, limit| match (least, limit) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        })
+}
+
+/// What the process's address-space limit (`ulimit -v`, a batch scheduler's `RLIMIT_AS`) leaves
+/// above its present virtual size, read through `read` as [`cgroup_headroom`] does; `None`
+/// without a limit. Past it, an allocation fails and the process aborts.
+pub fn address_space_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
+    let limits = read("/proc/self/limits")?;
+    let soft: u64 = limits
+        .lines()
+        .find(|l| l.starts_with("Max address space"))?
+        .split_whitespace()
+        .nth(3)?
+        .parse()
+        .ok()?;
+    let status = read("/proc/self/status")?;
+    let kib: u64 = status
+        .lines()
+        .find(|l| l.starts_with("VmSize:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(soft.saturating_sub(kib * 1024))
 }
 
 /// The least `limit − usage` over the process's memory cgroup and its ancestors, read through
@@ -539,6 +563,27 @@ mod tests {
         ]);
         assert_eq!(cgroup_headroom(&none), None);
         assert_eq!(cgroup_headroom(&files(&[])), None);
+    }
+
+    #[test]
+    fn an_address_space_limit_leaves_what_the_process_has_not_mapped() {
+        let read = |limit: &'static str| {
+            move |p: &str| match p {
+                "/proc/self/limits" => Some(format!(
+                    "Limit                     Soft Limit           Hard Limit           Units\n\
+                     Max stack size            8388608              unlimited            bytes\n\
+                     Max address space         {limit}           unlimited            bytes\n"
+                )),
+                "/proc/self/status" => Some("Name:\tmicrorender\nVmSize:\t  1000 kB\n".into()),
+                _ => None,
+            }
+        };
+        assert_eq!(
+            address_space_headroom(&read("4096000000")),
+            Some(4_096_000_000 - 1_024_000)
+        );
+        assert_eq!(address_space_headroom(&read("unlimited")), None);
+        assert_eq!(address_space_headroom(&|_: &str| None), None);
     }
 
     /// A write that fails at the end (a full disk) is an error for every format, small images

@@ -57,6 +57,30 @@ impl Default for PhotonSettings {
     }
 }
 
+/// Refuses photon counts whose maps cannot fit the memory the process can still get: at 10⁹
+/// paths the shooting ran until an allocation failed and the process aborted. Counted at one
+/// stored photon per path, the least a closed scene stores (Sponza stores 1.8). `available`:
+/// [`crate::film::available_memory`].
+pub fn check_photon_budget(s: &PhotonSettings, available: Option<u64>) -> Result<()> {
+    let paths = if s.diffuse { s.diffuse_photons } else { 0 }
+        + if s.caustics { s.caustic_photons } else { 0 };
+    let need = paths * std::mem::size_of::<map::Photon>() as u64;
+    if let Some(avail) = available
+        && need > avail
+    {
+        return Err(Error::Other(format!(
+            "diffuse_photons {} and caustic_photons {}: their maps need at least {:.1} GiB \
+             (a {}-byte photon per path), and {:.1} GiB of memory is available; lower them",
+            s.diffuse_photons,
+            s.caustic_photons,
+            need as f64 / (1u64 << 30) as f64,
+            std::mem::size_of::<map::Photon>(),
+            avail as f64 / (1u64 << 30) as f64
+        )));
+    }
+    Ok(())
+}
+
 impl PhotonSettings {
     pub fn from_params(p: &Params) -> Result<Self> {
         if p.integrator != "photon" {
@@ -211,7 +235,7 @@ impl PhotonMaps {
         let total = if s.diffuse { s.diffuse_photons } else { 0 }
             + if s.caustics { s.caustic_photons } else { 0 };
         let progress = Progress::new("photons", total, quiet);
-        let diffuse = if s.diffuse && s.diffuse_photons > 0 {
+        let mut diffuse = if s.diffuse && s.diffuse_photons > 0 {
             shoot::shoot(
                 sc,
                 &shoot::ShootSettings {
@@ -227,7 +251,7 @@ impl PhotonMaps {
         } else {
             Default::default()
         };
-        let caustic = if s.caustics && s.caustic_photons > 0 {
+        let mut caustic = if s.caustics && s.caustic_photons > 0 {
             shoot::shoot(
                 sc,
                 &shoot::ShootSettings {
@@ -245,6 +269,17 @@ impl PhotonMaps {
         };
         progress.finish();
         stats.shoot_s = t.elapsed().as_secs_f64();
+        if crate::render::cancelled() {
+            // Interrupted: the caller renders and caches nothing from these maps, so the
+            // kd-trees and the pre-gather of a part-shot pass (minutes for 10⁹ photons) are
+            // not worth waiting for.
+            for pass in [&mut diffuse, &mut caustic] {
+                *pass = shoot::ShootResult {
+                    paths: pass.paths,
+                    ..Default::default()
+                };
+            }
+        }
         stats.diffuse_paths = diffuse.paths;
         stats.caustic_paths = caustic.paths;
         stats.candidates = diffuse.candidates.len();
