@@ -80,6 +80,38 @@ fn termination_signals_write_the_finished_tiles() {
     }
 }
 
+/// Reads the child's stderr until it closes, sending `signal` `delay` after `needle` first
+/// appears; the exit status, the whole stderr and when the signal went.
+#[cfg(unix)]
+fn signal_after(
+    mut child: std::process::Child,
+    needle: &str,
+    delay: Duration,
+    signal: i32,
+) -> (std::process::ExitStatus, String, Option<Instant>) {
+    let mut stderr = child.stderr.take().unwrap();
+    let (mut all, mut buf) = (vec![], [0u8; 256]);
+    let mut signalled = None;
+    while let Ok(k) = std::io::Read::read(&mut stderr, &mut buf) {
+        if k == 0 {
+            break;
+        }
+        all.extend_from_slice(&buf[..k]);
+        if signalled.is_none() && String::from_utf8_lossy(&all).contains(needle) {
+            std::thread::sleep(delay);
+            signalled = Some(Instant::now());
+            // SAFETY: signalling a child that has not been waited for (its pid is live).
+            assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+        }
+    }
+    let status = child.wait().unwrap();
+    (
+        status,
+        String::from_utf8_lossy(&all).into_owned(),
+        signalled,
+    )
+}
+
 /// A signal before any tile is finished (here during the BVH build of a large mesh, right after
 /// the load's warning) writes no image: a black one would only have replaced the file's
 /// previous content.
@@ -107,7 +139,7 @@ fn a_signal_before_the_first_tile_leaves_the_old_image() {
     std::fs::write(&scene, obj).unwrap();
     let out = dir.join("old.png");
     std::fs::write(&out, b"the previous image").unwrap();
-    let mut child = microrender()
+    let child = microrender()
         .arg("render")
         .arg(&scene)
         .args([
@@ -123,23 +155,8 @@ fn a_signal_before_the_first_tile_leaves_the_old_image() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stderr = child.stderr.take().unwrap();
-    let mut all = vec![];
-    let mut buf = [0u8; 256];
-    let mut signalled = false;
-    while let Ok(k) = std::io::Read::read(&mut stderr, &mut buf) {
-        if k == 0 {
-            break;
-        }
-        all.extend_from_slice(&buf[..k]);
-        if !signalled && String::from_utf8_lossy(&all).contains("no emissive material") {
-            signalled = true;
-            // SAFETY: signalling a child that has not been waited for (its pid is live).
-            assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
-        }
-    }
-    let status = child.wait().unwrap();
-    let err = String::from_utf8_lossy(&all);
+    let (status, err, _) =
+        signal_after(child, "no emissive material", Duration::ZERO, libc::SIGTERM);
     assert_eq!(status.code(), Some(130), "{err}");
     assert!(err.contains("before any tile was finished"), "{err}");
     assert_eq!(std::fs::read(&out).unwrap(), b"the previous image");
@@ -194,4 +211,53 @@ fn impossible_flag_values_are_usage_errors() {
             "{flags:?}: an image was written"
         );
     }
+}
+
+/// A signal stops the CPU micro gather within a fraction of a second, even where a slice of a tile
+/// per thread takes long (here 256 spp: before, the stop waited for the slice, about a minute and
+/// a half on 2 cores). The slice it stopped in is dropped; none was finished, so no image is
+/// written.
+#[cfg(unix)]
+#[test]
+fn a_signal_stops_the_cpu_micro_gather_within_its_slice() {
+    let dir = tmpdir("micro-signal");
+    let out = dir.join("micro.png");
+    let child = microrender()
+        .args([
+            "render",
+            "--gather",
+            "micro",
+            "--device",
+            "cpu",
+            "--param",
+            "micro_points=5000",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--spp",
+            "256",
+            "--threads",
+            "2",
+            "-o",
+        ])
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The build (0.1 s), the first slice's eye pass, then its gather: well inside the slice,
+    // which takes a minute.
+    let (status, err, signalled) = signal_after(
+        child,
+        "point hierarchy (",
+        Duration::from_millis(2000),
+        libc::SIGTERM,
+    );
+    let waited = signalled.expect("the render never started").elapsed();
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(
+        waited < Duration::from_secs(5),
+        "stopped {waited:?} after the signal: {err}"
+    );
+    assert!(err.contains("before any tile was finished"), "{err}");
 }

@@ -165,6 +165,11 @@ fn leaf_interaction<'a>(
     it
 }
 
+/// Lobe tasks per thread in each part of a CPU gather between two looks at Ctrl-C: a few
+/// milliseconds (R = 8, threshold 16) to about a tenth of a second (R = 16, threshold 1, Sponza)
+/// on a core, against microseconds of fork and join.
+const CPU_PART_TASKS_PER_THREAD: usize = 64;
+
 /// Gather paths per side of a leaf without a diffuse part (see [`shade_leaf`]).
 pub const LEAF_VIEWS: u32 = 16;
 
@@ -342,6 +347,8 @@ impl MicroGather {
             .collect()
     }
 
+    /// The gathered light of `points`, in order; nothing (an empty list) when a Ctrl-C stopped
+    /// the CPU gather part-way.
     pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
         let scene = ctx.sc.scene;
         let queries = Self::queries(scene, points);
@@ -349,24 +356,36 @@ impl MicroGather {
         // Light that escapes is sampled by next-event estimation at the gather point already, so
         // empty pixels add nothing (they would count the background twice).
         let background = |_: Vec3| Rgb::ZERO;
-        let on_cpu = || {
-            let (sums, st) = gather_tasks(
-                &self.hierarchy,
-                scene,
-                &tasks,
-                &self.settings.params,
-                &background,
-            );
-            if let Ok(mut s) = self.stats.lock() {
-                s.add(&st);
+        let on_cpu = || -> Option<Vec<Rgb>> {
+            // In parts, each a fraction of a second, with a Ctrl-C honoured between them: at a
+            // tile per thread and 64 spp, one slice's gather took seconds (2 cores).
+            let part = CPU_PART_TASKS_PER_THREAD * rayon::current_num_threads();
+            let mut sums = Vec::with_capacity(tasks.len());
+            let mut stats = TraversalStats::default();
+            for part in tasks.chunks(part) {
+                if crate::render::cancelled() {
+                    return None;
+                }
+                let (s, st) = gather_tasks(
+                    &self.hierarchy,
+                    scene,
+                    part,
+                    &self.settings.params,
+                    &background,
+                );
+                sums.extend(s);
+                stats.add(&st);
             }
-            sums
+            if let Ok(mut s) = self.stats.lock() {
+                s.add(&stats);
+            }
+            Some(sums)
         };
         let sums = match &self.backend {
             Backend::OpenCl(g) if !self.device_failed() => {
                 let mut g = g.lock().unwrap_or_else(|e| e.into_inner());
                 match g.gather_tasks(&tasks) {
-                    Ok(s) => s,
+                    Ok(s) => Some(s),
                     Err(e) => {
                         // A device failure mid-render must not lose the frame: the CPU gathers
                         // this batch and every later one of this gather (the frames that reuse
@@ -385,6 +404,6 @@ impl MicroGather {
             }
             _ => on_cpu(),
         };
-        accumulate(points.len(), &tasks, &sums)
+        sums.map_or_else(Vec::new, |sums| accumulate(points.len(), &tasks, &sums))
     }
 }

@@ -672,6 +672,11 @@ impl<'a> PhotonIntegrator<'a> {
                 let all = gather_points_of(&w);
                 (vec![], gather_pending(Some((w, all))))
             };
+            // A gather a Ctrl-C stopped part-way returns nothing: its slice is dropped, as one
+            // not yet gathered is.
+            let gathered = gathered.filter(|(done, ind, _)| {
+                ind.len() == done.iter().map(|w| w.points.len()).sum::<usize>()
+            });
             if let Some((done, ind, secs)) = gathered {
                 eye.gather_s += secs;
                 eye.batches += 1;
