@@ -15,7 +15,7 @@ use crate::micro::buffer::TraversalStats;
 use crate::micro::hierarchy::{Hierarchy, LeafShade};
 use crate::micro::points::{PointParams, SurfacePoint};
 use crate::micro::task::make_tasks;
-use crate::micro::{MicroParams, MicroQuery, accumulate, gather_tasks};
+use crate::micro::{MicroParams, MicroQuery, accumulate, gather_tasks_until};
 use crate::params::Params;
 use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
@@ -164,11 +164,6 @@ fn leaf_interaction<'a>(
     it.stand_in = Some(stand_in);
     it
 }
-
-/// Lobe tasks per thread in each part of a CPU gather between two looks at Ctrl-C: a few
-/// milliseconds (R = 8, threshold 16) to about a tenth of a second (R = 16, threshold 1, Sponza)
-/// on a core, against microseconds of fork and join.
-const CPU_PART_TASKS_PER_THREAD: usize = 64;
 
 /// Gather paths per side of a leaf without a diffuse part (see [`shade_leaf`]).
 pub const LEAF_VIEWS: u32 = 16;
@@ -357,25 +352,17 @@ impl MicroGather {
         // empty pixels add nothing (they would count the background twice).
         let background = |_: Vec3| Rgb::ZERO;
         let on_cpu = || -> Option<Vec<Rgb>> {
-            // In parts, each a fraction of a second, with a Ctrl-C honoured between them: at a
-            // tile per thread and 64 spp, one slice's gather took seconds (2 cores).
-            let part = CPU_PART_TASKS_PER_THREAD * rayon::current_num_threads();
-            let mut sums = Vec::with_capacity(tasks.len());
-            let mut stats = TraversalStats::default();
-            for part in tasks.chunks(part) {
-                if crate::render::cancelled() {
-                    return None;
-                }
-                let (s, st) = gather_tasks(
-                    &self.hierarchy,
-                    scene,
-                    part,
-                    &self.settings.params,
-                    &background,
-                );
-                sums.extend(s);
-                stats.add(&st);
-            }
+            // A Ctrl-C is looked at between chunks of 128 tasks (a few milliseconds to a tenth
+            // of a second each on a core): at a tile per thread and 64 spp, one slice's gather
+            // took seconds on 2 cores.
+            let (sums, stats) = gather_tasks_until(
+                &self.hierarchy,
+                scene,
+                &tasks,
+                &self.settings.params,
+                &background,
+                &crate::render::cancelled,
+            )?;
             if let Ok(mut s) = self.stats.lock() {
                 s.add(&stats);
             }

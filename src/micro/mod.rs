@@ -159,26 +159,43 @@ pub fn gather_tasks(
     params: &MicroParams,
     background: &(dyn Fn(Vec3) -> Rgb + Sync),
 ) -> (Vec<Rgb>, TraversalStats) {
+    gather_tasks_until(h, scene, tasks, params, background, &|| false)
+        .expect("a gather that never stops")
+}
+
+/// [`gather_tasks`], asking `stop` before each chunk of 128 tasks: `None` once it says so (a
+/// Ctrl-C), the chunks in flight finished and the rest skipped.
+pub fn gather_tasks_until(
+    h: &Hierarchy,
+    scene: &Scene,
+    tasks: &[LobeTask],
+    params: &MicroParams,
+    background: &(dyn Fn(Vec3) -> Rgb + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Option<(Vec<Rgb>, TraversalStats)> {
     let res = params.resolution.clamp(1, 64);
-    let parts: Vec<(Vec<Rgb>, TraversalStats)> = tasks
+    let parts: Option<Vec<(Vec<Rgb>, TraversalStats)>> = tasks
         .par_chunks(128)
         .map(|chunk| {
+            if stop() {
+                return None;
+            }
             let mut buf = MicroBuffer::new(res);
             let mut st = TraversalStats::default();
             let out = chunk
                 .iter()
                 .map(|t| gather_task(h, scene, t, params, &mut buf, background, &mut st))
                 .collect();
-            (out, st)
+            Some((out, st))
         })
         .collect();
     let mut stats = TraversalStats::default();
     let mut out = Vec::with_capacity(tasks.len());
-    for (v, s) in parts {
+    for (v, s) in parts? {
         out.extend(v);
         stats.add(&s);
     }
-    (out, stats)
+    Some((out, stats))
 }
 
 /// Sums per-task results into per-query radiance (lobes of one point add up).
