@@ -1452,30 +1452,52 @@ fn malformed_animations_are_errors_naming_the_channel() {
     }
 }
 
-/// Values glTF bounds, out of their bounds, are errors naming the material or light (they were
-/// clamped without a word: a roughness of −1 rendered a mirror).
+/// Values glTF bounds, out of their bounds, are errors naming the material (and the JSON place)
+/// or light: they were clamped without a word (a roughness of −1 rendered a mirror), or not
+/// checked at all (a base colour of 2 reflected twice the light it received).
 #[test]
 fn out_of_range_factors_and_cone_angles_are_errors() {
     for (edit, expect) in [
         (
-            json!({"roughnessFactor": -1.0}),
-            "roughnessFactor -1 lies outside [0, 1]",
+            json!({"pbrMetallicRoughness": {"roughnessFactor": -1.0}}),
+            "materials[0].pbrMetallicRoughness.roughnessFactor -1 lies outside [0, 1]",
         ),
         (
-            json!({"roughnessFactor": 5.0}),
+            json!({"pbrMetallicRoughness": {"roughnessFactor": 5.0}}),
             "roughnessFactor 5 lies outside",
         ),
         (
-            json!({"metallicFactor": 1.5}),
+            json!({"pbrMetallicRoughness": {"metallicFactor": 1.5}}),
             "metallicFactor 1.5 lies outside",
+        ),
+        (
+            json!({"pbrMetallicRoughness": {"baseColorFactor": [2.0, 0.8, 0.8, 1.0]}}),
+            "materials[0].pbrMetallicRoughness.baseColorFactor[0] 2 lies outside [0, 1]",
+        ),
+        (
+            json!({"pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.5, -0.5]}}),
+            "materials[0].pbrMetallicRoughness.baseColorFactor[3] -0.5 lies outside",
+        ),
+        (
+            json!({"emissiveFactor": [1.0, 3.0, 1.0]}),
+            "materials[0].emissiveFactor[1] 3 lies outside",
+        ),
+        (
+            json!({"occlusionTexture": {"index": 0, "strength": 1.5}}),
+            "materials[0].occlusionTexture.strength 1.5 lies outside",
+        ),
+        (
+            json!({"extensions": {"KHR_materials_specular": {"specularFactor": 1.5}}}),
+            "materials[0].extensions.KHR_materials_specular.specularFactor 1.5 lies outside",
         ),
     ] {
         let (doc, _) = minimal(json!([]), |d| {
-            for (k, v) in edit.as_object().unwrap() {
-                d["materials"][0]["pbrMetallicRoughness"][k] = v.clone();
-            }
+            d["materials"][0] = edit.clone();
+            // Named, never read: occlusion is not rendered.
+            d["textures"] = json!([{"source": 0}]);
+            d["images"] = json!([{"uri": "occlusion.png"}]);
         });
-        let m = err_msg(load_doc(&doc, "factor"));
+        let m = err_msg(load_doc(&doc, "unit_factor"));
         assert!(
             m.contains("material 'material 0'") && m.contains(expect),
             "{m}"
@@ -1544,7 +1566,7 @@ fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
     });
     // No white sky stands in for it: the scene has no light then, and the error says why.
     let m = err_msg(load_doc(&doc, "degenerate_emitter"));
-    assert!(m.contains("its 1 emitting meshes have no area"), "{m}");
+    assert!(m.contains("its 1 emitters emit nothing"), "{m}");
     // Beside another light it is warned of (an animation scales a lamp to 0 to switch it off).
     let mut doc = doc;
     lit(&mut doc);
@@ -1573,4 +1595,211 @@ fn degenerate_emitters_byte_order_marks_and_endless_buffers() {
         assert!(sc.triangles.is_empty());
         assert_eq!(sc.degenerate, 1);
     }
+}
+
+/// `minimal`'s triangle and, 1 above it, a lamp: the same triangle (node 1, mesh 1) with an
+/// emissive material, scaled by a LINEAR animation from 1 at 0 s to 0 at 1 s.
+fn fading_lamp_doc() -> Value {
+    let (mut doc, _) = minimal(json!([{"mesh": 1, "translation": [0.0, 0.0, 1.0]}]), |d| {
+        d["meshes"].as_array_mut().unwrap().push(
+            json!({"primitives": [{"attributes": {"POSITION": 0}, "indices": 2, "material": 1}]}),
+        );
+        d["materials"]
+            .as_array_mut()
+            .unwrap()
+            .push(json!({"emissiveFactor": [1.0, 1.0, 1.0]}));
+    });
+    let keys: Vec<f32> = vec![0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0];
+    let bin: Vec<u8> = keys.iter().flat_map(|x| x.to_le_bytes()).collect();
+    doc["buffers"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"byteLength": bin.len(),
+        "uri": format!("data:application/octet-stream;base64,{}", b64(&bin))}));
+    doc["bufferViews"].as_array_mut().unwrap().extend([
+        json!({"buffer": 1, "byteOffset": 0, "byteLength": 8}),
+        json!({"buffer": 1, "byteOffset": 8, "byteLength": 24}),
+    ]);
+    doc["accessors"].as_array_mut().unwrap().extend([
+        json!({"bufferView": 3, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [0], "max": [1]}),
+        json!({"bufferView": 4, "componentType": 5126, "count": 2, "type": "VEC3"}),
+    ]);
+    doc["animations"] = json!([{"samplers": [{"input": 3, "output": 4}],
+        "channels": [{"sampler": 0, "target": {"node": 1, "path": "scale"}}]}]);
+    doc
+}
+
+/// A lamp whose node's transform is singular (scaled to 0, in the file or by an animation at
+/// the time asked) is skipped and emits nothing, as a degenerate one: warned of, and the
+/// white-sky fallback does not light the scene in its place (it lit it brightly): without another
+/// light, the load is an error that says why, at `--time` and in a `--frames` run. The same for a
+/// spot light such a node leaves without a direction; a point light keeps shining (the node's
+/// scale leaves a light's intensity alone).
+#[test]
+fn lamps_scaled_to_zero_keep_the_white_sky_away() {
+    let no_sky = |sc: &Scene| {
+        !sc.lights
+            .iter()
+            .any(|l| matches!(l, Light::Constant { .. }))
+    };
+    let doc = fading_lamp_doc();
+    for t in [0.0, 0.5] {
+        let sc = load_at(&doc, "lamp_on", Some(t)).unwrap();
+        assert!(!sc.lights.is_empty() && no_sky(&sc), "t {t}");
+    }
+    let m = err_msg(load_at(&doc, "lamp_off", Some(1.0)));
+    assert!(m.contains("its 1 emitters emit nothing"), "{m}");
+    let mut static_off = doc.clone();
+    static_off["nodes"][1]["scale"] = json!([0.0, 0.0, 0.0]);
+    let m = err_msg(load_doc(&static_off, "lamp_off_static"));
+    assert!(m.contains("its 1 emitters emit nothing"), "{m}");
+    // Beside another light, it is warned of and the other light alone lights the scene.
+    let mut lit_doc = doc.clone();
+    lit(&mut lit_doc);
+    let sc = load_at(&lit_doc, "lamp_off_lit", Some(1.0)).unwrap();
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("mesh 1 primitive 0")
+            && w.contains("node 1's transform is singular")
+            && w.contains("emits nothing")),
+        "{:?}",
+        sc.warnings
+    );
+    assert!(matches!(sc.lights[..], [Light::Point { .. }]));
+    // A frame of an animation is the load at its time: frame 1 at 1 fps is an error.
+    let dir = tmpdir("lamp_frames");
+    let p = dir.join("lamp.gltf");
+    std::fs::write(&p, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let out = dir.join("f_#.png");
+    let (code, err) = microrender_cli(&[
+        "render",
+        p.to_str().unwrap(),
+        "--frames",
+        "0..1",
+        "--fps",
+        "1",
+        "--integrator",
+        "path",
+        "--spp",
+        "1",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "-q",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("emitters emit nothing") && !err.contains("white background"),
+        "{err}"
+    );
+    assert!(!dir.join("f_1.png").exists());
+    // Punctual lights on a node scaled to 0.
+    let punctual = |kind: Value| {
+        minimal(
+            json!([{"scale": [0.0, 0.0, 0.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}]),
+            |d| {
+                d["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+                d["extensions"] = json!({"KHR_lights_punctual": {"lights": [kind]}});
+            },
+        )
+        .0
+    };
+    let spot =
+        punctual(json!({"type": "spot", "intensity": 100.0, "spot": {"outerConeAngle": 0.5}}));
+    let m = err_msg(load_doc(&spot, "spot_off"));
+    assert!(m.contains("its 1 emitters emit nothing"), "{m}");
+    let point = punctual(json!({"type": "point", "intensity": 100.0}));
+    let sc = load_doc(&point, "point_scaled").unwrap();
+    assert!(matches!(sc.lights[..], [Light::Point { .. }]));
+}
+
+/// An emissiveFactor is bounded to [0, 1] (see `out_of_range_factors_and_cone_angles_are_errors`):
+/// emission beyond 1 is KHR_materials_emissive_strength's, and loads; so does an occlusion
+/// texture of strength 1 (not rendered, its strength checked).
+#[test]
+fn emissive_strength_scales_the_emissive_factor() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_emissive_strength"]);
+        d["materials"][0]["emissiveFactor"] = json!([1.0, 0.5, 1.0]);
+        d["materials"][0]["occlusionTexture"] = json!({"index": 0, "strength": 1.0});
+        d["materials"][0]["extensions"] =
+            json!({"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}});
+        d["textures"] = json!([{"source": 0}]);
+        d["images"] = json!([{"uri": "occlusion.png"}]);
+    });
+    let sc = load_doc(&doc, "strength").unwrap();
+    assert!(
+        matches!(sc.lights[0], Light::Area { radiance, .. } if (radiance - Rgb::new(4.0, 2.0, 4.0)).length() < 1e-6),
+        "{:?}",
+        sc.lights
+    );
+}
+
+/// The spec fixes the accessor types of vertex attributes; another (an UNSIGNED_INT POSITION
+/// read as integers rendered black in silence) is an error naming the mesh, the primitive, the
+/// attribute and the accessor. TEXCOORD_n may also be normalized unsigned bytes or shorts. A
+/// TANGENT of another type is named in a warning, and MikkTSpace takes over (as for any TANGENT
+/// that cannot be read).
+#[test]
+fn vertex_attributes_of_the_wrong_type_are_errors_naming_the_accessor() {
+    for (edit, expect) in [
+        (
+            json!({"accessor": 0, "componentType": 5125}),
+            "mesh 0 primitive 0: POSITION (accessor 0) is UNSIGNED_INT VEC3",
+        ),
+        (
+            json!({"accessor": 0, "normalized": true}),
+            "POSITION (accessor 0) is normalized FLOAT VEC3",
+        ),
+        (
+            json!({"accessor": 1, "componentType": 5121}),
+            "mesh 0 primitive 0: TEXCOORD_0 (accessor 1) is UNSIGNED_BYTE VEC2",
+        ),
+        (
+            json!({"accessor": 1, "componentType": 5122, "normalized": true}),
+            "TEXCOORD_0 (accessor 1) is normalized SHORT VEC2",
+        ),
+        (
+            json!({"attribute": "NORMAL", "accessor": 1}),
+            "mesh 0 primitive 0: NORMAL (accessor 1) is FLOAT VEC2 (componentType 5126); glTF \
+             requires FLOAT VEC3",
+        ),
+    ] {
+        let (doc, _) = minimal(json!([]), |d| {
+            let acc = edit["accessor"].as_u64().unwrap() as usize;
+            if let Some(attribute) = edit["attribute"].as_str() {
+                d["meshes"][0]["primitives"][0]["attributes"][attribute] = json!(acc);
+            }
+            for key in ["componentType", "normalized"] {
+                if !edit[key].is_null() {
+                    d["accessors"][acc][key] = edit[key].clone();
+                }
+            }
+        });
+        let m = err_msg(load_doc(&doc, "attribute_type"));
+        assert!(m.contains(expect), "{m}");
+    }
+    for component_type in [5121, 5123] {
+        let (doc, _) = minimal(json!([]), |d| {
+            d["accessors"][1]["componentType"] = json!(component_type);
+            d["accessors"][1]["normalized"] = json!(true);
+        });
+        let sc = load_doc(&doc, "normalized_uv").unwrap();
+        assert_eq!(sc.triangles.len(), 1, "componentType {component_type}");
+    }
+    let uv = [[0., 1.], [1., 1.], [1., 0.], [0., 0.]];
+    let tilt = Vec3::new(0.6, 0.0, 0.8);
+    let sc = normal_mapped_quad_with(uv, Some([[0., 1., 0., 1.]; 4]), tilt, |d| {
+        d["accessors"][4]["componentType"] = json!(5125);
+    });
+    assert!(
+        sc.warnings.iter().any(|w| w.contains(
+            "TANGENT (accessor 4) is UNSIGNED_INT VEC4 (componentType 5125); glTF requires FLOAT VEC4"
+        ) && w.contains("MikkTSpace")),
+        "{:?}",
+        sc.warnings
+    );
+    assert!((mapped_normal(&sc, 0.3, 0.6) - tilt).length() < 0.01);
 }

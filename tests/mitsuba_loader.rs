@@ -857,7 +857,7 @@ fn a_degenerate_emitter_in_an_obj_is_warned_of() {
     let e = load(&obj("W"), &LoadOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("its 1 emitting meshes have no area"), "{e}");
+    assert!(e.contains("its 1 emitters emit nothing"), "{e}");
     // Beside a lamp that has an area, the flat one is warned of.
     let sc = load(&obj("L"), &LoadOptions::default()).unwrap();
     assert!(
@@ -930,7 +930,7 @@ fn zero_area_light_is_warned_of() {
     let unlit = scene_xml(&format!("{lamp}<shape type=\"rectangle\"/>"))
         .replace("<emitter type=\"constant\"/>\n", "");
     let (e, _) = load_err("zeroarea", &unlit, &[]);
-    assert!(e.contains("its 1 emitting meshes have no area"), "{e}");
+    assert!(e.contains("its 1 emitters emit nothing"), "{e}");
     let sc = load_ok("zeroarea_lit", &scene_xml(lamp), &[]);
     assert!(
         sc.warnings
@@ -1162,6 +1162,123 @@ fn short_obj_faces_and_latin1_comments() {
         load(&p, &LoadOptions::default()).unwrap().triangles.len(),
         1
     );
+}
+
+/// A vertex-data or face line that tobj cannot parse is an error at its line (tobj said only
+/// "normal parse error"), as is a file cut off in the middle of a line.
+#[test]
+fn unparsable_obj_lines_name_the_line() {
+    let dir = tmpdir("obj-parse");
+    for (tail, needle) in [
+        ("vn 1 0\n", "`vn` needs 3 numbers: `vn 1 0`"),
+        ("vn 1 x 0\n", "`vn` has a word that is not a number"),
+        (
+            "f 1/x 2 3\n",
+            "corner `1/x` is not v, v/vt, v//vn or v/vt/vn",
+        ),
+        ("f 1/1/1/1 2 3\n", "corner `1/1/1/1` is not"),
+        ("f /1 2 3\n", "corner `/1` is not"),
+    ] {
+        let p = write(
+            &dir,
+            "s.obj",
+            &format!("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1 2 3\n{tail}"),
+        );
+        let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+        assert_err_at(&e, &p, 6, needle);
+    }
+    // Cut off where a number was being written, as a truncated download is.
+    let p = write(
+        &dir,
+        "cut.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvn 0.99216",
+    );
+    let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+    assert_err_at(&e, &p, 5, "`vn` needs 3 numbers: `vn 0.99216`");
+}
+
+/// Face corners that refer to texture coordinates or normals the file does not define are errors
+/// at their line, in a standalone OBJ and in one that a Mitsuba file refers to (tobj dropped them
+/// in silence where the file has none); a normal that is not finite is one where a face with an
+/// area uses it, at its `vn` line. What exporters write stays valid: a face that refers to vertices
+/// defined after it, and C's `vn nan nan nan` for the normal of a degenerate face.
+#[test]
+fn obj_references_past_the_file_and_nan_normals_name_the_line() {
+    let dir = tmpdir("obj-refs");
+    let head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+    for (name, body, line, needle) in [
+        (
+            "vt",
+            "f 1/5 2/6 3/7\n",
+            4,
+            "face refers to texture coordinate 5, but the file defines none",
+        ),
+        (
+            "vn",
+            "f 1//5 2//6 3//7\n",
+            4,
+            "face refers to normal 5, but the file defines none",
+        ),
+        (
+            "vn_past",
+            "vn 0 0 1\nf 1//1 2//1 3//1\nf 1//1 2//2 3//1\n",
+            6,
+            "face refers to normal 2, but the file defines 1",
+        ),
+        (
+            "vt_relative",
+            "f 1/-1 2/-1 3/-1\n",
+            4,
+            "face refers to texture coordinate -1, but only 0 are defined before it",
+        ),
+        (
+            "vn_nan",
+            "vn nan 0 0\nf 1//1 2//1 3//1\n",
+            4,
+            "normal that is not finite: `vn nan 0 0`",
+        ),
+        // The NaN normal of a degenerate face (line 5) is not the one at fault.
+        (
+            "vn_inf",
+            "v 2 0 0\nvn nan nan nan\nvn 0 inf 0\nf 1//1 2//1 4//1\nf 1//2 2//2 3//2\n",
+            6,
+            "`vn 0 inf 0`",
+        ),
+    ] {
+        let obj = write(&dir, &format!("{name}.obj"), &format!("{head}{body}"));
+        let e = load(&obj, &LoadOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{name}: loaded"))
+            .to_string();
+        assert_err_at(&e, &obj, line, needle);
+        let xml = write(
+            &dir,
+            &format!("{name}.xml"),
+            &scene_xml(&format!(
+                "<shape type=\"obj\"><string name=\"filename\" value=\"{name}.obj\"/></shape>"
+            )),
+        );
+        let e = load(&xml, &LoadOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{name} through Mitsuba: loaded"))
+            .to_string();
+        assert_err_at(&e, &obj, line, needle);
+    }
+    let forward = write(&dir, "forward.obj", &format!("f 1 2 3\n{head}"));
+    assert_eq!(
+        load(&forward, &LoadOptions::default())
+            .unwrap()
+            .triangles
+            .len(),
+        1
+    );
+    let degenerate = write(
+        &dir,
+        "degenerate.obj",
+        &format!("{head}v 2 0 0\nvn nan nan nan\nvn 0 0 1\nf 1//1 2//1 4//1\nf 1//2 2//2 3//2\n"),
+    );
+    let sc = load(&degenerate, &LoadOptions::default()).unwrap();
+    assert_eq!((sc.triangles.len(), sc.degenerate), (1, 1));
 }
 
 /// `map_d` (a mask image: its values, or its alpha where it has one) and `Tr` (1 − d) cut out

@@ -468,7 +468,7 @@ fn half_given_vertices_negative_apertures_and_repeated_names() {
         &format!(":{at}: mesh '2' emits, but all its 1 triangles are degenerate: it emits nothing"),
     );
     let (msg, _) = scene_err(load_str(&v3(&format!("{V3_QUAD}{lamp}"))));
-    assert!(msg.contains("its 1 emitting meshes have no area"), "{msg}");
+    assert!(msg.contains("its 1 emitters emit nothing"), "{msg}");
     let again = r#"<material name="m"><type sval="shinydiffusemat"/><color r="0" g="0" b="1"/></material>
 "#;
     let sc = load_str(&v3(&format!("{again}{V3_QUAD}{V3_LIGHT}"))).unwrap();

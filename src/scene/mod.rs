@@ -119,9 +119,10 @@ pub struct Scene {
     /// Triangles the meshes brought that were dropped as degenerate (zero area or non-finite):
     /// [`Scene::validate`] says so when nothing else is left.
     pub degenerate: usize,
-    /// Emitting meshes whose triangles were all degenerate, so that they emit nothing (an
-    /// animation scales a lamp to 0 to switch it off). Loaders warn of each, and do not light a
-    /// scene without lights by their fallback when it has one of these.
+    /// Emitters that emit nothing: meshes whose triangles were all degenerate or that a
+    /// singular transform collapsed (an animation scales a lamp to 0 to switch it off), and
+    /// glTF spot or directional lights such a transform left without a direction. Loaders warn
+    /// of each, and do not light a scene without lights by their fallback when it has one.
     pub dark_emitters: usize,
 }
 
@@ -409,7 +410,9 @@ impl Scene {
         }
         if self.lights.is_empty() && self.dark_emitters > 0 {
             return Err(err(format!(
-                "scene has no light source: its {} emitting meshes have no area",
+                "scene has no light source: its {} emitters emit nothing (emitting meshes with \
+                 no area, degenerate or scaled to 0, or lights a singular transform leaves no \
+                 direction)",
                 self.dark_emitters
             )));
         }

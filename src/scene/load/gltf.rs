@@ -20,7 +20,8 @@
 //! - Opaque materials are two-sided whatever `doubleSided` says (a path tracer has no back-face
 //!   culling to emulate; back faces of single-sided meshes would otherwise render black).
 //! - Missing normals are replaced by flat face normals, as the specification requires.
-//! - A file without any light gets a uniform white background of radiance 1, with a warning.
+//! - A file without any light gets a uniform white background of radiance 1, with a warning; one
+//!   whose emitters all emit nothing (degenerate, or on a node scaled to 0) is an error instead.
 
 use super::LoadOptions;
 use super::animation::{Interpolation, Pose, Track};
@@ -319,7 +320,33 @@ impl Ctx<'_> {
             .name()
             .map(String::from)
             .unwrap_or_else(|| key.map_or("default".into(), |i| format!("material {i}")));
+        // The JSON place of a material's property, for messages (the default material has
+        // none, and its factors are in range).
+        let place =
+            |field: &str| key.map_or(field.to_string(), |i| format!("materials[{i}].{field}"));
+        // glTF bounds its factors to [0, 1]; one outside is a broken file: clamped in silence, a
+        // roughness of −1 became a mirror, and a base colour of 2 reflected more light than came.
+        let unit = |field: &str, v: f32| -> Result<f32> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(err(
+                    self.file,
+                    format!(
+                        "material '{name}': {} {v} lies outside [0, 1]",
+                        place(field)
+                    ),
+                ))
+            }
+        };
         let pbr = m.pbr_metallic_roughness();
+        for (c, v) in pbr.base_color_factor().into_iter().enumerate() {
+            unit(&format!("pbrMetallicRoughness.baseColorFactor[{c}]"), v)?;
+        }
+        // Not rendered, but a strength outside [0, 1] is as broken as any other factor.
+        if let Some(occlusion) = m.occlusion_texture() {
+            unit("occlusionTexture.strength", occlusion.strength())?;
+        }
         let [r, g, b, a] = pbr.base_color_factor();
         let base_rgb = Rgb::new(r, g, b);
         let mut base_mean = base_rgb;
@@ -339,20 +366,11 @@ impl Ctx<'_> {
             }
             None => Tex::Const(base_rgb),
         };
-        // glTF bounds its factors to [0, 1]; one outside is a broken file, and clamped in
-        // silence a roughness of −1 became a mirror.
-        let unit = |what: &str, v: f32| -> Result<f32> {
-            if (0.0..=1.0).contains(&v) {
-                Ok(v)
-            } else {
-                Err(err(
-                    self.file,
-                    format!("material '{name}': {what} {v} lies outside [0, 1]"),
-                ))
-            }
-        };
-        let mut metallic = unit("metallicFactor", pbr.metallic_factor())?;
-        let mut rough = unit("roughnessFactor", pbr.roughness_factor())?;
+        let mut metallic = unit("pbrMetallicRoughness.metallicFactor", pbr.metallic_factor())?;
+        let mut rough = unit(
+            "pbrMetallicRoughness.roughnessFactor",
+            pbr.roughness_factor(),
+        )?;
         let mut alpha = (rough * rough).max(1e-3);
         // Metalness textured (blue channel, the weight of the metal lobe); roughness (green) as the
         // mean α over the texture, since lobes keep one roughness.
@@ -415,13 +433,14 @@ impl Ctx<'_> {
         }
         if !(ior.is_finite() && ior >= 1.0) {
             return Err(self.err(format!(
-                "material '{name}': KHR_materials_ior ior {ior} must be 0 or at least 1"
+                "material '{name}': {} {ior} must be 0 or at least 1",
+                place("extensions.KHR_materials_ior.ior")
             )));
         }
         let eta = ior.max(1.0001);
         let ggx = Microfacet::Ggx;
         let coat = unit(
-            "KHR_materials_specular specularFactor",
+            "extensions.KHR_materials_specular.specularFactor",
             m.specular().map_or(1.0, |s| s.specular_factor()),
         )?;
         let dielectric_base = if coat == 0.0 {
@@ -469,7 +488,7 @@ impl Ctx<'_> {
         let mut transmissive = false;
         if let Some(t) = m.transmission() {
             let tf = unit(
-                "KHR_materials_transmission transmissionFactor",
+                "extensions.KHR_materials_transmission.transmissionFactor",
                 t.transmission_factor(),
             )?;
             if t.transmission_texture().is_some() {
@@ -520,18 +539,17 @@ impl Ctx<'_> {
             }
         };
         let strength = m.emissive_strength().unwrap_or(1.0);
-        let factor = Rgb::from_array(m.emissive_factor());
         if !(strength.is_finite() && strength >= 0.0) {
             return Err(self.err(format!(
-                "material '{name}': emissiveStrength {strength} must be finite and not negative"
+                "material '{name}': {} {strength} must be finite and not negative",
+                place("extensions.KHR_materials_emissive_strength.emissiveStrength")
             )));
         }
-        if !factor.is_finite() || factor.min_element() < 0.0 {
-            return Err(self.err(format!(
-                "material '{name}': emissiveFactor {:?} must be finite and not negative",
-                m.emissive_factor()
-            )));
+        // Brighter emission is KHR_materials_emissive_strength's to give, not the factor's.
+        for (c, v) in m.emissive_factor().into_iter().enumerate() {
+            unit(&format!("emissiveFactor[{c}]"), v)?;
         }
+        let factor = Rgb::from_array(m.emissive_factor());
         let mut emission = factor * strength;
         if let Some(info) = m.emissive_texture() {
             let id = self.image(info.texture().source(), ColorSpace::Srgb)?;
@@ -582,16 +600,63 @@ impl Ctx<'_> {
         Ok((id, e))
     }
 
+    /// The spec fixes the accessor type of the vertex attributes read here: POSITION and
+    /// NORMAL are FLOAT VEC3, TANGENT FLOAT VEC4, TEXCOORD_n VEC2 of FLOAT or normalized
+    /// UNSIGNED_BYTE / UNSIGNED_SHORT. Read as floats anyway, an UNSIGNED_INT POSITION gave a mesh
+    /// of huge integers and a black image.
+    fn check_attribute_type(
+        &self,
+        semantic: &gltf::mesh::Semantic,
+        acc: &gltf::Accessor,
+        what: &str,
+    ) -> Result<()> {
+        use gltf::accessor::{DataType, Dimensions};
+        use gltf::mesh::Semantic;
+        let (dims, texcoord) = match semantic {
+            Semantic::Positions | Semantic::Normals => (Dimensions::Vec3, false),
+            Semantic::Tangents => (Dimensions::Vec4, false),
+            Semantic::TexCoords(_) => (Dimensions::Vec2, true),
+            // Not read (colours, skins, extension attributes).
+            _ => return Ok(()),
+        };
+        let ty = acc.data_type();
+        let allowed = match ty {
+            DataType::F32 => !acc.normalized(),
+            DataType::U8 | DataType::U16 => texcoord && acc.normalized(),
+            _ => false,
+        };
+        if allowed && acc.dimensions() == dims {
+            return Ok(());
+        }
+        let components = if texcoord {
+            "FLOAT, or normalized UNSIGNED_BYTE or UNSIGNED_SHORT,"
+        } else {
+            "FLOAT"
+        };
+        Err(self.err(format!(
+            "{what}: {} (accessor {}) is {}{} {} (componentType {}); glTF requires {components} {}",
+            semantic.to_string(),
+            acc.index(),
+            if acc.normalized() { "normalized " } else { "" },
+            component_type_name(ty),
+            type_name(acc.dimensions()),
+            ty.as_gl_enum(),
+            type_name(dims),
+        )))
+    }
+
     fn primitive(&mut self, prim: gltf::Primitive, world: Mat4, mesh: usize) -> Result<()> {
         use gltf::mesh::{Mode, Semantic};
         let what = format!("mesh {mesh} primitive {}", prim.index());
         let mode = prim.mode();
-        if !matches!(
-            mode,
-            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
-        ) {
+        if !has_surface(mode) {
             self.warn(format!("{what}: mode {mode:?} has no surface; skipped"));
             return Ok(());
+        }
+        // TANGENT is checked where it is read: one of the wrong type costs its frame, not the
+        // scene.
+        for (semantic, acc) in prim.attributes().filter(|(s, _)| *s != Semantic::Tangents) {
+            self.check_attribute_type(&semantic, &acc, &what)?;
         }
         if prim.morph_targets().len() > 0 {
             self.warn(format!(
@@ -700,7 +765,10 @@ impl Ctx<'_> {
         if normal_mapped && !normals.is_empty() && !uvs.is_empty() {
             // A TANGENT attribute that cannot be read costs its frame, not the scene.
             let file_tangents = match prim.get(&Semantic::Tangents) {
-                Some(acc) => match self.read_f32(&acc, 4, &format!("{what} TANGENT")) {
+                Some(acc) => match self
+                    .check_attribute_type(&Semantic::Tangents, &acc, &what)
+                    .and_then(|()| self.read_f32(&acc, 4, &format!("{what} TANGENT")))
+                {
                     Ok(t) if t.len() / 4 == nv => Some(t),
                     Ok(t) => {
                         self.warn(format!(
@@ -761,6 +829,27 @@ impl Ctx<'_> {
                  emits nothing"
             ));
             self.scene.dark_emitters += 1;
+        }
+        Ok(())
+    }
+
+    /// A mesh skipped for its node's singular transform emits nothing from its emitting
+    /// primitives, as a degenerate emitter does (an animation scales a lamp to 0 to switch it
+    /// off): each is warned of and counted, so that the white-sky fallback does not light the
+    /// scene in its place.
+    fn skipped_emitters(&mut self, mesh: &gltf::Mesh, node: usize) -> Result<()> {
+        for p in mesh.primitives().filter(|p| has_surface(p.mode())) {
+            // The material is registered as if the mesh were drawn, so that the scene's
+            // material ids do not shift between frames that scale the lamp and frames that don't.
+            if self.material(p.material())?.1.is_some() {
+                self.warn(format!(
+                    "mesh {} primitive {}: its material emits but node {node}'s transform is \
+                     singular (scaled to 0?): it emits nothing",
+                    mesh.index(),
+                    p.index()
+                ));
+                self.scene.dark_emitters += 1;
+            }
         }
         Ok(())
     }
@@ -840,6 +929,7 @@ impl Ctx<'_> {
                     "node {}: singular transform; its mesh is skipped",
                     node.index()
                 ));
+                self.skipped_emitters(&mesh, node.index())?;
             } else {
                 for p in mesh.primitives() {
                     self.primitive(p, world, mesh.index())?;
@@ -852,7 +942,7 @@ impl Ctx<'_> {
             self.set_camera(&cam, world)?;
         }
         if let Some(light) = node.light() {
-            self.light(&light, world)?;
+            self.light(&light, world, node.index())?;
         }
         for c in node.children() {
             self.node(c, world, depth + 1, seen)?;
@@ -1009,7 +1099,12 @@ impl Ctx<'_> {
         Ok(())
     }
 
-    fn light(&mut self, l: &gltf::khr_lights_punctual::Light, world: Mat4) -> Result<()> {
+    fn light(
+        &mut self,
+        l: &gltf::khr_lights_punctual::Light,
+        world: Mat4,
+        node: usize,
+    ) -> Result<()> {
         use gltf::khr_lights_punctual::Kind;
         if !(l.intensity() >= 0.0) || l.color().iter().any(|c| !(*c >= 0.0)) {
             // Read as 0, a negative light went dark without a word; Mitsuba and MTL refuse it.
@@ -1023,7 +1118,24 @@ impl Ctx<'_> {
         }
         let c = Rgb::from_array(l.color()) * (l.intensity().max(0.0) / LM_PER_W);
         let pos = world.transform_point3(Vec3::ZERO);
-        let dir = world.transform_vector3(-Vec3::Z).normalize_or(-Vec3::Z);
+        // The node's scale leaves a light's intensity alone (the extension says so), and a
+        // point light needs no direction: it shines whatever the scale. A spot or directional
+        // light whose node collapses −z has no direction, and emits nothing, as a lamp mesh
+        // scaled to 0 does.
+        let dir = match world.transform_vector3(-Vec3::Z).try_normalize() {
+            Some(dir) => dir,
+            None if matches!(l.kind(), Kind::Point) => -Vec3::Z,
+            None => {
+                self.warn(format!(
+                    "light {} '{}': node {node}'s transform is singular and leaves the light no \
+                     direction: it emits nothing",
+                    l.index(),
+                    l.name().unwrap_or("")
+                ));
+                self.scene.dark_emitters += 1;
+                return Ok(());
+            }
+        };
         self.scene.lights.push(match l.kind() {
             Kind::Point => Light::Point { pos, intensity: c },
             Kind::Directional => Light::Directional { dir, irradiance: c },
@@ -1059,7 +1171,42 @@ impl Ctx<'_> {
     }
 }
 
-/// URIs are percent-encoded (`my%20texture.png`).
+/// Whether primitives of `mode` have triangles (points and lines are not rendered).
+fn has_surface(mode: gltf::mesh::Mode) -> bool {
+    use gltf::mesh::Mode;
+    matches!(
+        mode,
+        Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+    )
+}
+
+/// An accessor's componentType as the spec names it.
+fn component_type_name(ty: gltf::accessor::DataType) -> &'static str {
+    use gltf::accessor::DataType;
+    match ty {
+        DataType::I8 => "BYTE",
+        DataType::U8 => "UNSIGNED_BYTE",
+        DataType::I16 => "SHORT",
+        DataType::U16 => "UNSIGNED_SHORT",
+        DataType::U32 => "UNSIGNED_INT",
+        DataType::F32 => "FLOAT",
+    }
+}
+
+/// An accessor's type as the spec names it.
+fn type_name(dims: gltf::accessor::Dimensions) -> &'static str {
+    use gltf::accessor::Dimensions;
+    match dims {
+        Dimensions::Scalar => "SCALAR",
+        Dimensions::Vec2 => "VEC2",
+        Dimensions::Vec3 => "VEC3",
+        Dimensions::Vec4 => "VEC4",
+        Dimensions::Mat2 => "MAT2",
+        Dimensions::Mat3 => "MAT3",
+        Dimensions::Mat4 => "MAT4",
+    }
+}
+
 /// The extensions this loader reads (each as far as its warnings say).
 const READ_EXTENSIONS: [&str; 6] = [
     "KHR_lights_punctual",
@@ -1082,6 +1229,7 @@ fn uv_transform(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> Affine2 {
     )
 }
 
+/// URIs are percent-encoded (`my%20texture.png`).
 fn percent_decode(s: &str) -> String {
     let b = s.as_bytes();
     let hex = |c: u8| (c as char).to_digit(16).map(|d| d as u8);

@@ -160,40 +160,119 @@ fn short_face(line: &str) -> Option<String> {
     (corners < 3).then(|| format!("a face needs at least 3 vertices, this one has {corners}"))
 }
 
-/// Finds the first face line whose index is out of range (tobj only says that one is), so the
-/// error can name the line.
-fn find_bad_face(path: &Path) -> Option<(u32, String)> {
-    let (mut nv, mut nt, mut nn) = (0i64, 0i64, 0i64);
+/// What face corners index, as messages name them: `v/vt/vn`.
+const CORNER_PARTS: [&str; 3] = ["vertex", "texture coordinate", "normal"];
+
+/// A positive index past the elements defined up to its line: (line, kind, index, how many of
+/// its kind were defined by then).
+type ForwardRef = (u32, usize, i64, i64);
+
+/// Finds the first fault of the file's face lines, with its line (tobj names no line, and passes
+/// some faults in silence): a corner that is not `v`, `v/vt`, `v//vn` or `v/vt/vn` of integers
+/// (tobj: "face parse error"); a face of fewer than 3 vertices (tobj drops it); an index 0 (tobj
+/// reads it as absent; OBJ counts from 1); a negative (relative) index reaching before the first
+/// element; a positive one past the elements the file defines (tobj drops references to texture
+/// coordinates and normals in silence where the file has none). With `forward_refs`, an index
+/// past the elements defined up to its line is one too: tobj refuses those that reach past their
+/// group's end, so this finds the line of a fault tobj reported; after a load tobj accepted, they
+/// are valid.
+fn find_bad_face(path: &Path, forward_refs: bool) -> Option<(u32, String)> {
+    let mut counts = [0i64; 3];
+    let mut fault: Option<(u32, String)> = None;
+    // The forward references that exceed every earlier one of their kind: a reference past the
+    // file's count exceeds every earlier one that is not, so the first of those is kept; files
+    // that define before they refer, as exporters write them, keep none.
+    let mut ahead: Vec<ForwardRef> = vec![];
+    let mut furthest = [0i64; 3];
     for (i, line) in numbered_lines(path)? {
-        let mut w = line.split_whitespace();
-        match w.next() {
-            Some("v") => nv += 1,
-            Some("vt") => nt += 1,
-            Some("vn") => nn += 1,
-            Some("f") => {
-                if let Some(msg) = short_face(&line) {
-                    return Some((i as u32 + 1, msg));
+        let mut words = line.split_whitespace();
+        match words.next() {
+            Some("v") => counts[0] += 1,
+            Some("vt") => counts[1] += 1,
+            Some("vn") => counts[2] += 1,
+            Some(key @ ("f" | "l")) if fault.is_none() => {
+                let line_no = i as u32 + 1;
+                let found = (key == "f")
+                    .then(|| short_face(&line))
+                    .flatten()
+                    .or_else(|| {
+                        words.find_map(|corner| {
+                            corner_fault(corner, key, &counts, line_no, &mut ahead, &mut furthest)
+                        })
+                    });
+                fault = found.map(|msg| (line_no, msg));
+            }
+            _ => {}
+        }
+    }
+    let past_the_end = ahead
+        .iter()
+        .find(|&&(_, kind, index, by_then)| {
+            index > counts[kind] || (forward_refs && index > by_then)
+        })
+        .map(|&(line, kind, index, by_then)| {
+            let what = CORNER_PARTS[kind];
+            let msg = match counts[kind] {
+                total if index <= total => {
+                    format!("face refers to {what} {index} before it is defined ({by_then} so far)")
                 }
-                for corner in w {
-                    for (k, s) in corner.split('/').enumerate() {
-                        if s.is_empty() {
-                            continue;
-                        }
-                        let count = [nv, nt, nn][k.min(2)];
-                        let ok = match s.parse::<i64>() {
-                            Ok(x) if x > 0 => x <= count,
-                            Ok(x) if x < 0 => -x <= count,
-                            _ => false,
-                        };
-                        if !ok {
-                            let what = ["vertex", "texture coordinate", "normal"][k.min(2)];
-                            return Some((
-                                i as u32 + 1,
-                                format!("face refers to {what} {s}, but only {count} are defined"),
-                            ));
-                        }
-                    }
-                }
+                0 => format!("face refers to {what} {index}, but the file defines none"),
+                total => format!("face refers to {what} {index}, but the file defines {total}"),
+            };
+            (line, msg)
+        });
+    match (fault, past_the_end) {
+        (Some(f), Some(p)) => Some(if p.0 < f.0 { p } else { f }),
+        (f, p) => f.or(p),
+    }
+}
+
+/// What is wrong with one corner of face line `line_no` (`key` is `f`, or `l` for a polyline,
+/// whose indices tobj does not check), given the elements defined before it; a positive index
+/// past them is noted in `ahead` if it exceeds `furthest` of its kind, for [`find_bad_face`].
+fn corner_fault(
+    corner: &str,
+    key: &str,
+    counts: &[i64; 3],
+    line_no: u32,
+    ahead: &mut Vec<ForwardRef>,
+    furthest: &mut [i64; 3],
+) -> Option<String> {
+    let parts: Vec<&str> = corner.split('/').collect();
+    let indices: Option<Vec<Option<i64>>> = parts
+        .iter()
+        .map(|p| {
+            if p.is_empty() {
+                Some(None)
+            } else {
+                p.parse::<i64>().ok().map(Some)
+            }
+        })
+        .collect();
+    let indices = match indices {
+        Some(v) if v.len() <= 3 && v[0].is_some() => v,
+        _ => {
+            return Some(format!(
+                "`{key}` corner `{corner}` is not v, v/vt, v//vn or v/vt/vn (integer indices)"
+            ));
+        }
+    };
+    if key != "f" {
+        return None;
+    }
+    for (kind, index) in indices.into_iter().enumerate() {
+        let what = CORNER_PARTS[kind];
+        match index {
+            Some(0) => return Some(format!("face refers to {what} 0 (OBJ counts from 1)")),
+            Some(x) if x < 0 && -x > counts[kind] => {
+                return Some(format!(
+                    "face refers to {what} {x}, but only {} are defined before it",
+                    counts[kind]
+                ));
+            }
+            Some(x) if x > counts[kind] && x > furthest[kind] => {
+                furthest[kind] = x;
+                ahead.push((line_no, kind, x, counts[kind]));
             }
             _ => {}
         }
@@ -201,39 +280,16 @@ fn find_bad_face(path: &Path) -> Option<(u32, String)> {
     None
 }
 
-/// tobj reads a 0 index as "absent" (OBJ counts from 1, so 0 is malformed); one more pass over
-/// the text, streamed, finds such a face. Other bad indices tobj refuses itself.
+/// Refuses faces tobj loaded but should not have (see [`find_bad_face`]), naming the line.
 fn reject_bad_faces(path: &Path) -> Result<()> {
-    let Some(lines) = numbered_lines(path) else {
-        return Ok(());
-    };
-    for (i, line) in lines {
-        let mut words = line.split_whitespace();
-        if words.next() != Some("f") {
-            continue;
-        }
-        // tobj drops faces of one or two vertices in silence.
-        if let Some(msg) = short_face(&line) {
-            return Err(Error::scene(
-                path,
-                Some(i as u32 + 1),
-                format!("malformed OBJ: {msg}"),
-            ));
-        }
-        for corner in words {
-            for (k, index) in corner.split('/').enumerate() {
-                if index.parse::<i64>() == Ok(0) {
-                    let what = ["vertex", "texture coordinate", "normal"][k.min(2)];
-                    return Err(Error::scene(
-                        path,
-                        Some(i as u32 + 1),
-                        format!("malformed OBJ: face refers to {what} 0 (OBJ counts from 1)"),
-                    ));
-                }
-            }
-        }
+    match find_bad_face(path, false) {
+        Some((line, msg)) => Err(Error::scene(
+            path,
+            Some(line),
+            format!("malformed OBJ: {msg}"),
+        )),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 enum MtlFailure {
@@ -317,9 +373,11 @@ fn load_mtl_checked(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Mtl
     Ok(tobj::load_mtl_buf(&mut out.as_bytes()))
 }
 
-/// Finds the first vertex-data line (`v`, `vt`) with too few numbers, a word that is not a
-/// number, or a value that is not finite, and the first `usemtl` without a name: tobj names
-/// neither the line nor, for NaN and infinity, the fault.
+/// Finds the first vertex-data line (`v`, `vt`, `vn`) with too few numbers or a word that is not
+/// a number, the first `v` or `vt` with a value that is not finite, and the first `usemtl`
+/// without a name: tobj names neither the line nor, for NaN and infinity, the fault. (A normal
+/// that is not finite is a fault only where a face with an area uses it: see
+/// [`non_finite_normal_line`].)
 fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
     // The first `v` line's number, and whether it carries a colour (tobj wants all or none).
     let mut coloured: Option<(usize, bool)> = None;
@@ -330,6 +388,7 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
             "v" => 3,
             // tobj reads two texture coordinates (OBJ lets `v` default to 0).
             "vt" => 2,
+            "vn" => 3,
             "usemtl" if w.clone().next().is_none() => {
                 return Some((i as u32 + 1, "`usemtl` without a material name".into()));
             }
@@ -359,7 +418,7 @@ fn find_bad_vertex_line(path: &Path) -> Option<(u32, String)> {
             ))
         } else if values.iter().take(need).any(|v| v.is_none()) {
             Some(format!("`{key}` has a word that is not a number"))
-        } else if values.iter().flatten().any(|v| !v.is_finite()) {
+        } else if key != "vn" && values.iter().flatten().any(|v| !v.is_finite()) {
             Some(format!("`{key}` has a value that is not finite"))
         } else {
             None
@@ -410,23 +469,78 @@ fn keyed_value<'a>(line: &'a str, key: &str) -> Option<&'a str> {
 }
 
 /// Refuses loaded vertex data that is not finite (tobj parses `nan` and `inf` as numbers: a NaN
-/// texture coordinate blackened a whole textured floor), naming the line.
+/// texture coordinate blackened a whole textured floor), naming the line. Normals only count
+/// where a face with an area uses them: C's printf writes `vn nan nan nan` for the normal of a
+/// degenerate face, and such a face is dropped later, with a warning.
 fn reject_non_finite(path: &Path, models: &[tobj::Model]) -> Result<()> {
     let finite = models.iter().all(|m| {
         let mesh = &m.mesh;
-        // Normals are left out: C's printf writes `vn nan nan nan` for degenerate faces, and
-        // such a normal is dropped with its face later, with a warning.
         [&mesh.positions, &mesh.texcoords]
             .iter()
             .all(|v| v.iter().all(|x| x.is_finite()))
     });
-    if finite {
-        return Ok(());
+    if !finite {
+        let (line, msg) = find_bad_vertex_line(path)
+            .map(|(l, m)| (Some(l), m))
+            .unwrap_or((None, "vertex data that is not finite".into()));
+        return Err(Error::scene(path, line, format!("malformed OBJ: {msg}")));
     }
-    let (line, msg) = find_bad_vertex_line(path)
-        .map(|(l, m)| (Some(l), m))
-        .unwrap_or((None, "vertex data that is not finite".into()));
-    Err(Error::scene(path, line, format!("malformed OBJ: {msg}")))
+    if let Some(normal) = models
+        .iter()
+        .find_map(|m| non_finite_normal_of_a_face(&m.mesh))
+    {
+        let (line, text) = non_finite_normal_line(path, normal).unzip();
+        let text = text.map_or(String::new(), |t| format!(": `{t}`"));
+        return Err(Error::scene(
+            path,
+            line,
+            format!("malformed OBJ: a face with an area has a normal that is not finite{text}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The first normal that is not finite at a corner of a face with an area (as
+/// [`Scene::add_mesh`] keeps faces).
+fn non_finite_normal_of_a_face(mesh: &tobj::Mesh) -> Option<[f32; 3]> {
+    let at = |v: &[f32], i: u32| -> Option<Vec3> {
+        let i = i as usize * 3;
+        Some(Vec3::new(*v.get(i)?, *v.get(i + 1)?, *v.get(i + 2)?))
+    };
+    mesh.indices.chunks_exact(3).find_map(|face| {
+        let [a, b, c] = [face[0], face[1], face[2]].map(|i| at(&mesh.positions, i));
+        let area2 = (b? - a?).cross(c? - a?).length();
+        if !(area2 > 0.0 && area2.is_finite()) {
+            return None;
+        }
+        face.iter()
+            .filter_map(|&i| at(&mesh.normals, i))
+            .find(|n| !n.is_finite())
+            .map(|n| n.to_array())
+    })
+}
+
+/// The line and text of the first `vn` with `normal`'s values (NaN matching NaN), or else of
+/// the first `vn` that is not finite: tobj keeps no line of the normals it read.
+fn non_finite_normal_line(path: &Path, normal: [f32; 3]) -> Option<(u32, String)> {
+    let same = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
+    let mut first_non_finite = None;
+    for (i, line) in numbered_lines(path)? {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("vn") {
+            continue;
+        }
+        let values: Vec<f32> = words.take(3).filter_map(|w| w.parse().ok()).collect();
+        if values.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        let found = (i as u32 + 1, line.trim().to_string());
+        if values.len() == 3 && values.iter().zip(normal).all(|(&a, b)| same(a, b)) {
+            return Some(found);
+        }
+        first_non_finite.get_or_insert(found);
+    }
+    first_non_finite
 }
 
 fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
@@ -436,8 +550,18 @@ fn tobj_error(path: &Path, e: tobj::LoadError) -> Error {
             std::io::Error::new(std::io::ErrorKind::NotFound, "cannot open OBJ file"),
         );
     }
+    // Forward references are faults only where tobj says an index is out of bounds: within a
+    // group, it reads them.
+    use tobj::LoadError::{FaceNormalOutOfBounds, FaceTexCoordOutOfBounds, FaceVertexOutOfBounds};
+    let forward_refs = matches!(
+        e,
+        FaceVertexOutOfBounds | FaceTexCoordOutOfBounds | FaceNormalOutOfBounds
+    );
     // The earlier of the two faults is the one tobj stopped at.
-    let first = match (find_bad_face(path), find_bad_vertex_line(path)) {
+    let first = match (
+        find_bad_face(path, forward_refs),
+        find_bad_vertex_line(path),
+    ) {
         (Some(f), Some(v)) => Some(if v.0 < f.0 { v } else { f }),
         (f, v) => f.or(v),
     };
@@ -522,7 +646,7 @@ pub fn load_mesh(path: &Path) -> Result<MeshData> {
     if dropped > 0 {
         return Err(Error::scene(
             path,
-            find_bad_face(path).map(|(l, _)| l),
+            find_bad_face(path, true).map(|(l, _)| l),
             format!("malformed OBJ: {dropped} faces refer to missing vertices"),
         ));
     }
@@ -963,7 +1087,7 @@ pub fn load_standalone(path: &Path, opts: &LoadOptions) -> Result<Scene> {
     if dropped > 0 {
         return Err(Error::scene(
             path,
-            find_bad_face(path).map(|(l, _)| l),
+            find_bad_face(path, true).map(|(l, _)| l),
             format!("malformed OBJ: {dropped} faces refer to missing vertices"),
         ));
     }
