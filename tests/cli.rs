@@ -187,29 +187,38 @@ fn defines_for_a_scene_that_is_not_mitsuba_are_warned_of() {
 }
 
 /// Flags whose values no render can take are usage errors (exit 2), found before any work: each
-/// alone, and a radius of 0 that only the photon settings' own check refuses (diffuse is on).
+/// alone, a radius of 0 that only the photon settings' own check refuses (diffuse is on), and
+/// output names no image can be written to.
 #[test]
 fn impossible_flag_values_are_usage_errors() {
     let dir = tmpdir("usage");
-    for flags in [
-        &["--param", "diffuse_radius=0"][..],
-        &["--param", "diffuse_radius=-1"],
-        &["--param", "micro_resolution=1000", "--gather", "micro"],
-        &["--spp", "0"],
+    let png = dir.join("x.png");
+    for (flags, out) in [
+        (&["--param", "diffuse_radius=0"][..], &png),
+        (&["--param", "diffuse_radius=-1"], &png),
+        (
+            &["--param", "micro_resolution=1000", "--gather", "micro"],
+            &png,
+        ),
+        (&["--spp", "0"], &png),
+        (&[], &dir.join("x.bmp")),
+        (&[], &dir.join("missing").join("x.png")),
     ] {
-        let out = microrender()
+        let run = microrender()
             .arg("render")
             .args(flags)
             .args(["--width", "8", "--height", "8", "-q", "-o"])
-            .arg(dir.join("x.png"))
+            .arg(out)
             .output()
             .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
-        assert!(
-            !dir.join("x.png").exists(),
-            "{flags:?}: an image was written"
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(
+            run.status.code(),
+            Some(2),
+            "{flags:?} {}: {err}",
+            out.display()
         );
+        assert!(!out.exists(), "{flags:?}: an image was written");
     }
 }
 

@@ -686,9 +686,11 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     // (`OUT` itself first: a frame's name is built from its file name, which drops a trailing
     // slash.)
     let frame_out = |number: Option<u32>| number.map_or(out.clone(), |n| film::frame_path(&out, n));
-    film::check_output_path(&out)?;
+    // A name the command line gave that no image can be written to is a usage error.
+    let usage = |e: microrender::Error| Usage(e.to_string());
+    film::check_output_path(&out).map_err(usage)?;
     if frames[0].0.is_some() {
-        film::check_output_path(&frame_out(frames[0].0))?;
+        film::check_output_path(&frame_out(frames[0].0)).map_err(usage)?;
     }
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
@@ -1389,7 +1391,7 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
         return Err(Usage(format!("--max-flip {x} must be a number in [0, 1]")).into());
     }
     if let Some(p) = &flip.map {
-        film::check_output_path(p)?;
+        film::check_output_path(p).map_err(|e| Usage(e.to_string()))?;
     }
     let (rw, rh, r) = film::read_image(reference)?;
     let (tw, th, t) = film::read_image(test)?;
