@@ -201,6 +201,7 @@ fn impossible_flag_values_are_usage_errors() {
             &png,
         ),
         (&["--spp", "0"], &png),
+        (&["--integrator", "path", "--device", "gpu"], &png),
         (&[], &dir.join("x.bmp")),
         (&[], &dir.join("missing").join("x.png")),
     ] {

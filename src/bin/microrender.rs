@@ -922,6 +922,12 @@ fn render_frame(
         }
         cli_params.push(("final_gather_method".into(), g.clone()));
     }
+    if (a.device.is_some() || a.cl_device.is_some()) && integrator != "photon" {
+        return Err(Usage(format!(
+            "--device and --cl-device apply to the photon integrator's micro gather, not '{integrator}'"
+        ))
+        .into());
+    }
     if let Some(d) = &a.device {
         cli_params.push(("device".into(), d.clone()));
     }
@@ -1171,6 +1177,13 @@ fn build_photon(
         };
     for w in &params.warnings {
         warn(w);
+    }
+    if (a.device.is_some() || a.cl_device.is_some())
+        && settings.final_gather_method != microrender::photon::GatherMethod::Micro
+    {
+        warn(
+            "--device and --cl-device apply to the micro final gather (--gather micro); the ray-traced gather runs on the CPU",
+        );
     }
     if a.micro_cache.is_some()
         && settings.final_gather_method != microrender::photon::GatherMethod::Micro
