@@ -740,6 +740,28 @@ fn obj_with_mtl(name: &str, obj_tail: &str, mtl: &str) -> PathBuf {
     )
 }
 
+/// A reflectance above 1 (a typo, or 0–255 colours) loads, with a warning naming the material;
+/// one of at most 1 gives none. Mitsuba files go through the same check.
+#[test]
+fn reflectances_above_one_are_warned_of() {
+    let gain = |sc: &Scene| sc.warnings.iter().any(|w| w.contains("exceeds 1"));
+    let hot = obj_with_mtl("kd2", "", "newmtl A\nKd 2 0.5 0.5\nKe 1 1 1\n");
+    let sc = load(&hot, &LoadOptions::default()).unwrap();
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("'A'") && w.contains("exceeds 1")),
+        "{:?}",
+        sc.warnings
+    );
+    let fine = obj_with_mtl("kd05", "", "newmtl A\nKd 0.5 0.5 0.5\nKe 1 1 1\n");
+    assert!(!gain(&load(&fine, &LoadOptions::default()).unwrap()));
+    let xml = scene_xml(
+        "<shape type=\"sphere\"><bsdf type=\"diffuse\"><rgb name=\"reflectance\" value=\"1.5\"/></bsdf></shape>",
+    );
+    assert!(gain(&load_ok("rho15", &xml, &[])));
+}
+
 #[test]
 fn malformed_mtl_and_obj_lines_are_errors_naming_the_line() {
     // One number is the MTL spec's grey (tobj panicked on it); two or none are errors.

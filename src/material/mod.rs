@@ -221,6 +221,49 @@ impl Bsdf {
     }
 }
 
+/// A constant colour above 1 where the BSDF reflects or transmits by it (see
+/// [`Bsdf::energy_gain`]).
+fn above_one(what: &str, c: Rgb) -> Option<String> {
+    (c.max_element() > 1.0).then(|| {
+        format!(
+            "{what} ({}, {}, {}) exceeds 1: the surface gives back more light than it receives",
+            c.x, c.y, c.z
+        )
+    })
+}
+
+fn tex_above_one(what: &str, t: &Tex) -> Option<String> {
+    match t {
+        Tex::Const(c) => above_one(what, *c),
+        _ => None,
+    }
+}
+
+impl Bsdf {
+    /// The first constant reflectance or transmittance above 1: valid numbers, but a surface that
+    /// creates light (a typo for 0.2, or 0–255 colours), which slows convergence and brightens
+    /// every bounce. Loaders warn of it.
+    pub fn energy_gain(&self) -> Option<String> {
+        match self {
+            Bsdf::Diffuse { reflectance } | Bsdf::OrenNayar { reflectance, .. } => {
+                tex_above_one("reflectance", reflectance)
+            }
+            Bsdf::Conductor { specular, .. } => above_one("specular reflectance", *specular),
+            Bsdf::Mirror { color } => above_one("mirror colour", *color),
+            Bsdf::Plastic { diffuse, .. } => tex_above_one("diffuse reflectance", diffuse),
+            Bsdf::Dielectric {
+                reflect, transmit, ..
+            }
+            | Bsdf::ThinDielectric {
+                reflect, transmit, ..
+            } => above_one("specular reflectance", *reflect)
+                .or_else(|| above_one("specular transmittance", *transmit)),
+            Bsdf::Null => None,
+            Bsdf::Blend { a, b, .. } => a.energy_gain().or_else(|| b.energy_gain()),
+        }
+    }
+}
+
 impl Material {
     pub fn diffuse(name: &str, reflectance: Rgb) -> Self {
         Material {

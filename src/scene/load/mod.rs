@@ -117,8 +117,30 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Scene> {
         ));
     }
     warn_details_without_uvs(&mut scene);
+    warn_energy_gain(&mut scene);
     scene.validate()?;
     Ok(scene)
+}
+
+/// Materials in use whose constant reflectance exceeds 1 ([`Bsdf::energy_gain`]).
+///
+/// [`Bsdf::energy_gain`]: crate::material::Bsdf::energy_gain
+fn warn_energy_gain(scene: &mut Scene) {
+    let mut used = vec![false; scene.materials.len()];
+    for t in &scene.triangles {
+        if let Some(u) = used.get_mut(t.material as usize) {
+            *u = true;
+        }
+    }
+    for (m, _) in scene.materials.iter().zip(used).filter(|(_, u)| *u) {
+        if let Some(why) = m.bsdf.energy_gain() {
+            scene.warnings.push(format!(
+                "{}: material '{}': {why}",
+                scene.source.display(),
+                m.name
+            ));
+        }
+    }
 }
 
 /// Normal and bump maps live in UV space: on a mesh without UVs they do nothing, which the user
