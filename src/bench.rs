@@ -273,6 +273,11 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             ..RayTracedGather::new(&settings)
         }
         .gather(&gctx, &reseeded_for_reference(&check));
+        let interrupted =
+            |during: &str| Error::Other(format!("interrupted during {during}: no figures written"));
+        if crate::render::cancelled() {
+            return Err(interrupted("the reference gather"));
+        }
         for &fg in &cfg.fg_samples {
             let g = RayTracedGather {
                 samples: fg,
@@ -283,6 +288,9 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             let _ = g.gather(&gctx, &timed);
             let secs = t.elapsed().as_secs_f64();
             let got = g.gather(&gctx, &check);
+            if crate::render::cancelled() {
+                return Err(interrupted("the ray-traced gathers"));
+            }
             let (err, ratio) = (relmse(&reference, &got), mean_ratio(&reference, &got));
             log(&format!(
                 "  raytrace fg_samples={fg}: {:.0} points/s, relMSE {err:.5} mean ratio {ratio:.3}",
@@ -320,9 +328,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             let hierarchy_s = th.elapsed().as_secs_f64();
             if crate::render::cancelled() {
                 // Its leaves were left unlit (`shade_leaf`): no figure may come of it.
-                return Err(Error::Other(
-                    "interrupted while building the point hierarchy: no figures written".into(),
-                ));
+                return Err(interrupted("the point hierarchy's build"));
             }
             let mib = h.bytes() as f64 / 1048576.0;
             log(&format!(

@@ -204,11 +204,14 @@ fn impossible_flag_values_are_usage_errors() {
         (&["--integrator", "path", "--device", "gpu"], &png),
         (&[], &dir.join("x.bmp")),
         (&[], &dir.join("missing").join("x.png")),
+        // Radiance lines of 32768 pixels read back corrupt.
+        (&["--width", "32768"], &dir.join("wide.hdr")),
     ] {
         let run = microrender()
             .arg("render")
+            .args(["--width", "8", "--height", "8", "-q"])
             .args(flags)
-            .args(["--width", "8", "--height", "8", "-q", "-o"])
+            .arg("-o")
             .arg(out)
             .output()
             .unwrap();
@@ -270,4 +273,66 @@ fn a_signal_stops_the_cpu_micro_gather_within_its_slice() {
         "stopped {waited:?} after the signal: {err}"
     );
     assert!(err.contains("before any tile was finished"), "{err}");
+}
+
+/// Files a command would overwrite with another kind of output are usage errors, found before
+/// any work: a cache that is the output image (the image replaced it), a ꟻLIP map over an image
+/// being compared, the bench's two reports in one file or in a folder; and a bench reference of
+/// 2³² rays a point (it ran for hours, past a Ctrl-C).
+#[test]
+fn outputs_that_would_overwrite_inputs_are_usage_errors() {
+    let dir = tmpdir("overwrite");
+    let img = dir.join("a.exr");
+    let render = microrender()
+        .args(["render", "--width", "8", "--height", "8", "-q", "-o"])
+        .arg(&img)
+        .output()
+        .unwrap();
+    assert_eq!(render.status.code(), Some(0));
+    let before = std::fs::read(&img).unwrap();
+    let same = dir.join("same.png");
+    let runs: [Vec<std::ffi::OsString>; 5] = [
+        vec![
+            "render".into(),
+            "--width".into(),
+            "8".into(),
+            "--height".into(),
+            "8".into(),
+            "--photon-cache".into(),
+            same.clone().into(),
+            "-o".into(),
+            same.clone().into(),
+        ],
+        vec![
+            "compare".into(),
+            img.clone().into(),
+            img.clone().into(),
+            "--flip-map".into(),
+            img.clone().into(),
+        ],
+        vec![
+            "bench".into(),
+            "--out".into(),
+            dir.join("r.md").into(),
+            "--markdown".into(),
+            dir.join("r.md").into(),
+        ],
+        vec!["bench".into(), "--out".into(), dir.clone().into()],
+        vec![
+            "bench".into(),
+            "--reference-samples".into(),
+            "4294967295".into(),
+        ],
+    ];
+    for args in runs {
+        let run = microrender().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{args:?}: {err}");
+    }
+    assert_eq!(
+        std::fs::read(&img).unwrap(),
+        before,
+        "the compared image was overwritten"
+    );
+    assert!(!same.exists() && !dir.join("r.md").exists());
 }

@@ -288,7 +288,15 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
         seed: 1,
     };
     check_bench(&cfg, &[&a.out, &a.markdown])?;
-    let report = microrender::bench::run(&cfg, &|l| eprintln!("{l}"))?;
+    let report = match microrender::bench::run(&cfg, &|l| eprintln!("{l}")) {
+        Ok(r) => r,
+        // Interrupted: said why, and exits as an interrupted render does.
+        Err(e) if render::cancelled() => {
+            eprintln!("{e}");
+            return Ok(130);
+        }
+        Err(e) => return Err(e.into()),
+    };
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", a.out.display()))?;
     let md = report.markdown();
@@ -336,13 +344,14 @@ fn check_bench(c: &microrender::bench::BenchConfig, outputs: &[&PathBuf]) -> Res
             return bad(format!("--{flag} {v}: must be {lo}…{hi}"));
         }
     }
-    for (flag, v) in [
-        ("cpu-points", c.cpu_points),
-        ("check-points", c.check_points),
-        ("reference-samples", c.reference_samples as usize),
+    // Bounded: a reference of 2³² rays a point ran for hours, past a Ctrl-C.
+    for (flag, v, hi) in [
+        ("cpu-points", c.cpu_points as u64, 1u64 << 24),
+        ("check-points", c.check_points as u64, 1 << 24),
+        ("reference-samples", c.reference_samples as u64, 1 << 20),
     ] {
-        if v == 0 {
-            return bad(format!("--{flag} 0: must be at least 1"));
+        if !(1..=hi).contains(&v) {
+            return bad(format!("--{flag} {v}: must be 1…{hi}"));
         }
     }
     for out in outputs {
@@ -350,8 +359,38 @@ fn check_bench(c: &microrender::bench::BenchConfig, outputs: &[&PathBuf]) -> Res
         if dir.is_some_and(|d| !d.is_dir()) {
             return bad(format!("{}: its folder does not exist", out.display()));
         }
+        if out.is_dir() {
+            return bad(format!("{} is a directory", out.display()));
+        }
+    }
+    if let [a, b] = outputs
+        && same_file(a, b)
+    {
+        return bad(format!(
+            "--out and --markdown name the same file {}",
+            a.display()
+        ));
     }
     Ok(())
+}
+
+/// Whether `a` and `b` name the same file, through relative paths and linked folders; neither
+/// need exist yet.
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (full_path(a), full_path(b)) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
+}
+
+/// `p` with its folder made absolute and its links resolved (`None` where the folder does not
+/// exist or `p` names no file).
+fn full_path(p: &Path) -> Option<PathBuf> {
+    let dir = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    Some(std::fs::canonicalize(dir).ok()?.join(p.file_name()?))
 }
 
 /// A command-line mistake: reported like any error, but exits with status 2.
@@ -692,6 +731,23 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     if frames[0].0.is_some() {
         film::check_output_path(&frame_out(frames[0].0)).map_err(usage)?;
     }
+    // A cache the image is written over is lost (the next run finds an image there).
+    for (flag, cache) in [
+        ("--photon-cache", &a.photon_cache),
+        ("--micro-cache", &a.micro_cache),
+    ] {
+        // Frames share the output's folder: their names alone are compared (10⁶ frames).
+        let (Some(c), Some(o)) = (cache.as_deref().and_then(full_path), full_path(&out)) else {
+            continue;
+        };
+        if c.parent() == o.parent()
+            && frames
+                .iter()
+                .any(|&(n, _)| frame_out(n).file_name() == c.file_name())
+        {
+            return Err(Usage(format!("{flag} {} is also the output image", c.display())).into());
+        }
+    }
     let mut prepared: Option<Prepared> = None;
     let mut pending: PendingWrite = None;
     let mut warned = std::collections::HashSet::new();
@@ -717,6 +773,7 @@ fn run_render(a: RenderArgs) -> Result<i32> {
             };
             let before = opts.cache.reused();
             let sc = load_scene(&a, &opts, &mut warned)?;
+            film::check_format_size(&out, sc.film.width).map_err(usage)?;
             let mut load = format!("load {:.2}s", t0.elapsed().as_secs_f64());
             let after = opts.cache.reused();
             let reused = [
@@ -1204,7 +1261,7 @@ fn build_photon(
         .into());
     }
     if let (Some(p), Some(m)) = (&a.photon_cache, &a.micro_cache)
-        && p == m
+        && same_file(p, m)
     {
         return Err(Usage(format!(
             "--photon-cache and --micro-cache name the same file '{}'",
@@ -1405,6 +1462,14 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
     }
     if let Some(p) = &flip.map {
         film::check_output_path(p).map_err(|e| Usage(e.to_string()))?;
+        // The map would overwrite the image it compares.
+        if same_file(p, reference) || same_file(p, test) {
+            return Err(Usage(format!(
+                "--flip-map {} names an image being compared",
+                p.display()
+            ))
+            .into());
+        }
     }
     let (rw, rh, r) = film::read_image(reference)?;
     let (tw, th, t) = film::read_image(test)?;
@@ -1422,7 +1487,11 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
     // The image loader reads +∞ as the largest half float: a reference with such pixels
     // weighs them as finite, which the figures would hide.
     for (img, path) in [(&r, reference), (&t, test)] {
-        let saturated = img.iter().filter(|c| c.max_element() >= 65504.0).count();
+        // Exactly the stand-in: a float EXR's brighter finite values are what they are.
+        let saturated = img
+            .iter()
+            .filter(|c| c.to_array().contains(&65504.0))
+            .count();
         if saturated > 0 {
             eprintln!(
                 "warning: {}: {saturated} pixels are +∞ or the largest half float (read as 65504)",

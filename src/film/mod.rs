@@ -214,6 +214,19 @@ pub fn frame_path(template: &Path, number: u32) -> PathBuf {
     template.with_file_name(numbered)
 }
 
+/// Refuses a size the output's format cannot hold, before the render: Radiance `.hdr` scanlines
+/// of 32768 pixels or more are written with a run-length marker that the format reserves for
+/// shorter ones, and the file reads back corrupt.
+pub fn check_format_size(path: &Path, width: u32) -> Result<()> {
+    if output_extension(path) == "hdr" && width >= 32768 {
+        return Err(Error::ImageWrite {
+            path: path.into(),
+            msg: format!("a .hdr image holds lines of at most 32767 pixels, not {width}; use .exr"),
+        });
+    }
+    Ok(())
+}
+
 /// Bytes a `width × height` render holds at its peak: the film (sum and weight, 16 a pixel), the
 /// developed image (12) and the output format's buffer (up to 12, HDR).
 pub fn render_bytes(width: u32, height: u32) -> u64 {

@@ -132,7 +132,7 @@ impl FinalGather {
     }
 
     /// Indirect radiance towards `wo` for every point (see the module comment), in order; an
-    /// empty list when a Ctrl-C stopped the micro gather part-way (the points' tiles are lost).
+    /// empty list when a Ctrl-C stopped the gather part-way (the points' tiles are lost).
     pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
         ctx.stats
             .points

@@ -61,21 +61,28 @@ impl RayTracedGather {
         }
     }
 
+    /// The gathered light of `points`, in order; nothing (an empty list) when a Ctrl-C stopped
+    /// it part-way (it is looked at before each point: a bench's reference of 10⁶ rays a point
+    /// takes a second a point).
     pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
-        points
+        let chunks: Option<Vec<Vec<Rgb>>> = points
             .par_chunks(64)
-            .flat_map_iter(|chunk| {
+            .map(|chunk| {
                 let mut rays = 0u64;
                 let mut lookups = 0u64;
-                let v: Vec<Rgb> = chunk
+                let v: Option<Vec<Rgb>> = chunk
                     .iter()
-                    .map(|gp| self.gather_one(ctx, gp, &mut rays, &mut lookups))
+                    .map(|gp| {
+                        (!crate::render::cancelled())
+                            .then(|| self.gather_one(ctx, gp, &mut rays, &mut lookups))
+                    })
                     .collect();
                 ctx.stats.rays.fetch_add(rays, Ordering::Relaxed);
                 ctx.stats.lookups.fetch_add(lookups, Ordering::Relaxed);
                 v
             })
-            .collect()
+            .collect();
+        chunks.map_or_else(Vec::new, |c| c.concat())
     }
 
     /// One gather point: stratified (rotated Hammersley) samples over its non-delta lobes, each
