@@ -8,7 +8,7 @@ pub struct Metrics {
     pub relmse: f64,
     pub rmse: f64,
     pub mae: f64,
-    /// mean(test) / mean(reference), per channel averaged
+    /// mean(test) / mean(reference), per channel averaged; NaN for a black reference
     pub mean_ratio: f64,
     pub non_finite: usize,
 }
@@ -38,7 +38,7 @@ pub fn metrics(reference: &[Rgb], test: &[Rgb]) -> Metrics {
         relmse: rel / n,
         rmse: (se / n).sqrt(),
         mae: ae / n,
-        mean_ratio: if sr > 0.0 { st / sr } else { 0.0 },
+        mean_ratio: if sr > 0.0 { st / sr } else { f64::NAN },
         non_finite: bad,
     }
 }
@@ -223,6 +223,9 @@ mod tests {
         assert!((m.mean_ratio - 1.0).abs() < 1e-12);
         let b = vec![Rgb::new(0.6, 1.0, 2.0); 10];
         assert!(metrics(&a, &b).relmse > 0.0);
+        // A black reference has no ratio (it read 0, as if the test were black).
+        let black = vec![Rgb::ZERO; 10];
+        assert!(metrics(&black, &a).mean_ratio.is_nan());
     }
 }
 

@@ -624,6 +624,25 @@ fn an_unavailable_device_is_refused() {
         select(DeviceChoice::Auto, Some(999)),
         Err(ClError::NoDevice(_))
     ));
+    // `--cl-device` naming a CPU device while `--device gpu` asks for a GPU: the flags
+    // contradict (it ran on the CPU device in silence), and the same for the other way round.
+    let all = microrender::cl::list_devices().unwrap();
+    for d in &all {
+        let other = if d.is_gpu {
+            DeviceChoice::OpenClCpu
+        } else {
+            DeviceChoice::Gpu
+        };
+        match select(other, Some(d.index)) {
+            Err(ClError::NoDevice(m)) => assert!(m.contains("not what --device"), "{m}"),
+            r => panic!(
+                "{other}: --cl-device {} gave {:?}",
+                d.index,
+                r.map(|v| v.len())
+            ),
+        }
+        assert!(select(DeviceChoice::Auto, Some(d.index)).is_ok());
+    }
 }
 
 /// With `device=auto`, a scene the kernel cannot serve falls back to the CPU micro gather with a

@@ -1284,7 +1284,7 @@ fn build_photon(
             || !matches!(device, DeviceChoice::Auto | DeviceChoice::Cpu);
         if explicit {
             microrender::cl::select(device, settings.micro.cl_device).map_err(|e| {
-                microrender::Error::Other(format!("OpenCL micro gather ({device:?}): {e}"))
+                microrender::Error::Other(format!("OpenCL micro gather (--device {device}): {e}"))
             })?;
         }
     }
@@ -1501,11 +1501,15 @@ fn run_compare(reference: &Path, test: &Path, max: Option<f64>, flip: FlipArgs) 
     }
     let m = compare::metrics(&r, &t);
     println!(
-        "relMSE {:.6}  RMSE {:.6}  MAE {:.6}  mean ratio {:.4}{}",
+        "relMSE {:.6}  RMSE {:.6}  MAE {:.6}  mean ratio {}{}",
         m.relmse,
         m.rmse,
         m.mae,
-        m.mean_ratio,
+        if m.mean_ratio.is_nan() {
+            "n/a (the reference is black)".to_string()
+        } else {
+            format!("{:.4}", m.mean_ratio)
+        },
         if m.non_finite > 0 {
             format!("  NON-FINITE {}", m.non_finite)
         } else {

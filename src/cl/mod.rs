@@ -16,7 +16,7 @@ pub enum ClError {
         "no OpenCL runtime could be loaded (install an ICD loader and a driver, e.g. pocl-opencl-icd)"
     )]
     NoRuntime,
-    #[error("no OpenCL device of the requested kind ({0})")]
+    #[error("no OpenCL device fits: {0}")]
     NoDevice(String),
     #[error("OpenCL {what} failed: {code} ({name})", name = opencl3::error_codes::ClError(*code))]
     Api { what: String, code: i32 },
@@ -65,6 +65,19 @@ impl std::str::FromStr for DeviceChoice {
     }
 }
 
+impl std::fmt::Display for DeviceChoice {
+    /// The flag's own word (`--device gpu`), as a user typed it.
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(match self {
+            DeviceChoice::Auto => "auto",
+            DeviceChoice::Gpu => "gpu",
+            DeviceChoice::OpenClCpu => "opencl-cpu",
+            DeviceChoice::All => "all",
+            DeviceChoice::Cpu => "cpu",
+        })
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct DeviceInfo {
     /// Position in the global list (`--cl-device INDEX`).
@@ -93,6 +106,9 @@ pub fn runtime_available() -> bool {
     cl3::is_opencl_runtime_available()
 }
 
+/// Reported by the ICD loader when no driver registered a platform.
+const CL_PLATFORM_NOT_FOUND_KHR: i32 = -1001;
+
 /// Every OpenCL device of every platform, GPUs and CPUs.
 pub fn list_devices() -> ClResult<Vec<DeviceInfo>> {
     let _guard = BUILD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
@@ -100,7 +116,12 @@ pub fn list_devices() -> ClResult<Vec<DeviceInfo>> {
         return Err(ClError::NoRuntime);
     }
     let mut out = vec![];
-    for p in api("clGetPlatformIDs", get_platforms())? {
+    let platforms = match get_platforms() {
+        // The ICD loader found no platform (no driver installed): no device, not a failure.
+        Err(e) if e.0 == CL_PLATFORM_NOT_FOUND_KHR => vec![],
+        r => api("clGetPlatformIDs", r)?,
+    };
+    for p in platforms {
         let pname = p.name().unwrap_or_default();
         let Ok(ids) = p.get_devices(CL_DEVICE_TYPE_ALL) else {
             continue;
@@ -132,11 +153,24 @@ pub fn list_devices() -> ClResult<Vec<DeviceInfo>> {
 pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<DeviceInfo>> {
     let all = list_devices()?;
     if let Some(i) = index {
-        return all
+        let d = all
             .into_iter()
             .nth(i)
-            .map(|d| vec![d])
-            .ok_or_else(|| ClError::NoDevice(format!("--cl-device {i}: no such device")));
+            .ok_or_else(|| ClError::NoDevice(format!("--cl-device {i}: no such device")))?;
+        // A device of the other kind than `--device` names: the two flags contradict.
+        let wrong = match choice {
+            DeviceChoice::Gpu => !d.is_gpu,
+            DeviceChoice::OpenClCpu => d.is_gpu,
+            _ => false,
+        };
+        if wrong {
+            return Err(ClError::NoDevice(format!(
+                "--cl-device {i} is {} ({}), not what --device {choice} asks for",
+                d.name,
+                if d.is_gpu { "a GPU" } else { "a CPU device" }
+            )));
+        }
+        return Ok(vec![d]);
     }
     let gpus: Vec<_> = all.iter().filter(|d| d.is_gpu).cloned().collect();
     let cpu: Vec<_> = all.iter().filter(|d| !d.is_gpu).take(1).cloned().collect();
@@ -154,7 +188,7 @@ pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<Device
         DeviceChoice::Cpu => vec![],
     };
     if pick.is_empty() {
-        return Err(ClError::NoDevice(format!("{choice:?}")));
+        return Err(ClError::NoDevice(format!("--device {choice}")));
     }
     Ok(pick)
 }
@@ -180,7 +214,7 @@ impl ClDevice {
 pub fn describe_devices() -> String {
     match list_devices() {
         Err(e) => format!("OpenCL: {e}\n"),
-        Ok(v) if v.is_empty() => "OpenCL: runtime loaded, but no platform offers a device\n".into(),
+        Ok(v) if v.is_empty() => "OpenCL: runtime loaded, but no platform offers a device (install a driver, e.g. pocl-opencl-icd)\n".into(),
         Ok(v) => {
             let mut s = String::new();
             for d in v {

@@ -178,7 +178,7 @@ fn cl_unavailable(settings: &MicroSettings, e: ClError, warnings: &mut Vec<Strin
         Ok(())
     } else {
         Err(Error::Other(format!(
-            "OpenCL micro gather ({:?}): {e}",
+            "OpenCL micro gather (--device {}): {e}",
             settings.device
         )))
     }
