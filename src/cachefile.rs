@@ -50,12 +50,20 @@ pub fn read<T: serde::de::DeserializeOwned>(
     header: &[u8; 8],
     what: &str,
 ) -> Result<Option<T>> {
+    let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
+    // A FIFO or device would block the read (and a signal with it), a folder cannot be one.
+    if let Ok(m) = std::fs::metadata(path)
+        && !m.is_file()
+    {
+        return Err(bad(format!(
+            "is not a regular file, so it cannot hold a {what}; choose another file"
+        )));
+    }
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(Error::io(path, e)),
     };
-    let bad = |m: String| Error::Other(format!("{}: {m}", path.display()));
     if bytes.len() < 12 || bytes[..8] != header[..] {
         return Err(bad(format!(
             "not a {what} of this version (wrong header); delete it or choose another file"

@@ -1259,6 +1259,24 @@ fn frames_render_in_one_run_as_runs_of_their_own_would() {
         let (code, err) = microrender_cli(&args);
         assert_eq!(code, 2, "{bad:?}: {err}");
     }
+    // A later frame's name taken by a folder: refused before the first frame, not when it comes.
+    let taken = dir.join("taken");
+    std::fs::create_dir_all(taken.join("f_2.png")).unwrap();
+    let out = taken.join("f_#.png");
+    let (code, err) = microrender_cli(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--frames",
+        "0..2",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("f_2.png"), "{err}");
+    assert!(
+        !taken.join("f_0.png").exists(),
+        "a frame was rendered first"
+    );
 }
 
 /// Gives the document's material a base colour texture from the file `base` (beside the

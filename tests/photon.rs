@@ -695,6 +695,24 @@ fn photon_cache_round_trip_and_invalidation() {
         .to_string();
     assert!(err.contains("damaged"), "{err}");
     std::fs::write(&file, &good).unwrap();
+    // A folder, or a FIFO (whose read blocked the run, and a Ctrl-C with it), is refused at once.
+    let fifo = dir.join("fifo");
+    let _ = std::fs::remove_file(&fifo);
+    #[cfg(unix)]
+    {
+        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: a NUL-terminated path; mkfifo only creates the node.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    }
+    for odd in [&dir, &fifo] {
+        if odd.exists() {
+            let err = cache::load(odd, &key, &s)
+                .err()
+                .expect("refused")
+                .to_string();
+            assert!(err.contains("not a regular file"), "{err}");
+        }
+    }
     // A changed parameter.
     let s2 = settings(&scene, &[("diffuse_photons", "20001"), ("fg_samples", "8")]);
     let key2 = cache::CacheKey::new(&scene, &s2, 11);

@@ -730,6 +730,30 @@ fn run_render(a: RenderArgs) -> Result<i32> {
     film::check_output_path(&out).map_err(usage)?;
     if frames[0].0.is_some() {
         film::check_output_path(&frame_out(frames[0].0)).map_err(usage)?;
+        // A later frame's name taken by a folder would fail only when that frame is written:
+        // the folder's subfolders are listed once (10⁶ frames).
+        let dir = out
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let folders: std::collections::HashSet<std::ffi::OsString> = std::fs::read_dir(dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+            .map(|e| e.file_name())
+            .collect();
+        if let Some(taken) = frames
+            .iter()
+            .map(|&(n, _)| frame_out(n))
+            .find(|p| p.file_name().is_some_and(|f| folders.contains(f)))
+        {
+            return Err(Usage(format!(
+                "{}: a folder has this frame's name",
+                taken.display()
+            ))
+            .into());
+        }
     }
     // A cache the image is written over is lost (the next run finds an image there).
     for (flag, cache) in [
