@@ -239,6 +239,11 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         crate::photon::check_photon_budget(&settings, crate::film::available_memory())?;
         let t2 = Instant::now();
         let maps = PhotonMaps::build(&sc, &settings, cfg.seed, true);
+        if crate::render::cancelled() {
+            return Err(Error::Other(
+                "interrupted while shooting photons: no figures written".into(),
+            ));
+        }
         let photons_s = t2.elapsed().as_secs_f64();
         let t3 = Instant::now();
         let points = camera_gather_points(&sc, cfg.width, cfg.height, cfg.seed);
@@ -268,16 +273,14 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             stats: &stats,
         };
         let check = subset(&points, cfg.check_points);
+        let interrupted =
+            |during: &str| Error::Other(format!("interrupted during {during}: no figures written"));
         let reference = RayTracedGather {
             samples: cfg.reference_samples,
             ..RayTracedGather::new(&settings)
         }
-        .gather(&gctx, &reseeded_for_reference(&check));
-        let interrupted =
-            |during: &str| Error::Other(format!("interrupted during {during}: no figures written"));
-        if crate::render::cancelled() {
-            return Err(interrupted("the reference gather"));
-        }
+        .gather(&gctx, &reseeded_for_reference(&check))
+        .ok_or_else(|| interrupted("the reference gather"))?;
         for &fg in &cfg.fg_samples {
             let g = RayTracedGather {
                 samples: fg,
@@ -285,12 +288,12 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             };
             let timed = subset(&points, cfg.cpu_points);
             let t = Instant::now();
-            let _ = g.gather(&gctx, &timed);
+            g.gather(&gctx, &timed)
+                .ok_or_else(|| interrupted("the ray-traced gathers"))?;
             let secs = t.elapsed().as_secs_f64();
-            let got = g.gather(&gctx, &check);
-            if crate::render::cancelled() {
-                return Err(interrupted("the ray-traced gathers"));
-            }
+            let got = g
+                .gather(&gctx, &check)
+                .ok_or_else(|| interrupted("the ray-traced gathers"))?;
             let (err, ratio) = (relmse(&reference, &got), mean_ratio(&reference, &got));
             log(&format!(
                 "  raytrace fg_samples={fg}: {:.0} points/s, relMSE {err:.5} mean ratio {ratio:.3}",

@@ -291,38 +291,63 @@ fn outputs_that_would_overwrite_inputs_are_usage_errors() {
     assert_eq!(render.status.code(), Some(0));
     let before = std::fs::read(&img).unwrap();
     let same = dir.join("same.png");
-    let runs: [Vec<std::ffi::OsString>; 5] = [
-        vec![
-            "render".into(),
-            "--width".into(),
-            "8".into(),
-            "--height".into(),
-            "8".into(),
-            "--photon-cache".into(),
-            same.clone().into(),
-            "-o".into(),
-            same.clone().into(),
-        ],
-        vec![
-            "compare".into(),
-            img.clone().into(),
-            img.clone().into(),
-            "--flip-map".into(),
-            img.clone().into(),
-        ],
-        vec![
-            "bench".into(),
-            "--out".into(),
-            dir.join("r.md").into(),
-            "--markdown".into(),
-            dir.join("r.md").into(),
-        ],
-        vec!["bench".into(), "--out".into(), dir.clone().into()],
-        vec![
-            "bench".into(),
-            "--reference-samples".into(),
-            "4294967295".into(),
-        ],
+    // A link to the compared image is that image.
+    let link = dir.join("link.exr");
+    let _ = std::fs::remove_file(&link);
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&img, &link).unwrap();
+    #[cfg(not(unix))]
+    std::fs::copy(&img, &link).unwrap();
+    let (img_s, same_s, link_s) = (
+        img.to_str().unwrap(),
+        same.to_str().unwrap(),
+        link.to_str().unwrap(),
+    );
+    let (report, dir_s) = (dir.join("r.md"), dir.to_str().unwrap());
+    let report_s = report.to_str().unwrap();
+    // Tiny benches: if a check regresses, they finish (exit 0) in a second instead of running.
+    let bench = |extra: &[&'static str]| -> Vec<String> {
+        let tiny = [
+            "bench",
+            "--gather",
+            "2x2",
+            "--points",
+            "1000",
+            "--res",
+            "8",
+            "--fg-samples",
+            "1",
+            "--cpu-points",
+            "1",
+            "--check-points",
+            "1",
+            "--device",
+            "cpu",
+        ];
+        tiny.iter().chain(extra).map(|a| a.to_string()).collect()
+    };
+    let owned = |a: &[&str]| -> Vec<String> { a.iter().map(|a| a.to_string()).collect() };
+    let mut out_md = bench(&["--out"]);
+    out_md.extend(owned(&[report_s, "--markdown", report_s]));
+    let mut out_dir = bench(&["--out"]);
+    out_dir.push(dir_s.to_string());
+    let runs = [
+        owned(&[
+            "render",
+            "--width",
+            "8",
+            "--height",
+            "8",
+            "--photon-cache",
+            same_s,
+            "-o",
+            same_s,
+        ]),
+        owned(&["compare", img_s, img_s, "--flip-map", img_s]),
+        owned(&["compare", img_s, img_s, "--flip-map", link_s]),
+        out_md,
+        out_dir,
+        bench(&["--reference-samples", "4294967295"]),
     ];
     for args in runs {
         let run = microrender().args(&args).output().unwrap();

@@ -1008,11 +1008,11 @@ fn a_device_failing_mid_render_hands_the_rest_of_the_frame_to_the_cpu() {
     assert!(name.contains("failed"), "{name}");
     assert_eq!(tiles, 100, "tiles lost");
     // The first slice (10 tiles) failed on the device; the one traced beside it (10 or more)
-    // waited, and was gathered in slices from a tile per thread (2), as were the rest. GPU
-    // slices never go below 10 tiles but for the frame's last.
+    // waited and was gathered alone, and the next one was a tile per thread (2): GPU slices
+    // never go below 10 tiles but for the frame's last.
     let slices = &eye.slice_tiles;
     assert!(
-        slices.len() > 3 && slices[0] == 10 && slices[1] == 2,
+        slices.len() > 3 && slices[0] == 10 && slices[1] >= 10 && slices[2] == 2,
         "slices {slices:?}"
     );
     assert!(got == want, "the image differs from the CPU gather's");

@@ -355,8 +355,7 @@ fn check_bench(c: &microrender::bench::BenchConfig, outputs: &[&PathBuf]) -> Res
         }
     }
     for out in outputs {
-        let dir = out.parent().filter(|d| !d.as_os_str().is_empty());
-        if dir.is_some_and(|d| !d.is_dir()) {
+        if !film::folder_of(out).is_dir() {
             return bad(format!("{}: its folder does not exist", out.display()));
         }
         if out.is_dir() {
@@ -383,14 +382,16 @@ fn same_file(a: &Path, b: &Path) -> bool {
     }
 }
 
-/// `p` with its folder made absolute and its links resolved (`None` where the folder does not
-/// exist or `p` names no file).
+/// `p` made absolute with its links resolved, the file's own included where it exists (a link
+/// to an image is that image); `None` where its folder does not exist or it names no file.
 fn full_path(p: &Path) -> Option<PathBuf> {
-    let dir = p
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    Some(std::fs::canonicalize(dir).ok()?.join(p.file_name()?))
+    std::fs::canonicalize(p).ok().or_else(|| {
+        Some(
+            std::fs::canonicalize(film::folder_of(p))
+                .ok()?
+                .join(p.file_name()?),
+        )
+    })
 }
 
 /// A command-line mistake: reported like any error, but exits with status 2.
@@ -732,17 +733,14 @@ fn run_render(a: RenderArgs) -> Result<i32> {
         film::check_output_path(&frame_out(frames[0].0)).map_err(usage)?;
         // A later frame's name taken by a folder would fail only when that frame is written:
         // the folder's subfolders are listed once (10⁶ frames).
-        let dir = out
-            .parent()
-            .filter(|d| !d.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let folders: std::collections::HashSet<std::ffi::OsString> = std::fs::read_dir(dir)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
-            .map(|e| e.file_name())
-            .collect();
+        let folders: std::collections::HashSet<std::ffi::OsString> =
+            std::fs::read_dir(film::folder_of(&out))
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+                .map(|e| e.file_name())
+                .collect();
         if let Some(taken) = frames
             .iter()
             .map(|&(n, _)| frame_out(n))

@@ -170,10 +170,7 @@ pub fn check_output_path(path: &Path) -> Result<()> {
     if path.is_dir() {
         return fail("is a directory".into());
     }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
+    let dir = folder_of(path);
     if dir.exists() && !dir.is_dir() {
         return fail(format!("'{}' is a file, not a directory", dir.display()));
     }
@@ -212,6 +209,14 @@ pub fn frame_path(template: &Path, number: u32) -> PathBuf {
         },
     };
     template.with_file_name(numbered)
+}
+
+/// The folder a file name lies in: its parent, or `.` for a bare name (whose parent is empty).
+pub fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
 }
 
 /// Refuses a size the output's format cannot hold, before the render: Radiance `.hdr` scanlines

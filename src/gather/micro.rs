@@ -52,6 +52,13 @@ impl MicroSettings {
             cover_masks: p.get_bool("micro_cover_masks"),
         };
         let cl = p.get_i64("cl_device");
+        let device: DeviceChoice = p.get_str("device").parse().map_err(Error::Param)?;
+        if device == DeviceChoice::Cpu && cl >= 0 {
+            // The Rust gather uses no OpenCL device: the two settings contradict.
+            return Err(Error::Param(format!(
+                "cl_device {cl} names an OpenCL device, but device=cpu runs the Rust gather"
+            )));
+        }
         Ok(MicroSettings {
             params: MicroParams {
                 points,
@@ -59,7 +66,7 @@ impl MicroSettings {
                 threshold: p.get_f32("micro_threshold"),
             },
             leaf_rays: p.get_i64("micro_leaf_rays") as u32,
-            device: p.get_str("device").parse().map_err(Error::Param)?,
+            device,
             cl_device: (cl >= 0).then_some(cl as usize),
             mapping: p.get_str("cl_mapping").parse().map_err(Error::Param)?,
         })
@@ -342,9 +349,9 @@ impl MicroGather {
             .collect()
     }
 
-    /// The gathered light of `points`, in order; nothing (an empty list) when a Ctrl-C stopped
-    /// the CPU gather part-way.
-    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
+    /// The gathered light of `points`, in order; `None` when a Ctrl-C stopped the CPU gather
+    /// part-way.
+    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Option<Vec<Rgb>> {
         let scene = ctx.sc.scene;
         let queries = Self::queries(scene, points);
         let tasks = make_tasks(scene, &queries);
@@ -391,6 +398,6 @@ impl MicroGather {
             }
             _ => on_cpu(),
         };
-        sums.map_or_else(Vec::new, |sums| accumulate(points.len(), &tasks, &sums))
+        sums.map(|sums| accumulate(points.len(), &tasks, &sums))
     }
 }

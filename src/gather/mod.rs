@@ -131,15 +131,16 @@ impl FinalGather {
         }
     }
 
-    /// Indirect radiance towards `wo` for every point (see the module comment), in order; an
-    /// empty list when a Ctrl-C stopped the gather part-way (the points' tiles are lost).
-    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
+    /// Indirect radiance towards `wo` for every point (see the module comment), in order; `None`
+    /// when a Ctrl-C stopped the gather part-way (the points' tiles are lost).
+    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Option<Vec<Rgb>> {
+        let out = match self {
+            FinalGather::RayTraced(g) => g.gather(ctx, points),
+            FinalGather::Micro(g) => g.gather(ctx, points),
+        }?;
         ctx.stats
             .points
             .fetch_add(points.len() as u64, Ordering::Relaxed);
-        match self {
-            FinalGather::RayTraced(g) => g.gather(ctx, points),
-            FinalGather::Micro(g) => g.gather(ctx, points),
-        }
+        Some(out)
     }
 }

@@ -61,10 +61,10 @@ impl RayTracedGather {
         }
     }
 
-    /// The gathered light of `points`, in order; nothing (an empty list) when a Ctrl-C stopped
-    /// it part-way (it is looked at before each point: a bench's reference of 10⁶ rays a point
-    /// takes a second a point).
-    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Vec<Rgb> {
+    /// The gathered light of `points`, in order; `None` when a Ctrl-C stopped it part-way (it is
+    /// looked at before each point: a bench's reference of 10⁶ rays a point takes a second a
+    /// point).
+    pub fn gather(&self, ctx: &GatherContext, points: &[GatherPoint]) -> Option<Vec<Rgb>> {
         let chunks: Option<Vec<Vec<Rgb>>> = points
             .par_chunks(64)
             .map(|chunk| {
@@ -82,7 +82,7 @@ impl RayTracedGather {
                 v
             })
             .collect();
-        chunks.map_or_else(Vec::new, |c| c.concat())
+        chunks.map(|c| c.concat())
     }
 
     /// One gather point: stratified (rotated Hammersley) samples over its non-delta lobes, each

@@ -497,9 +497,10 @@ impl<'a> PhotonIntegrator<'a> {
     }
 
     /// The gather of one slice's points (none: nothing to do).
-    fn gather_points(&self, gctx: &GatherContext, all: &[GatherPoint]) -> Vec<Rgb> {
+    /// `None`: a Ctrl-C stopped the gather part-way.
+    fn gather_points(&self, gctx: &GatherContext, all: &[GatherPoint]) -> Option<Vec<Rgb>> {
         if all.is_empty() {
-            vec![]
+            Some(vec![])
         } else {
             self.gather.gather(gctx, all)
         }
@@ -605,7 +606,7 @@ impl<'a> PhotonIntegrator<'a> {
         let mut next = 0usize;
         // Overlapped, the slice time below is the longer of this eye pass and the previous
         // slice's gather, and a Ctrl-C waits for both.
-        let mut pending: Option<(Vec<TileWork>, Vec<GatherPoint>)> = None;
+        let mut pending: Option<Vec<TileWork>> = None;
         loop {
             let stop = cancelled();
             if stop {
@@ -616,18 +617,15 @@ impl<'a> PhotonIntegrator<'a> {
             }
             if !failed_over && self.gather.device_failed() {
                 // The GPU failed and the CPU gathers from now on: slices paced for it again, in
-                // turn, from a tile per thread (a whole GPU batch on the CPU can take a minute,
-                // and a Ctrl-C would wait for it). The slice traced for the GPU is gathered first,
-                // in such slices.
+                // turn, from a tile per thread. The slice traced for the GPU is gathered first,
+                // whole (a Ctrl-C stops the CPU gather part-way).
                 failed_over = true;
                 overlap = false;
                 floor = threads.min(tiles_per_batch);
                 slice = floor;
             }
-            // Slices in turn, and one traced for the overlap still waits: gather it (or its first
-            // tiles) alone.
+            // Slices in turn, and one traced for the overlap still waits: gather it alone.
             let flush = !overlap && pending.is_some();
-            let mut flushed = 0;
             let batch = if stop || flush || next >= rects.len() {
                 &rects[..0]
             } else {
@@ -645,10 +643,10 @@ impl<'a> PhotonIntegrator<'a> {
                     .map(|r| self.trace_tile(r, width, height, spp, seed))
                     .collect()
             };
-            let gather_pending = |p: Option<(Vec<TileWork>, Vec<GatherPoint>)>| {
-                p.map(|(work, all)| {
+            let gather_pending = |p: Option<Vec<TileWork>>| {
+                p.map(|work| {
                     let tg = Instant::now();
-                    let ind = self.gather_points(&gctx, &all);
+                    let ind = self.gather_points(&gctx, &gather_points_of(&work));
                     (work, ind, tg.elapsed().as_secs_f64())
                 })
             };
@@ -657,27 +655,13 @@ impl<'a> PhotonIntegrator<'a> {
                 let (g, w) = rayon::join(|| gather_pending(p), eye_pass);
                 (w, g)
             } else if flush {
-                // In slices paced for the CPU too: the one traced for the GPU may be a whole batch.
-                let (mut w, _) = pending.take().expect("a flush has a slice waiting");
-                let rest = w.split_off(slice.min(w.len()));
-                if !rest.is_empty() {
-                    let all = gather_points_of(&rest);
-                    pending = Some((rest, all));
-                }
-                flushed = w.len();
-                let all = gather_points_of(&w);
-                (vec![], gather_pending(Some((w, all))))
+                (vec![], gather_pending(pending.take()))
             } else {
-                let w = eye_pass();
-                let all = gather_points_of(&w);
-                (vec![], gather_pending(Some((w, all))))
+                (vec![], gather_pending(Some(eye_pass())))
             };
-            // A gather a Ctrl-C stopped part-way returns nothing: its slice is dropped, as one
-            // not yet gathered is.
-            let gathered = gathered.filter(|(done, ind, _)| {
-                ind.len() == done.iter().map(|w| w.points.len()).sum::<usize>()
-            });
-            if let Some((done, ind, secs)) = gathered {
+            // A gather a Ctrl-C stopped part-way gives nothing: its slice is dropped, as one not
+            // yet gathered is.
+            if let Some((done, Some(ind), secs)) = gathered {
                 eye.gather_s += secs;
                 eye.batches += 1;
                 eye.slice_tiles.push(done.len());
@@ -688,12 +672,10 @@ impl<'a> PhotonIntegrator<'a> {
                 tiles_done += done.len();
             }
             if !work.is_empty() {
-                let all = gather_points_of(&work);
-                pending = Some((work, all));
+                pending = Some(work);
             }
-            let paced = if flush { flushed } else { batch.len() };
-            if paced > 0 {
-                slice = next_slice(slice, paced, t_slice.elapsed().as_secs_f64(), floor)
+            if !batch.is_empty() {
+                slice = next_slice(slice, batch.len(), t_slice.elapsed().as_secs_f64(), floor)
                     .min(tiles_per_batch);
             }
         }

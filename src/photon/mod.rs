@@ -59,20 +59,19 @@ impl Default for PhotonSettings {
 
 /// Refuses photon counts whose maps cannot fit the memory the process can still get: at 10⁹
 /// paths the shooting ran until an allocation failed and the process aborted. Counted at one
-/// stored photon per path, the least a closed scene stores (Sponza stores 1.8). `available`:
-/// [`crate::film::available_memory`].
+/// stored photon per diffuse path, what a closed scene stores at least (Sponza stores 1.8; an
+/// open one, whose photons escape, may store fewer); caustic paths mostly store none and are
+/// left out. `available`: [`crate::film::available_memory`].
 pub fn check_photon_budget(s: &PhotonSettings, available: Option<u64>) -> Result<()> {
-    let paths = if s.diffuse { s.diffuse_photons } else { 0 }
-        + if s.caustics { s.caustic_photons } else { 0 };
+    let paths = if s.diffuse { s.diffuse_photons } else { 0 };
     let need = paths * std::mem::size_of::<map::Photon>() as u64;
     if let Some(avail) = available
         && need > avail
     {
         return Err(Error::Other(format!(
-            "diffuse_photons {} and caustic_photons {}: their maps need at least {:.1} GiB \
-             (a {}-byte photon per path), and {:.1} GiB of memory is available; lower them",
+            "diffuse_photons {}: the diffuse map needs at least {:.1} GiB (a {}-byte photon \
+             per path), and {:.1} GiB of memory is available; lower it",
             s.diffuse_photons,
-            s.caustic_photons,
             need as f64 / (1u64 << 30) as f64,
             std::mem::size_of::<map::Photon>(),
             avail as f64 / (1u64 << 30) as f64

@@ -238,7 +238,8 @@ fn corner_fault(
     ahead: &mut Vec<ForwardRef>,
     furthest: &mut [i64; 3],
 ) -> Option<String> {
-    let parts: Vec<&str> = corner.split('/').collect();
+    // tobj reads a trailing slash (`1/2/3/`) as nothing more.
+    let parts: Vec<&str> = corner.strip_suffix('/').unwrap_or(corner).split('/').collect();
     let indices: Option<Vec<Option<i64>>> = parts
         .iter()
         .map(|p| {
