@@ -202,6 +202,10 @@ fn impossible_flag_values_are_usage_errors() {
         ),
         (&["--spp", "0"], &png),
         (&["--integrator", "path", "--device", "gpu"], &png),
+        (
+            &["--gather", "micro", "--device", "cpu", "--cl-device", "0"],
+            &png,
+        ),
         (&[], &dir.join("x.bmp")),
         (&[], &dir.join("missing").join("x.png")),
         // Radiance lines of 32768 pixels read back corrupt.

@@ -239,7 +239,11 @@ fn corner_fault(
     furthest: &mut [i64; 3],
 ) -> Option<String> {
     // tobj reads a trailing slash (`1/2/3/`) as nothing more.
-    let parts: Vec<&str> = corner.strip_suffix('/').unwrap_or(corner).split('/').collect();
+    let parts: Vec<&str> = corner
+        .strip_suffix('/')
+        .unwrap_or(corner)
+        .split('/')
+        .collect();
     let indices: Option<Vec<Option<i64>>> = parts
         .iter()
         .map(|p| {
