@@ -82,6 +82,14 @@ fn render_path_hiding(s: &Scene, spp: u32, seed: u64, hide_emitters: bool) -> Ve
 
 /// `max_depth` counts path segments as Mitsuba does: inside an emitting furnace of albedo ρ, paths
 /// of at most k segments gather 1 + ρ + … + ρ^(k−1); none (k = 0) gather nothing at all.
+/// The image's mean over pixels and channels.
+fn grey_mean(img: &[Rgb]) -> f64 {
+    img.iter()
+        .map(|c| (c.x + c.y + c.z) as f64 / 3.0)
+        .sum::<f64>()
+        / img.len() as f64
+}
+
 #[test]
 fn max_depth_truncates_the_furnace_series() {
     let rho = 0.5f32;
@@ -89,11 +97,7 @@ fn max_depth_truncates_the_furnace_series() {
         let mut s = furnace_box(rho, 1.0);
         s.integrator.max_depth = depth;
         let img = render_path(&s, 16, 1);
-        let mean: f64 = img
-            .iter()
-            .map(|c| (c.x + c.y + c.z) as f64 / 3.0)
-            .sum::<f64>()
-            / img.len() as f64;
+        let mean = grey_mean(&img);
         let expected: f64 = (0..depth).map(|i| (rho as f64).powi(i)).sum();
         assert!(
             (mean - expected).abs() < 0.01 * expected.max(1.0),
@@ -107,11 +111,7 @@ fn white_furnace_diffuse_box() {
     for rho in [0.3f32, 0.5, 0.8] {
         let s = furnace_box(rho, 1.0);
         let img = render_path(&s, 64, 1);
-        let mean: f64 = img
-            .iter()
-            .map(|c| (c.x + c.y + c.z) as f64 / 3.0)
-            .sum::<f64>()
-            / img.len() as f64;
+        let mean = grey_mean(&img);
         let expected = 1.0 / (1.0 - rho as f64);
         assert!(
             (mean / expected - 1.0).abs() < 0.01,

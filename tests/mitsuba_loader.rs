@@ -687,24 +687,21 @@ fn bad_number_names_line() {
 /// negative envmap scale are errors naming the line, as negative RGB colours are.
 #[test]
 fn negative_spectra_and_envmap_scales_name_the_line() {
-    let (e, p) = load_err(
-        "spectrum",
-        &scene_xml(
+    for (name, body) in [
+        (
+            "spectrum",
             "<shape type=\"sphere\"><bsdf type=\"diffuse\">\n\
              <spectrum name=\"reflectance\" value=\"400:-1, 700:-1\"/></bsdf></shape>",
         ),
-        &[],
-    );
-    assert_err_at(&e, &p, 4, "negative");
-    let (e, p) = load_err(
-        "spectrum_emitter",
-        &scene_xml(
+        (
+            "spectrum_emitter",
             "<shape type=\"sphere\"><emitter type=\"area\">\n\
              <spectrum name=\"radiance\" value=\"400:1, 700:-2\"/></emitter></shape>",
         ),
-        &[],
-    );
-    assert_err_at(&e, &p, 4, "negative");
+    ] {
+        let (e, p) = load_err(name, &scene_xml(body), &[]);
+        assert_err_at(&e, &p, 4, "negative");
+    }
     let (e, p) = load_err(
         "envmap_scale",
         &scene_xml(
