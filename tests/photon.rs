@@ -1170,8 +1170,12 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
                     (out.film.pixels(), eye)
                 })
             });
-            eprintln!("{threads} threads: {} slices", eb.batches);
-            assert!(eb.batches >= 3, "{} slices: nothing overlapped", eb.batches);
+            eprintln!("{threads} threads: {} slices", eb.slice_tiles.len());
+            assert!(
+                eb.slice_tiles.len() >= 3,
+                "{} slices: nothing overlapped",
+                eb.slice_tiles.len()
+            );
             assert_eq!(
                 (ea.gather_points, ea.camera_samples),
                 (eb.gather_points, eb.camera_samples)
@@ -1192,9 +1196,9 @@ fn gathers_overlapped_with_the_eye_pass_give_the_same_image() {
                 (out.film.pixels(), eye)
             });
             assert!(
-                ec.batches <= 3,
+                ec.slice_tiles.len() <= 3,
                 "{} slices of at least 10 tiles",
-                ec.batches
+                ec.slice_tiles.len()
             );
             assert_eq!(bits(&a), bits(&c), "{threads} threads, large slices");
         }

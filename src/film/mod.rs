@@ -239,15 +239,14 @@ pub fn render_bytes(width: u32, height: u32) -> u64 {
 }
 
 /// Memory the process can still get: Linux `MemAvailable`, or less where the process's memory
-/// cgroup (v2 or v1, its own or an ancestor's limit) leaves less; `None` where neither can be
-/// read. A container's limit is what kills a render, not the host's free memory.
+/// cgroup (v2 or v1, its own or an ancestor's limit) or its address-space limit leaves less;
+/// `None` where none can be read. A container's limit is what kills a render, not the host's
+/// free memory.
 pub fn available_memory() -> Option<u64> {
     let read = |path: &str| std::fs::read_to_string(path).ok();
-    let system = read("/proc/meminfo").and_then(|info| {
-        let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-        let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        Some(kib * 1024)
-    });
+    let system = read("/proc/meminfo")
+        .and_then(|info| proc_number(&info, "MemAvailable:", 1))
+        .map(|kib| kib * 1024);
     [cgroup_headroom(&read), address_space_headroom(&read)]
         .into_iter()
         .fold(system, |least, limit| match (least, limit) {
@@ -260,23 +259,21 @@ pub fn available_memory() -> Option<u64> {
 /// above its present virtual size, read through `read` as [`cgroup_headroom`] does; `None`
 /// without a limit. Past it, an allocation fails and the process aborts.
 pub fn address_space_headroom(read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
-    let limits = read("/proc/self/limits")?;
-    let soft: u64 = limits
-        .lines()
-        .find(|l| l.starts_with("Max address space"))?
-        .split_whitespace()
-        .nth(3)?
-        .parse()
-        .ok()?;
-    let status = read("/proc/self/status")?;
-    let kib: u64 = status
-        .lines()
-        .find(|l| l.starts_with("VmSize:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
+    // "unlimited" does not parse: no limit.
+    let soft = proc_number(&read("/proc/self/limits")?, "Max address space", 3)?;
+    let kib = proc_number(&read("/proc/self/status")?, "VmSize:", 1)?;
     Some(soft.saturating_sub(kib * 1024))
+}
+
+/// Word `index` (0: the key's first) of the first line of a `/proc` text that starts with `key`,
+/// as a number.
+fn proc_number(text: &str, key: &str, index: usize) -> Option<u64> {
+    text.lines()
+        .find(|l| l.starts_with(key))?
+        .split_whitespace()
+        .nth(index)?
+        .parse()
+        .ok()
 }
 
 /// The least `limit − usage` over the process's memory cgroup and its ancestors, read through

@@ -235,8 +235,7 @@ pub struct EyeStats {
     pub gather_points: u64,
     pub gather_rays: u64,
     pub lookups: u64,
-    pub batches: usize,
-    /// Tiles of each gathered slice, in order.
+    /// Tiles of each gathered slice, in order (their count is the slices').
     pub slice_tiles: Vec<usize>,
 }
 
@@ -663,7 +662,6 @@ impl<'a> PhotonIntegrator<'a> {
             // yet gathered is.
             if let Some((done, Some(ind), secs)) = gathered {
                 eye.gather_s += secs;
-                eye.batches += 1;
                 eye.slice_tiles.push(done.len());
                 eye.camera_samples += done.iter().map(|w| w.samples.len() as u64).sum::<u64>();
                 for t in &self.film_tiles(&done, &ind, &filter, &progress) {
