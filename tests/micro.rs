@@ -2,7 +2,7 @@
 //! the gathered radiance, with an analytic radiance field painted on the surfaces.
 
 use microrender::accel::{Accel, SurfaceHit};
-use microrender::material::BsdfCtx;
+use microrender::material::{Bsdf, BsdfCtx, Microfacet};
 use microrender::math::{Frame, Ray, Rgb, Vec2, Vec3, ray_epsilon};
 use microrender::micro::buffer::{self, LobeQuery, MicroBuffer, NO_NODE, TraversalStats};
 use microrender::micro::hierarchy::LeafShade;
@@ -348,7 +348,23 @@ fn micro_buffers_agree_on_sponza() {
 
 #[test]
 fn occlusion_culling_changes_no_pixel() {
-    let mut scenes = vec![microrender::scene::cornell::cornell_box()];
+    // Glossy lobes too: at grazing angles most of their pixels hold no sample, and tiles of a
+    // single sample occur (one whose cone read as empty left its pixel out of the test).
+    let mut glossy = microrender::scene::cornell::cornell_box();
+    for (m, (alpha, distribution)) in glossy.materials.iter_mut().zip([
+        (0.3, Microfacet::Ggx),
+        (0.2, Microfacet::Beckmann),
+        (0.15, Microfacet::Ggx),
+    ]) {
+        m.bsdf = Bsdf::Dielectric {
+            eta: 1.5,
+            alpha,
+            reflect: Rgb::splat(0.95),
+            transmit: Rgb::splat(0.9),
+            distribution,
+        };
+    }
+    let mut scenes = vec![microrender::scene::cornell::cornell_box(), glossy];
     scenes.extend(shared_scene("sponza-dabrovic/sponza.xml"));
     for scene in &scenes {
         let accel = Accel::build(scene);
@@ -405,8 +421,8 @@ fn occlusion_culling_changes_no_pixel() {
                 exact >= 10,
                 "{exact} with a short list, {flushed} with a full one"
             );
-            // Measured: culling leaves 0.85–0.88 of the visits in the Cornell box, 0.58–0.67 in
-            // Sponza (100k points, R = 8 and 16).
+            // Measured: culling leaves 0.85–0.88 of the visits in the Cornell box (0.83–0.88 in
+            // rough glass), 0.58–0.67 in Sponza (100k points, R = 8 and 16).
             assert!(
                 visits[1] < 0.9 * visits[0],
                 "occlusion culling must prune: {visits:?}"

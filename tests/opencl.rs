@@ -127,8 +127,14 @@ fn queries(scene: &Scene, n: usize) -> Vec<MicroQuery> {
 /// CPU and OpenCL gathers of the same lobe tasks of `scene`, at resolution, mapping and
 /// threshold: at most 0.5 % of the tasks may differ by more than 1e-3 (relative to the task's
 /// largest channel, floored at 1e-3), and the totals agree to 1e-3; most tasks must gather
-/// something.
-fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapping, f32)]) {
+/// something. Returns each run's number of tasks above 1e-3.
+fn differential(
+    dev: &DeviceInfo,
+    scene: &Scene,
+    label: &str,
+    runs: &[(u32, Mapping, f32)],
+) -> Vec<usize> {
+    let mut offs = vec![];
     for &(res, mapping, threshold) in runs {
         let params = MicroParams {
             points: PointParams {
@@ -175,9 +181,11 @@ fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapp
             "{label}: most tasks gather nothing"
         );
         // Rounding may still decide single pixels: a ray through the boundary between two
-        // nodes' shares, a refracted direction computed a little differently. Measured since
-        // ties go to the nearest centre: the worst task of the diffuse and glossy runs differs by
-        // 2e-7…6e-4 (before: up to 1.5e-3), one rough dielectric task of 652 by 7.3e-3.
+        // nodes' shares, a refracted direction computed a little differently. Measured (PoCL)
+        // since an occlusion tile of one sample no longer reads as empty: the worst task differs
+        // by 2e-7…6e-4 in every run, the rough dielectric's by 6e-7 / 1.5e-6 (before: one task
+        // of 652 by 7.3e-3 at R = 8, one by 1.4e-3 at R = 16, the CPU's occlusion test having
+        // culled the node a lone pixel of a grazing reflection lobe shows).
         assert!(
             off * 200 <= tasks.len(),
             "{label}: {off} tasks differ by more than 1e-3"
@@ -187,7 +195,9 @@ fn differential(dev: &DeviceInfo, scene: &Scene, label: &str, runs: &[(u32, Mapp
             gpu.iter().map(|c| c.element_sum()).sum(),
         );
         assert!((sa / sb - 1.0).abs() < 1e-3, "{label}: totals {sa} vs {sb}");
+        offs.push(off);
     }
+    offs
 }
 
 #[test]
@@ -305,12 +315,14 @@ fn opencl_gather_matches_cpu_gather_on_a_transmissive_material() {
         tasks.iter().any(|t| t.lobe == 1),
         "no transmission lobe task"
     );
-    differential(
+    let offs = differential(
         &dev,
         &scene,
         "rough dielectric",
         &[(8, Mapping::WorkItem, 1.0), (16, Mapping::WorkItem, 1.0)],
     );
+    // No task apart: the one that was (7.3e-3) came from the CPU's occlusion test, not rounding.
+    assert_eq!(offs, [0, 0], "rough dielectric: tasks above 1e-3 per run");
 }
 
 /// The probe kernel: for each case (material block, lobe, wo, u, albedo, probe direction), the

@@ -160,21 +160,23 @@ impl MicroBuffer {
                 sum += self.dir[k];
             }
             let axis = sum.normalize_or_zero();
-            let mut cos = 2.0f32;
+            // The dots are at most 1 up to rounding: a tile of one sample (or of parallel ones)
+            // can make 1.0000001, which must not read as the "no samples" mark (cos > 1) and
+            // leave its pixel out of the occlusion test (a rough dielectric's buffer lost a
+            // pixel's node that way, the one task of 652 where CPU and OpenCL differed).
+            let mut cos = 1.0f32;
+            let mut any = false;
             for k in self.tile_pixels(t) {
                 if self.live[k] {
                     cos = cos.min(axis.dot(self.dir[k]));
+                    any = true;
                 }
             }
-            if axis == Vec3::ZERO && cos <= 1.0 {
+            if axis == Vec3::ZERO {
                 cos = -1.0;
             }
             // Rounding of the axis and dots: widen a little.
-            let cos = if cos <= 1.0 {
-                (cos - 1e-4).max(-1.0)
-            } else {
-                cos
-            };
+            let cos = if any { (cos - 1e-4).max(-1.0) } else { 2.0 };
             self.tiles[t] = Tile {
                 axis,
                 cos,
@@ -825,4 +827,44 @@ pub fn sum(
     stats.pixels += n as u64;
     stats.buffers += 1;
     acc / n as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tile whose one sample's dot with its own axis rounds to just above 1 still holds a sample:
+    /// the occlusion test must see its pixel (it read as an empty tile, and a rough dielectric's
+    /// buffer lost the node that pixel shows on the OpenCL side).
+    #[test]
+    fn a_tile_of_one_sample_is_not_empty() {
+        let dir = Vec3::new(0.060078785, -0.023027837, 0.997928);
+        let axis = dir.normalize_or_zero();
+        assert!(
+            axis.dot(dir) > 1.0,
+            "the case needs a dot that rounds above 1"
+        );
+        let mut buf = MicroBuffer::new(16);
+        let k = 12 * 16 + 3; // pixel (3, 12)
+        buf.dir[k] = dir;
+        buf.live[k] = true;
+        buf.weight[k] = Rgb::splat(1.0);
+        buf.setup_tiles();
+        let t = buf.tile_of(k);
+        assert!(buf.tiles[t].cos <= 1.0, "cone cos {}", buf.tiles[t].cos);
+        // A sphere the pixel's ray passes through, in front of an empty buffer: not occluded.
+        let node = Node {
+            center: (dir * 300.0).to_array(),
+            radius: 10.0,
+            axis: [0.0, 0.0, 1.0],
+            cone_cos: 0.5,
+            front: [1.0; 3],
+            slab: 1.0,
+            back: [0.0; 3],
+            flags: 0,
+        };
+        assert!(!occluded(&node, Vec3::ZERO, 300.0, &mut buf));
+        // Every other tile is empty.
+        assert!((0..buf.tiles.len()).all(|u| u == t || buf.tiles[u].cos > 1.0));
+    }
 }
