@@ -2,7 +2,7 @@
 //! of the whole-BSDF sampler against their pdfs, inverse-map round trips, weight consistency,
 //! energy bounds, reciprocity and two-sided handling.
 
-use microrender::material::{Bsdf, BsdfCtx, LobeKind, Material, Microfacet};
+use microrender::material::{Bsdf, BsdfCtx, Coating, LobeKind, Material, Microfacet};
 use microrender::math::{PI, Rgb, Vec2, Vec3};
 use microrender::sampling::Pcg32;
 use microrender::texture::Tex;
@@ -51,6 +51,20 @@ fn plastic(alpha: f32, d: Microfacet, rho: f32, nonlinear: bool) -> Bsdf {
         alpha,
         nonlinear,
         distribution: d,
+        coating: Coating::Interface,
+    }
+}
+
+/// glTF's dielectric (albedo-scaled), with coat weight `specular`.
+fn mix_plastic(alpha: f32, d: Microfacet, rho: f32, specular: f32) -> Bsdf {
+    Bsdf::Plastic {
+        diffuse: c(rho),
+        specular: Rgb::splat(specular),
+        eta: 1.5,
+        alpha,
+        nonlinear: false,
+        distribution: d,
+        coating: Coating::AlbedoScaled,
     }
 }
 
@@ -101,6 +115,10 @@ fn rough_materials() -> Vec<(String, Material)> {
             format!("ggx roughglass {a}"),
             mat(glass(a, Microfacet::Ggx)),
         ));
+        v.push((
+            format!("ggx albedo-scaled plastic {a}"),
+            mat(mix_plastic(a, Microfacet::Ggx, 0.6, 1.0)),
+        ));
     }
     for a in [0.1f32, 0.5] {
         v.push((
@@ -116,6 +134,18 @@ fn rough_materials() -> Vec<(String, Material)> {
             mat(glass(a, Microfacet::Beckmann)),
         ));
     }
+    v.push((
+        "principled (Disney) plastic 0.5".into(),
+        mat(Bsdf::Plastic {
+            diffuse: c(0.5),
+            specular: Rgb::ONE,
+            eta: 1.5,
+            alpha: 0.25,
+            nonlinear: false,
+            distribution: Microfacet::Ggx,
+            coating: Coating::Disney { roughness: 0.5 },
+        }),
+    ));
     v.push((
         "smooth plastic".into(),
         mat(plastic(0.0, Microfacet::Ggx, 0.6, false)),
@@ -665,6 +695,7 @@ fn two_sided_and_back_faces() {
         alpha: 0.2,
         nonlinear: false,
         distribution: Microfacet::Ggx,
+        coating: Coating::Interface,
     };
     let one = mat(base.clone());
     let two = Material {
@@ -805,7 +836,40 @@ fn v3(j: &serde_json::Value) -> Vec3 {
     )
 }
 
+/// The BSDF our Mitsuba loader makes of a `principled` case (its mapping is what is tested).
+fn principled_via_loader(p: &serde_json::Value) -> Bsdf {
+    let b = v3(&p["base_color"]);
+    let mut params = format!(
+        r#"<rgb name="base_color" value="{},{},{}"/><float name="roughness" value="{}"/>"#,
+        b.x, b.y, b.z, p["roughness"]
+    );
+    for key in ["metallic", "spec_trans", "eta", "specular"] {
+        if let Some(v) = p[key].as_f64() {
+            params += &format!(r#"<float name="{key}" value="{v}"/>"#);
+        }
+    }
+    let xml = format!(
+        r#"<scene version="3.0.0"><emitter type="constant"/>
+           <shape type="rectangle"><bsdf type="principled">{params}</bsdf></shape></scene>"#
+    );
+    let dir = std::env::temp_dir().join(format!("mr-principled-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!(
+        "{:016x}.xml",
+        microrender::hash::slices_hash(&[xml.as_bytes()])
+    ));
+    std::fs::write(&path, &xml).unwrap();
+    let scene = microrender::scene::load::load(&path, &Default::default()).unwrap();
+    let _ = std::fs::remove_file(&path);
+    scene.materials[scene.triangles[0].material as usize]
+        .bsdf
+        .clone()
+}
+
 fn mitsuba_case(p: &serde_json::Value) -> Bsdf {
+    if p["kind"] == "principled" {
+        return principled_via_loader(p);
+    }
     let f = |k: &str| p[k].as_f64().unwrap() as f32;
     let dist = || match p["distribution"].as_str() {
         Some("beckmann") => Microfacet::Beckmann,
@@ -829,6 +893,7 @@ fn mitsuba_case(p: &serde_json::Value) -> Bsdf {
             alpha: f("alpha"),
             nonlinear: p["nonlinear"].as_bool().unwrap(),
             distribution: dist(),
+            coating: Coating::Interface,
         },
         "dielectric" => Bsdf::Dielectric {
             eta: f("eta"),
@@ -868,6 +933,11 @@ fn agrees_with_mitsuba3() {
             let tol = 5e-4 * e_ref.max_element().max(1e-2) + 1e-6;
             if (e - e_ref).abs().max_element() > tol {
                 bad.push(format!("{p}: eval {wo} {wi}: {e} vs mitsuba {e_ref}"));
+            }
+            // Principled: our own lobe selection, so another (chi²-tested) pdf.
+            if p["kind"] == "principled" {
+                n += 1;
+                continue;
             }
             let pdf_ref = pair["pdf"].as_f64().unwrap() as f32;
             let pdf = m.pdf(&ctx, wo, wi);
@@ -910,4 +980,37 @@ fn agrees_with_mitsuba3() {
         bad.len(),
         bad.join("\n")
     );
+}
+
+/// The metallic–roughness dielectric (glTF, `principled`) keeps a white base's light: albedo 1
+/// from every direction and at every roughness, where Mitsuba's plastic (the same coat over
+/// the same base, which glTF files used to get) keeps 0.98–0.86 at α = 0.01–0.1 and 0.40–0.24
+/// at α = 0.8 (measured here, θo = 0–85°). And the base's share is `ρ·a(θo)`: albedo(ρ) =
+/// ρ·(1 − E) + E, with E the coat's own albedo (ρ = 0). Measured: within 1.3·10⁻³ of both.
+#[test]
+fn albedo_scaled_plastic_keeps_a_white_base_s_light() {
+    for a in [0.01f32, 0.1, 0.3, 0.8] {
+        for theta in [0.0f32, 45.0, 75.0, 85.0] {
+            let wo = dir(theta, 30.0);
+            let albedo_of = |rho: f32| {
+                albedo(
+                    &mat(mix_plastic(a, Microfacet::Ggx, rho, 1.0)),
+                    wo,
+                    200_000,
+                    9,
+                )
+                .x
+            };
+            let (white, coat, half) = (albedo_of(1.0), albedo_of(0.0), albedo_of(0.5));
+            assert!(
+                (white - 1.0).abs() < 3e-3,
+                "α {a} θo {theta}: white base reflects {white}"
+            );
+            let expected = 0.5 * (1.0 - coat) + coat;
+            assert!(
+                (half - expected).abs() < 3e-3,
+                "α {a} θo {theta}: ρ 0.5 reflects {half}, not ρ(1 − E) + E = {expected}"
+            );
+        }
+    }
 }

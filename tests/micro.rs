@@ -1026,7 +1026,7 @@ fn leaves_read_the_photon_maps_along_the_shading_normal() {
 /// a blend's), and a glossy lobe still takes the generic path.
 #[test]
 fn rim_pdf_shortcut_matches_the_four_rim_points() {
-    use microrender::material::{Bsdf, Material, Microfacet};
+    use microrender::material::{Bsdf, Coating, Material, Microfacet};
     use microrender::texture::Tex;
     let mut two = Material::diffuse("two", Rgb::splat(0.5));
     two.two_sided = true;
@@ -1037,6 +1037,7 @@ fn rim_pdf_shortcut_matches_the_four_rim_points() {
         alpha: 0.2,
         nonlinear: false,
         distribution: Microfacet::Ggx,
+        coating: Coating::Interface,
     };
     let mut plastic_m = Material::diffuse("plastic", Rgb::ZERO);
     plastic_m.bsdf = plastic.clone();

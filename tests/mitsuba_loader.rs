@@ -1718,3 +1718,59 @@ fn normal_and_bump_maps_load_from_mitsuba_and_mtl() {
         sc.warnings
     );
 }
+
+/// `principled` maps onto the metallic–roughness BSDFs (its values are checked against
+/// Mitsuba's own in tests/materials.rs); bad parameters are errors at their line, unsupported
+/// lobes warnings.
+#[test]
+fn principled_parameters() {
+    let shape = |params: &str| {
+        scene_xml(&format!(
+            "<shape type=\"rectangle\"><bsdf type=\"principled\">\n{params}\n</bsdf></shape>"
+        ))
+    };
+    let sc = load_ok(
+        "principled-ok",
+        &shape(
+            r#"<rgb name="base_color" value="0.8,0.5,0.2"/><float name="metallic" value="0.25"/>
+               <float name="specular" value="0.5"/><float name="sheen" value="0.3"/>
+               <float name="clearcoat" value="0"/>"#,
+        ),
+        &[],
+    );
+    let Bsdf::Blend { a, weight, .. } = &sc.materials[sc.triangles[0].material as usize].bsdf
+    else {
+        panic!("metallic 0.25 blends a metal in")
+    };
+    assert_eq!(*weight, Tex::Const(Rgb::splat(0.25)));
+    // specular 0.5 is F0 = 0.04: IOR 1.5.
+    assert!(matches!(**a, Bsdf::Plastic { eta, alpha, .. }
+        if (eta - 1.5).abs() < 1e-5 && (alpha - 0.25).abs() < 1e-6));
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("'sheen' is not supported"))
+    );
+    assert!(!sc.warnings.iter().any(|w| w.contains("clearcoat")));
+    for (name, params, needle) in [
+        (
+            "both-iors",
+            r#"<float name="eta" value="1.4"/><float name="specular" value="0.5"/>"#,
+            "not both",
+        ),
+        (
+            "spec-trans",
+            r#"<float name="spec_trans" value="1.5"/>"#,
+            "spec_trans",
+        ),
+        (
+            "roughness",
+            r#"<float name="roughness" value="-0.1"/>"#,
+            "roughness",
+        ),
+        ("eta", r#"<float name="eta" value="0"/>"#, "eta"),
+    ] {
+        let (msg, file) = load_err(name, &shape(params), &[]);
+        assert_err_at(&msg, &file, 4, needle);
+    }
+}

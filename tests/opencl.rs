@@ -7,7 +7,7 @@ use microrender::cl::layout::{ClLayout, host_layout};
 use microrender::cl::micro::{Mapping, MicroGatherCl};
 use microrender::cl::{ClDevice, ClError, DeviceChoice, DeviceInfo, program, select};
 use microrender::material::gpu::{GpuMaterial, gpu_materials};
-use microrender::material::{Bsdf, BsdfCtx, Material, Microfacet};
+use microrender::material::{Bsdf, BsdfCtx, Coating, Material, Microfacet};
 use microrender::math::{Frame, Rgb, Vec2, Vec3};
 use microrender::micro::hierarchy::{LeafShade, Node};
 use microrender::micro::points::PointParams;
@@ -237,7 +237,32 @@ fn plastic(alpha: f32, distribution: Microfacet, nonlinear: bool) -> Bsdf {
         alpha,
         nonlinear,
         distribution,
+        coating: Coating::Interface,
     }
+}
+
+/// glTF's dielectric: the albedo-scaled plastic.
+fn mix_plastic(alpha: f32) -> Bsdf {
+    with_coating(
+        plastic(alpha, Microfacet::Ggx, false),
+        Coating::AlbedoScaled,
+    )
+}
+
+/// Mitsuba's `principled` dielectric: Burley's diffuse beside the coat.
+fn disney_plastic(alpha: f32) -> Bsdf {
+    let roughness = alpha.sqrt();
+    with_coating(
+        plastic(alpha, Microfacet::Ggx, false),
+        Coating::Disney { roughness },
+    )
+}
+
+fn with_coating(mut b: Bsdf, c: Coating) -> Bsdf {
+    if let Bsdf::Plastic { coating, .. } = &mut b {
+        *coating = c;
+    }
+    b
 }
 
 fn dielectric(eta: f32, alpha: f32, distribution: Microfacet) -> Bsdf {
@@ -297,6 +322,16 @@ fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
         "rough plastic Beckmann / blend / smooth plastic",
         &[(16, Mapping::WorkItem, 1.0)],
     );
+    // glTF's and principled's plastics on the white and red surfaces.
+    scene.materials[0].bsdf = mix_plastic(0.2);
+    scene.materials[1].bsdf = disney_plastic(0.3);
+    let offs = differential(
+        &dev,
+        &scene,
+        "glTF plastic / principled plastic / smooth plastic",
+        &[(8, Mapping::WorkItem, 1.0)],
+    );
+    assert_eq!(offs, [0], "glTF and principled plastics: tasks above 1e-3");
 }
 
 #[test]
@@ -451,6 +486,8 @@ fn every_model() -> Vec<Material> {
             plastic(0.4, Microfacet::Beckmann, false),
             true,
         ),
+        material("plastic albedo-scaled (glTF)", mix_plastic(0.25), false),
+        material("plastic Disney (principled)", disney_plastic(0.3), false),
         material("glass ggx", dielectric(1.5, 0.3, Microfacet::Ggx), false),
         material(
             "glass beckmann",

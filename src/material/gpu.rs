@@ -12,7 +12,7 @@
 //! no recursion).
 
 use super::microfacet::Distribution;
-use super::{Bsdf, BsdfCtx, Material, Microfacet, fresnel, plastic};
+use super::{Bsdf, BsdfCtx, Coating, Material, Microfacet, fresnel, plastic};
 use crate::cl_layout;
 use crate::math::{Rgb, avg};
 use crate::texture::Tex;
@@ -55,6 +55,9 @@ param_slots! {
     PLASTIC_DISTRIBUTION = 5,
     PLASTIC_NONLINEAR = 6,
     PLASTIC_INT_REFLECTANCE = 7,
+    PLASTIC_COATING = 8,
+    PLASTIC_COAT_ALBEDO_AVERAGE = 9,
+    PLASTIC_DISNEY_ROUGHNESS = 10,
     DIELECTRIC_ETA = 0,
     DIELECTRIC_ALPHA = 1,
     DIELECTRIC_DISTRIBUTION = 2,
@@ -273,17 +276,33 @@ impl Bsdf {
                 alpha,
                 nonlinear,
                 distribution,
+                coating,
                 ..
             } => {
                 put3(&mut p, slot::PLASTIC_SPECULAR, *specular);
                 p[slot::PLASTIC_ETA] = eta;
                 p[slot::PLASTIC_DISTRIBUTION] = distribution_flag(distribution);
                 p[slot::PLASTIC_NONLINEAR] = nonlinear as u32 as f32;
+                // The coating model, as plastic.cl's PLASTIC_COATING_* numbers it.
+                p[slot::PLASTIC_COATING] = match coating {
+                    Coating::Interface => 0.0,
+                    Coating::AlbedoScaled => 1.0,
+                    Coating::Disney { roughness } => {
+                        p[slot::PLASTIC_DISNEY_ROUGHNESS] = roughness;
+                        2.0
+                    }
+                };
                 if alpha > 0.0 {
                     p[slot::PLASTIC_ALPHA] = Distribution::new(distribution, alpha).alpha;
                     let t = plastic::tables(distribution, alpha, eta);
                     p[slot::PLASTIC_INT_REFLECTANCE] = t.int_reflectance;
-                    table = t.ext_transmittance;
+                    p[slot::PLASTIC_COAT_ALBEDO_AVERAGE] = t.coat_albedo_average;
+                    // The albedo-scaled base reads the coat's albedo instead of t.
+                    table = if coating == Coating::AlbedoScaled {
+                        t.coat_albedo
+                    } else {
+                        t.ext_transmittance
+                    };
                 } else {
                     p[slot::PLASTIC_INT_REFLECTANCE] = fresnel::diffuse_reflectance(1.0 / eta);
                 }
@@ -451,6 +470,7 @@ mod tests {
             alpha: 0.25,
             nonlinear: true,
             distribution: Microfacet::Ggx,
+            coating: Coating::Interface,
         };
         let (p, _) = pl.leaf_block(MAT_PLASTIC);
         assert_eq!(v3(&p, slot::PLASTIC_SPECULAR), Rgb::new(0.11, 0.12, 0.13));

@@ -43,6 +43,19 @@ pub enum Microfacet {
     Beckmann,
 }
 
+/// How a plastic's coat and base share the light ([`plastic`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Coating {
+    /// Mitsuba's: the base under a dielectric interface, with its internal reflections.
+    Interface,
+    /// The metallic–roughness dielectric (glTF, `principled`): the base scaled by what the
+    /// coat lets through at both directions, so a white base loses nothing (always rough).
+    AlbedoScaled,
+    /// Mitsuba's `principled`: Burley's diffuse (with its retro-reflection at this roughness)
+    /// beside the coat, neither dimming the other (always rough).
+    Disney { roughness: f32 },
+}
+
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Bsdf {
     /// Lambertian reflection.
@@ -59,7 +72,8 @@ pub enum Bsdf {
     },
     /// Perfect mirror with a constant colour (YafaRay `mirror`, Mitsuba `conductor material=none`).
     Mirror { color: Rgb },
-    /// Diffuse base under a dielectric coating (Mitsuba `plastic`/`roughplastic`); `alpha = 0`: smooth.
+    /// Diffuse base under a dielectric coating (Mitsuba `plastic`/`roughplastic`, glTF's
+    /// dielectric); `alpha = 0`: smooth (only [`Coating::Interface`]).
     Plastic {
         diffuse: Tex,
         specular: Rgb,
@@ -67,6 +81,7 @@ pub enum Bsdf {
         alpha: f32,
         nonlinear: bool,
         distribution: Microfacet,
+        coating: Coating,
     },
     /// Glass: `eta` = interior / exterior IOR, `alpha = 0`: smooth.
     Dielectric {
@@ -189,11 +204,12 @@ impl Bsdf {
                 specular,
                 eta,
                 alpha,
+                coating,
                 ..
             } => bad_tex("diffuse reflectance", diffuse)
                 .or_else(|| bad_colour("specular reflectance", *specular))
                 .or_else(|| bad_number("IOR", *eta, true))
-                .or_else(|| bad_number("roughness alpha", *alpha, false)),
+                .or_else(|| bad_number("roughness alpha", *alpha, *coating != Coating::Interface)),
             Bsdf::Dielectric {
                 eta,
                 alpha,
@@ -406,6 +422,27 @@ impl Bsdf {
         avg(weight.eval(ctx.images, ctx.uv)).clamp(0.0, 1.0)
     }
 
+    /// Probability of sampling a rough plastic's coat from `wo`: Mitsuba's rule, with the
+    /// coat's reflectance seen from `wo` (`1 − t(θo)`; albedo-scaled: its weight times `E(θo)`).
+    fn coat_probability(
+        ssw: f32,
+        specular: Rgb,
+        eta: f32,
+        alpha: f32,
+        distribution: Microfacet,
+        coating: Coating,
+        wo: Vec3,
+    ) -> f32 {
+        let t = plastic::tables(distribution, alpha, eta);
+        let r = match coating {
+            Coating::Interface => 1.0 - t.transmittance(wo.z),
+            Coating::AlbedoScaled | Coating::Disney { .. } => {
+                avg(specular) * t.coat_albedo_at(wo.z)
+            }
+        };
+        plastic::prob_specular(ssw, r)
+    }
+
     /// Mitsuba's specular sampling weight, with the diffuse texture's value at the hit standing
     /// in for its mean (this only steers sampling; the estimate's expectation is unchanged).
     fn specular_sampling_weight(rho: Rgb, specular: Rgb) -> f32 {
@@ -447,6 +484,7 @@ impl Bsdf {
                 eta,
                 alpha,
                 distribution,
+                coating,
                 ..
             } => {
                 if wo.z <= 0.0 || wi.z <= 0.0 {
@@ -455,8 +493,15 @@ impl Bsdf {
                 let rho = diffuse.eval(ctx.images, ctx.uv);
                 let ssw = Self::specular_sampling_weight(rho, *specular);
                 if *alpha > 0.0 {
-                    let t = plastic::tables(*distribution, *alpha, *eta);
-                    let ps = plastic::prob_specular(ssw, 1.0 - t.transmittance(wo.z));
+                    let ps = Self::coat_probability(
+                        ssw,
+                        *specular,
+                        *eta,
+                        *alpha,
+                        *distribution,
+                        *coating,
+                        wo,
+                    );
                     let d = Self::distribution(*distribution, *alpha);
                     let h = (wo + wi).normalize();
                     ps * d.pdf_m(wo, h) / (4.0 * wi.dot(h)) + (1.0 - ps) * lambert::pdf(wo, wi)
@@ -567,6 +612,7 @@ impl Bsdf {
                 alpha,
                 nonlinear: _,
                 distribution,
+                coating,
             } => {
                 if wo.z <= 0.0 {
                     return None;
@@ -574,8 +620,15 @@ impl Bsdf {
                 let rho = diffuse.eval(ctx.images, ctx.uv);
                 let ssw = Self::specular_sampling_weight(rho, *specular);
                 if *alpha > 0.0 {
-                    let t = plastic::tables(*distribution, *alpha, *eta);
-                    let ps = plastic::prob_specular(ssw, 1.0 - t.transmittance(wo.z));
+                    let ps = Self::coat_probability(
+                        ssw,
+                        *specular,
+                        *eta,
+                        *alpha,
+                        *distribution,
+                        *coating,
+                        wo,
+                    );
                     let (wi, kind) = if u_lobe < ps {
                         let d = Self::distribution(*distribution, *alpha);
                         let h = d.sample_m(wo, u);
@@ -852,6 +905,7 @@ impl Bsdf {
                 alpha,
                 nonlinear,
                 distribution,
+                coating,
             } => {
                 let rough = *alpha > 0.0;
                 if rough && lobe == 0 {
@@ -859,7 +913,12 @@ impl Bsdf {
                     *specular * plastic::coating_eval(&d, *eta, wo, wi)
                 } else if lobe + 1 == self.lobe_count() {
                     let rho = diffuse.eval(ctx.images, ctx.uv);
-                    if rough {
+                    if *coating == Coating::AlbedoScaled {
+                        let t = plastic::tables(*distribution, *alpha, *eta);
+                        plastic::albedo_scaled_base_eval(t, rho, *specular, wo, wi)
+                    } else if let Coating::Disney { roughness } = *coating {
+                        plastic::disney_base_eval(rho, roughness, wo, wi)
+                    } else if rough {
                         let t = plastic::tables(*distribution, *alpha, *eta);
                         plastic::rough_diffuse_eval(t, rho, *eta, *nonlinear, wo, wi)
                     } else {

@@ -5,10 +5,16 @@
 // `albedo` is the base's reflectance ρ at the gather point.
 //
 // params: P_PLASTIC_* slots (material/gpu.rs, `param_slots!`): specular, eta, alpha (0: smooth),
-//         distribution, nonlinear, internal reflectance; table: t(cos θ) at cos θ = i / 63.
+//         distribution, nonlinear, internal reflectance, the coating model, the coat's mean
+//         albedo and the Disney base's roughness; table: t(cos θ) at cos θ = i / 63 (albedo-scaled: the coat's
+//         albedo E(cos θ) instead).
 
 #define PLASTIC_TABLE_RES 64
+// P_PLASTIC_COATING values (gpu.rs leaf_block): Mitsuba's interface, albedo-scaled, Disney.
+#define PLASTIC_COATING_ALBEDO_SCALED 1.0f
+#define PLASTIC_COATING_DISNEY 2.0f
 
+// The table at cos θ = x: t, or the coat's albedo E for an albedo-scaled plastic.
 static inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
     x = clamp(x, 0.0f, 1.0f) * (float)(PLASTIC_TABLE_RES - 1);
     uint i = min((uint)x, (uint)(PLASTIC_TABLE_RES - 2));
@@ -43,6 +49,29 @@ static inline float plastic_coating_eval(Distribution d, float eta, float3 wo, f
     return f * distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
 }
 
+// The albedo-scaled base (glTF, principled): ρ/π · a(θo) a(θi) / ā · cos θi with
+// a(θ) = 1 − s·E(θ), the table holding the coat's albedo E (plastic.rs albedo_scaled_base_eval).
+static inline float3 plastic_albedo_scaled_base_eval(__global const GpuMaterial* m, float3 rho, float3 specular,
+                                              float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
+    float3 one = (float3)(1.0f);
+    float3 ao = one - specular * plastic_transmittance(m, wo.z);
+    float3 ai = one - specular * plastic_transmittance(m, wi.z);
+    float3 mean = one - specular * m->params[P_PLASTIC_COAT_ALBEDO_AVERAGE];
+    return rho * ao * ai / mean * (M_1_PI_F * wi.z);
+}
+
+// Burley's diffuse as Mitsuba's principled has it (plastic.rs disney_base_eval).
+static inline float3 plastic_disney_base_eval(float3 rho, float roughness, float3 wo, float3 wi) {
+    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
+    float mo = clamp(1.0f - wo.z, 0.0f, 1.0f), mi = clamp(1.0f - wi.z, 0.0f, 1.0f);
+    float fo = mo * mo * mo * mo * mo, fi = mi * mi * mi * mi * mi;
+    float cos_d = dot(wo, normalize(wo + wi));
+    float rr = 2.0f * roughness * cos_d * cos_d;
+    float f = (1.0f - 0.5f * fi) * (1.0f - 0.5f * fo) + rr * (fo + fi + fo * fi * (rr - 1.0f));
+    return rho * (f * M_1_PI_F * wi.z);
+}
+
 // ---- the plastic material (Bsdf::lobe_* for Plastic): rough: lobe 0 coating, lobe 1 base;
 // smooth: lobe 0 base ----
 
@@ -57,6 +86,10 @@ static inline float3 plastic_lobe_eval(__global const GpuMaterial* m, float3 rho
     float eta = m->params[P_PLASTIC_ETA];
     if (plastic_is_coating(m, lobe))
         return mat_param3(m, P_PLASTIC_SPECULAR) * plastic_coating_eval(plastic_distribution(m), eta, wo, wi);
+    if (plastic_is_base(m, lobe) && m->params[P_PLASTIC_COATING] == PLASTIC_COATING_ALBEDO_SCALED)
+        return plastic_albedo_scaled_base_eval(m, rho, mat_param3(m, P_PLASTIC_SPECULAR), wo, wi);
+    if (plastic_is_base(m, lobe) && m->params[P_PLASTIC_COATING] == PLASTIC_COATING_DISNEY)
+        return plastic_disney_base_eval(rho, m->params[P_PLASTIC_DISNEY_ROUGHNESS], wo, wi);
     if (plastic_is_base(m, lobe)) {
         int nonlinear = m->params[P_PLASTIC_NONLINEAR] != 0.0f;
         return plastic_rough(m) ? plastic_rough_diffuse_eval(m, rho, eta, nonlinear, wo, wi)

@@ -6,6 +6,16 @@
 //! with the Fresnel factors replaced by the rough interface's transmittance `t(θ)` and `Fdr` by
 //! its internal reflectance — both precomputed per (distribution, α, η) exactly as Mitsuba
 //! does (64-entry table over cos θ, Gauss–Legendre over the visible normals).
+//!
+//! [`Coating::AlbedoScaled`](super::Coating) is the metallic–roughness model's dielectric
+//! (glTF, Mitsuba's `principled`) instead: the same rough coat, and the base scaled at both
+//! directions by one minus what the coat reflects (Kelemen and Szirmay-Kalos's albedo scaling,
+//! as Blender's Principled BSDF layers its dielectric). No internal reflection dims the base: a
+//! white one reflects all the light, where a white Mitsuba plastic at η = 1.5, α = 0.25 reflects
+//! 74 % of it. glTF's own sample BRDF (`fresnel_mix` at the half vector) reflects more than
+//! comes in at grazing angles (1.03 at 85°, α = 0.05), so it is not used.
+//! [`Coating::Disney`](super::Coating) is Mitsuba's `principled` exactly: Burley's diffuse
+//! beside the same coat, added, not layered.
 
 use super::Microfacet;
 use super::fresnel;
@@ -22,32 +32,60 @@ pub struct CoatingTables {
     pub ext_transmittance: [f32; TABLE_RES],
     /// Hemispherical-average internal reflectance of the coating (the rough `Fdr_int`).
     pub int_reflectance: f32,
+    /// `E(μ)`: the coat's directional albedo from outside at `cos θ = μ` (what it reflects).
+    pub coat_albedo: [f32; TABLE_RES],
+    /// `2 ∫ E(μ) μ dμ` of the interpolated table: the coat's albedo under diffuse light.
+    pub coat_albedo_average: f32,
 }
 
 impl CoatingTables {
     fn compute(kind: Microfacet, alpha: f32, eta: f32) -> Self {
         let d = Distribution::new(kind, alpha);
         let mut ext = [0.0f32; TABLE_RES];
+        let mut coat = [0.0f32; TABLE_RES];
         let mut int_sum = 0.0f64;
-        for (i, e) in ext.iter_mut().enumerate() {
+        for i in 0..TABLE_RES {
             let mu = (i as f32 / (TABLE_RES - 1) as f32).max(1e-6);
             let wi = Vec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
-            *e = microfacet::eval_transmittance(&d, wi, eta);
+            ext[i] = microfacet::eval_transmittance(&d, wi, eta);
+            coat[i] = microfacet::eval_reflectance(&d, wi, eta);
             int_sum += (microfacet::eval_reflectance(&d, wi, 1.0 / eta) * mu) as f64;
         }
+        // Exact for the piecewise-linear table: ∫ over [x0, x1] of the line through (x0, t0)
+        // and (x1, t1) times μ is Δ·(t0·(2x0 + x1) + t1·(x0 + 2x1)) / 6.
+        let dx = 1.0 / (TABLE_RES - 1) as f64;
+        let coat_albedo_average = 2.0
+            * (0..TABLE_RES - 1)
+                .map(|i| {
+                    let (x0, x1) = (i as f64 * dx, (i + 1) as f64 * dx);
+                    let (e0, e1) = (coat[i] as f64, coat[i + 1] as f64);
+                    dx * (e0 * (2.0 * x0 + x1) + e1 * (x0 + 2.0 * x1)) / 6.0
+                })
+                .sum::<f64>();
         CoatingTables {
             ext_transmittance: ext,
             int_reflectance: (2.0 * int_sum / TABLE_RES as f64) as f32,
+            coat_albedo: coat,
+            coat_albedo_average: coat_albedo_average as f32,
         }
     }
 
     /// Linear interpolation in the table at `cos θ = x` (Mitsuba's `lerp_gather`).
     pub fn transmittance(&self, x: f32) -> f32 {
-        let x = x.clamp(0.0, 1.0) * (TABLE_RES - 1) as f32;
-        let i = (x as usize).min(TABLE_RES - 2);
-        let w1 = x - i as f32;
-        (1.0 - w1) * self.ext_transmittance[i] + w1 * self.ext_transmittance[i + 1]
+        lerp_table(&self.ext_transmittance, x)
     }
+
+    /// The coat's directional albedo `E` at `cos θ = x`, interpolated the same way.
+    pub fn coat_albedo_at(&self, x: f32) -> f32 {
+        lerp_table(&self.coat_albedo, x)
+    }
+}
+
+fn lerp_table(table: &[f32; TABLE_RES], x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0) * (TABLE_RES - 1) as f32;
+    let i = (x as usize).min(TABLE_RES - 2);
+    let w1 = x - i as f32;
+    (1.0 - w1) * table[i] + w1 * table[i + 1]
 }
 
 type Key = (u8, u32, u32);
@@ -135,4 +173,42 @@ pub fn prob_specular(ssw: f32, r: f32) -> f32 {
     let ps = r * ssw;
     let pd = (1.0 - r) * (1.0 - ssw);
     if ps + pd > 0.0 { ps / (ps + pd) } else { 0.5 }
+}
+
+/// The albedo-scaled base lobe `ρ/π · a(θo) a(θi) / ā · cos θi`, where `a(θ) = 1 − s·E(θ)` is
+/// one minus what the coat (weight `s`) reflects from direction θ and `ā` its cosine-weighted
+/// hemispherical mean: the base's albedo seen from θo is then `ρ·a(θo)`, the coat takes the rest.
+pub fn albedo_scaled_base_eval(
+    t: &CoatingTables,
+    rho: Rgb,
+    specular: Rgb,
+    wo: Vec3,
+    wi: Vec3,
+) -> Rgb {
+    if wo.z <= 0.0 || wi.z <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let a = |e: f32| Rgb::ONE - specular * e;
+    rho * a(t.coat_albedo_at(wo.z)) * a(t.coat_albedo_at(wi.z)) / a(t.coat_albedo_average)
+        * (INV_PI * wi.z)
+}
+
+/// Burley's diffuse lobe as Mitsuba's `principled` has it: `ρ/π · ((1 − F_i/2)(1 − F_o/2) +
+/// R_r (F_o + F_i + F_o F_i (R_r − 1))) · cos θi`, with `F = (1 − cos θ)⁵` and the
+/// retro-reflection `R_r = 2 · roughness · (wo·h)²`. Not energy-conserving (white reflects up to
+/// about 1.1), as there.
+pub fn disney_base_eval(rho: Rgb, roughness: f32, wo: Vec3, wi: Vec3) -> Rgb {
+    if wo.z <= 0.0 || wi.z <= 0.0 {
+        return Rgb::ZERO;
+    }
+    let weight = |c: f32| {
+        let m = (1.0 - c).clamp(0.0, 1.0);
+        let m2 = m * m;
+        m2 * m2 * m
+    };
+    let (fo, fi) = (weight(wo.z), weight(wi.z));
+    let cos_d = wo.dot((wo + wi).normalize());
+    let rr = 2.0 * roughness * cos_d * cos_d;
+    let f = (1.0 - 0.5 * fi) * (1.0 - 0.5 * fo) + rr * (fo + fi + fo * fi * (rr - 1.0));
+    rho * (f * INV_PI * wi.z)
 }

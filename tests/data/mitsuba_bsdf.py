@@ -45,6 +45,12 @@ def to_mitsuba(p):
         if p["alpha"] > 0:
             d.update(alpha=p["alpha"], distribution=p["distribution"])
         return d
+    if k == "principled":
+        d = {"type": "principled", "base_color": rgb(p["base_color"]), "roughness": p["roughness"]}
+        for key in ("metallic", "spec_trans", "eta", "specular"):
+            if key in p:
+                d[key] = p[key]
+        return d
     if k == "thindielectric":
         return {"type": "thindielectric", "int_ior": p["eta"], "ext_ior": 1.0,
                 "specular_reflectance": rgb(p["reflect"]), "specular_transmittance": rgb(p["transmit"])}
@@ -86,7 +92,18 @@ CASES = [
     {"kind": "dielectric", "eta": 1.5, "alpha": 0.25, "reflect": [1, 1, 1], "transmit": [1, 1, 1],
      "distribution": "beckmann"},
     {"kind": "thindielectric", "eta": 1.5, "reflect": [1, 1, 1], "transmit": [1, 1, 1]},
+    # Principled without metal: its dielectric lobes are ours exactly (metal: see pbr.rs).
+    {"kind": "principled", "base_color": [0.8, 0.5, 0.2], "roughness": 0.4},
+    {"kind": "principled", "base_color": [0.3, 0.6, 0.9], "roughness": 0.8, "specular": 0.3},
+    {"kind": "principled", "base_color": [0.9, 0.9, 0.9], "roughness": 0.15, "eta": 1.33},
+    {"kind": "principled", "base_color": [0.7, 0.8, 0.9], "roughness": 0.3, "spec_trans": 0.6,
+     "eta": 1.45},
+    {"kind": "principled", "base_color": [0.9, 0.7, 0.5], "roughness": 0.5, "spec_trans": 1.0},
 ]
+
+
+def transmits(p):
+    return p["kind"] in ("dielectric", "thindielectric") or p.get("spec_trans", 0) > 0
 
 
 def main():
@@ -98,7 +115,7 @@ def main():
         pairs = []
         for _ in range(40):
             wo, wi = sphere(rng), sphere(rng)
-            if p["kind"] not in ("dielectric", "thindielectric"):
+            if not transmits(p):
                 wo[2], wi[2] = abs(wo[2]), abs(wi[2])
             elif rng.random() < 0.5:
                 wi[2] = math.copysign(wi[2], wo[2])
@@ -118,7 +135,7 @@ def main():
         samples = []
         for _ in range(12):
             wo = sphere(rng)
-            if p["kind"] not in ("dielectric", "thindielectric"):
+            if not transmits(p):
                 wo[2] = abs(wo[2])
             si = mi.SurfaceInteraction3f()
             si.p = [0, 0, 0]

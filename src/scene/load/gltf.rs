@@ -11,12 +11,10 @@
 //!   `outerConeAngle`.
 //! - Emission: `emissiveFactor × KHR_materials_emissive_strength` (× the mean of the emissive
 //!   texture, when there is one) is the radiance of area lights, as written (no photometric unit).
-//! - Metallic–roughness: a diffuse base under a GGX dielectric coat (`Plastic`, IOR from
-//!   KHR_materials_ior, default 1.5, α = roughness²), blended by `metallic` with a GGX conductor of
-//!   η = 1, k = 2·√(F0/(1 − F0)) per channel, whose normal-incidence reflectance is F0 = base colour.
-//!   KHR_materials_specular with `specularFactor = 0` drops the coat (pure Lambert).
-//!   KHR_materials_transmission: a rough dielectric (α = roughness²) tinted by the base colour,
-//!   blended by the transmission factor.
+//! - Metallic–roughness: [`super::pbr`] (IOR from KHR_materials_ior, default 1.5; α =
+//!   roughness²; the coat's weight from KHR_materials_specular's `specularFactor`, 0 leaving
+//!   pure Lambert; KHR_materials_transmission's factor as the glass's share, tinted by the base
+//!   colour).
 //! - Opaque materials are two-sided whatever `doubleSided` says (a path tracer has no back-face
 //!   culling to emulate; back faces of single-sided meshes would otherwise render black).
 //! - Missing normals are replaced by flat face normals, as the specification requires.
@@ -25,11 +23,12 @@
 
 use super::LoadOptions;
 use super::animation::{Interpolation, Pose, Track};
+use super::pbr::MetallicRoughness;
 use super::reuse::LoadCache;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
+use crate::material::{Coating, Material, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::TangentMesh;
@@ -437,57 +436,18 @@ impl Ctx<'_> {
                 place("extensions.KHR_materials_ior.ior")
             )));
         }
-        let eta = ior.max(1.0001);
-        let ggx = Microfacet::Ggx;
         let coat = unit(
             "extensions.KHR_materials_specular.specularFactor",
             m.specular().map_or(1.0, |s| s.specular_factor()),
         )?;
-        let dielectric_base = if coat == 0.0 {
-            Bsdf::Diffuse { reflectance: base }
-        } else {
-            Bsdf::Plastic {
-                diffuse: base,
-                specular: Rgb::splat(coat),
-                eta,
-                alpha,
-                nonlinear: false,
-                distribution: ggx,
-            }
-        };
-        let metal = || {
-            let f0 = base_mean.clamp(Rgb::ZERO, Rgb::splat(0.999));
-            let k = (f0 / (Rgb::ONE - f0)).map(f32::sqrt) * 2.0;
-            Bsdf::Conductor {
-                eta: Rgb::ONE,
-                k,
-                specular: Rgb::ONE,
-                alpha,
-                distribution: ggx,
-            }
-        };
-        let mut bsdf = match metal_weight {
-            Some(weight) => Bsdf::Blend {
-                a: Box::new(dielectric_base),
-                b: Box::new(metal()),
-                weight,
-            },
-            None if metallic >= 1.0 => metal(),
-            None if metallic <= 0.0 => dielectric_base,
-            None => Bsdf::Blend {
-                a: Box::new(dielectric_base),
-                b: Box::new(metal()),
-                weight: Tex::Const(Rgb::splat(metallic)),
-            },
-        };
         if pbr.base_color_texture().is_some() && metallic > 0.0 {
             self.warn(format!(
                 "material '{name}': a textured metal uses the texture's mean colour"
             ));
         }
-        let mut transmissive = false;
+        let mut transmission = 0.0;
         if let Some(t) = m.transmission() {
-            let tf = unit(
+            transmission = unit(
                 "extensions.KHR_materials_transmission.transmissionFactor",
                 t.transmission_factor(),
             )?;
@@ -496,27 +456,23 @@ impl Ctx<'_> {
                     "material '{name}': the transmission texture is ignored"
                 ));
             }
-            if tf > 0.0 {
-                transmissive = true;
-                let glass = Bsdf::Dielectric {
-                    eta,
-                    alpha: if rough > 0.0 { alpha } else { 0.0 },
-                    reflect: Rgb::ONE,
-                    transmit: base_mean,
-                    distribution: ggx,
-                };
-                bsdf = if tf >= 1.0 && metallic <= 0.0 {
-                    glass
-                } else {
-                    // Transmission replaces the dielectric base only (metals stay opaque).
-                    Bsdf::Blend {
-                        a: Box::new(bsdf),
-                        b: Box::new(glass),
-                        weight: Tex::Const(Rgb::splat(tf * (1.0 - metallic))),
-                    }
-                };
-            }
         }
+        // Transmission replaces the dielectric part only: metals stay opaque.
+        let transmissive = transmission > 0.0 && (metallic < 1.0 || metal_weight.is_some());
+        let bsdf = MetallicRoughness {
+            base,
+            base_mean,
+            metallic,
+            metal_weight,
+            alpha,
+            smooth_glass: rough == 0.0,
+            eta: ior,
+            specular: coat,
+            coating: Coating::AlbedoScaled,
+            transmission,
+            transmit_tint: base_mean,
+        }
+        .bsdf();
         // BLEND: alpha is coverage, rendered as stochastic opacity. MASK: opaque where alpha
         // reaches `alphaCutoff` (default 0.5), absent elsewhere, as foliage cards expect.
         let opacity = match m.alpha_mode() {

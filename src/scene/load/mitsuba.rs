@@ -20,11 +20,12 @@
 
 use super::LoadOptions;
 use super::obj::{MeshData, compute_vertex_normals, frame_camera};
+use super::pbr::MetallicRoughness;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::{EnvMap, Light};
-use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
-use crate::math::{Mat3, Mat4, PI, Rgb, Vec2, Vec3, luminance};
+use crate::material::{Bsdf, Coating, Material, Microfacet, NormalDetail};
+use crate::math::{Mat3, Mat4, PI, Rgb, Vec2, Vec3, avg, luminance};
 use crate::scene::{Filter, Scene};
 use crate::texture::{ColorSpace, Image, Tex};
 use roxmltree::{Document, Node, NodeId};
@@ -1152,6 +1153,113 @@ impl State {
     }
 
     /// A `rough…` plugin's roughness and distribution; smooth ones get (0, Beckmann).
+    /// Mitsuba 3's `principled` as the metallic–roughness model ([`super::pbr`]): base colour,
+    /// roughness, metallic, `spec_trans` (the glass's share) and the IOR (`eta`, or `specular`
+    /// as F0 = 0.08·specular): Mitsuba's own lobes ([`Coating::Disney`]) for the dielectric
+    /// and the glass; the metal's Fresnel is a conductor's of F0 = base colour, not Schlick's.
+    /// Sheen, clearcoat, anisotropy, `spec_tint` and `flatness` are not modelled (a warning
+    /// where set).
+    fn principled(&mut self, d: &Doc, n: Node, p: &Props) -> Result<Bsdf> {
+        let base = self.get_tex(d, p, "base_color", Rgb::splat(0.5))?;
+        let base_mean = base.mean(&self.scene.images);
+        let unit = |me: &mut Self, name: &str, default: f32| -> Result<f32> {
+            let v = me.get_f32(d, p, name, default)?;
+            if !(0.0..=1.0).contains(&v) {
+                let at = p.get(name).map_or(n, |x| p.node(d, x));
+                return Err(d.err(at, format!("principled '{name}' {v} must lie in [0, 1]")));
+            }
+            Ok(v)
+        };
+        let roughness = unit(self, "roughness", 0.5)?;
+        let spec_trans = unit(self, "spec_trans", 0.0)?;
+        // A textured metalness is the blend weight itself.
+        let (metallic, metal_weight) = match p.get("metallic").map(|x| &x.val) {
+            Some(PVal::Object(_) | PVal::Ref(_)) => {
+                let t = self.get_tex(d, p, "metallic", Rgb::ZERO)?;
+                (avg(t.mean(&self.scene.images)), Some(t))
+            }
+            _ => (unit(self, "metallic", 0.0)?, None),
+        };
+        if let Some(Tex::Image { .. }) = metal_weight {
+            d.warn(
+                self,
+                n,
+                "a textured metal uses the base colour's mean as its colour",
+            );
+        }
+        let eta = match (p.get("eta"), p.get("specular")) {
+            (Some(x), Some(_)) => {
+                return Err(d.err(
+                    p.node(d, x),
+                    "principled takes 'eta' or 'specular', not both",
+                ));
+            }
+            (Some(x), None) => {
+                let eta = self.get_f32(d, p, "eta", 1.5)?;
+                if !(eta > 0.0) {
+                    return Err(d.err(
+                        p.node(d, x),
+                        format!("principled 'eta' {eta} must be positive"),
+                    ));
+                }
+                eta
+            }
+            (None, specular) => {
+                let s = self.get_f32(d, p, "specular", 0.5)?;
+                if !(0.0..12.5).contains(&s) {
+                    let at = specular.map_or(n, |x| p.node(d, x));
+                    return Err(d.err(
+                        at,
+                        format!(
+                            "principled 'specular' {s} must lie in [0, 12.5) (F0 = 0.08·specular)"
+                        ),
+                    ));
+                }
+                2.0 / (1.0 - (0.08 * s).sqrt()) - 1.0
+            }
+        };
+        for name in [
+            "anisotropic",
+            "spec_tint",
+            "sheen",
+            "sheen_tint",
+            "flatness",
+            "clearcoat",
+            "clearcoat_gloss",
+        ] {
+            if p.has(name) && self.get_f32(d, p, name, 0.0)? != 0.0 {
+                let at = p.get(name).map_or(n, |x| p.node(d, x));
+                d.warn(
+                    self,
+                    at,
+                    format!("principled '{name}' is not supported; ignored"),
+                );
+            }
+        }
+        for rate in [
+            "main_specular_sampling_rate",
+            "clearcoat_sampling_rate",
+            "diffuse_reflectance_sampling_rate",
+        ] {
+            let _ = p.get(rate);
+        }
+        Ok(MetallicRoughness {
+            base,
+            base_mean,
+            metallic,
+            metal_weight,
+            alpha: (roughness * roughness).max(1e-3),
+            smooth_glass: roughness == 0.0,
+            eta,
+            specular: if eta == 1.0 { 0.0 } else { 1.0 },
+            coating: Coating::Disney { roughness },
+            transmission: spec_trans,
+            // Each of the glass's two faces tints by √base (Mitsuba's spec_trans lobe).
+            transmit_tint: base_mean.map(f32::sqrt),
+        }
+        .bsdf())
+    }
+
     fn roughness(
         &mut self,
         d: &Doc,
@@ -1311,8 +1419,10 @@ impl State {
                     alpha,
                     nonlinear: self.get_bool(d, &p, "nonlinear", false)?,
                     distribution,
+                    coating: Coating::Interface,
                 })
             }
+            "principled" => plain(self.principled(d, n, &p)?),
             "dielectric" | "roughdielectric" | "thindielectric" => {
                 let int = self.ior(d, &p, "int_ior", 1.5046)?;
                 let ext = self.ior(d, &p, "ext_ior", 1.000277)?;
@@ -1498,6 +1608,7 @@ impl State {
                             alpha,
                             nonlinear: false,
                             distribution,
+                            coating: Coating::Interface,
                         },
                         ..base
                     });

@@ -4,6 +4,7 @@ pub mod animation;
 pub mod gltf;
 pub mod mitsuba;
 pub mod obj;
+pub mod pbr;
 pub mod ply;
 pub mod reuse;
 pub mod yafaray;

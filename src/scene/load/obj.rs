@@ -8,7 +8,7 @@ use super::LoadOptions;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Bsdf, Material, Microfacet, NormalDetail};
+use crate::material::{Bsdf, Coating, Material, Microfacet, NormalDetail};
 use crate::math::{Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::mikktspace;
@@ -864,6 +864,7 @@ fn convert_mtl(
                 alpha: alpha_from_ns(m.shininess.unwrap_or(0.0)),
                 nonlinear: false,
                 distribution: Microfacet::Beckmann,
+                coating: Coating::AlbedoScaled,
             }
         } else {
             Bsdf::Diffuse {

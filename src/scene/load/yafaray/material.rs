@@ -9,7 +9,7 @@
 use super::params::{Lookup, ParamMap};
 use super::{Builder, MAX_DEPTH};
 use crate::error::Result;
-use crate::material::{Bsdf, Material, Microfacet};
+use crate::material::{Bsdf, Coating, Material, Microfacet};
 use crate::math::{Rgb, Vec3};
 use crate::texture::{ColorSpace, Image, Tex};
 
@@ -561,6 +561,7 @@ impl Builder<'_> {
                     alpha: alpha_from_exponent(exponent),
                     nonlinear: false,
                     distribution: ggx,
+                    coating: Coating::Interface,
                 };
                 MatParts {
                     bsdf,

@@ -1,0 +1,96 @@
+//! The metallic–roughness surface (glTF's core material, Mitsuba 3's `principled`) in our
+//! closed set of BSDFs, mixed as glTF's specification mixes its parts:
+//! `mix(mix(dielectric, glass, transmission), metal, metallic)`.
+//! - dielectric: the base colour under a GGX coat of IOR `eta` (α = roughness²): albedo-scaled
+//!   for glTF ([`Coating::AlbedoScaled`]: a white base loses no light), Burley's diffuse beside
+//!   the coat for `principled` ([`Coating::Disney`]), or bare Lambert without a coat;
+//! - metal: a GGX conductor of η = 1, k = 2·√(F0/(1 − F0)) per channel, whose normal-incidence
+//!   reflectance F0 is the base colour. The specifications' metal takes Schlick's curve from F0
+//!   instead; this one rises sooner where F0 is low (F0 = 0.3: 0.38 at 60° against 0.32). A real
+//!   IOR of the same F0 follows Schlick's at low F0 but dips at grazing angles where F0 is high
+//!   (F0 = 0.9: 0.64 at 85° against 0.96), which darkened a gold sphere more;
+//! - glass: a rough dielectric of the same IOR and roughness (smooth at roughness 0).
+
+use crate::material::{Bsdf, Coating, Microfacet};
+use crate::math::Rgb;
+use crate::texture::Tex;
+
+pub struct MetallicRoughness {
+    pub base: Tex,
+    /// The base colour's mean: the metal's F0 and the glass's tint are constants.
+    pub base_mean: Rgb,
+    /// The metal's weight: constant, or a texture's (`metal_weight`) where it varies.
+    pub metallic: f32,
+    pub metal_weight: Option<Tex>,
+    /// GGX α of every part, at least 10⁻³.
+    pub alpha: f32,
+    /// The glass is smooth (the file's roughness is 0).
+    pub smooth_glass: bool,
+    /// Interior / exterior IOR of the coat and the glass.
+    pub eta: f32,
+    /// The coat's weight (glTF `specularFactor`; 0: bare Lambert), and how it shares the light
+    /// with the base.
+    pub specular: f32,
+    pub coating: Coating,
+    /// The glass's share of the non-metal part, and its tint.
+    pub transmission: f32,
+    pub transmit_tint: Rgb,
+}
+
+impl MetallicRoughness {
+    pub fn bsdf(&self) -> Bsdf {
+        let eta = self.eta.max(1.0001);
+        let dielectric = if self.specular == 0.0 {
+            Bsdf::Diffuse {
+                reflectance: self.base,
+            }
+        } else {
+            Bsdf::Plastic {
+                diffuse: self.base,
+                specular: Rgb::splat(self.specular),
+                eta,
+                alpha: self.alpha,
+                nonlinear: false,
+                distribution: Microfacet::Ggx,
+                coating: self.coating,
+            }
+        };
+        let glass = || Bsdf::Dielectric {
+            eta,
+            alpha: if self.smooth_glass { 0.0 } else { self.alpha },
+            reflect: Rgb::ONE,
+            transmit: self.transmit_tint,
+            distribution: Microfacet::Ggx,
+        };
+        let non_metal = match self.transmission {
+            t if t >= 1.0 => glass(),
+            t if t > 0.0 => Bsdf::Blend {
+                a: Box::new(dielectric),
+                b: Box::new(glass()),
+                weight: Tex::Const(Rgb::splat(t)),
+            },
+            _ => dielectric,
+        };
+        let metal = || {
+            let f0 = self.base_mean.clamp(Rgb::ZERO, Rgb::splat(0.999));
+            Bsdf::Conductor {
+                eta: Rgb::ONE,
+                k: (f0 / (Rgb::ONE - f0)).map(f32::sqrt) * 2.0,
+                specular: Rgb::ONE,
+                alpha: self.alpha,
+                distribution: Microfacet::Ggx,
+            }
+        };
+        let mix = |weight: Tex, non_metal: Bsdf| Bsdf::Blend {
+            a: Box::new(non_metal),
+            b: Box::new(metal()),
+            weight,
+        };
+        match &self.metal_weight {
+            Some(weight) => mix(*weight, non_metal),
+            None if self.metallic >= 1.0 => metal(),
+            None if self.metallic <= 0.0 => non_metal,
+            None => mix(Tex::Const(Rgb::splat(self.metallic)), non_metal),
+        }
+    }
+}
