@@ -207,9 +207,11 @@ fn test01_render_resembles_yafaray() {
         "test01 vs YafaRay: relMSE {:.4}, mean ratio {:.3}",
         m.relmse, m.mean_ratio
     );
-    assert!(m.relmse < 0.1, "relMSE {}", m.relmse);
+    // Measured (seeded, 16 spp): relMSE 0.0097, mean ratio 1.011. The bounds leave room for the
+    // 16-spp noise of another sampler or seed (relMSE), and catch a few % of lost or added light.
+    assert!(m.relmse < 0.03, "relMSE {}", m.relmse);
     assert!(
-        (m.mean_ratio - 1.0).abs() < 0.15,
+        (m.mean_ratio - 1.0).abs() < 0.04,
         "mean ratio {}",
         m.mean_ratio
     );
