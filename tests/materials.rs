@@ -644,7 +644,7 @@ fn reciprocity_of_reflection() {
             }
             let fab = m.eval(&ctx, a, b) / b.z.abs();
             let fba = m.eval(&ctx, b, a) / a.z.abs();
-            let tol = 2e-3 * fab.max_element().max(fba.max_element()) + 1e-6;
+            let tol = 2e-3 * fab.abs().max_element().max(fba.abs().max_element()) + 1e-6;
             // The plastic's table interpolation is symmetric; the specular sampling weight is
             // not part of eval.
             assert!(
@@ -793,6 +793,78 @@ fn diffuse_reflectance_values() {
     let fdr = microrender::material::fresnel::diffuse_reflectance(1.0 / 1.5);
     let ex = 0.5 / (1.0 - fdr) * (1.0 - f0) * (1.0 - f0) / 2.25;
     assert!((p.diffuse_reflectance(&ctx).x - ex).abs() < 1e-5);
+}
+
+/// Oren–Nayar with σ = 0 is Lambert; with any σ, ρ it is never negative (the full model's C2
+/// term is not, at grazing opposite directions: the code clamps it).
+#[test]
+fn oren_nayar_limits() {
+    use microrender::material::oren_nayar;
+    let ctx = ctx();
+    let mut rng = Pcg32::new(5, 9);
+    let rho = Rgb::new(0.2, 0.5, 0.9);
+    let lambert = mat(Bsdf::Diffuse {
+        reflectance: Tex::Const(rho),
+    });
+    for _ in 0..20_000 {
+        let wo = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+        let wi = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+        let (on, l) = (
+            oren_nayar::eval(rho, 0.0, wo, wi),
+            lambert.eval(&ctx, wo, wi),
+        );
+        assert!(
+            (on - l).abs().max_element() <= 1e-6,
+            "{wo} {wi}: {on} vs {l}"
+        );
+    }
+    // The model's negative region is small (both θ ≳ 75°, Δφ near 180°, σ ≳ 0.7, low ρ): 200k
+    // uniform pairs hit it over a thousand times for each σ ≥ 1 (and 5 times at σ 0.7).
+    let rho = Rgb::new(0.01, 0.1, 0.3);
+    for sigma in [0.1f32, 0.3, 0.7, 1.0, 1.5, 3.0] {
+        for _ in 0..200_000 {
+            let wo = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+            let wi = microrender::sampling::square_to_uniform_hemisphere(rng.next_2d());
+            let f = oren_nayar::eval(rho, sigma, wo, wi);
+            assert!(f.min_element() >= 0.0, "σ {sigma}, {wo} {wi}: {f}");
+        }
+    }
+}
+
+/// Oren–Nayar against the full model of Oren & Nayar, "Generalization of Lambert's Reflectance
+/// Model" (SIGGRAPH 1994), which `oren_nayar.rs` implements (as Mitsuba's `roughdiffuse`), with
+/// α = max(θi, θo), β = min(θi, θo), c = cos(φi − φo), s = σ²:
+///   f·cos θi = ρ/π·cos θi·[C1 + c·C2·tan β + (1 − |c|)·C3·tan((α + β)/2)]
+///            + 0.17·ρ²/π·cos θi·s/(s + 0.13)·[1 − c·(2β/π)²],
+///   C1 = 1 − 0.5·s/(s + 0.33),  C3 = 0.125·s/(s + 0.09)·(4αβ/π²)²,
+///   C2 = 0.45·s/(s + 0.09)·sin α  (c ≥ 0),  0.45·s/(s + 0.09)·(sin α − (2β/π)³)  (c < 0),
+/// clamped at 0. Expected values computed in f64 Python from the angles (tan((α+β)/2) directly,
+/// not the code's sine form); 1e-4 relative leaves room for the f32 evaluation (c4 = 0.12 for 0.17
+/// moves the first case by 1.4%).
+#[test]
+fn oren_nayar_matches_the_published_model() {
+    use microrender::material::oren_nayar;
+    // (ρ, σ, θo, φo, θi, φi in degrees, expected f·cos θi)
+    let cases: [(f32, f32, f32, f32, f32, f32, f32); 7] = [
+        (0.8, 0.3, 30.0, 0.0, 60.0, 0.0, 0.1343028),
+        (0.8, 1.0, 45.0, 0.0, 20.0, 180.0, 0.1545231),
+        // c = 0: C3 in full, no C2.
+        (0.5, 0.5, 70.0, 0.0, 40.0, 90.0, 0.1043742),
+        (0.8, 1.0, 10.0, 0.0, 80.0, 135.0, 0.0307399),
+        // Seen from the normal: β = 0, C1 and C4 only.
+        (0.6, 0.7, 0.0, 0.0, 50.0, 0.0, 0.0959804),
+        (0.8, 0.5, 60.0, 30.0, 60.0, 210.0, 0.0747656),
+        // The model gives −0.0013235 here: clamped.
+        (0.3, 1.5, 89.0, 0.0, 80.0, 180.0, 0.0),
+    ];
+    for (rho, sigma, to, po, ti, pi, expect) in cases {
+        let f = oren_nayar::eval(Rgb::splat(rho), sigma, dir(to, po), dir(ti, pi));
+        assert!(
+            (f.x - expect).abs() <= 1e-4 * expect && f.x == f.z,
+            "ρ {rho} σ {sigma} ({to}, {po}) → ({ti}, {pi}): {} vs {expect}",
+            f.x
+        );
+    }
 }
 
 // ---------- agreement with Mitsuba 3 ----------

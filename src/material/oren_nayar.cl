@@ -30,7 +30,8 @@ static inline float3 oren_nayar_eval(float3 rho, float sigma, float3 wo, float3 
     float tan_half = (sin_a + sin_b) / (sqrt(fmax(1.0f - sin_a * sin_a, 0.0f)) + sqrt(fmax(1.0f - sin_b * sin_b, 0.0f)));
     float3 single = rho * (c1 + cos_dphi * c2 * tan_b + (1.0f - fabs(cos_dphi)) * c3 * tan_half);
     float3 dbl = rho * rho * (c4 * (1.0f - cos_dphi * tmp3 * tmp3));
-    return (single + dbl) * (M_1_PI_F * wi.z);
+    // Clamped at zero as in the Rust twin (the C2 term overshoots at grazing, opposite angles).
+    return fmax((single + dbl) * (M_1_PI_F * wi.z), (float3)(0.0f));
 }
 
 static inline int oren_nayar_lobe_sample(__global const GpuMaterial* m, float3 albedo, uint lobe, float3 wo, float2 u,

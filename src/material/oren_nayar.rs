@@ -1,6 +1,6 @@
 //! Oren–Nayar rough diffuse reflection: the full model (single scattering with the C1..C3 terms
 //! plus the two-bounce interreflection term C4), as Mitsuba's `roughdiffuse` evaluates it by
-//! default. Sampled by the cosine lobe, like Lambert.
+//! default, clamped at zero. Sampled by the cosine lobe, like Lambert.
 
 use crate::math::{INV_PI, Rgb, Vec3};
 
@@ -49,5 +49,9 @@ pub fn eval(rho: Rgb, sigma: f32, wo: Vec3, wi: Vec3) -> Rgb {
         / ((1.0 - sin_a * sin_a).max(0.0).sqrt() + (1.0 - sin_b * sin_b).max(0.0).sqrt());
     let single = rho * (c1 + cos_dphi * c2 * tan_b + (1.0 - cos_dphi.abs()) * c3 * tan_half);
     let double = rho * rho * (c4 * (1.0 - cos_dphi * tmp3 * tmp3));
-    (single + double) * (INV_PI * wi.z)
+    // The model's C2 term overshoots where both directions graze on opposite sides (σ ≳ 0.7 at
+    // low ρ; f·cos down to −2.5e−3 at σ 3, ρ 0.3): a reflectance cannot be negative, nor a
+    // photon's flux.
+    // Mitsuba does not clamp; only where it would subtract light do the two differ.
+    ((single + double) * (INV_PI * wi.z)).max(Rgb::ZERO)
 }
