@@ -148,32 +148,65 @@ pub fn list_devices() -> ClResult<Vec<DeviceInfo>> {
     Ok(out)
 }
 
-/// The devices a choice selects: `Gpu` = every GPU; `OpenClCpu` = the first CPU device; `Auto` =
-/// the GPUs, else the first CPU device; an explicit `index` picks exactly that device.
+/// The devices a choice selects, from [`list_devices`]: see [`choose`].
 pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<DeviceInfo>> {
     let all = list_devices()?;
+    let kinds: Vec<_> = all
+        .iter()
+        .map(|d| {
+            let kind = if d.is_gpu {
+                DeviceKind::Gpu
+            } else {
+                DeviceKind::Cpu
+            };
+            (kind, d.name.as_str())
+        })
+        .collect();
+    Ok(choose(&kinds, choice, index)?
+        .into_iter()
+        .map(|i| all[i].clone())
+        .collect())
+}
+
+/// What [`choose`] goes by: a GPU, or any other device (CPU, accelerator).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceKind {
+    Gpu,
+    Cpu,
+}
+
+/// Positions in `devices` (kind and name of each, in `--list-devices` order) that a choice
+/// selects: `Gpu` = every GPU; `OpenClCpu` = the first CPU device; `Auto` = the GPUs, else the
+/// first CPU device; `All` = every device; an explicit `index` picks exactly that device. None
+/// is an error (for `Auto`, the caller's cue to gather in pure Rust). Kept apart from the device
+/// query so the order can be tested without the devices.
+pub fn choose(
+    devices: &[(DeviceKind, &str)],
+    choice: DeviceChoice,
+    index: Option<usize>,
+) -> ClResult<Vec<usize>> {
     if let Some(i) = index {
-        let d = all
-            .into_iter()
-            .nth(i)
+        let &(kind, name) = devices
+            .get(i)
             .ok_or_else(|| ClError::NoDevice(format!("--cl-device {i}: no such device")))?;
+        let is_gpu = kind == DeviceKind::Gpu;
         // A device of the other kind than `--device` names: the two flags contradict.
         let wrong = match choice {
-            DeviceChoice::Gpu => !d.is_gpu,
-            DeviceChoice::OpenClCpu => d.is_gpu,
+            DeviceChoice::Gpu => !is_gpu,
+            DeviceChoice::OpenClCpu => is_gpu,
             _ => false,
         };
         if wrong {
             return Err(ClError::NoDevice(format!(
-                "--cl-device {i} is {} ({}), not what --device {choice} asks for",
-                d.name,
-                if d.is_gpu { "a GPU" } else { "a CPU device" }
+                "--cl-device {i} is {name} ({}), not what --device {choice} asks for",
+                if is_gpu { "a GPU" } else { "a CPU device" }
             )));
         }
-        return Ok(vec![d]);
+        return Ok(vec![i]);
     }
-    let gpus: Vec<_> = all.iter().filter(|d| d.is_gpu).cloned().collect();
-    let cpu: Vec<_> = all.iter().filter(|d| !d.is_gpu).take(1).cloned().collect();
+    let of = |k: DeviceKind| (0..devices.len()).filter(move |&i| devices[i].0 == k);
+    let gpus: Vec<_> = of(DeviceKind::Gpu).collect();
+    let cpu: Vec<_> = of(DeviceKind::Cpu).take(1).collect();
     let pick = match choice {
         DeviceChoice::Gpu => gpus,
         DeviceChoice::OpenClCpu => cpu,
@@ -184,7 +217,7 @@ pub fn select(choice: DeviceChoice, index: Option<usize>) -> ClResult<Vec<Device
                 gpus
             }
         }
-        DeviceChoice::All => all.clone(),
+        DeviceChoice::All => (0..devices.len()).collect(),
         DeviceChoice::Cpu => vec![],
     };
     if pick.is_empty() {
@@ -234,5 +267,77 @@ pub fn describe_devices() -> String {
             }
             s
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DeviceKind::{Cpu, Gpu};
+    use super::*;
+
+    /// The positions chosen, or the error's text.
+    fn pick(
+        devices: &[(DeviceKind, &str)],
+        choice: DeviceChoice,
+        index: Option<usize>,
+    ) -> Result<Vec<usize>, String> {
+        choose(devices, choice, index).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn device_choice_order() {
+        let mixed = [(Cpu, "pocl"), (Gpu, "gpu0"), (Gpu, "gpu1"), (Cpu, "cpu2")];
+        // Auto prefers every GPU to the CPU device listed first.
+        assert_eq!(pick(&mixed, DeviceChoice::Auto, None), Ok(vec![1, 2]));
+        assert_eq!(pick(&mixed, DeviceChoice::Gpu, None), Ok(vec![1, 2]));
+        // The first CPU device only.
+        assert_eq!(pick(&mixed, DeviceChoice::OpenClCpu, None), Ok(vec![0]));
+        assert_eq!(pick(&mixed, DeviceChoice::All, None), Ok(vec![0, 1, 2, 3]));
+        // Without a GPU, Auto takes the first CPU device.
+        let cpus = [(Cpu, "pocl"), (Cpu, "other")];
+        assert_eq!(pick(&cpus, DeviceChoice::Auto, None), Ok(vec![0]));
+        assert_eq!(pick(&cpus[..1], DeviceChoice::Auto, None), Ok(vec![0]));
+        assert_eq!(pick(&cpus, DeviceChoice::All, None), Ok(vec![0, 1]));
+        let none = "no OpenCL device fits: --device";
+        assert_eq!(
+            pick(&cpus, DeviceChoice::Gpu, None),
+            Err(format!("{none} gpu"))
+        );
+        // Without any device, Auto is an error too: the gather runs in pure Rust.
+        for c in [
+            DeviceChoice::Auto,
+            DeviceChoice::OpenClCpu,
+            DeviceChoice::All,
+        ] {
+            assert_eq!(pick(&[], c, None), Err(format!("{none} {c}")));
+        }
+        // `--device cpu` asks for no OpenCL device.
+        assert_eq!(
+            pick(&mixed, DeviceChoice::Cpu, None),
+            Err(format!("{none} cpu"))
+        );
+    }
+
+    #[test]
+    fn an_explicit_index_picks_one_device_of_the_kind_asked_for() {
+        let mixed = [(Cpu, "pocl"), (Gpu, "gpu0")];
+        for c in [DeviceChoice::Auto, DeviceChoice::All] {
+            assert_eq!(pick(&mixed, c, Some(0)), Ok(vec![0]));
+            assert_eq!(pick(&mixed, c, Some(1)), Ok(vec![1]));
+        }
+        assert_eq!(pick(&mixed, DeviceChoice::Gpu, Some(1)), Ok(vec![1]));
+        assert_eq!(pick(&mixed, DeviceChoice::OpenClCpu, Some(0)), Ok(vec![0]));
+        assert_eq!(
+            pick(&mixed, DeviceChoice::Gpu, Some(0)),
+            Err("no OpenCL device fits: --cl-device 0 is pocl (a CPU device), not what --device gpu asks for".into())
+        );
+        assert_eq!(
+            pick(&mixed, DeviceChoice::OpenClCpu, Some(1)),
+            Err("no OpenCL device fits: --cl-device 1 is gpu0 (a GPU), not what --device opencl-cpu asks for".into())
+        );
+        assert_eq!(
+            pick(&mixed, DeviceChoice::Auto, Some(2)),
+            Err("no OpenCL device fits: --cl-device 2: no such device".into())
+        );
     }
 }
