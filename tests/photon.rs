@@ -763,10 +763,19 @@ fn maps_and_image_bits(scene: &Scene, s: &PhotonSettings, n: usize) -> (PhotonMa
         })
 }
 
-/// Maps and image are bit-identical with 1 and 2 threads.
+/// Maps (caustic map included) and image are bit-identical with 1 and 2 threads.
 #[test]
 fn deterministic_across_thread_counts() {
-    let scene = small_cornell(24, 2);
+    let mut scene = small_cornell(24, 2);
+    // The tall block (the only triangles with a corner at 330 mm) in mirror: without a specular
+    // surface the caustic pass stores nothing, and its order would go untested.
+    let mirror = scene.materials.len() as u32;
+    scene.materials.push(scene_mirror());
+    for t in 0..scene.triangles.len() as u32 {
+        if scene.tri_vertices(t).iter().any(|v| v.y == 330.0) {
+            scene.triangles[t as usize].material = mirror;
+        }
+    }
     let s = settings(
         &scene,
         &[
@@ -778,6 +787,8 @@ fn deterministic_across_thread_counts() {
     );
     let (m1, i1) = maps_and_image_bits(&scene, &s, 1);
     let (m2, i2) = maps_and_image_bits(&scene, &s, 2);
+    assert!(!m1.caustic.is_empty(), "no caustic photons");
+    assert_eq!(m1.caustic.photons, m2.caustic.photons);
     assert_eq!(m1.diffuse.photons, m2.diffuse.photons);
     assert_eq!(m1.radiance.points, m2.radiance.points);
     assert_eq!(i1, i2);
