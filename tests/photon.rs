@@ -374,6 +374,93 @@ fn density_estimate_matches_point_light_profile() {
     }
 }
 
+/// A spot light at height h over the plane, pointing down, cut off at 30° with its fall-off from
+/// 20° (linear in angle, Mitsuba's): `E(r) = I·f(θ)·h / (h² + r²)^{3/2}` with `tan θ = r/h`.
+/// Next-event estimation (deterministic for a delta light) matches it to 1e-4 along a radius
+/// across the fall-off band, and is 0 beyond the cut-off; the photon map's density estimate
+/// matches it within 2% (0.9% measured; 16 points on each circle; the k = 100 footprint, ~0.02,
+/// is small against the band, 0.43 wide); every photon lands, and together they carry
+/// `∫ I·f dω = 2πI·[1 − (sin θc − sin θf)/(θc − θf)]` within 1e-3 (5e-6 measured).
+#[test]
+fn spot_light_profile_matches_next_event_and_photon_density() {
+    let mut scene = plane_scene();
+    let (h, i0, rho) = (2.0f32, 10.0f32, 0.5f32);
+    let (cut, fall) = (30f32.to_radians(), 20f32.to_radians());
+    scene.lights.push(Light::Spot {
+        pos: Vec3::new(0.0, h, 0.0),
+        dir: -Vec3::Y,
+        intensity: Rgb::splat(i0),
+        cos_cutoff: cut.cos(),
+        cos_falloff: fall.cos(),
+    });
+    let profile = |r: f32| {
+        let theta = (r / h).atan();
+        let f = ((cut - theta) / (cut - fall)).clamp(0.0, 1.0);
+        i0 * f * h / (h * h + r * r).powf(1.5)
+    };
+    let n = 400_000;
+    let s = settings(
+        &scene,
+        &[
+            ("diffuse_photons", &n.to_string()),
+            ("bounces", "0"),
+            ("diffuse_radius", "0.5"),
+            ("diffuse_search", "100"),
+            ("final_gather", "false"),
+        ],
+    );
+    let maps = build_maps(&scene, &s, 5);
+    assert_eq!(maps.diffuse.len(), n, "every photon must land");
+    let total = maps.diffuse.total_flux().x as f64;
+    let (c, f) = (cut as f64, fall as f64);
+    let power = 2.0 * std::f64::consts::PI * i0 as f64 * (1.0 - (c.sin() - f.sin()) / (c - f));
+    eprintln!("spot: stored flux {total:.5}, ∫ I·f dω {power:.5}");
+    assert!(
+        (total / power - 1.0).abs() < 1e-3,
+        "stored {total}, emitted {power}"
+    );
+    let accel = Accel::build(&scene);
+    let sc = SceneContext::new(&scene, &accel);
+    let shadows = Shadows {
+        transparent: false,
+        depth: 4,
+    };
+    // r = 0.728 is the fall-off's start (20°), 1.155 the cut-off (30°).
+    for r in [0.0f32, 0.4, 0.65, 0.8, 0.9, 1.0, 1.1, 1.3] {
+        let expect = profile(r);
+        let (mut e, mut worst_nee) = (0.0, 0.0f32);
+        for a in 0..16 {
+            let phi = a as f32 * PI / 8.0 + 0.3;
+            let p = Vec3::new(r * phi.cos(), 0.0, r * phi.sin());
+            e += maps.diffuse_irradiance(p, Vec3::Y).x / 16.0;
+            let ray = Ray::new(p + Vec3::Y * 0.5, -Vec3::Y);
+            let hit = accel.intersect(&ray).expect("the plane");
+            let it = Interaction::new(&scene, &ray, SurfaceHit::new(&scene, &ray, &hit));
+            // Lambert: L = ρ/π · E.
+            let l = nee(&sc, &it, &mut Pcg32::new(a, 1), false, &shadows).x * PI / rho;
+            worst_nee = worst_nee.max((l - expect).abs());
+        }
+        eprintln!(
+            "spot at r = {r}: density {e:.5}, analytic {expect:.5}, NEE off by {worst_nee:.2e}"
+        );
+        assert!(
+            worst_nee <= 1e-4 * expect,
+            "r = {r}: NEE off by {worst_nee}, expected {expect}"
+        );
+        if r < 1.155 {
+            assert!(
+                (e / expect - 1.0).abs() < 0.02,
+                "r = {r}: E = {e}, expected {expect}"
+            );
+        }
+    }
+    // Farther than the search radius (0.5) outside the cut-off (r 1.155), no photon.
+    assert_eq!(
+        maps.diffuse_irradiance(Vec3::new(2.0, 0.0, 0.0), Vec3::Y),
+        Rgb::ZERO
+    );
+}
+
 /// A closed box (inward-facing, albedo ρ) with a point light inside: every photon hits, so the
 /// first-hit flux is the light's power exactly; with `B` bounces and Russian roulette on the
 /// albedo, the total stored is `Φ·Σ_{k≤B} ρ^k` (statistically, within 1%).
