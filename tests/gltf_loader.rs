@@ -1821,3 +1821,31 @@ fn vertex_attributes_of_the_wrong_type_are_errors_naming_the_accessor() {
     );
     assert!((mapped_normal(&sc, 0.3, 0.6) - tilt).length() < 0.01);
 }
+
+/// Blender's own glTF export of Principled BSDF spheres (dielectric and metal, roughness 0.3–0.8)
+/// on a plane, path-traced, against Cycles' render of the same Blender scene
+/// (`tests/data/blender/make.py`: Blender 5.0.1, 2048 spp, white world of radiance 1, which is the
+/// light our loader gives a file without one). Measured at 128 spp: relMSE 0.0027, mean ratio
+/// 1.0017; two Cycles renders differ by 0.00017. The Mitsuba plastic that glTF dielectrics were
+/// before read relMSE 0.095, mean 0.82 (the rough white sphere 0.56 of Cycles', the floor 0.61).
+#[test]
+fn blender_principled_spheres_match_cycles() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/blender");
+    let mut sc = load(&dir.join("spheres.glb"), &LoadOptions::default()).unwrap();
+    sc.film.width = 160;
+    sc.film.height = 64;
+    let img = render_img(&sc, 128, 1);
+    let (rw, rh, reference) = microrender::film::read_image(&dir.join("cycles.exr")).unwrap();
+    assert_eq!((rw, rh), (160, 64));
+    let m = compare::metrics(&reference, &img);
+    eprintln!(
+        "glTF spheres against Cycles: relMSE {:.5}, mean ratio {:.4}",
+        m.relmse, m.mean_ratio
+    );
+    assert!(m.relmse < 0.006, "relMSE {}", m.relmse);
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.01,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+}
