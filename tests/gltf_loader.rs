@@ -7,7 +7,7 @@ use microrender::camera::{FovAxis, Projection};
 use microrender::integrator::SceneContext;
 use microrender::integrator::path::{PathSettings, radiance};
 use microrender::light::Light;
-use microrender::material::Bsdf;
+use microrender::material::{Bsdf, Coating};
 use microrender::math::{Rgb, Vec2, Vec3};
 use microrender::scene::load::{LoadOptions, gltf as gl, load};
 use microrender::scene::{Scene, cornell};
@@ -379,19 +379,20 @@ fn metallic_roughness_uvs_and_punctual_lights_convert_as_documented() {
     // UV v flipped: (0, 0.25) → (0, 0.75).
     assert!(sc.uvs.iter().any(|uv| (uv.y - 0.75).abs() < 1e-6));
     assert!(sc.uvs.iter().any(|uv| (uv.y - 1.0).abs() < 1e-6));
-    // Plastic (α = 0.5²) blended with a conductor whose F0 is the base colour, by metallic.
+    // The albedo-scaled plastic (α = 0.5²) blended by metallic with a Schlick conductor whose
+    // F0 is the base colour.
     match &sc.materials[0].bsdf {
         Bsdf::Blend { a, b, weight } => {
             assert_eq!(*weight, Tex::Const(Rgb::splat(0.25)));
             assert!(
-                matches!(**a, Bsdf::Plastic { alpha, eta, .. } if (alpha - 0.25).abs() < 1e-6 && eta == 1.5)
+                matches!(**a, Bsdf::Plastic { alpha, eta, coating: Coating::AlbedoScaled, .. } if (alpha - 0.25).abs() < 1e-6 && eta == 1.5)
             );
             match **b {
-                Bsdf::Conductor { eta, k, alpha, .. } => {
+                Bsdf::Conductor {
+                    alpha, schlick_f0, ..
+                } => {
                     assert!((alpha - 0.25).abs() < 1e-6);
-                    let f0 = ((eta - Rgb::ONE) * (eta - Rgb::ONE) + k * k)
-                        / ((eta + Rgb::ONE) * (eta + Rgb::ONE) + k * k);
-                    assert!((f0 - Rgb::new(0.8, 0.4, 0.2)).length() < 1e-4, "{f0}");
+                    assert_eq!(schlick_f0, Some(Rgb::new(0.8, 0.4, 0.2)));
                 }
                 ref o => panic!("{o:?}"),
             }

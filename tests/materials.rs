@@ -40,6 +40,7 @@ fn conductor(alpha: f32, d: Microfacet) -> Bsdf {
         specular: Rgb::ONE,
         alpha,
         distribution: d,
+        schlick_f0: None,
     }
 }
 
@@ -540,6 +541,7 @@ fn energy_bounds() {
                 specular: Rgb::ONE,
                 alpha: a,
                 distribution: Microfacet::Ggx,
+                schlick_f0: None,
             }),
         ));
     }
@@ -746,6 +748,7 @@ fn delta_materials() {
         specular: Rgb::ONE,
         alpha: 0.0,
         distribution: Microfacet::Ggx,
+        schlick_f0: None,
     });
     let s = none.sample(&ctx, wo, 0.5, Vec2::splat(0.5)).unwrap();
     assert!(s.delta && s.kind == LobeKind::Specular);
@@ -957,6 +960,7 @@ fn mitsuba_case(p: &serde_json::Value) -> Bsdf {
             specular: v3(&p["specular"]),
             alpha: f("alpha"),
             distribution: dist(),
+            schlick_f0: None,
         },
         "plastic" => Bsdf::Plastic {
             diffuse: Tex::Const(v3(&p["rho"])),

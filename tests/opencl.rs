@@ -226,6 +226,7 @@ fn conductor(alpha: f32, distribution: Microfacet) -> Bsdf {
         specular: Rgb::new(1.0, 0.9, 0.8),
         alpha,
         distribution,
+        schlick_f0: None,
     }
 }
 
@@ -487,6 +488,18 @@ fn every_model() -> Vec<Material> {
             true,
         ),
         material("plastic albedo-scaled (glTF)", mix_plastic(0.25), false),
+        material(
+            "conductor Schlick (glTF metal)",
+            Bsdf::Conductor {
+                eta: Rgb::ONE,
+                k: Rgb::ZERO,
+                specular: Rgb::ONE,
+                alpha: 0.3,
+                distribution: Microfacet::Ggx,
+                schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+            },
+            false,
+        ),
         material("plastic Disney (principled)", disney_plastic(0.3), false),
         material("glass ggx", dielectric(1.5, 0.3, Microfacet::Ggx), false),
         material(

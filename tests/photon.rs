@@ -419,6 +419,12 @@ fn spot_light_profile_matches_next_event_and_photon_density() {
         (total / power - 1.0).abs() < 1e-3,
         "stored {total}, emitted {power}"
     );
+    // The power that picks lights for photons is the same integral (it was 2.4 % high).
+    let picked = scene.lights[0].power(&scene) as f64;
+    assert!(
+        (picked / power - 1.0).abs() < 1e-4,
+        "Light::power {picked}, emitted {power}"
+    );
     let accel = Accel::build(&scene);
     let sc = SceneContext::new(&scene, &accel);
     let shadows = Shadows {
@@ -1089,6 +1095,7 @@ fn micro_gather_keeps_light_by_way_of_metal() {
                 specular: Rgb::ONE,
                 alpha: 0.3,
                 distribution: Microfacet::Ggx,
+                schlick_f0: None,
             },
         ),
         (

@@ -357,7 +357,19 @@ impl Light {
                 cos_cutoff,
                 cos_falloff,
                 ..
-            } => avg(*intensity) * 2.0 * PI * (1.0 - 0.5 * (cos_cutoff + cos_falloff)),
+            } => {
+                // ∫ falloff dω for the linear-in-angle band: 2π(1 − (sin θc − sin θf)/(θc − θf)),
+                // 2π(1 − cos θc) without a band.
+                let (a_cut, a_fall) =
+                    (cos_cutoff.acos(), cos_falloff.acos().min(cos_cutoff.acos()));
+                let band = a_cut - a_fall;
+                let solid = if band > 1e-4 {
+                    1.0 - (a_cut.sin() - a_fall.sin()) / band
+                } else {
+                    1.0 - cos_cutoff
+                };
+                avg(*intensity) * 2.0 * PI * solid
+            }
             Light::Directional { irradiance, .. } => avg(*irradiance) * PI * r * r,
             Light::Constant { radiance } => avg(*radiance) * 4.0 * PI * PI * r * r,
             Light::Env(e) => avg(e.image.mean()) * e.scale * 4.0 * PI * PI * r * r,

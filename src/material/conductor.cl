@@ -1,14 +1,24 @@
 // OpenCL twin of material/conductor.rs: the rough conductor's one lobe (front side only),
 // sampled by the microfacet reflection lobe of dielectric.cl.
 //
-// params: P_CONDUCTOR_* slots (material/gpu.rs, `param_slots!`): eta, k, specular, alpha, distribution.
+// params: P_CONDUCTOR_* slots (material/gpu.rs, `param_slots!`): eta, k, specular, alpha,
+//         distribution, Schlick (then the eta slots hold F0).
 
-static inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, float3 specular, float3 wo, float3 wi) {
+// conductor.rs fresnel: Schlick's from F0 = eta, or the complex-IOR one.
+static inline float3 conductor_fresnel(float c, float3 eta, float3 k, int schlick) {
+    if (!schlick) return fresnel_conductor(c, eta, k);
+    float m = clamp(1.0f - c, 0.0f, 1.0f);
+    float m2 = m * m;
+    return eta + ((float3)(1.0f) - eta) * (m2 * m2 * m);
+}
+
+static inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, int schlick, float3 specular,
+                                          float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
     float3 h = normalize(wo + wi);
     float dg = distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
     if (dg <= 0.0f) return (float3)(0.0f);
-    return specular * fresnel_conductor(dot(wo, h), eta, k) * dg;
+    return specular * conductor_fresnel(dot(wo, h), eta, k, schlick) * dg;
 }
 
 static inline Distribution conductor_distribution(__global const GpuMaterial* m) {
@@ -22,7 +32,8 @@ static inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 al
     float3 w;
     float p;
     if (!dielectric_reflect_lobe_sample(d, wo, u, &w, &p)) return 0;
-    float3 f = conductor_rough_eval(d, mat_param3(m, P_CONDUCTOR_ETA), mat_param3(m, P_CONDUCTOR_K), mat_param3(m, P_CONDUCTOR_SPECULAR), wo, w);
+    float3 f = conductor_rough_eval(d, mat_param3(m, P_CONDUCTOR_ETA), mat_param3(m, P_CONDUCTOR_K),
+                                    m->params[P_CONDUCTOR_SCHLICK] != 0.0f, mat_param3(m, P_CONDUCTOR_SPECULAR), wo, w);
     float3 wt = f / p;
     if (!(finite3(wt) && finite3(w))) return 0;
     *wi = w;

@@ -1,17 +1,41 @@
-//! Conductors (Mitsuba 3 `conductor` / `roughconductor`): complex-IOR Fresnel, times a
-//! `specular` scale. Smooth: a delta mirror reflection; rough: a microfacet reflection lobe.
+//! Conductors (Mitsuba 3 `conductor` / `roughconductor`): complex-IOR Fresnel, or Schlick's
+//! from a normal-incidence reflectance F0 (the metallic–roughness metal of glTF and Mitsuba's
+//! `principled`), times a `specular` scale. Smooth: a delta mirror reflection; rough: a
+//! microfacet reflection lobe.
 
 use super::fresnel;
 use super::microfacet::Distribution;
 use crate::math::{Rgb, Vec3};
 
+/// The conductor's Fresnel reflectance at `cos θ = c`: Schlick's `F0 + (1 − F0)(1 − c)⁵` where
+/// `schlick_f0` is given, else the complex-IOR one of `eta + i k`.
+#[inline]
+pub fn fresnel(c: f32, eta: Rgb, k: Rgb, schlick_f0: Option<Rgb>) -> Rgb {
+    match schlick_f0 {
+        Some(f0) => {
+            let m = (1.0 - c).clamp(0.0, 1.0);
+            let m2 = m * m;
+            f0 + (Rgb::ONE - f0) * (m2 * m2 * m)
+        }
+        None => fresnel::conductor(c, eta, k),
+    }
+}
+
 /// Smooth conductor: throughput of the mirror reflection of `wo`.
-pub fn smooth_weight(eta: Rgb, k: Rgb, specular: Rgb, wo: Vec3) -> Rgb {
-    specular * fresnel::conductor(wo.z, eta, k)
+pub fn smooth_weight(eta: Rgb, k: Rgb, schlick_f0: Option<Rgb>, specular: Rgb, wo: Vec3) -> Rgb {
+    specular * fresnel(wo.z, eta, k, schlick_f0)
 }
 
 /// Rough conductor `f · cos θi = F(wo·h) D G / (4 cos θo) · specular` (front side only).
-pub fn rough_eval(d: &Distribution, eta: Rgb, k: Rgb, specular: Rgb, wo: Vec3, wi: Vec3) -> Rgb {
+pub fn rough_eval(
+    d: &Distribution,
+    eta: Rgb,
+    k: Rgb,
+    schlick_f0: Option<Rgb>,
+    specular: Rgb,
+    wo: Vec3,
+    wi: Vec3,
+) -> Rgb {
     if wo.z <= 0.0 || wi.z <= 0.0 {
         return Rgb::ZERO;
     }
@@ -20,5 +44,5 @@ pub fn rough_eval(d: &Distribution, eta: Rgb, k: Rgb, specular: Rgb, wo: Vec3, w
     if dg <= 0.0 {
         return Rgb::ZERO;
     }
-    specular * fresnel::conductor(wo.dot(h), eta, k) * dg
+    specular * fresnel(wo.dot(h), eta, k, schlick_f0) * dg
 }

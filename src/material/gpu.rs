@@ -26,7 +26,7 @@ pub const MAT_DIELECTRIC: u32 = 5;
 pub const MAT_BLEND: u32 = 6;
 pub const MAT_DELTA: u32 = 7;
 
-/// Scalars of [`GpuMaterial::params`] (the rough conductor needs 11).
+/// Scalars of [`GpuMaterial::params`] (the rough conductor needs 12).
 pub const GPU_PARAMS: usize = 12;
 
 /// Declares the slots of `GpuMaterial::params` per model, once: Rust packs by these constants
@@ -49,6 +49,7 @@ param_slots! {
     CONDUCTOR_SPECULAR = 6,
     CONDUCTOR_ALPHA = 9,
     CONDUCTOR_DISTRIBUTION = 10,
+    CONDUCTOR_SCHLICK = 11,
     PLASTIC_SPECULAR = 0,
     PLASTIC_ETA = 3,
     PLASTIC_ALPHA = 4,
@@ -261,12 +262,15 @@ impl Bsdf {
                 specular,
                 alpha,
                 distribution,
+                schlick_f0,
             } if tag == MAT_CONDUCTOR => {
-                put3(&mut p, slot::CONDUCTOR_ETA, eta);
+                // A Schlick metal: its F0 in the eta slots, and the flag.
+                put3(&mut p, slot::CONDUCTOR_ETA, schlick_f0.unwrap_or(eta));
                 put3(&mut p, slot::CONDUCTOR_K, k);
                 put3(&mut p, slot::CONDUCTOR_SPECULAR, specular);
                 p[slot::CONDUCTOR_ALPHA] = Distribution::new(distribution, alpha).alpha;
                 p[slot::CONDUCTOR_DISTRIBUTION] = distribution_flag(distribution);
+                p[slot::CONDUCTOR_SCHLICK] = schlick_f0.is_some() as u32 as f32;
             }
             // Alpha 0: smooth. The internal reflectance is Fdr_int (rough: the coating's); the
             // table holds t(cos θ).
@@ -437,6 +441,7 @@ mod tests {
             specular: Rgb::new(0.7, 0.8, 0.9),
             alpha: 0.3,
             distribution: Microfacet::Ggx,
+            schlick_f0: None,
         };
         let (p, _) = c.leaf_block(MAT_CONDUCTOR);
         let v3 = |p: &[f32; GPU_PARAMS], s: usize| Rgb::new(p[s], p[s + 1], p[s + 2]);

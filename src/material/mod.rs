@@ -62,13 +62,15 @@ pub enum Bsdf {
     Diffuse { reflectance: Tex },
     /// Oren–Nayar rough diffuse; `sigma` is the facet slope standard deviation in radians.
     OrenNayar { reflectance: Tex, sigma: f32 },
-    /// Metal: complex IOR `eta + i k` (relative to the exterior), `alpha = 0` for a smooth mirror.
+    /// Metal: complex IOR `eta + i k` (relative to the exterior), or Schlick's Fresnel from
+    /// `schlick_f0` where given (then `eta`, `k` are unused); `alpha = 0` for a smooth mirror.
     Conductor {
         eta: Rgb,
         k: Rgb,
         specular: Rgb,
         alpha: f32,
         distribution: Microfacet,
+        schlick_f0: Option<Rgb>,
     },
     /// Perfect mirror with a constant colour (YafaRay `mirror`, Mitsuba `conductor material=none`).
     Mirror { color: Rgb },
@@ -193,9 +195,11 @@ impl Bsdf {
                 k,
                 specular,
                 alpha,
+                schlick_f0,
                 ..
             } => bad_colour("eta", *eta)
                 .or_else(|| bad_colour("k", *k))
+                .or_else(|| schlick_f0.and_then(|f0| bad_colour("F0", f0)))
                 .or_else(|| bad_colour("specular reflectance", *specular))
                 .or_else(|| bad_number("roughness alpha", *alpha, false)),
             Bsdf::Mirror { color } => bad_colour("mirror colour", *color),
@@ -584,6 +588,7 @@ impl Bsdf {
                 specular,
                 alpha,
                 distribution,
+                schlick_f0,
             } => {
                 if wo.z <= 0.0 {
                     return None;
@@ -599,7 +604,7 @@ impl Bsdf {
                 } else {
                     Some(mirror::delta_reflection(
                         wo,
-                        conductor::smooth_weight(eta, k, specular, wo),
+                        conductor::smooth_weight(eta, k, schlick_f0, specular, wo),
                         1.0,
                     ))
                 }
@@ -890,10 +895,12 @@ impl Bsdf {
                 specular,
                 alpha,
                 distribution,
+                schlick_f0,
             } if alpha > 0.0 && lobe == 0 => conductor::rough_eval(
                 &Self::distribution(distribution, alpha),
                 eta,
                 k,
+                schlick_f0,
                 specular,
                 wo,
                 wi,

@@ -92,13 +92,17 @@ CASES = [
     {"kind": "dielectric", "eta": 1.5, "alpha": 0.25, "reflect": [1, 1, 1], "transmit": [1, 1, 1],
      "distribution": "beckmann"},
     {"kind": "thindielectric", "eta": 1.5, "reflect": [1, 1, 1], "transmit": [1, 1, 1]},
-    # Principled without metal: its dielectric lobes are ours exactly (metal: see pbr.rs).
+    # Principled: Mitsuba's own lobes (src/scene/load/pbr.rs), metals included.
     {"kind": "principled", "base_color": [0.8, 0.5, 0.2], "roughness": 0.4},
     {"kind": "principled", "base_color": [0.3, 0.6, 0.9], "roughness": 0.8, "specular": 0.3},
     {"kind": "principled", "base_color": [0.9, 0.9, 0.9], "roughness": 0.15, "eta": 1.33},
     {"kind": "principled", "base_color": [0.7, 0.8, 0.9], "roughness": 0.3, "spec_trans": 0.6,
      "eta": 1.45},
     {"kind": "principled", "base_color": [0.9, 0.7, 0.5], "roughness": 0.5, "spec_trans": 1.0},
+    {"kind": "principled", "base_color": [0.9, 0.6, 0.3], "roughness": 0.3, "metallic": 1.0},
+    {"kind": "principled", "base_color": [0.3, 0.6, 0.9], "roughness": 0.5, "metallic": 0.5},
+    {"kind": "principled", "base_color": [0.8, 0.8, 0.6], "roughness": 0.2, "metallic": 0.3,
+     "spec_trans": 0.5, "eta": 1.4},
 ]
 
 

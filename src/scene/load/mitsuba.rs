@@ -1155,8 +1155,7 @@ impl State {
     /// A `rough…` plugin's roughness and distribution; smooth ones get (0, Beckmann).
     /// Mitsuba 3's `principled` as the metallic–roughness model ([`super::pbr`]): base colour,
     /// roughness, metallic, `spec_trans` (the glass's share) and the IOR (`eta`, or `specular`
-    /// as F0 = 0.08·specular): Mitsuba's own lobes ([`Coating::Disney`]) for the dielectric
-    /// and the glass; the metal's Fresnel is a conductor's of F0 = base colour, not Schlick's.
+    /// as F0 = 0.08·specular): Mitsuba's own lobes ([`Coating::Disney`], a Schlick metal).
     /// Sheen, clearcoat, anisotropy, `spec_tint` and `flatness` are not modelled (a warning
     /// where set).
     fn principled(&mut self, d: &Doc, n: Node, p: &Props) -> Result<Bsdf> {
@@ -1405,6 +1404,7 @@ impl State {
                         specular,
                         alpha,
                         distribution,
+                        schlick_f0: None,
                     })
                 }
             }

@@ -4,11 +4,10 @@
 //! - dielectric: the base colour under a GGX coat of IOR `eta` (α = roughness²): albedo-scaled
 //!   for glTF ([`Coating::AlbedoScaled`]: a white base loses no light), Burley's diffuse beside
 //!   the coat for `principled` ([`Coating::Disney`]), or bare Lambert without a coat;
-//! - metal: a GGX conductor of η = 1, k = 2·√(F0/(1 − F0)) per channel, whose normal-incidence
-//!   reflectance F0 is the base colour. The specifications' metal takes Schlick's curve from F0
-//!   instead; this one rises sooner where F0 is low (F0 = 0.3: 0.38 at 60° against 0.32). A real
-//!   IOR of the same F0 follows Schlick's at low F0 but dips at grazing angles where F0 is high
-//!   (F0 = 0.9: 0.64 at 85° against 0.96), which darkened a gold sphere more;
+//! - metal: a GGX conductor with Schlick's Fresnel from F0 = the base colour, as both
+//!   specifications have it (no complex IOR gives that curve: η = 1, k = 2√(F0/(1 − F0)) rises
+//!   sooner where F0 is low, 0.38 at 60° for F0 = 0.3 against 0.32; a real IOR dips at grazing
+//!   angles where F0 is high, 0.64 at 85° for F0 = 0.9 against 0.96);
 //! - glass: a rough dielectric of the same IOR and roughness (smooth at roughness 0).
 
 use crate::material::{Bsdf, Coating, Microfacet};
@@ -72,13 +71,14 @@ impl MetallicRoughness {
             _ => dielectric,
         };
         let metal = || {
-            let f0 = self.base_mean.clamp(Rgb::ZERO, Rgb::splat(0.999));
+            let f0 = self.base_mean.clamp(Rgb::ZERO, Rgb::ONE);
             Bsdf::Conductor {
                 eta: Rgb::ONE,
-                k: (f0 / (Rgb::ONE - f0)).map(f32::sqrt) * 2.0,
+                k: Rgb::ZERO,
                 specular: Rgb::ONE,
                 alpha: self.alpha,
                 distribution: Microfacet::Ggx,
+                schlick_f0: Some(f0),
             }
         };
         let mix = |weight: Tex, non_metal: Bsdf| Bsdf::Blend {
