@@ -1850,3 +1850,36 @@ fn blender_principled_spheres_match_cycles() {
         m.mean_ratio
     );
 }
+
+/// KHR_materials_specular: the factor and the colour weigh the coat per channel (the colour at
+/// every angle, with a warning, since glTF tints F0 only); a negative colour is an error.
+#[test]
+fn specular_colour_weighs_the_coat() {
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_specular"]);
+        d["materials"][0]["extensions"] = json!({"KHR_materials_specular":
+            {"specularFactor": 0.5, "specularColorFactor": [1.0, 0.5, 2.0]}});
+        d["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] = json!(0.0);
+    });
+    let sc = load_doc(&doc, "specular_colour").unwrap();
+    assert!(
+        matches!(sc.materials[0].bsdf, Bsdf::Plastic { specular, .. } if specular == Rgb::new(0.5, 0.25, 0.5)),
+        "{:?}",
+        sc.materials[0].bsdf
+    );
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("tints the whole coat") && w.contains("clamped"))
+    );
+    let (doc, _) = minimal(json!([]), |d| {
+        d["extensionsUsed"] = json!(["KHR_materials_specular"]);
+        d["materials"][0]["extensions"] =
+            json!({"KHR_materials_specular": {"specularColorFactor": [1.0, -0.5, 1.0]}});
+    });
+    let m = err_msg(load_doc(&doc, "specular_colour_negative"));
+    assert!(
+        m.contains("specularColorFactor") && m.contains("negative"),
+        "{m}"
+    );
+}

@@ -436,10 +436,34 @@ impl Ctx<'_> {
                 place("extensions.KHR_materials_ior.ior")
             )));
         }
-        let coat = unit(
+        let mut coat = Rgb::splat(unit(
             "extensions.KHR_materials_specular.specularFactor",
             m.specular().map_or(1.0, |s| s.specular_factor()),
-        )?;
+        )?);
+        if let Some(s) = m.specular() {
+            // The colour tints F0 only in glTF; here it scales the coat at every angle, so a
+            // tint above 1 (which the extension allows) would reflect more than comes in.
+            let [r, g, b] = s.specular_color_factor();
+            let tint = Rgb::new(r, g, b);
+            if !(tint.is_finite() && tint.min_element() >= 0.0) {
+                return Err(self.err(format!(
+                    "material '{name}': {} {tint} must not be negative",
+                    place("extensions.KHR_materials_specular.specularColorFactor")
+                )));
+            }
+            if tint != Rgb::ONE {
+                self.warn(format!(
+                    "material '{name}': specularColorFactor {tint} tints the whole coat (glTF: its F0 only){}",
+                    if tint.max_element() > 1.0 { ", clamped to 1" } else { "" }
+                ));
+            }
+            coat *= tint.min(Rgb::ONE);
+            if s.specular_texture().is_some() || s.specular_color_texture().is_some() {
+                self.warn(format!(
+                    "material '{name}': KHR_materials_specular textures are ignored"
+                ));
+            }
+        }
         if pbr.base_color_texture().is_some() && metallic > 0.0 {
             self.warn(format!(
                 "material '{name}': a textured metal uses the texture's mean colour"

@@ -1250,7 +1250,7 @@ impl State {
             alpha: (roughness * roughness).max(1e-3),
             smooth_glass: roughness == 0.0,
             eta,
-            specular: if eta == 1.0 { 0.0 } else { 1.0 },
+            specular: Rgb::splat(if eta == 1.0 { 0.0 } else { 1.0 }),
             coating: Coating::Disney { roughness },
             transmission: spec_trans,
             // Each of the glass's two faces tints by √base (Mitsuba's spec_trans lobe).

@@ -27,9 +27,9 @@ pub struct MetallicRoughness {
     pub smooth_glass: bool,
     /// Interior / exterior IOR of the coat and the glass.
     pub eta: f32,
-    /// The coat's weight (glTF `specularFactor`; 0: bare Lambert), and how it shares the light
-    /// with the base.
-    pub specular: f32,
+    /// The coat's weight per channel (glTF `specularFactor` × `specularColorFactor`; 0: bare
+    /// Lambert), and how it shares the light with the base.
+    pub specular: Rgb,
     pub coating: Coating,
     /// The glass's share of the non-metal part, and its tint.
     pub transmission: f32,
@@ -39,14 +39,14 @@ pub struct MetallicRoughness {
 impl MetallicRoughness {
     pub fn bsdf(&self) -> Bsdf {
         let eta = self.eta.max(1.0001);
-        let dielectric = if self.specular == 0.0 {
+        let dielectric = if self.specular == Rgb::ZERO {
             Bsdf::Diffuse {
                 reflectance: self.base,
             }
         } else {
             Bsdf::Plastic {
                 diffuse: self.base,
-                specular: Rgb::splat(self.specular),
+                specular: self.specular,
                 eta,
                 alpha: self.alpha,
                 nonlinear: false,
