@@ -753,6 +753,21 @@ fn reflectances_above_one_are_warned_of() {
     );
     let fine = obj_with_mtl("kd05", "", "newmtl A\nKd 0.5 0.5 0.5\nKe 1 1 1\n");
     assert!(!gain(&load(&fine, &LoadOptions::default()).unwrap()));
+    // A coat weight above 1 would make the albedo-scaled base negative: clamped, with a warning.
+    let shiny = obj_with_mtl(
+        "ks2",
+        "",
+        "newmtl A\nKd 0.5 0.5 0.5\nKs 2 0.5 0.5\nKe 1 1 1\n",
+    );
+    let sc = load(&shiny, &LoadOptions::default()).unwrap();
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("Ks") && w.contains("clamped"))
+    );
+    assert!(sc.materials.iter().any(
+        |m| matches!(m.bsdf, Bsdf::Plastic { specular, .. } if specular == Rgb::new(1.0, 0.5, 0.5))
+    ));
     let xml = scene_xml(
         "<shape type=\"sphere\"><bsdf type=\"diffuse\"><rgb name=\"reflectance\" value=\"1.5\"/></bsdf></shape>",
     );
@@ -1768,7 +1783,11 @@ fn principled_parameters() {
             r#"<float name="roughness" value="-0.1"/>"#,
             "roughness",
         ),
-        ("eta", r#"<float name="eta" value="0"/>"#, "eta"),
+        (
+            "eta",
+            r#"<float name="eta" value="0.8"/>"#,
+            "'eta' 0.8 must be at least 1",
+        ),
     ] {
         let (msg, file) = load_err(name, &shape(params), &[]);
         assert_err_at(&msg, &file, 4, needle);

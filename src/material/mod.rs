@@ -213,7 +213,12 @@ impl Bsdf {
             } => bad_tex("diffuse reflectance", diffuse)
                 .or_else(|| bad_colour("specular reflectance", *specular))
                 .or_else(|| bad_number("IOR", *eta, true))
-                .or_else(|| bad_number("roughness alpha", *alpha, *coating != Coating::Interface)),
+                .or_else(|| bad_number("roughness alpha", *alpha, *coating != Coating::Interface))
+                .or_else(|| {
+                    // The albedo-scaled base keeps 1 − s·E: a coat weight above 1 makes it negative.
+                    (*coating == Coating::AlbedoScaled && specular.max_element() > 1.0)
+                        .then(|| format!("coat weight {specular} above 1 (albedo-scaled coat)"))
+                }),
             Bsdf::Dielectric {
                 eta,
                 alpha,
@@ -441,7 +446,7 @@ impl Bsdf {
         let r = match coating {
             Coating::Interface => 1.0 - t.transmittance(wo.z),
             Coating::AlbedoScaled | Coating::Disney { .. } => {
-                avg(specular) * t.coat_albedo_at(wo.z)
+                (avg(specular) * t.coat_albedo_at(wo.z)).clamp(0.0, 1.0)
             }
         };
         plastic::prob_specular(ssw, r)

@@ -103,6 +103,9 @@ CASES = [
     {"kind": "principled", "base_color": [0.3, 0.6, 0.9], "roughness": 0.5, "metallic": 0.5},
     {"kind": "principled", "base_color": [0.8, 0.8, 0.6], "roughness": 0.2, "metallic": 0.3,
      "spec_trans": 0.5, "eta": 1.4},
+    # No coat: Burley's diffuse alone.
+    {"kind": "principled", "base_color": [0.8, 0.5, 0.2], "roughness": 0.5, "specular": 0.0},
+    {"kind": "principled", "base_color": [0.8, 0.5, 0.2], "roughness": 0.5, "eta": 1.0},
 ]
 
 

@@ -1179,11 +1179,12 @@ impl State {
             }
             _ => (unit(self, "metallic", 0.0)?, None),
         };
-        if let Some(Tex::Image { .. }) = metal_weight {
+        // The metal's F0 and the glass's tint are constants.
+        if matches!(base, Tex::Image { .. }) && (metallic > 0.0 || spec_trans > 0.0) {
             d.warn(
                 self,
                 n,
-                "a textured metal uses the base colour's mean as its colour",
+                "the metal's colour and the glass's tint use the base colour texture's mean",
             );
         }
         let eta = match (p.get("eta"), p.get("specular")) {
@@ -1195,10 +1196,12 @@ impl State {
             }
             (Some(x), None) => {
                 let eta = self.get_f32(d, p, "eta", 1.5)?;
-                if !(eta > 0.0) {
+                if !(eta >= 1.0) {
                     return Err(d.err(
                         p.node(d, x),
-                        format!("principled 'eta' {eta} must be positive"),
+                        format!(
+                            "principled 'eta' {eta} must be at least 1 (interior over exterior)"
+                        ),
                     ));
                 }
                 eta

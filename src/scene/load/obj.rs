@@ -857,9 +857,17 @@ fn convert_mtl(
             opacity = Some(Tex::Const(Rgb::splat(d.clamp(0.0, 1.0))));
         }
         if ks.max_element() > 0.0 && illum >= 2 {
+            // The coat dims the base by what it reflects: a weight above 1 would take more.
+            if ks.max_element() > 1.0 {
+                warnings.push(format!(
+                    "{}: material '{}': Ks {ks} above 1 is clamped to 1",
+                    at(),
+                    m.name
+                ));
+            }
             Bsdf::Plastic {
                 diffuse,
-                specular: ks,
+                specular: ks.min(Rgb::ONE),
                 eta: 1.5,
                 alpha: alpha_from_ns(m.shininess.unwrap_or(0.0)),
                 nonlinear: false,

@@ -39,7 +39,8 @@ pub struct MetallicRoughness {
 impl MetallicRoughness {
     pub fn bsdf(&self) -> Bsdf {
         let eta = self.eta.max(1.0001);
-        let dielectric = if self.specular == Rgb::ZERO {
+        // Without a coat the albedo-scaled base is Lambert's; Burley's stays what it is.
+        let dielectric = if self.specular == Rgb::ZERO && self.coating == Coating::AlbedoScaled {
             Bsdf::Diffuse {
                 reflectance: self.base,
             }
