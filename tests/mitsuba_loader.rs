@@ -1506,8 +1506,55 @@ fn negative_reflectance_fails_validation() {
 /// (≫ 0.001) fails; the mean ratio bounds bias directly at 1 %.
 #[test]
 fn cornell_bitterli_matches_mitsuba_reference() {
-    let Some(sh) = shared() else { return };
-    let reference = sh.join("references/cornell-box-bitterli.exr");
+    let Some(m) = path_traced_against_reference(
+        "cornell-box-bitterli/scene.xml",
+        "cornell-box-bitterli",
+        (128, 128),
+        256,
+    ) else {
+        return;
+    };
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.01,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+    assert!(m.relmse < 0.0006, "relMSE {}", m.relmse);
+}
+
+/// The living room (Bitterli's grey-white, `scene-path.xml`), path-traced at 256×144 with 64 spp
+/// against Mitsuba 3's 4096-spp reference. Mitsuba itself scores 0.0381 at 256 spp, so about
+/// 0.15 at 64; ours measured 0.137 and 0.141 (seeds 1 and 7), mean ratio 0.9994 and 0.9988. Noise
+/// dominates the relMSE at this sample count, so the mean carries the check: 1.5 %.
+#[test]
+fn living_room_matches_mitsuba_reference() {
+    let Some(m) = path_traced_against_reference(
+        "living-room-grey-white/scene-path.xml",
+        "living-room",
+        (256, 144),
+        64,
+    ) else {
+        return;
+    };
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.015,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+    assert!(m.relmse < 0.2, "relMSE {}", m.relmse);
+}
+
+/// Path-traces `scene` (under ../shared/scenes) at the reference's size with `spp` samples
+/// (`MR_TEST_SPP`, `MR_TEST_SEED` override; `MR_TEST_WRITE` keeps the image) and compares it
+/// with `references/{reference}.exr`; `None` where the shared data is missing.
+fn path_traced_against_reference(
+    scene: &str,
+    reference: &str,
+    (w, h): (u32, u32),
+    spp: u32,
+) -> Option<microrender::compare::Metrics> {
+    let sh = shared()?;
+    let reference = sh.join(format!("references/{reference}.exr"));
     if !reference.is_file() {
         // The scenes are there but this reference is not: as missing as ../shared itself.
         if std::env::var("MICRORENDER_REQUIRE_SHARED").as_deref() == Ok("1") {
@@ -1517,20 +1564,21 @@ fn cornell_bitterli_matches_mitsuba_reference() {
             );
         }
         eprintln!("note: no reference image; skipping");
-        return;
+        return None;
     }
     let mut sc = load(
-        &sh.join("scenes/cornell-box-bitterli/scene.xml"),
+        &sh.join("scenes").join(scene),
         &defines(&[("integrator", "path")]),
     )
     .unwrap();
-    sc.film.width = 128;
-    sc.film.height = 128;
+    sc.film.width = w;
+    sc.film.height = h;
+    // The references' depth (references/README.md).
     sc.integrator.max_depth = 65;
     let spp: u32 = std::env::var("MR_TEST_SPP")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(256);
+        .unwrap_or(spp);
     let accel = Accel::build(&sc);
     let ctx = SceneContext::new(&sc, &accel);
     let settings = PathSettings {
@@ -1538,7 +1586,6 @@ fn cornell_bitterli_matches_mitsuba_reference() {
         rr_depth: sc.integrator.rr_depth,
         ..Default::default()
     };
-    let (w, h) = (sc.film.width, sc.film.height);
     let cam = &sc.camera;
     let seed: u64 = std::env::var("MR_TEST_SEED")
         .ok()
@@ -1553,19 +1600,14 @@ fn cornell_bitterli_matches_mitsuba_reference() {
     assert_eq!((rw, rh), (w, h));
     let m = microrender::compare::metrics(&r, &img);
     eprintln!(
-        "cornell-box-bitterli {spp} spp: relMSE {:.6}  mean ratio {:.4}",
+        "{scene} {spp} spp: relMSE {:.6}  mean ratio {:.4}",
         m.relmse, m.mean_ratio
     );
     if let Ok(p) = std::env::var("MR_TEST_WRITE") {
         microrender::film::write_image(Path::new(&p), w, h, &img).unwrap();
     }
     assert_eq!(m.non_finite, 0);
-    assert!(
-        (m.mean_ratio - 1.0).abs() < 0.01,
-        "mean ratio {}",
-        m.mean_ratio
-    );
-    assert!(m.relmse < 0.0006, "relMSE {}", m.relmse);
+    Some(m)
 }
 
 /// A path integrator's parameters reach the path tracer, Mitsuba's `hide_emitters` included.
