@@ -1082,7 +1082,9 @@ fn mitsuba_cornell_box_with_default_photon_parameters_matches_the_path_tracer() 
 /// Light that reaches a gather point by way of a surface without a diffuse part: the Cornell
 /// box with a rough aluminium floor (and, second, a mirror floor). The ray-traced gather carries
 /// its paths on through the floor; the micro gather's floor leaves used to be black and lost
-/// that light (its image read 0.92 of the ray-traced one with the rough floor).
+/// that light (its image read 0.92 of the ray-traced one with the rough floor). The light by way
+/// of the floor alone, on the walls (less a black floor's image), measured 1.006 (aluminium) and
+/// 0.998 (mirror) of the ray-traced gather's; metal leaves at 0.75 of their light read 0.86.
 #[test]
 fn micro_gather_keeps_light_by_way_of_metal() {
     use microrender::material::Microfacet;
@@ -1105,27 +1107,67 @@ fn micro_gather_keeps_light_by_way_of_metal() {
             },
         ),
     ] {
-        let mut scene = small_cornell(32, 4);
-        let mut metal = Material::diffuse("metal", Rgb::ZERO);
-        metal.bsdf = bsdf;
-        scene.materials.push(metal);
-        let id = scene.materials.len() as u32 - 1;
-        for t in 0..scene.triangles.len() {
-            let v = scene.triangles[t].v.map(|k| scene.positions[k as usize]);
-            if v.iter().all(|p| p.y.abs() < 1e-3) {
-                scene.triangles[t].material = id;
+        let with_floor = |bsdf: Bsdf| {
+            let mut scene = small_cornell(32, 4);
+            let mut metal = Material::diffuse("metal", Rgb::ZERO);
+            metal.bsdf = bsdf;
+            scene.materials.push(metal);
+            let id = scene.materials.len() as u32 - 1;
+            for t in 0..scene.triangles.len() {
+                let v = scene.triangles[t].v.map(|k| scene.positions[k as usize]);
+                if v.iter().all(|p| p.y.abs() < 1e-3) {
+                    scene.triangles[t].material = id;
+                }
             }
-        }
+            scene
+        };
         let common = [
             ("diffuse_photons", "100000"),
             ("bounces", "8"),
             ("fg_samples", "64"),
         ];
-        let (rt, mi, _) = ray_traced_and_micro(&scene, &common, "60000");
+        let (rt, mi, _) = ray_traced_and_micro(&with_floor(bsdf), &common, "60000");
         let mask = off_light(&rt);
         let (rel, ratio) = masked(&rt, &mi, &mask);
         eprintln!("{name} floor: micro against ray-traced gather relMSE {rel:.4} mean {ratio:.4}");
         assert!((ratio - 1.0).abs() < 0.04, "{name}: mean ratio {ratio}");
+        // The light carried by way of the floor alone: each gather less the same gather over a
+        // black floor. The whole image's mean hides a loss of a quarter of it.
+        let black = Bsdf::Diffuse {
+            reflectance: microrender::texture::Tex::Const(Rgb::ZERO),
+        };
+        let (rt0, mi0, _) = ray_traced_and_micro(&with_floor(black), &common, "60000");
+        // Only where the camera sees the walls and blocks (the black floor reads 0): there the
+        // floor's light comes by the gathers alone, not by the eye path's reflection.
+        let walls: Vec<bool> = mask
+            .iter()
+            .zip(&rt0)
+            .map(|(&m, c)| m && c.max_element() > 1e-3)
+            .collect();
+        let carried = |a: &[Rgb], b: &[Rgb]| -> f64 {
+            a.iter()
+                .zip(b)
+                .zip(&walls)
+                .filter(|&(_, &m)| m)
+                .map(|((x, y), _)| (x.x + x.y + x.z - y.x - y.y - y.z) as f64)
+                .sum()
+        };
+        let (by_rt, by_mi) = (carried(&rt, &rt0), carried(&mi, &mi0));
+        eprintln!(
+            "{name} floor: light by way of it, micro / ray-traced {:.4} (of the image: {:.3})",
+            by_mi / by_rt,
+            by_rt
+                / rt.iter()
+                    .zip(&mask)
+                    .filter(|&(_, &m)| m)
+                    .map(|(x, _)| (x.x + x.y + x.z) as f64)
+                    .sum::<f64>()
+        );
+        assert!(
+            (by_mi / by_rt - 1.0).abs() < 0.05,
+            "{name}: the micro gather carries {} of the ray-traced gather's light by way of the floor",
+            by_mi / by_rt
+        );
     }
 }
 
