@@ -920,7 +920,8 @@ fn no_final_gather_and_show_map_modes() {
     let size = 24;
     let reference = render_path(&small_cornell(size, 1), 512, 20);
     let scene = small_cornell(size, 4);
-    for (mode, tol) in [("final_gather", 0.03), ("show_map", 0.1)] {
+    // Measured: 0.9946 and 1.0114.
+    for (mode, tol) in [("final_gather", 0.03), ("show_map", 0.03)] {
         let s = settings(
             &scene,
             &[
@@ -1241,7 +1242,8 @@ fn sponza_matches_the_mitsuba_reference() {
         rel < 0.06 && (ratio - 1.0).abs() < 0.02,
         "path: {rel} {ratio}"
     );
-    for (gather, max_rel, low) in [("micro", 0.055, 0.89), ("raytrace", 0.065, 0.86)] {
+    // Means measured 0.922 and 0.893–0.896: the floors allow 1.5 % more darkening, no more.
+    for (gather, max_rel, low) in [("micro", 0.055, 0.905), ("raytrace", 0.065, 0.88)] {
         let (s, _) = PhotonSettings::resolve_for(
             &scene,
             &[],
