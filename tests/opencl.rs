@@ -844,6 +844,72 @@ fn batch_split_across_devices_matches_one_device() {
     assert_eq!(two.stats.tasks, tasks.len() as u64);
 }
 
+/// Of two devices, one failing mid-call (its second launch) leaves its chunk and its later
+/// share to the other: the sums are those of one device, the call succeeds, the failed device
+/// is named and gets nothing more; with both failed, the call fails (the CPU then takes over).
+#[test]
+fn a_failing_device_leaves_its_work_to_the_others() {
+    let Some(dev) = device() else { return };
+    let scene = microrender::scene::cornell::cornell_box();
+    let params = MicroParams {
+        points: PointParams {
+            points: 20_000,
+            ..Default::default()
+        },
+        resolution: 8,
+        threshold: 1.0,
+    };
+    let h = build_hierarchy(&scene, &params.points, |p| LeafShade {
+        front: field(p.p),
+        back: Rgb::ZERO,
+        two_sided: false,
+    });
+    let tasks = make_tasks(&scene, &queries(&scene, 600));
+    let open = |n: usize| {
+        MicroGatherCl::new(
+            vec![dev.clone(); n],
+            &scene.materials,
+            &h,
+            &params,
+            Mapping::WorkItem,
+            None,
+        )
+        .unwrap()
+    };
+    let reference = open(1).gather_tasks(&tasks).unwrap();
+    let close = |got: &[Rgb]| {
+        assert_eq!(got.len(), reference.len());
+        for (x, y) in reference.iter().zip(got) {
+            assert!(
+                (*x - *y).abs().max_element() <= 1e-6 * (1.0 + x.max_element()),
+                "{x} vs {y}"
+            );
+        }
+    };
+    let mut two = open(2);
+    two.batch = 100; // chunks of at most 100 tasks: both devices pull several
+    two.simulate_device_failure(1, 1);
+    close(&two.gather_tasks(&tasks).unwrap());
+    let failed = two.failed_devices();
+    assert_eq!(failed.len(), 1, "{failed:?}");
+    assert!(two.stats.shares[0].1 > 0.5, "{:?}", two.stats.shares);
+    // The next call runs on the one device left.
+    close(&two.gather_tasks(&tasks).unwrap());
+    assert_eq!(two.stats.shares[1].1, 0.0, "{:?}", two.stats.shares);
+    // One device failing at its first launch: the same, from the start.
+    let mut first = open(2);
+    first.simulate_device_failure(0, 0);
+    close(&first.gather_tasks(&tasks).unwrap());
+    assert_eq!(first.stats.shares[0].1, 0.0, "{:?}", first.stats.shares);
+    // Both failing: an error, for the CPU to take over.
+    let mut both = open(2);
+    both.batch = 100;
+    both.simulate_device_failure(0, 1);
+    both.simulate_device_failure(1, 1);
+    assert!(both.gather_tasks(&tasks).is_err());
+    assert_eq!(both.failed_devices().len(), 2);
+}
+
 /// Cases: (n, seed, jitter) per work-item; out: the n² sample positions of the pattern.
 const PATTERN_PROBE: &str = r#"
 __kernel void pattern_probe(__global const GpuMaterial* mats, __global const float* in, uint n, __global float* out) {

@@ -1,6 +1,6 @@
 //! The OpenCL micro gather: the hierarchy and materials uploaded once per device, lobe tasks
 //! processed in device-sized batches; several devices pull chunks sized by their measured speed
-//! from one shared queue.
+//! from one shared queue, and a device that fails leaves its work to the others.
 
 use super::program::{build, micro_program};
 use super::{ClDevice, ClError, ClResult, DeviceInfo, api};
@@ -50,6 +50,10 @@ struct DeviceState {
     mats: Buffer<GpuMaterial>,
     /// Its chunk size in a multi-device gather (chunk 0 until the first).
     pacing: ChunkPacing,
+    /// Why it failed mid-render: the other devices take its work from then on.
+    failed: Option<String>,
+    /// `Some(n)`: its launch after `n` more fails as an out-of-resources device would (tests).
+    fail_in: Option<u32>,
     local_items: usize,
     npix: usize,
 }
@@ -169,6 +173,8 @@ impl CompiledMicroCl {
                 use_masks: !h.cover_masks.is_empty(),
                 mats: c.mats,
                 pacing: ChunkPacing::default(),
+                failed: None,
+                fail_in: None,
                 local_items,
                 npix: npix as usize,
             });
@@ -286,7 +292,8 @@ impl MicroGatherCl {
         if h.nodes.is_empty() {
             return Ok(());
         }
-        for d in &mut self.devices {
+        // A device that failed gathers nothing more.
+        for d in self.devices.iter_mut().filter(|d| d.failed.is_none()) {
             api("upload nodes", unsafe {
                 d.queue
                     .enqueue_write_buffer(&mut d.nodes, CL_BLOCKING, 0, &h.nodes, &[])
@@ -307,7 +314,9 @@ impl MicroGatherCl {
             .collect()
     }
 
-    /// Per-task buffer sums, in task order.
+    /// Per-task buffer sums, in task order. A device that fails hands its part, and its share
+    /// of every later call, to the others; the call fails only when none is left (the caller's
+    /// CPU gather then takes over).
     pub fn gather_tasks(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
         if let Some(calls) = &mut self.simulate_failure {
             *calls += 1;
@@ -317,85 +326,167 @@ impl MicroGatherCl {
             });
         }
         let t0 = Instant::now();
-        let out = if self.devices.len() == 1 {
-            let mut out = Vec::with_capacity(tasks.len());
-            for batch in tasks.chunks(self.batch.max(1)) {
-                let (v, secs, visits) = run_part(
-                    &mut self.devices[0],
-                    batch,
-                    self.leaves,
-                    self.threshold,
-                    self.mapping,
-                )?;
-                self.stats.kernel_seconds += secs;
-                self.stats.visits += visits;
-                out.extend(v);
+        let mut out = vec![Rgb::ZERO; tasks.len()];
+        let mut counts = vec![0usize; self.devices.len()];
+        // This round's tasks and where each sits in `tasks`: all of them, then what failed.
+        let mut work: std::borrow::Cow<[LobeTask]> = tasks.into();
+        let mut origin: Vec<usize> = (0..tasks.len()).collect();
+        let mut last_error = None;
+        while !work.is_empty() {
+            let live: Vec<usize> = (0..self.devices.len())
+                .filter(|&k| self.devices[k].failed.is_none())
+                .collect();
+            if live.is_empty() {
+                return Err(last_error.unwrap_or_else(|| {
+                    ClError::Memory("every OpenCL device of this gather has failed".into())
+                }));
             }
-            self.stats.shares = vec![(self.devices[0].dev.info.name.clone(), 1.0)];
-            out
-        } else {
-            self.run_shared(tasks)?
-        };
+            let round = self.run_round(&live, &work);
+            let survivors = live.len() - round.iter().filter(|p| p.failed.is_some()).count();
+            let mut failed_ranges = vec![];
+            for part in round {
+                counts[part.device] += part.done.iter().map(|(_, v)| v.len()).sum::<usize>();
+                self.stats.kernel_seconds += part.kernel_seconds;
+                self.stats.visits += part.visits;
+                for (start, v) in part.done {
+                    for (i, c) in v.into_iter().enumerate() {
+                        out[origin[start + i]] = c;
+                    }
+                }
+                if let Some((range, e)) = part.failed {
+                    let d = &mut self.devices[part.device];
+                    // Without survivors the caller reports it (the CPU takes over).
+                    if survivors > 0 {
+                        eprintln!(
+                            "warning: OpenCL device {} failed ({e}); the other {survivors} device(s) take its work",
+                            d.dev.info.name
+                        );
+                    }
+                    d.failed = Some(e.to_string());
+                    failed_ranges.push(range);
+                    last_error = Some(e);
+                }
+            }
+            let (next, next_origin): (Vec<LobeTask>, Vec<usize>) = failed_ranges
+                .into_iter()
+                .flatten()
+                .map(|i| (work[i], origin[i]))
+                .unzip();
+            work = next.into();
+            origin = next_origin;
+        }
+        self.stats.shares = self
+            .devices
+            .iter()
+            .zip(&counts)
+            .map(|(d, &n)| {
+                (
+                    d.dev.info.name.clone(),
+                    n as f64 / tasks.len().max(1) as f64,
+                )
+            })
+            .collect();
         self.stats.tasks += tasks.len() as u64;
         self.stats.wall_seconds += t0.elapsed().as_secs_f64();
         Ok(out)
     }
 
-    /// Several devices pull chunks of the list from one shared cursor until it is used up. Each
-    /// device starts with a chunk sized by its compute units (256 tasks per GPU unit, 8 per CPU
-    /// core), a GPU doubles it while that still raises its speed (it needs tens of thousands of
-    /// tasks to be busy), and then chunks are sized to about [`CHUNK_SECONDS`] of the device's
-    /// speed. A device that runs slower than it measured, or shares the host's cores with another,
-    /// just takes fewer chunks. The split fixed in advance from a probe that this replaces left
-    /// the GPU idle while PoCL finished its share: an H100 with 16-core PoCL took 38.7 s for a
-    /// living-room batch the H100 alone did in 6.5 s.
-    fn run_shared(&mut self, tasks: &[LobeTask]) -> ClResult<Vec<Rgb>> {
+    /// The devices that failed mid-render, with why.
+    pub fn failed_devices(&self) -> Vec<(String, String)> {
+        self.devices
+            .iter()
+            .filter_map(|d| Some((d.dev.info.name.clone(), d.failed.clone()?)))
+            .collect()
+    }
+
+    /// Makes device `k`'s launch after `launches` more fail (tests of the hand-over).
+    #[doc(hidden)]
+    pub fn simulate_device_failure(&mut self, k: usize, launches: u32) {
+        self.devices[k].fail_in = Some(launches);
+    }
+
+    /// One pass of the `live` devices over `work`: one device in batches, several pulling
+    /// chunks from one shared cursor until it is used up. Each device starts with a chunk sized
+    /// by its compute units (256 tasks per GPU unit, 8 per CPU core), a GPU doubles it while that
+    /// still raises its speed (it needs tens of thousands of tasks to be busy), and then chunks
+    /// are sized to about [`CHUNK_SECONDS`] of the device's speed. A device that runs slower than
+    /// it measured, or shares the host's cores with another, just takes fewer chunks. The split
+    /// fixed in advance from a probe that this replaces left the GPU idle while PoCL finished its
+    /// share: an H100 with 16-core PoCL took 38.7 s for a living-room batch the H100 alone did in
+    /// 6.5 s. A device that fails stops pulling; its failed chunk (one device: the rest of the
+    /// work) comes back in its part.
+    fn run_round(&mut self, live: &[usize], work: &[LobeTask]) -> Vec<RoundPart> {
         use std::sync::atomic::{AtomicUsize, Ordering};
         let (leaves, threshold, mapping) = (self.leaves, self.threshold, self.mapping);
         let max_chunk = self.batch.max(1);
+        if let [k] = *live {
+            let d = &mut self.devices[k];
+            let mut part = RoundPart::new(k);
+            for start in (0..work.len()).step_by(max_chunk) {
+                let batch = &work[start..(start + max_chunk).min(work.len())];
+                match run_part(d, batch, leaves, threshold, mapping) {
+                    Ok((v, secs, visits)) => {
+                        part.kernel_seconds += secs;
+                        part.visits += visits;
+                        part.done.push((start, v));
+                    }
+                    Err(e) => {
+                        part.failed = Some((start..work.len(), e));
+                        break;
+                    }
+                }
+            }
+            return vec![part];
+        }
         let cursor = AtomicUsize::new(0);
         // MICRORENDER_CL_TRACE=1 logs every chunk (device, range, wall and kernel time).
         let trace = std::env::var_os("MICRORENDER_CL_TRACE").is_some_and(|v| v != "0");
-        type Done = (Vec<(usize, Vec<Rgb>)>, usize, f64, u64);
-        let results: Vec<ClResult<Done>> = std::thread::scope(|s| {
+        std::thread::scope(|s| {
             let handles: Vec<_> = self
                 .devices
                 .iter_mut()
-                .map(|d| {
+                .enumerate()
+                .filter(|(k, _)| live.contains(k))
+                .map(|(k, d)| {
                     let cursor = &cursor;
-                    s.spawn(move || -> ClResult<Done> {
+                    s.spawn(move || -> RoundPart {
                         let per_cu = if d.dev.info.is_gpu { 256 } else { 8 };
                         if d.pacing.chunk == 0 {
                             d.pacing.chunk = per_cu * d.dev.info.compute_units.max(1) as usize;
                         }
-                        let (mut parts, mut count, mut secs, mut visits) = (vec![], 0, 0.0, 0);
+                        let mut part = RoundPart::new(k);
                         loop {
                             let want = d.pacing.chunk.clamp(1, max_chunk);
                             let start = cursor.fetch_add(want, Ordering::Relaxed);
-                            if start >= tasks.len() {
+                            if start >= work.len() {
                                 break;
                             }
-                            let part = &tasks[start..(start + want).min(tasks.len())];
+                            let range = start..(start + want).min(work.len());
                             let t = Instant::now();
-                            let (v, kernel, vis) = run_part(d, part, leaves, threshold, mapping)?;
+                            let (v, kernel, vis) =
+                                match run_part(d, &work[range.clone()], leaves, threshold, mapping)
+                                {
+                                    Ok(r) => r,
+                                    Err(e) => {
+                                        part.failed = Some((range, e));
+                                        break;
+                                    }
+                                };
                             let wall = t.elapsed().as_secs_f64();
-                            let speed = part.len() as f64 / wall.max(1e-9);
+                            let speed = range.len() as f64 / wall.max(1e-9);
                             d.pacing =
-                                next_chunk(d.dev.info.is_gpu, d.pacing, want, part.len(), speed);
+                                next_chunk(d.dev.info.is_gpu, d.pacing, want, range.len(), speed);
                             if trace {
                                 eprintln!(
                                     "cl chunk: {} tasks {}..{} in {wall:.3}s (kernel {kernel:.3}s)",
-                                    d.dev.info.name,
-                                    start,
-                                    start + part.len()
+                                    d.dev.info.name, range.start, range.end
                                 );
                             }
-                            count += part.len();
-                            secs += kernel;
-                            visits += vis;
-                            parts.push((start, v));
+                            part.kernel_seconds += kernel;
+                            part.visits += vis;
+                            part.done.push((start, v));
                         }
-                        Ok((parts, count, secs, visits))
+                        part
                     })
                 })
                 .collect();
@@ -403,22 +494,29 @@ impl MicroGatherCl {
                 .into_iter()
                 .map(|h| h.join().expect("OpenCL worker thread panicked"))
                 .collect()
-        });
-        let mut out = vec![Rgb::ZERO; tasks.len()];
-        self.stats.shares.clear();
-        for (k, r) in results.into_iter().enumerate() {
-            let (parts, count, secs, visits) = r?;
-            for (start, v) in parts {
-                out[start..start + v.len()].copy_from_slice(&v);
-            }
-            self.stats.kernel_seconds += secs;
-            self.stats.visits += visits;
-            self.stats.shares.push((
-                self.devices[k].dev.info.name.clone(),
-                count as f64 / tasks.len().max(1) as f64,
-            ));
+        })
+    }
+}
+
+/// What one device did in a round of [`MicroGatherCl::gather_tasks`]: its chunks' sums (by
+/// start in the round's work), its kernel time and visits, and the chunk it failed on.
+struct RoundPart {
+    device: usize,
+    done: Vec<(usize, Vec<Rgb>)>,
+    kernel_seconds: f64,
+    visits: u64,
+    failed: Option<(std::ops::Range<usize>, ClError)>,
+}
+
+impl RoundPart {
+    fn new(device: usize) -> Self {
+        RoundPart {
+            device,
+            done: vec![],
+            kernel_seconds: 0.0,
+            visits: 0,
+            failed: None,
         }
-        Ok(out)
     }
 }
 
@@ -482,6 +580,16 @@ fn run_part(
 ) -> ClResult<(Vec<Rgb>, f64, u64)> {
     if part.is_empty() {
         return Ok((vec![], 0.0, 0));
+    }
+    match d.fail_in {
+        Some(0) => {
+            return Err(ClError::Api {
+                what: "clEnqueueNDRangeKernel (simulated)".into(),
+                code: -5,
+            });
+        }
+        Some(n) => d.fail_in = Some(n - 1),
+        None => {}
     }
     launch(d, part, leaves, threshold, mapping)
 }
