@@ -886,16 +886,44 @@ fn a_failing_device_leaves_its_work_to_the_others() {
             );
         }
     };
+    let reference_visits = {
+        let mut one = open(1);
+        one.gather_tasks(&tasks).unwrap();
+        one.stats.visits
+    };
     let mut two = open(2);
-    two.batch = 100; // chunks of at most 100 tasks: both devices pull several
+    two.batch = 20; // chunks of at most 20 tasks: both devices pull many
     two.simulate_device_failure(1, 1);
     close(&two.gather_tasks(&tasks).unwrap());
+    close(&two.gather_tasks(&tasks).unwrap());
+    // By the second call, device 1 has had its second launch: failed, and idle since.
     let failed = two.failed_devices();
     assert_eq!(failed.len(), 1, "{failed:?}");
-    assert!(two.stats.shares[0].1 > 0.5, "{:?}", two.stats.shares);
-    // The next call runs on the one device left.
-    close(&two.gather_tasks(&tasks).unwrap());
+    assert!(failed[0].0.starts_with("#1 "), "{failed:?}");
     assert_eq!(two.stats.shares[1].1, 0.0, "{:?}", two.stats.shares);
+    // Three and four devices failing in turn, over several rounds: every task once (the visits
+    // of one device's gather), each at its place.
+    let mut rounds = 0;
+    for (n, batch, fails) in [
+        (3, 7, &[(1, 0), (2, 2)][..]),
+        (3, 7, &[(0, 1), (2, 0)]),
+        (4, 5, &[(1, 0), (2, 1), (3, 3)]),
+        (4, 33, &[(0, 2), (1, 0), (3, 1)]),
+    ] {
+        let mut g = open(n);
+        g.batch = batch;
+        for &(k, launches) in fails {
+            g.simulate_device_failure(k, launches);
+        }
+        let (got, visits) = (g.gather_tasks(&tasks).unwrap(), g.stats.visits);
+        close(&got);
+        assert_eq!(
+            visits, reference_visits,
+            "{n} devices: a task run twice or not at all"
+        );
+        rounds = rounds.max(g.stats.rounds);
+    }
+    assert!(rounds >= 2, "no hand-over happened");
     // One device failing at its first launch: the same, from the start.
     let mut first = open(2);
     first.simulate_device_failure(0, 0);

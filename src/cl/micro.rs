@@ -71,6 +71,8 @@ pub struct ClStats {
     pub tasks: u64,
     /// Share of the tasks of the last gather call per device (names, fraction).
     pub shares: Vec<(String, f64)>,
+    /// Passes over the work in the last call: 1, and one more after each device failure.
+    pub rounds: u32,
 }
 
 pub struct MicroGatherCl {
@@ -292,7 +294,7 @@ impl MicroGatherCl {
         if h.nodes.is_empty() {
             return Ok(());
         }
-        // A device that failed gathers nothing more.
+        // A device that failed gathers nothing more (and may not take an upload either).
         for d in self.devices.iter_mut().filter(|d| d.failed.is_none()) {
             api("upload nodes", unsafe {
                 d.queue
@@ -332,13 +334,28 @@ impl MicroGatherCl {
         let mut work: std::borrow::Cow<[LobeTask]> = tasks.into();
         let mut origin: Vec<usize> = (0..tasks.len()).collect();
         let mut last_error = None;
+        self.stats.rounds = 0;
         while !work.is_empty() {
+            // Each round ends with the work done or one more device failed.
+            self.stats.rounds += 1;
+            assert!(
+                self.stats.rounds as usize <= self.devices.len() + 1,
+                "a failed device was given work again"
+            );
             let live: Vec<usize> = (0..self.devices.len())
                 .filter(|&k| self.devices[k].failed.is_none())
                 .collect();
             if live.is_empty() {
                 return Err(last_error.unwrap_or_else(|| {
-                    ClError::Memory("every OpenCL device of this gather has failed".into())
+                    let why: Vec<String> = self
+                        .failed_devices()
+                        .into_iter()
+                        .map(|(d, e)| format!("{d}: {e}"))
+                        .collect();
+                    ClError::Memory(format!(
+                        "every OpenCL device of this gather has failed ({})",
+                        why.join("; ")
+                    ))
                 }));
             }
             let round = self.run_round(&live, &work);
@@ -358,8 +375,8 @@ impl MicroGatherCl {
                     // Without survivors the caller reports it (the CPU takes over).
                     if survivors > 0 {
                         eprintln!(
-                            "warning: OpenCL device {} failed ({e}); the other {survivors} device(s) take its work",
-                            d.dev.info.name
+                            "warning: OpenCL device #{} ({}) failed ({e}); the other {survivors} device(s) take its work",
+                            part.device, d.dev.info.name
                         );
                     }
                     d.failed = Some(e.to_string());
@@ -367,11 +384,7 @@ impl MicroGatherCl {
                     last_error = Some(e);
                 }
             }
-            let (next, next_origin): (Vec<LobeTask>, Vec<usize>) = failed_ranges
-                .into_iter()
-                .flatten()
-                .map(|i| (work[i], origin[i]))
-                .unzip();
+            let (next, next_origin) = next_round(&work, &origin, failed_ranges);
             work = next.into();
             origin = next_origin;
         }
@@ -391,11 +404,21 @@ impl MicroGatherCl {
         Ok(out)
     }
 
-    /// The devices that failed mid-render, with why.
+    /// The devices that failed mid-render (`#index (name)`), with why.
     pub fn failed_devices(&self) -> Vec<(String, String)> {
         self.devices
             .iter()
-            .filter_map(|d| Some((d.dev.info.name.clone(), d.failed.clone()?)))
+            .enumerate()
+            .filter_map(|(k, d)| Some((format!("#{k} ({})", d.dev.info.name), d.failed.clone()?)))
+            .collect()
+    }
+
+    /// The names of the devices that have not failed.
+    pub fn working_device_names(&self) -> Vec<String> {
+        self.devices
+            .iter()
+            .filter(|d| d.failed.is_none())
+            .map(|d| d.dev.info.name.clone())
             .collect()
     }
 
@@ -420,6 +443,8 @@ impl MicroGatherCl {
         let (leaves, threshold, mapping) = (self.leaves, self.threshold, self.mapping);
         let max_chunk = self.batch.max(1);
         if let [k] = *live {
+            // The last device left: a failure ends the call (the caller's CPU gather takes the
+            // whole batch), so the rest of the work is handed back only for the bookkeeping.
             let d = &mut self.devices[k];
             let mut part = RoundPart::new(k);
             for start in (0..work.len()).step_by(max_chunk) {
@@ -496,6 +521,20 @@ impl MicroGatherCl {
                 .collect()
         })
     }
+}
+
+/// The next round's work: the items of `failed` ranges of this round's `work`, with their
+/// places in the call's task list (`origin` maps this round's indices there).
+fn next_round<T: Copy>(
+    work: &[T],
+    origin: &[usize],
+    failed: Vec<std::ops::Range<usize>>,
+) -> (Vec<T>, Vec<usize>) {
+    failed
+        .into_iter()
+        .flatten()
+        .map(|i| (work[i], origin[i]))
+        .unzip()
 }
 
 /// What one device did in a round of [`MicroGatherCl::gather_tasks`]: its chunks' sums (by
@@ -679,6 +718,22 @@ fn launch(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three rounds of hand-over: each item keeps its place in the call's task list.
+    #[test]
+    fn failed_work_keeps_its_places_over_rounds() {
+        let items: Vec<u32> = (100..120).collect();
+        let origin: Vec<usize> = (0..items.len()).collect();
+        let (work, origin) = next_round(&items, &origin, vec![3..7, 12..15]);
+        assert_eq!(work, [103, 104, 105, 106, 112, 113, 114]);
+        assert_eq!(origin, [3, 4, 5, 6, 12, 13, 14]);
+        let (work, origin) = next_round(&work, &origin, vec![1..2, 4..6]);
+        assert_eq!(work, [104, 112, 113]);
+        assert_eq!(origin, [4, 12, 13]);
+        for (w, o) in work.iter().zip(&origin) {
+            assert_eq!(items[*o], *w);
+        }
+    }
 
     /// A GPU model: 0.6 s of latency until 65 k tasks fill it, 60 k tasks/s beyond.
     fn gpu_seconds(n: usize) -> f64 {

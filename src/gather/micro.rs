@@ -315,14 +315,19 @@ impl MicroGather {
         match &self.backend {
             Backend::Cpu => "micro (CPU)".into(),
             Backend::OpenCl(g) => {
-                let names = g
+                let (all, working) = g
                     .lock()
-                    .map(|g| g.device_names().join(", "))
+                    .map(|g| (g.device_names(), g.working_device_names()))
                     .unwrap_or_default();
                 if self.device_failed() {
-                    format!("micro (CPU, after OpenCL on {names} failed)")
+                    format!("micro (CPU, after OpenCL on {} failed)", all.join(", "))
+                } else if working.len() < all.len() {
+                    format!(
+                        "micro (OpenCL: {}, after others failed)",
+                        working.join(", ")
+                    )
                 } else {
-                    format!("micro (OpenCL: {names})")
+                    format!("micro (OpenCL: {})", all.join(", "))
                 }
             }
         }
