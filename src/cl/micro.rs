@@ -338,10 +338,13 @@ impl MicroGatherCl {
         while !work.is_empty() {
             // Each round ends with the work done or one more device failed.
             self.stats.rounds += 1;
-            assert!(
-                self.stats.rounds as usize <= self.devices.len() + 1,
-                "a failed device was given work again"
-            );
+            if self.stats.rounds as usize > self.devices.len() + 1 {
+                // Cannot happen unless a failed device was given work again: the CPU takes over
+                // rather than the loop running on.
+                return Err(ClError::Memory(
+                    "internal: the device hand-over did not converge".into(),
+                ));
+            }
             let live: Vec<usize> = (0..self.devices.len())
                 .filter(|&k| self.devices[k].failed.is_none())
                 .collect();
