@@ -7,9 +7,7 @@
 // conductor.rs fresnel: Schlick's from F0 = eta, or the complex-IOR one.
 static inline float3 conductor_fresnel(float c, float3 eta, float3 k, int schlick) {
     if (!schlick) return fresnel_conductor(c, eta, k);
-    float m = clamp(1.0f - c, 0.0f, 1.0f);
-    float m2 = m * m;
-    return eta + ((float3)(1.0f) - eta) * (m2 * m2 * m);
+    return eta + ((float3)(1.0f) - eta) * fresnel_schlick_weight(c);
 }
 
 static inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, int schlick, float3 specular,

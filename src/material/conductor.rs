@@ -12,11 +12,7 @@ use crate::math::{Rgb, Vec3};
 #[inline]
 pub fn fresnel(c: f32, eta: Rgb, k: Rgb, schlick_f0: Option<Rgb>) -> Rgb {
     match schlick_f0 {
-        Some(f0) => {
-            let m = (1.0 - c).clamp(0.0, 1.0);
-            let m2 = m * m;
-            f0 + (Rgb::ONE - f0) * (m2 * m2 * m)
-        }
+        Some(f0) => f0 + (Rgb::ONE - f0) * fresnel::schlick_weight(c),
         None => fresnel::conductor(c, eta, k),
     }
 }

@@ -33,6 +33,13 @@ static inline float fresnel_dielectric_f(float cos_i, float eta) {
     return fresnel_dielectric(cos_i, eta, &ct, &eit, &eti);
 }
 
+// fresnel.rs schlick_weight: (1 − c)⁵.
+static inline float fresnel_schlick_weight(float c) {
+    float m = clamp(1.0f - c, 0.0f, 1.0f);
+    float m2 = m * m;
+    return m2 * m2 * m;
+}
+
 static inline float fresnel_conductor1(float cos_i, float eta, float k) {
     float c2 = cos_i * cos_i;
     float s2 = 1.0f - c2;

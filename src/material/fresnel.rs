@@ -52,6 +52,15 @@ pub fn conductor1(cos_i: f32, eta: f32, k: f32) -> f32 {
     0.5 * (rs + rp)
 }
 
+/// Schlick's weight `(1 − c)⁵` at `c = cos θ`: his Fresnel is `F0 + (1 − F0)·w`, and Burley's
+/// diffuse takes it too.
+#[inline]
+pub fn schlick_weight(c: f32) -> f32 {
+    let m = (1.0 - c).clamp(0.0, 1.0);
+    let m2 = m * m;
+    m2 * m2 * m
+}
+
 pub fn conductor(cos_i: f32, eta: Rgb, k: Rgb) -> Rgb {
     Rgb::new(
         conductor1(cos_i, eta.x, k.x),

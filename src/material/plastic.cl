@@ -64,8 +64,7 @@ static inline float3 plastic_albedo_scaled_base_eval(__global const GpuMaterial*
 // Burley's diffuse as Mitsuba's principled has it (plastic.rs disney_base_eval).
 static inline float3 plastic_disney_base_eval(float3 rho, float roughness, float3 wo, float3 wi) {
     if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
-    float mo = clamp(1.0f - wo.z, 0.0f, 1.0f), mi = clamp(1.0f - wi.z, 0.0f, 1.0f);
-    float fo = mo * mo * mo * mo * mo, fi = mi * mi * mi * mi * mi;
+    float fo = fresnel_schlick_weight(wo.z), fi = fresnel_schlick_weight(wi.z);
     float cos_d = dot(wo, normalize(wo + wi));
     float rr = 2.0f * roughness * cos_d * cos_d;
     float f = (1.0f - 0.5f * fi) * (1.0f - 0.5f * fo) + rr * (fo + fi + fo * fi * (rr - 1.0f));

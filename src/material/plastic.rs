@@ -195,18 +195,13 @@ pub fn albedo_scaled_base_eval(
 
 /// Burley's diffuse lobe as Mitsuba's `principled` has it: `ρ/π · ((1 − F_i/2)(1 − F_o/2) +
 /// R_r (F_o + F_i + F_o F_i (R_r − 1))) · cos θi`, with `F = (1 − cos θ)⁵` and the
-/// retro-reflection `R_r = 2 · roughness · (wo·h)²`. Not energy-conserving (white reflects up to
-/// about 1.1), as there.
+/// retro-reflection `R_r = 2 · roughness · (wo·h)²`. Not energy-conserving, as there: a white
+/// base reflects up to 1.56 (roughness 1, 85°).
 pub fn disney_base_eval(rho: Rgb, roughness: f32, wo: Vec3, wi: Vec3) -> Rgb {
     if wo.z <= 0.0 || wi.z <= 0.0 {
         return Rgb::ZERO;
     }
-    let weight = |c: f32| {
-        let m = (1.0 - c).clamp(0.0, 1.0);
-        let m2 = m * m;
-        m2 * m2 * m
-    };
-    let (fo, fi) = (weight(wo.z), weight(wi.z));
+    let (fo, fi) = (fresnel::schlick_weight(wo.z), fresnel::schlick_weight(wi.z));
     let cos_d = wo.dot((wo + wi).normalize());
     let rr = 2.0 * roughness * cos_d * cos_d;
     let f = (1.0 - 0.5 * fi) * (1.0 - 0.5 * fo) + rr * (fo + fi + fo * fi * (rr - 1.0));
