@@ -9,7 +9,7 @@ use microrender::cl::{ClDevice, ClError, DeviceChoice, DeviceInfo, program, sele
 use microrender::material::gpu::{GpuMaterial, gpu_materials};
 use microrender::material::{Bsdf, BsdfCtx, Coating, Material, Microfacet};
 use microrender::math::{Frame, Rgb, Vec2, Vec3};
-use microrender::micro::hierarchy::{LeafShade, Node};
+use microrender::micro::hierarchy::{Hierarchy, LeafShade, Node};
 use microrender::micro::points::PointParams;
 use microrender::micro::task::{LobeTask, make_tasks};
 use microrender::micro::{MicroParams, MicroQuery, build_hierarchy, gather_tasks};
@@ -784,11 +784,9 @@ fn unsupported_materials_are_refused() {
     }
 }
 
-/// The batch split across several devices (here two contexts on the one OpenCL device present,
-/// standing in for two GPUs) gives the single-device result and shares that add up to the batch.
-#[test]
-fn batch_split_across_devices_matches_one_device() {
-    let Some(dev) = device() else { return };
+/// The Cornell box with a 2·10⁴-point hierarchy lit by a smooth field, and the lobe tasks of
+/// 600 gather points: the multi-device tests' case.
+fn multi_device_case() -> (Scene, MicroParams, Hierarchy, Vec<LobeTask>) {
     let scene = microrender::scene::cornell::cornell_box();
     let params = MicroParams {
         points: PointParams {
@@ -804,6 +802,15 @@ fn batch_split_across_devices_matches_one_device() {
         two_sided: false,
     });
     let tasks = make_tasks(&scene, &queries(&scene, 600));
+    (scene, params, h, tasks)
+}
+
+/// The batch split across several devices (here two contexts on the one OpenCL device present,
+/// standing in for two GPUs) gives the single-device result and shares that add up to the batch.
+#[test]
+fn batch_split_across_devices_matches_one_device() {
+    let Some(dev) = device() else { return };
+    let (scene, params, h, tasks) = multi_device_case();
     let mut one = MicroGatherCl::new(
         vec![dev.clone()],
         &scene.materials,
@@ -850,21 +857,7 @@ fn batch_split_across_devices_matches_one_device() {
 #[test]
 fn a_failing_device_leaves_its_work_to_the_others() {
     let Some(dev) = device() else { return };
-    let scene = microrender::scene::cornell::cornell_box();
-    let params = MicroParams {
-        points: PointParams {
-            points: 20_000,
-            ..Default::default()
-        },
-        resolution: 8,
-        threshold: 1.0,
-    };
-    let h = build_hierarchy(&scene, &params.points, |p| LeafShade {
-        front: field(p.p),
-        back: Rgb::ZERO,
-        two_sided: false,
-    });
-    let tasks = make_tasks(&scene, &queries(&scene, 600));
+    let (scene, params, h, tasks) = multi_device_case();
     let open = |n: usize| {
         MicroGatherCl::new(
             vec![dev.clone(); n],
