@@ -48,7 +48,7 @@ pub enum Microfacet {
 pub enum Coating {
     /// Mitsuba's: the base under a dielectric interface, with its internal reflections.
     Interface,
-    /// The metallic–roughness dielectric (glTF, `principled`): the base scaled by what the
+    /// The metallic–roughness dielectric of glTF (and MTL): the base scaled by what the
     /// coat lets through at both directions, so a white base loses nothing (always rough).
     AlbedoScaled,
     /// Mitsuba's `principled`: Burley's diffuse (with its retro-reflection at this roughness)

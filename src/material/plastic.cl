@@ -49,7 +49,7 @@ static inline float plastic_coating_eval(Distribution d, float eta, float3 wo, f
     return f * distribution_d(d, h) * distribution_g(d, wo, wi, h) / (4.0f * wo.z);
 }
 
-// The albedo-scaled base (glTF, principled): ρ/π · a(θo) a(θi) / ā · cos θi with
+// The albedo-scaled base (glTF, MTL): ρ/π · a(θo) a(θi) / ā · cos θi with
 // a(θ) = 1 − s·E(θ), the table holding the coat's albedo E (plastic.rs albedo_scaled_base_eval).
 static inline float3 plastic_albedo_scaled_base_eval(__global const GpuMaterial* m, float3 rho, float3 specular,
                                               float3 wo, float3 wi) {

@@ -8,7 +8,7 @@
 //! does (64-entry table over cos θ, Gauss–Legendre over the visible normals).
 //!
 //! [`Coating::AlbedoScaled`](super::Coating) is the metallic–roughness model's dielectric
-//! (glTF, Mitsuba's `principled`) instead: the same rough coat, and the base scaled at both
+//! (glTF, MTL) instead: the same rough coat, and the base scaled at both
 //! directions by one minus what the coat reflects (Kelemen and Szirmay-Kalos's albedo scaling,
 //! as Blender's Principled BSDF layers its dielectric). No internal reflection dims the base: a
 //! white one reflects all the light, where a white Mitsuba plastic at η = 1.5, α = 0.25 reflects
