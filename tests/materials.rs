@@ -69,6 +69,15 @@ fn mix_plastic(alpha: f32, d: Microfacet, rho: f32, specular: f32) -> Bsdf {
     }
 }
 
+fn coated(base: Bsdf, weight: f32, alpha: f32) -> Bsdf {
+    Bsdf::Coated {
+        base: Box::new(base),
+        weight,
+        eta: 1.5,
+        alpha,
+    }
+}
+
 fn glass(alpha: f32, d: Microfacet) -> Bsdf {
     Bsdf::Dielectric {
         eta: 1.5,
@@ -151,6 +160,34 @@ fn rough_materials() -> Vec<(String, Material)> {
         "smooth plastic".into(),
         mat(plastic(0.0, Microfacet::Ggx, 0.6, false)),
     ));
+    for (name, base, weight, alpha) in [
+        (
+            "diffuse",
+            Bsdf::Diffuse {
+                reflectance: c(0.6),
+            },
+            1.0,
+            0.1,
+        ),
+        (
+            "ggx conductor 0.2",
+            conductor(0.2, Microfacet::Ggx),
+            0.7,
+            0.05,
+        ),
+        (
+            "albedo-scaled plastic 0.5",
+            mix_plastic(0.5, Microfacet::Ggx, 0.4, 1.0),
+            1.0,
+            0.3,
+        ),
+        ("ggx roughglass 0.3", glass(0.3, Microfacet::Ggx), 0.5, 0.05),
+    ] {
+        v.push((
+            format!("clear coat {alpha} over {name}"),
+            mat(coated(base, weight, alpha)),
+        ));
+    }
     v.push((
         "blend diffuse/ggx conductor".into(),
         mat(Bsdf::Blend {
@@ -1088,5 +1125,81 @@ fn albedo_scaled_plastic_keeps_a_white_base_s_light() {
                 "α {a} θo {theta}: ρ 0.5 reflects {half}, not ρ(1 − E) + E = {expected}"
             );
         }
+    }
+}
+
+/// A clear coat takes from its base what it reflects, and no more: over a white Lambert base
+/// or a white mirror everything comes back; over a black base exactly the coat's reflectance
+/// `E(θo)`, over a grey one `ρ(1 − E) + E`; at weight 0 it is its base. A rough metal under it
+/// (the min(a(θo), a(θi)) rule, exact only for narrow lobes) reflects `A(1 − E) + E` of its
+/// own albedo `A` within 0.05 (α 0.3 under a coat of α 0.01 loses 0.034 at θo 45°), never more.
+#[test]
+fn clear_coat_keeps_white_bases_light() {
+    let lambert = |rho: f32| Bsdf::Diffuse {
+        reflectance: c(rho),
+    };
+    let white_metal = |alpha: f32| Bsdf::Conductor {
+        eta: Rgb::ZERO,
+        k: Rgb::ONE,
+        specular: Rgb::ONE,
+        alpha,
+        distribution: Microfacet::Ggx,
+        schlick_f0: Some(Rgb::ONE),
+    };
+    let mut report = vec![];
+    for a in [0.01f32, 0.1, 0.3] {
+        for theta in [0.0f32, 45.0, 75.0, 85.0] {
+            let wo = dir(theta, 30.0);
+            let reflects =
+                |base: Bsdf, weight: f32| albedo(&mat(coated(base, weight, a)), wo, 200_000, 9).x;
+            let white = reflects(lambert(1.0), 1.0);
+            let coat = reflects(lambert(0.0), 1.0);
+            let half = reflects(lambert(0.5), 1.0);
+            let mirror = reflects(Bsdf::Mirror { color: Rgb::ONE }, 1.0);
+            let half_weight = reflects(lambert(1.0), 0.5);
+            let rough_metal = reflects(white_metal(0.3), 1.0);
+            let bare_metal = albedo(&mat(white_metal(0.3)), wo, 200_000, 9).x;
+            let metal_expected = bare_metal * (1.0 - coat) + coat;
+            report.push(format!(
+                "α {a} θo {theta}: white {white:.4} coat {coat:.4} half {half:.4} mirror {mirror:.4} metal {rough_metal:.4} (expected {metal_expected:.4})"
+            ));
+            assert!(
+                (white - 1.0).abs() < 3e-3,
+                "α {a} θo {theta}: white {white}"
+            );
+            assert!(
+                (mirror - 1.0).abs() < 3e-3,
+                "α {a} θo {theta}: mirror {mirror}"
+            );
+            assert!(
+                (half_weight - 1.0).abs() < 3e-3,
+                "α {a} θo {theta}: half a coat over white {half_weight}"
+            );
+            let expected = 0.5 * (1.0 - coat) + coat;
+            assert!(
+                (half - expected).abs() < 3e-3,
+                "α {a} θo {theta}: ρ 0.5 reflects {half}, not ρ(1 − E) + E = {expected}"
+            );
+            assert!(coat > 0.03 && coat < 1.0, "α {a} θo {theta}: coat {coat}");
+            assert!(
+                (rough_metal - metal_expected).abs() < 0.05 && rough_metal < metal_expected + 3e-3,
+                "α {a} θo {theta}: white rough metal {rough_metal}, not {metal_expected}"
+            );
+        }
+    }
+    println!("{}", report.join("\n"));
+    // Weight 0: the base itself, lobe by lobe.
+    let base = conductor(0.2, Microfacet::Ggx);
+    let (plain, bare) = (mat(base.clone()), mat(coated(base, 0.0, 0.1)));
+    let ctx = ctx();
+    let mut rng = Pcg32::new(5, 1);
+    for _ in 0..200 {
+        let (wo, wi) = (
+            microrender::sampling::square_to_uniform_sphere(rng.next_2d()),
+            microrender::sampling::square_to_uniform_sphere(rng.next_2d()),
+        );
+        let (e0, e1) = (plain.eval(&ctx, wo, wi), bare.eval(&ctx, wo, wi));
+        assert!((e0 - e1).abs().max_element() <= 1e-6 * e0.max_element().max(1.0));
+        assert_eq!(bare.lobe_eval(&ctx, 0, wo, wi), Rgb::ZERO);
     }
 }

@@ -291,6 +291,15 @@ fn blend(a: Bsdf, b: Bsdf, w: f32) -> Bsdf {
     }
 }
 
+fn coated(base: Bsdf, weight: f32, alpha: f32) -> Bsdf {
+    Bsdf::Coated {
+        base: Box::new(base),
+        weight,
+        eta: 1.5,
+        alpha,
+    }
+}
+
 fn material(name: &str, bsdf: Bsdf, two_sided: bool) -> Material {
     Material {
         name: name.into(),
@@ -333,6 +342,22 @@ fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
         &[(8, Mapping::WorkItem, 1.0)],
     );
     assert_eq!(offs, [0], "glTF and principled plastics: tasks above 1e-3");
+    // Clear coats over a diffuse base and over a metal.
+    scene.materials[0].bsdf = coated(
+        Bsdf::Diffuse {
+            reflectance: Tex::Const(Rgb::splat(0.6)),
+        },
+        1.0,
+        0.1,
+    );
+    scene.materials[1].bsdf = coated(conductor(0.25, Microfacet::Ggx), 0.8, 0.2);
+    let offs = differential(
+        &dev,
+        &scene,
+        "clear coat over diffuse / over metal / smooth plastic",
+        &[(8, Mapping::WorkItem, 1.0)],
+    );
+    assert_eq!(offs, [0], "clear coats: tasks above 1e-3");
 }
 
 #[test]
@@ -525,6 +550,32 @@ fn every_model() -> Vec<Material> {
                 dielectric(1.5, 0.25, Microfacet::Ggx),
                 0.6,
             ),
+            false,
+        ),
+        material(
+            "clear coat over albedo-scaled plastic",
+            coated(mix_plastic(0.3), 1.0, 0.05),
+            false,
+        ),
+        material(
+            "clear coat over Schlick metal, 2-sided",
+            coated(
+                Bsdf::Conductor {
+                    eta: Rgb::ONE,
+                    k: Rgb::ZERO,
+                    specular: Rgb::ONE,
+                    alpha: 0.2,
+                    distribution: Microfacet::Ggx,
+                    schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+                },
+                0.6,
+                0.1,
+            ),
+            true,
+        ),
+        material(
+            "clear coat over glass",
+            coated(dielectric(1.5, 0.3, Microfacet::Ggx), 0.5, 0.1),
             false,
         ),
         material("mirror", Bsdf::Mirror { color: Rgb::ONE }, false),
@@ -763,8 +814,9 @@ fn unsupported_materials_are_refused() {
         transmit: Rgb::ONE,
     };
     assert!(program::micro_program(&scene.materials, 8, None).is_ok());
-    // A blend with a textured weight (the factor would have to travel with each task) and a
-    // nested blend (no recursion in OpenCL C) are refused, naming the material.
+    // A blend with a textured weight (the factor would have to travel with each task), a
+    // nested blend and a coat over a blend (no recursion in OpenCL C) are refused, naming the
+    // material.
     let textured = Bsdf::Blend {
         a: Box::new(Bsdf::Null),
         b: Box::new(oren_nayar()),
@@ -774,7 +826,8 @@ fn unsupported_materials_are_refused() {
         },
     };
     let nested = blend(blend(oren_nayar(), Bsdf::Null, 0.5), oren_nayar(), 0.5);
-    for bsdf in [textured, nested] {
+    let coated_blend = coated(blend(oren_nayar(), Bsdf::Null, 0.5), 1.0, 0.1);
+    for bsdf in [textured, nested, coated_blend] {
         scene.materials[0].bsdf = bsdf;
         scene.materials[0].name = "ghost".into();
         match program::micro_program(&scene.materials, 8, None) {

@@ -4,12 +4,12 @@
 //!
 //! Every lobed model has a snippet (Lambert, Oren–Nayar, rough conductor, smooth and rough
 //! plastic, rough dielectric) and so do the lobe-less ones (one shared `delta` snippet that
-//! samples nothing: a gather point on them never makes a task). A blend is a *composite*: its
-//! block names the blocks of its two children, appended after the scene's materials by
-//! [`gpu_materials`], and its snippet calls the leaf dispatch on them. Refused (no snippet, so the
-//! OpenCL strategy refuses the scene naming the material): a blend whose weight is a texture
-//! (the factor would have to travel with each task) and a blend nested in a blend (OpenCL C has
-//! no recursion).
+//! samples nothing: a gather point on them never makes a task). A blend and a clear coat are
+//! *composites*: the block names the blocks of the children (a blend's two, a coat's base),
+//! appended after the scene's materials by [`gpu_materials`], and the snippet calls the leaf
+//! dispatch on them. Refused (no snippet, so the OpenCL strategy refuses the scene naming the
+//! material): a blend whose weight is a texture (the factor would have to travel with each
+//! task), and a composite inside a composite (OpenCL C has no recursion).
 
 use super::microfacet::Distribution;
 use super::{Bsdf, BsdfCtx, Coating, Material, Microfacet, fresnel, plastic};
@@ -25,6 +25,7 @@ pub const MAT_PLASTIC: u32 = 4;
 pub const MAT_DIELECTRIC: u32 = 5;
 pub const MAT_BLEND: u32 = 6;
 pub const MAT_DELTA: u32 = 7;
+pub const MAT_COATED: u32 = 8;
 
 /// Scalars of [`GpuMaterial::params`] (the rough conductor needs 12).
 pub const GPU_PARAMS: usize = 12;
@@ -68,6 +69,12 @@ param_slots! {
     BLEND_A_OFFSET = 1,
     BLEND_B_OFFSET = 2,
     BLEND_A_LOBES = 3,
+    COATED_WEIGHT = 0,
+    COATED_ETA = 1,
+    COATED_ALPHA = 2,
+    COATED_ALBEDO_AVERAGE = 3,
+    COATED_BASE_OFFSET = 4,
+    COATED_BASE_COSINE = 5,
 }
 
 /// Writes a colour's three floats from `slot` on.
@@ -210,6 +217,14 @@ const BLEND: ClSnippet = ClSnippet {
     deps: &[],
     composite: true,
 };
+const COATED: ClSnippet = ClSnippet {
+    tag: MAT_COATED,
+    prefix: "coated",
+    file: "src/material/coated.cl",
+    source: include_str!("coated.cl"),
+    deps: &[PLASTIC],
+    composite: true,
+};
 
 fn distribution_flag(kind: Microfacet) -> f32 {
     match kind {
@@ -241,6 +256,13 @@ impl Bsdf {
                     }
                 }
                 BLEND
+            }
+            Bsdf::Coated { base, .. } => {
+                // The factor's cosine-lobe flags are bits of one float's pattern.
+                if base.opencl_source()?.composite || base.lobe_count() > 31 {
+                    return None;
+                }
+                COATED
             }
             _ if self.lobe_count() == 0 => DELTA,
             Bsdf::Conductor { .. } => CONDUCTOR,
@@ -324,6 +346,24 @@ impl Bsdf {
                 put3(&mut p, slot::DIELECTRIC_REFLECT, reflect);
                 put3(&mut p, slot::DIELECTRIC_TRANSMIT, transmit);
             }
+            // The base's offset is gpu_materials's to set.
+            Bsdf::Coated {
+                ref base,
+                weight,
+                eta,
+                alpha,
+            } => {
+                let t = plastic::tables(Microfacet::Ggx, alpha, eta);
+                p[slot::COATED_WEIGHT] = weight;
+                p[slot::COATED_ETA] = eta;
+                p[slot::COATED_ALPHA] = Distribution::new(Microfacet::Ggx, alpha).alpha;
+                p[slot::COATED_ALBEDO_AVERAGE] = t.coat_albedo_average;
+                let cosine = (0..base.lobe_count().min(31))
+                    .filter(|&l| base.lobe_is_cosine(l))
+                    .fold(0u32, |bits, l| bits | 1 << l);
+                p[slot::COATED_BASE_COSINE] = f32::from_bits(cosine);
+                table = t.coat_albedo;
+            }
             _ => {}
         }
         (p, table)
@@ -341,9 +381,13 @@ impl Material {
     pub fn opencl_snippets(&self) -> Option<Vec<ClSnippet>> {
         let own = self.opencl_source()?;
         let mut v = vec![];
-        if let Bsdf::Blend { a, b, .. } = &self.bsdf {
-            v.push(a.opencl_source()?);
-            v.push(b.opencl_source()?);
+        match &self.bsdf {
+            Bsdf::Blend { a, b, .. } => {
+                v.push(a.opencl_source()?);
+                v.push(b.opencl_source()?);
+            }
+            Bsdf::Coated { base, .. } => v.push(base.opencl_source()?),
+            _ => {}
         }
         v.push(own);
         Some(v)
@@ -382,6 +426,7 @@ impl Material {
                         leaf(b, ctx, lobe - na)
                     }
                 }
+                Bsdf::Coated { base, .. } if lobe > 0 => leaf(base, ctx, lobe - 1),
                 _ => Rgb::ZERO,
             }
         }
@@ -390,38 +435,42 @@ impl Material {
 }
 
 /// The device blocks of `materials`, in order (a task's `material` indexes them), followed by
-/// the child blocks of blends. A blend's block holds ([0]) the constant factor `w` of component
-/// `b`, ([1], [2]) the offsets from itself to its children's blocks and ([3]) the lobe count of
-/// `a`, the integers as their bit patterns.
+/// the child blocks of composites. A blend's block holds ([0]) the constant factor `w` of
+/// component `b`, ([1], [2]) the offsets from itself to its children's blocks and ([3]) the lobe
+/// count of `a`; a coat's the offset to its base's block in its `COATED_BASE_OFFSET` slot; the
+/// integers as their bit patterns.
 pub fn gpu_materials(materials: &[Material]) -> Vec<GpuMaterial> {
     let mut out: Vec<GpuMaterial> = materials.iter().map(|m| m.gpu()).collect();
+    // Appends a child's block; its offset from block `i`.
+    fn child(out: &mut Vec<GpuMaterial>, i: usize, c: &Bsdf) -> f32 {
+        let tag = c.opencl_source().map(|s| s.tag).unwrap_or(0);
+        let (params, table) = c.leaf_block(tag);
+        out.push(GpuMaterial {
+            tag,
+            lobes: c.lobe_count() as u32,
+            // Orientation is the composite's, applied once by the top-level dispatch.
+            two_sided: 0,
+            pad: 0,
+            params,
+            table,
+        });
+        f32::from_bits((out.len() - 1 - i) as u32)
+    }
     for (i, m) in materials.iter().enumerate() {
-        let Bsdf::Blend { a, b, weight } = &m.bsdf else {
-            continue;
-        };
-        if out[i].tag != MAT_BLEND {
-            continue;
+        match (&m.bsdf, out[i].tag) {
+            (Bsdf::Coated { base, .. }, MAT_COATED) => {
+                out[i].params[slot::COATED_BASE_OFFSET] = child(&mut out, i, base);
+            }
+            (Bsdf::Blend { a, b, weight }, MAT_BLEND) => {
+                let (oa, ob) = (child(&mut out, i, a), child(&mut out, i, b));
+                let p = &mut out[i].params;
+                p[slot::BLEND_WEIGHT] = const_blend_weight(weight).unwrap_or(0.0);
+                p[slot::BLEND_A_OFFSET] = oa;
+                p[slot::BLEND_B_OFFSET] = ob;
+                p[slot::BLEND_A_LOBES] = f32::from_bits(a.lobe_count() as u32);
+            }
+            _ => {}
         }
-        let mut child = |c: &Bsdf| {
-            let tag = c.opencl_source().map(|s| s.tag).unwrap_or(0);
-            let (params, table) = c.leaf_block(tag);
-            out.push(GpuMaterial {
-                tag,
-                lobes: c.lobe_count() as u32,
-                // Orientation is the blend's, applied once by the top-level dispatch.
-                two_sided: 0,
-                pad: 0,
-                params,
-                table,
-            });
-            f32::from_bits((out.len() - 1 - i) as u32)
-        };
-        let (oa, ob) = (child(a), child(b));
-        let p = &mut out[i].params;
-        p[slot::BLEND_WEIGHT] = const_blend_weight(weight).unwrap_or(0.0);
-        p[slot::BLEND_A_OFFSET] = oa;
-        p[slot::BLEND_B_OFFSET] = ob;
-        p[slot::BLEND_A_LOBES] = f32::from_bits(a.lobe_count() as u32);
     }
     out
 }

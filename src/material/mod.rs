@@ -11,6 +11,7 @@
 //! Delta parts (mirror reflection, smooth refraction) are not lobes; the integrators follow them
 //! by recursion.
 
+mod coat;
 mod conductor;
 mod dielectric;
 pub mod fresnel;
@@ -106,6 +107,14 @@ pub enum Bsdf {
         a: Box<Bsdf>,
         b: Box<Bsdf>,
         weight: Tex,
+    },
+    /// A clear coat over `base` ([`coat`]): a GGX reflection of IOR `eta` and roughness
+    /// `alpha` (> 0) with weight `weight` in [0, 1], the base dimmed by what it reflects.
+    Coated {
+        base: Box<Bsdf>,
+        weight: f32,
+        eta: f32,
+        alpha: f32,
     },
 }
 
@@ -242,6 +251,17 @@ impl Bsdf {
                 .or_else(|| b.invalid_value())
                 .or_else(|| bad_tex("blend weight", weight))
                 .or_else(|| fraction_above_one("blend weight", weight)),
+            Bsdf::Coated {
+                base,
+                weight,
+                eta,
+                alpha,
+            } => base
+                .invalid_value()
+                .or_else(|| bad_number("coat IOR", *eta, true))
+                .or_else(|| bad_number("coat roughness alpha", *alpha, true))
+                .or_else(|| bad_number("coat weight", *weight, false))
+                .or_else(|| (*weight > 1.0).then(|| format!("coat weight {weight} above 1"))),
         }
     }
 }
@@ -285,6 +305,7 @@ impl Bsdf {
                 .or_else(|| above_one("specular transmittance", *transmit)),
             Bsdf::Null => None,
             Bsdf::Blend { a, b, .. } => a.energy_gain().or_else(|| b.energy_gain()),
+            Bsdf::Coated { base, .. } => base.energy_gain(),
         }
     }
 }
@@ -531,6 +552,10 @@ impl Bsdf {
                 let w = Self::blend_weight(ctx, weight);
                 a.pdf(ctx, wo, wi) * (1.0 - w) + b.pdf(ctx, wo, wi) * w
             }
+            Bsdf::Coated { base, .. } => {
+                let pc = self.coat_pick(ctx, wo);
+                pc * self.lobe_pdf(ctx, 0, wo, wi) + (1.0 - pc) * base.pdf(ctx, wo, wi)
+            }
             _ => 0.0,
         }
     }
@@ -713,6 +738,87 @@ impl Bsdf {
                     Some(r)
                 }
             }
+            Bsdf::Coated { base, .. } => {
+                let pc = self.coat_pick(ctx, wo);
+                if u_lobe < pc {
+                    let (wi, _) = self.lobe_direction(ctx, 0, wo, u)?;
+                    return self.continuous_sample(ctx, wo, wi, LobeKind::Glossy);
+                }
+                let ul = ((u_lobe - pc) / (1.0 - pc)).min(1.0 - f32::EPSILON);
+                let s = base.sample(ctx, wo, ul, u)?;
+                if s.delta {
+                    let (t, weight) = self.coat_tables().expect("a coat");
+                    let g = coat::base_factor(t, weight, coat::BaseLobe::Narrow, wo, s.wi);
+                    Some(BsdfSample {
+                        weight: s.weight * (g / (1.0 - pc)),
+                        pdf: s.pdf * (1.0 - pc),
+                        ..s
+                    })
+                } else {
+                    let mut r = self.continuous_sample(ctx, wo, s.wi, s.kind)?;
+                    r.eta = s.eta;
+                    Some(r)
+                }
+            }
+        }
+    }
+
+    /// A coat's tables and weight (`None` for other models).
+    fn coat_tables(&self) -> Option<(&'static plastic::CoatingTables, f32)> {
+        match *self {
+            Bsdf::Coated {
+                weight, eta, alpha, ..
+            } => Some((plastic::tables(Microfacet::Ggx, alpha, eta), weight)),
+            _ => None,
+        }
+    }
+
+    /// For a coat: the probability of sampling it rather than its base from `wo`.
+    fn coat_pick(&self, ctx: &BsdfCtx, wo: Vec3) -> f32 {
+        match (self, self.coat_tables()) {
+            (Bsdf::Coated { base, .. }, Some((t, weight))) => {
+                coat::pick_probability(t, weight, base.sampling_albedo(ctx), wo)
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// A rough guess of how much the BSDF reflects, to share samples between a coat and its base.
+    fn sampling_albedo(&self, ctx: &BsdfCtx) -> f32 {
+        match self {
+            Bsdf::Diffuse { reflectance } | Bsdf::OrenNayar { reflectance, .. } => {
+                avg(reflectance.eval(ctx.images, ctx.uv))
+            }
+            Bsdf::Conductor {
+                specular,
+                schlick_f0,
+                ..
+            } => avg(schlick_f0.unwrap_or(Rgb::ONE) * *specular),
+            Bsdf::Mirror { color } => avg(*color),
+            Bsdf::Plastic {
+                diffuse, specular, ..
+            } => avg(diffuse.eval(ctx.images, ctx.uv)) + 0.04 * avg(*specular),
+            Bsdf::Dielectric { .. } | Bsdf::ThinDielectric { .. } | Bsdf::Null => 1.0,
+            Bsdf::Blend { a, b, weight } => {
+                let w = Self::blend_weight(ctx, weight);
+                a.sampling_albedo(ctx) * (1.0 - w) + b.sampling_albedo(ctx) * w
+            }
+            Bsdf::Coated { base, .. } => base.sampling_albedo(ctx),
+        }
+    }
+
+    /// For a coat: the factor on base lobe `lobe` (the coat's lobe is 0; see [`coat`]).
+    fn coat_factor(&self, lobe: usize, wo: Vec3, wi: Vec3) -> f32 {
+        match (self, self.coat_tables()) {
+            (Bsdf::Coated { base, .. }, Some((t, weight))) => {
+                let kind = if base.lobe_is_cosine(lobe - 1) {
+                    coat::BaseLobe::Cosine
+                } else {
+                    coat::BaseLobe::Narrow
+                };
+                coat::base_factor(t, weight, kind, wo, wi)
+            }
+            _ => 1.0,
         }
     }
 
@@ -731,6 +837,13 @@ impl Bsdf {
                 let w = Self::blend_weight(ctx, weight);
                 a.diffuse_reflectance(ctx) * (1.0 - w) + b.diffuse_reflectance(ctx) * w
             }
+            Bsdf::Coated { base, .. } => match self.coat_tables() {
+                Some((t, weight)) => {
+                    base.diffuse_reflectance(ctx)
+                        * coat::base_factor(t, weight, coat::BaseLobe::Cosine, Vec3::Z, Vec3::Z)
+                }
+                None => Rgb::ZERO,
+            },
             _ => Rgb::ZERO,
         }
     }
@@ -741,6 +854,7 @@ impl Bsdf {
                 let (c, l) = Self::blend_lobe(a, b, lobe);
                 c.lobe_is_cosine(l)
             }
+            Bsdf::Coated { base, .. } => lobe > 0 && base.lobe_is_cosine(lobe - 1),
             _ => matches!(self.lobe_model(lobe), Some(LobeModel::Cosine)),
         }
     }
@@ -753,6 +867,7 @@ impl Bsdf {
             Bsdf::Dielectric { alpha, .. } => 2 * (*alpha > 0.0) as usize,
             Bsdf::Mirror { .. } | Bsdf::ThinDielectric { .. } | Bsdf::Null => 0,
             Bsdf::Blend { a, b, .. } => a.lobe_count() + b.lobe_count(),
+            Bsdf::Coated { base, .. } => 1 + base.lobe_count(),
         }
     }
 
@@ -782,6 +897,7 @@ impl Bsdf {
                 let (c, l) = Self::blend_lobe(a, b, lobe);
                 c.lobe_transmits(l)
             }
+            Bsdf::Coated { base, .. } => lobe > 0 && base.lobe_transmits(lobe - 1),
             _ => false,
         }
     }
@@ -799,6 +915,7 @@ impl Bsdf {
                     b.lobe_kind(lobe - na)
                 }
             }
+            Bsdf::Coated { base, .. } if lobe > 0 => base.lobe_kind(lobe - 1),
             _ => LobeKind::Glossy,
         }
     }
@@ -810,6 +927,7 @@ impl Bsdf {
                 let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
                 c.lobe_direction(ctx, l, wo, u)
             }
+            Bsdf::Coated { base, .. } if lobe > 0 => base.lobe_direction(ctx, lobe - 1, wo, u),
             _ => match self.lobe_model(lobe)? {
                 LobeModel::Cosine => {
                     if wo.z <= 0.0 {
@@ -853,6 +971,9 @@ impl Bsdf {
                 } else {
                     return None;
                 }
+            }
+            Bsdf::Coated { alpha, .. } if lobe == 0 => {
+                LobeModel::Reflect(Self::distribution(Microfacet::Ggx, alpha), true)
             }
             Bsdf::Dielectric {
                 eta,
@@ -958,6 +1079,19 @@ impl Bsdf {
                 let (c, l, s) = Self::blend_child(ctx, a, b, weight, lobe);
                 c.lobe_eval(ctx, l, wo, wi) * s
             }
+            &Bsdf::Coated {
+                ref base,
+                weight,
+                eta,
+                alpha,
+            } => {
+                if lobe == 0 {
+                    let d = Self::distribution(Microfacet::Ggx, alpha);
+                    Rgb::splat(weight * plastic::coating_eval(&d, eta, wo, wi))
+                } else {
+                    base.lobe_eval(ctx, lobe - 1, wo, wi) * self.coat_factor(lobe, wo, wi)
+                }
+            }
             _ => Rgb::ZERO,
         }
     }
@@ -968,6 +1102,7 @@ impl Bsdf {
                 let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
                 c.lobe_pdf(ctx, l, wo, wi)
             }
+            Bsdf::Coated { base, .. } if lobe > 0 => base.lobe_pdf(ctx, lobe - 1, wo, wi),
             _ => match self.lobe_model(lobe) {
                 Some(LobeModel::Cosine) => lambert::pdf(wo, wi),
                 Some(LobeModel::Reflect(d, one_sided)) => {
@@ -989,6 +1124,7 @@ impl Bsdf {
                 let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
                 c.lobe_inverse(ctx, l, wo, wi)
             }
+            Bsdf::Coated { base, .. } if lobe > 0 => base.lobe_inverse(ctx, lobe - 1, wo, wi),
             _ => match self.lobe_model(lobe)? {
                 LobeModel::Cosine => lambert::inverse(wo, wi),
                 LobeModel::Reflect(d, one_sided) => {
@@ -1017,6 +1153,9 @@ impl Bsdf {
             Bsdf::Blend { a, b, weight } => {
                 let (c, l, _) = Self::blend_child(ctx, a, b, weight, lobe);
                 c.lobe_inverse_square(ctx, l, wo, wi)
+            }
+            Bsdf::Coated { base, .. } if lobe > 0 => {
+                base.lobe_inverse_square(ctx, lobe - 1, wo, wi)
             }
             _ => match self.lobe_model(lobe)? {
                 LobeModel::Cosine => lambert::inverse_square(wo, wi),
