@@ -1851,6 +1851,144 @@ fn blender_principled_spheres_match_cycles() {
     );
 }
 
+/// Blender's Principled coat, exported as KHR_materials_clearcoat (`make.py … coat`: a dark red
+/// dielectric under a full coat of roughness 0.05, a white one under half a coat, a coated gold
+/// metal and a coated blue dielectric), against Cycles' 2048-spp render. Cycles dims the base
+/// by the coat's albedo towards the viewer only; ours is the reciprocal form (`material::coat`).
+/// Sphere by sphere, the same scene with its coats stripped is far off.
+#[test]
+fn blender_coated_spheres_match_cycles() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/blender");
+    let mut sc = load(&dir.join("coated.glb"), &LoadOptions::default()).unwrap();
+    sc.film.width = 160;
+    sc.film.height = 64;
+    let coats: Vec<(f32, f32)> = sc
+        .materials
+        .iter()
+        .filter_map(|m| match m.bsdf {
+            Bsdf::Coated { weight, alpha, .. } => Some((weight, alpha)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(coats.len(), 4, "{:?}", sc.materials);
+    assert!(coats.contains(&(0.5, 0.25 * 0.25)), "{coats:?}");
+    let (rw, rh, reference) = microrender::film::read_image(&dir.join("coated.exr")).unwrap();
+    assert_eq!((rw, rh), (160, 64));
+    // Each sphere's mean inside a disc of 9 pixels about its centre (the spheres stand 26.7
+    // pixels apart on the middle row, 12 pixels in radius).
+    let sphere_means = |img: &[Rgb]| -> Vec<f32> {
+        (0..4)
+            .map(|k| {
+                let (cx, cy) = (40.0 + 26.67 * k as f32, 32.0);
+                let px: Vec<f32> = (0..64 * 160)
+                    .filter(|i| {
+                        let (x, y) = ((i % 160) as f32 + 0.5, (i / 160) as f32 + 0.5);
+                        (x - cx).powi(2) + (y - cy).powi(2) < 81.0
+                    })
+                    .map(|i| img[i].x + img[i].y + img[i].z)
+                    .collect();
+                px.iter().sum::<f32>() / px.len() as f32
+            })
+            .collect()
+    };
+    let ours = render_img(&sc, 128, 1);
+    let m = compare::metrics(&reference, &ours);
+    for mat in &mut sc.materials {
+        if let Bsdf::Coated { base, .. } = &mat.bsdf {
+            mat.bsdf = (**base).clone();
+        }
+    }
+    let stripped = render_img(&sc, 128, 1);
+    let bare = compare::metrics(&reference, &stripped);
+    let ratios = |img: &[Rgb]| -> Vec<f32> {
+        let (a, b) = (sphere_means(img), sphere_means(&reference));
+        a.iter().zip(&b).map(|(a, b)| a / b).collect()
+    };
+    let (coated_ratio, bare_ratio) = (ratios(&ours), ratios(&stripped));
+    eprintln!(
+        "coated glTF spheres against Cycles: relMSE {:.5}, mean ratio {:.4}, spheres {coated_ratio:.3?}; coats stripped: {:.5}, {:.4}, spheres {bare_ratio:.3?}",
+        m.relmse, m.mean_ratio, bare.relmse, bare.mean_ratio
+    );
+    assert!(m.relmse < 0.006, "relMSE {}", m.relmse);
+    assert!(
+        (m.mean_ratio - 1.0).abs() < 0.01,
+        "mean ratio {}",
+        m.mean_ratio
+    );
+    // The dielectrics within 3 %; the coated metal (roughness 0.5) 8 % dark, as single-scattering
+    // GGX is without Cycles' multiple-scattering compensation (and the coat's min rule takes ~2 %).
+    for k in [0, 1, 3] {
+        assert!(
+            (coated_ratio[k] - 1.0).abs() < 0.03,
+            "sphere {k}: {coated_ratio:?}"
+        );
+    }
+    assert!(
+        coated_ratio[2] > 0.9 && coated_ratio[2] > bare_ratio[2],
+        "{coated_ratio:?}"
+    );
+    // Without their coats the fully coated dielectrics are 10 % dark or more.
+    assert!(
+        bare_ratio[0] < 0.92 && bare_ratio[3] < 0.92,
+        "{bare_ratio:?}"
+    );
+}
+
+/// KHR_materials_clearcoat: factor and roughness make the coat (roughness² its α); factor 0 or
+/// no extension leaves none; a factor outside [0, 1] or a texture index that names nothing is an
+/// error naming the field; the coat's normal texture is warned of.
+#[test]
+fn clearcoat_extension_makes_a_coat() {
+    let with = |ext: serde_json::Value| {
+        let (doc, _) = minimal(json!([]), |d| {
+            d["extensionsUsed"] = json!(["KHR_materials_clearcoat"]);
+            d["materials"][0]["extensions"] = json!({ "KHR_materials_clearcoat": ext });
+        });
+        load_doc(&doc, "clearcoat")
+    };
+    let sc = with(
+        json!({"clearcoatFactor": 0.8, "clearcoatRoughnessFactor": 0.2,
+        "clearcoatNormalTexture": {"index": 0}}),
+    )
+    .unwrap();
+    match &sc.materials[0].bsdf {
+        Bsdf::Coated {
+            weight, eta, alpha, ..
+        } => {
+            assert_eq!((*weight, *eta), (0.8, 1.5));
+            assert!((alpha - 0.04).abs() < 1e-6, "{alpha}");
+        }
+        other => panic!("no coat: {other:?}"),
+    }
+    assert!(
+        sc.warnings
+            .iter()
+            .any(|w| w.contains("clearcoat normal texture is ignored")),
+        "{:?}",
+        sc.warnings
+    );
+    assert!(
+        !sc.warnings
+            .iter()
+            .any(|w| w.contains("extensions not read"))
+    );
+    let sc = with(json!({"clearcoatRoughnessFactor": 0.2})).unwrap();
+    assert!(!matches!(sc.materials[0].bsdf, Bsdf::Coated { .. }));
+    let m = err_msg(with(json!({"clearcoatFactor": 1.5})));
+    assert!(
+        m.contains("materials[0].extensions.KHR_materials_clearcoat.clearcoatFactor")
+            && m.contains("[0, 1]"),
+        "{m}"
+    );
+    let m = err_msg(with(
+        json!({"clearcoatFactor": 1.0, "clearcoatTexture": {"index": 7}}),
+    ));
+    assert!(
+        m.contains("clearcoatTexture.index") && m.contains("names no texture"),
+        "{m}"
+    );
+}
+
 /// KHR_materials_specular: the factor and the colour weigh the coat per channel (the colour at
 /// every angle, with a warning, since glTF tints F0 only); a negative colour is an error.
 #[test]

@@ -14,7 +14,8 @@
 //! - Metallic–roughness: [`super::pbr`] (IOR from KHR_materials_ior, default 1.5; α =
 //!   roughness²; the coat's weight from KHR_materials_specular's `specularFactor`, 0 leaving
 //!   pure Lambert; KHR_materials_transmission's factor as the glass's share, tinted by the base
-//!   colour).
+//!   colour); KHR_materials_clearcoat as a clear coat of IOR 1.5 over all of it
+//!   ([`Bsdf::Coated`](crate::material::Bsdf)), its textures reduced to their means.
 //! - Opaque materials are two-sided whatever `doubleSided` says (a path tracer has no back-face
 //!   culling to emulate; back faces of single-sided meshes would otherwise render black).
 //! - Missing normals are replaced by flat face normals, as the specification requires.
@@ -28,7 +29,7 @@ use super::reuse::LoadCache;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Coating, Material, NormalDetail};
+use crate::material::{Bsdf, Coating, Material, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::TangentMesh;
@@ -310,6 +311,79 @@ impl Ctx<'_> {
         Ok(id)
     }
 
+    /// KHR_materials_clearcoat: the coat's weight and GGX α (`None` without a coat). A coat
+    /// keeps one weight and one roughness, so textures are reduced to their means (the weight's
+    /// red channel; the roughness's green one, averaged as α, as the base's roughness is); the
+    /// coat's own normal map is not read (it follows the base's shading normal).
+    fn clearcoat(&mut self, m: &gltf::Material, name: &str) -> Result<Option<(f32, f32)>> {
+        let Some(ext) = m
+            .extensions()
+            .and_then(|e| e.get("KHR_materials_clearcoat"))
+        else {
+            return Ok(None);
+        };
+        let place = |field: &str| {
+            let f = format!("extensions.KHR_materials_clearcoat.{field}");
+            m.index()
+                .map_or(f.clone(), |i| format!("materials[{i}].{f}"))
+        };
+        let factor = |field: &str| -> std::result::Result<f32, String> {
+            match ext.get(field) {
+                None => Ok(0.0),
+                Some(v) => match v.as_f64() {
+                    Some(x) if (0.0..=1.0).contains(&x) => Ok(x as f32),
+                    _ => Err(format!(
+                        "material '{name}': {} {v} must be a number in [0, 1]",
+                        place(field)
+                    )),
+                },
+            }
+        };
+        let mut weight = factor("clearcoatFactor").map_err(|e| self.err(e))?;
+        let rough = factor("clearcoatRoughnessFactor").map_err(|e| self.err(e))?;
+        let mut alpha = (rough * rough).max(1e-3);
+        // A texture's texels (linear), found by its `index`.
+        let mut texels = |field: &str| -> Result<Option<Vec<Rgb>>> {
+            let Some(info) = ext.get(field) else {
+                return Ok(None);
+            };
+            let index = info.get("index").and_then(|i| i.as_u64());
+            let Some(texture) = index.and_then(|i| self.doc.textures().nth(i as usize)) else {
+                return Err(self.err(format!(
+                    "material '{name}': {} names no texture of the file's {}",
+                    place(&format!("{field}.index")),
+                    self.doc.textures().len()
+                )));
+            };
+            let id = self.image(texture.source(), ColorSpace::Linear)?;
+            Ok(Some(self.scene.images[id as usize].rgb.clone()))
+        };
+        let (weight_texels, rough_texels) = (
+            texels("clearcoatTexture")?,
+            texels("clearcoatRoughnessTexture")?,
+        );
+        if let Some(t) = weight_texels {
+            weight *= t.iter().map(|c| c.x).sum::<f32>() / t.len().max(1) as f32;
+            self.warn(format!(
+                "material '{name}': the clearcoat texture is reduced to its mean (weight {weight:.3})"
+            ));
+        }
+        if let Some(t) = rough_texels {
+            alpha = (t.iter().map(|c| (c.y * rough).powi(2)).sum::<f32>() / t.len().max(1) as f32)
+                .max(1e-3);
+            self.warn(format!(
+                "material '{name}': the clearcoat roughness texture is reduced to its mean (roughness {:.3})",
+                alpha.sqrt()
+            ));
+        }
+        if ext.get("clearcoatNormalTexture").is_some() {
+            self.warn(format!(
+                "material '{name}': the clearcoat normal texture is ignored (the coat follows the base's normal)"
+            ));
+        }
+        Ok((weight > 0.0).then_some((weight, alpha)))
+    }
+
     fn material(&mut self, m: gltf::Material) -> Result<MaterialEntry> {
         let key = m.index();
         if let Some(&v) = self.materials.get(&key) {
@@ -497,6 +571,15 @@ impl Ctx<'_> {
             transmit_tint: base_mean,
         }
         .bsdf();
+        let bsdf = match self.clearcoat(&m, &name)? {
+            Some((weight, alpha)) => Bsdf::Coated {
+                base: Box::new(bsdf),
+                weight,
+                eta: 1.5,
+                alpha,
+            },
+            None => bsdf,
+        };
         // BLEND: alpha is coverage, rendered as stochastic opacity. MASK: opaque where alpha
         // reaches `alphaCutoff` (default 0.5), absent elsewhere, as foliage cards expect.
         let opacity = match m.alpha_mode() {
@@ -1188,8 +1271,9 @@ fn type_name(dims: gltf::accessor::Dimensions) -> &'static str {
 }
 
 /// The extensions this loader reads (each as far as its warnings say).
-const READ_EXTENSIONS: [&str; 6] = [
+const READ_EXTENSIONS: [&str; 7] = [
     "KHR_lights_punctual",
+    "KHR_materials_clearcoat",
     "KHR_materials_emissive_strength",
     "KHR_materials_ior",
     "KHR_materials_specular",
