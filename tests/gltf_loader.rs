@@ -1915,18 +1915,15 @@ fn blender_coated_spheres_match_cycles() {
         "mean ratio {}",
         m.mean_ratio
     );
-    // The dielectrics within 3 %; the coated metal (roughness 0.5) 8 % dark, as single-scattering
-    // GGX is without Cycles' multiple-scattering compensation (and the coat's min rule takes ~2 %).
-    for k in [0, 1, 3] {
+    // Every sphere within 3 % (the coated metal, roughness 0.5, was 8 % dark before its lobe
+    // got multiple scattering; the coat's min rule still takes ~1.5 % of it).
+    for k in 0..4 {
         assert!(
             (coated_ratio[k] - 1.0).abs() < 0.03,
             "sphere {k}: {coated_ratio:?}"
         );
     }
-    assert!(
-        coated_ratio[2] > 0.9 && coated_ratio[2] > bare_ratio[2],
-        "{coated_ratio:?}"
-    );
+    assert!(coated_ratio[2] > bare_ratio[2], "{coated_ratio:?}");
     // Without their coats the fully coated dielectrics are 10 % dark or more.
     assert!(
         bare_ratio[0] < 0.92 && bare_ratio[3] < 0.92,

@@ -41,6 +41,7 @@ fn conductor(alpha: f32, d: Microfacet) -> Bsdf {
         alpha,
         distribution: d,
         schlick_f0: None,
+        multiscatter: false,
     }
 }
 
@@ -579,6 +580,7 @@ fn energy_bounds() {
                 alpha: a,
                 distribution: Microfacet::Ggx,
                 schlick_f0: None,
+                multiscatter: false,
             }),
         ));
     }
@@ -786,6 +788,7 @@ fn delta_materials() {
         alpha: 0.0,
         distribution: Microfacet::Ggx,
         schlick_f0: None,
+        multiscatter: false,
     });
     let s = none.sample(&ctx, wo, 0.5, Vec2::splat(0.5)).unwrap();
     assert!(s.delta && s.kind == LobeKind::Specular);
@@ -998,6 +1001,7 @@ fn mitsuba_case(p: &serde_json::Value) -> Bsdf {
             alpha: f("alpha"),
             distribution: dist(),
             schlick_f0: None,
+            multiscatter: false,
         },
         "plastic" => Bsdf::Plastic {
             diffuse: Tex::Const(v3(&p["rho"])),
@@ -1145,6 +1149,7 @@ fn clear_coat_keeps_white_bases_light() {
         alpha,
         distribution: Microfacet::Ggx,
         schlick_f0: Some(Rgb::ONE),
+        multiscatter: false,
     };
     let mut report = vec![];
     for a in [0.01f32, 0.1, 0.3] {
@@ -1202,4 +1207,47 @@ fn clear_coat_keeps_white_bases_light() {
         assert!((e0 - e1).abs().max_element() <= 1e-6 * e0.max_element().max(1.0));
         assert_eq!(bare.lobe_eval(&ctx, 0, wo, wi), Rgb::ZERO);
     }
+}
+
+/// A Schlick metal with multiple scattering restored: a white one (F0 = 1) reflects all the
+/// light within 1 % where single scattering loses up to a third of it (α 0.8, grazing); a
+/// coloured one gains less than the white one; a narrow lobe away from grazing is nearly
+/// unchanged.
+#[test]
+fn multiscatter_metal_keeps_the_light_single_scattering_loses() {
+    let metal = |f0: f32, alpha: f32, multiscatter: bool| {
+        mat(Bsdf::Conductor {
+            eta: Rgb::ONE,
+            k: Rgb::ZERO,
+            specular: Rgb::ONE,
+            alpha,
+            distribution: Microfacet::Ggx,
+            schlick_f0: Some(Rgb::splat(f0)),
+            multiscatter,
+        })
+    };
+    let mut report = vec![];
+    for alpha in [0.02f32, 0.2, 0.5, 0.8] {
+        for theta in [0.0f32, 45.0, 75.0, 85.0] {
+            let wo = dir(theta, 30.0);
+            let a = |f0: f32, ms: bool| albedo(&metal(f0, alpha, ms), wo, 200_000, 4).x;
+            let (white, single) = (a(1.0, true), a(1.0, false));
+            let (grey, grey_single) = (a(0.5, true), a(0.5, false));
+            report.push(format!(
+                "α {alpha} θo {theta}: white {white:.4} (single {single:.4}), F0 0.5 {grey:.4} (single {grey_single:.4})"
+            ));
+            assert!(
+                (white - 1.0).abs() < 0.01,
+                "α {alpha} θo {theta}: white {white}"
+            );
+            assert!(grey >= grey_single && grey - grey_single <= white - single + 1e-3);
+            if alpha <= 0.02 && theta <= 45.0 {
+                assert!(
+                    (white - single).abs() < 0.01,
+                    "α {alpha}: {white} vs {single}"
+                );
+            }
+        }
+    }
+    println!("{}", report.join("\n"));
 }

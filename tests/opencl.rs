@@ -227,6 +227,7 @@ fn conductor(alpha: f32, distribution: Microfacet) -> Bsdf {
         alpha,
         distribution,
         schlick_f0: None,
+        multiscatter: false,
     }
 }
 
@@ -522,6 +523,7 @@ fn every_model() -> Vec<Material> {
                 alpha: 0.3,
                 distribution: Microfacet::Ggx,
                 schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+                multiscatter: false,
             },
             false,
         ),
@@ -553,6 +555,19 @@ fn every_model() -> Vec<Material> {
             false,
         ),
         material(
+            "conductor Schlick, multiple scattering",
+            Bsdf::Conductor {
+                eta: Rgb::ONE,
+                k: Rgb::ZERO,
+                specular: Rgb::ONE,
+                alpha: 0.5,
+                distribution: Microfacet::Ggx,
+                schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+                multiscatter: true,
+            },
+            false,
+        ),
+        material(
             "clear coat over albedo-scaled plastic",
             coated(mix_plastic(0.3), 1.0, 0.05),
             false,
@@ -567,6 +582,7 @@ fn every_model() -> Vec<Material> {
                     alpha: 0.2,
                     distribution: Microfacet::Ggx,
                     schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+                    multiscatter: false,
                 },
                 0.6,
                 0.1,

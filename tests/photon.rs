@@ -1099,6 +1099,7 @@ fn micro_gather_keeps_light_by_way_of_metal() {
                 alpha: 0.3,
                 distribution: Microfacet::Ggx,
                 schlick_f0: None,
+                multiscatter: false,
             },
         ),
         (

@@ -114,7 +114,14 @@ pub fn micro_program(
     typedefs.push_str(&cl_typedef::<GpuMaterial>());
     typedefs.push_str(&cl_typedef::<LobeTask>());
     typedefs.push_str(
-        "static inline float3 mat_param3(__global const GpuMaterial* m, uint i) { return (float3)(m->params[i], m->params[i + 1], m->params[i + 2]); }\n",
+        "static inline float3 mat_param3(__global const GpuMaterial* m, uint i) { return (float3)(m->params[i], m->params[i + 1], m->params[i + 2]); }\n\
+         // The block's table at cos θ = x, interpolated as plastic.rs lerp_table does.\n\
+         static inline float mat_table(__global const GpuMaterial* m, float x) {\n\
+             x = clamp(x, 0.0f, 1.0f) * 63.0f;\n\
+             uint i = min((uint)x, 62u);\n\
+             float w1 = x - (float)i;\n\
+             return (1.0f - w1) * m->table[i] + w1 * m->table[i + 1];\n\
+         }\n",
     );
     p.push("<generated structs>", &typedefs);
     p.push("src/sampling/warp.cl", include_str!("../sampling/warp.cl"));

@@ -2,7 +2,8 @@
 // sampled by the microfacet reflection lobe of dielectric.cl.
 //
 // params: P_CONDUCTOR_* slots (material/gpu.rs, `param_slots!`): eta, k, specular, alpha,
-//         distribution, Schlick (then the eta slots hold F0).
+//         distribution, Schlick (then the eta slots hold F0), the white lobe's mean albedo for
+//         multiple scattering (0: off; the table then holds its albedo E(cos θ)).
 
 // conductor.rs fresnel: Schlick's from F0 = eta, or the complex-IOR one.
 static inline float3 conductor_fresnel(float c, float3 eta, float3 k, int schlick) {
@@ -19,6 +20,16 @@ static inline float3 conductor_rough_eval(Distribution d, float3 eta, float3 k, 
     return specular * conductor_fresnel(dot(wo, h), eta, k, schlick) * dg;
 }
 
+// conductor.rs multiscatter_factor: the table holds the white lobe's albedo E(cos θ).
+static inline float3 conductor_multiscatter_factor(__global const GpuMaterial* m, float wo_z) {
+    float mean = m->params[P_CONDUCTOR_MULTISCATTER_AVERAGE];
+    float3 f0 = mat_param3(m, P_CONDUCTOR_ETA);
+    float3 f_avg = f0 + ((float3)(1.0f) - f0) / 21.0f;
+    float3 f_ms = f_avg * mean / ((float3)(1.0f) - f_avg * (1.0f - mean));
+    float eo = fmax(mat_table(m, wo_z), 1e-3f);
+    return (float3)(1.0f) + f_ms * ((1.0f - eo) / eo);
+}
+
 static inline Distribution conductor_distribution(__global const GpuMaterial* m) {
     return distribution_new(m->params[P_CONDUCTOR_DISTRIBUTION], m->params[P_CONDUCTOR_ALPHA]);
 }
@@ -32,6 +43,7 @@ static inline int conductor_lobe_sample(__global const GpuMaterial* m, float3 al
     if (!dielectric_reflect_lobe_sample(d, wo, u, &w, &p)) return 0;
     float3 f = conductor_rough_eval(d, mat_param3(m, P_CONDUCTOR_ETA), mat_param3(m, P_CONDUCTOR_K),
                                     m->params[P_CONDUCTOR_SCHLICK] != 0.0f, mat_param3(m, P_CONDUCTOR_SPECULAR), wo, w);
+    if (m->params[P_CONDUCTOR_MULTISCATTER_AVERAGE] > 0.0f) f *= conductor_multiscatter_factor(m, wo.z);
     float3 wt = f / p;
     if (!(finite3(wt) && finite3(w))) return 0;
     *wi = w;

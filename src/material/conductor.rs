@@ -5,6 +5,7 @@
 
 use super::fresnel;
 use super::microfacet::Distribution;
+use super::plastic::CoatingTables;
 use crate::math::{Rgb, Vec3};
 
 /// The conductor's Fresnel reflectance at `cos θ = c`: Schlick's `F0 + (1 − F0)(1 − c)⁵` where
@@ -20,6 +21,24 @@ pub fn fresnel(c: f32, eta: Rgb, k: Rgb, schlick_f0: Option<Rgb>) -> Rgb {
 /// Smooth conductor: throughput of the mirror reflection of `wo`.
 pub fn smooth_weight(eta: Rgb, k: Rgb, schlick_f0: Option<Rgb>, specular: Rgb, wo: Vec3) -> Rgb {
     specular * fresnel(wo.z, eta, k, schlick_f0)
+}
+
+/// The multiple-scattering factor on the single-scattering lobe (Turquin's, as Cycles restores
+/// it): `1 + F_ms (1 − E(μ)) / E(μ)` with `E` the white lobe's albedo and `F_ms = F̄ Ē /
+/// (1 − F̄ (1 − Ē))`, `F̄ = F0 + (1 − F0)/21` Schlick's mean Fresnel, taken at θo as Cycles
+/// takes it: a white metal then reflects all the light from every direction. It is not
+/// reciprocal (photons see the factor of the side they came from); the reciprocal means of the
+/// factors at θo and θi were tried and drift too far for broad lobes (white metal, geometric
+/// mean: 1.06 at α 0.5, 85°; the lesser: 0.88 at α 0.8, normal incidence).
+pub fn multiscatter_factor(t: &CoatingTables, f0: Rgb, wo_z: f32) -> Rgb {
+    let mean = t.white_albedo_average;
+    let f_avg = f0 + (Rgb::ONE - f0) / 21.0;
+    let f_ms = f_avg * mean / (Rgb::ONE - f_avg * (1.0 - mean));
+    let lost = |z: f32| {
+        let e = t.white_albedo_at(z).max(1e-3);
+        (1.0 - e) / e
+    };
+    Rgb::ONE + f_ms * lost(wo_z)
 }
 
 /// Rough conductor `f · cos θi = F(wo·h) D G / (4 cos θo) · specular` (front side only).

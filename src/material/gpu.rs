@@ -27,8 +27,8 @@ pub const MAT_BLEND: u32 = 6;
 pub const MAT_DELTA: u32 = 7;
 pub const MAT_COATED: u32 = 8;
 
-/// Scalars of [`GpuMaterial::params`] (the rough conductor needs 12).
-pub const GPU_PARAMS: usize = 12;
+/// Scalars of [`GpuMaterial::params`] (the rough conductor needs 13).
+pub const GPU_PARAMS: usize = 16;
 
 /// Declares the slots of `GpuMaterial::params` per model, once: Rust packs by these constants
 /// and the kernels read by the `P_<NAME>` defines generated from [`PARAM_SLOTS`] (a vector
@@ -51,6 +51,7 @@ param_slots! {
     CONDUCTOR_ALPHA = 9,
     CONDUCTOR_DISTRIBUTION = 10,
     CONDUCTOR_SCHLICK = 11,
+    CONDUCTOR_MULTISCATTER_AVERAGE = 12,
     PLASTIC_SPECULAR = 0,
     PLASTIC_ETA = 3,
     PLASTIC_ALPHA = 4,
@@ -113,9 +114,9 @@ impl Default for GpuMaterial {
     }
 }
 
-cl_layout!(GpuMaterial, "GpuMaterial", { tag: "uint", lobes: "uint", two_sided: "uint", pad: "uint", params: "float[12]", table: "float[64]" });
+cl_layout!(GpuMaterial, "GpuMaterial", { tag: "uint", lobes: "uint", two_sided: "uint", pad: "uint", params: "float[16]", table: "float[64]" });
 const _: () = assert!(
-    GPU_PARAMS == 12 && plastic::TABLE_RES == 64,
+    GPU_PARAMS == 16 && plastic::TABLE_RES == 64,
     "keep the cl_layout! types in step"
 );
 
@@ -285,6 +286,7 @@ impl Bsdf {
                 alpha,
                 distribution,
                 schlick_f0,
+                multiscatter,
             } if tag == MAT_CONDUCTOR => {
                 // A Schlick metal: its F0 in the eta slots, and the flag.
                 put3(&mut p, slot::CONDUCTOR_ETA, schlick_f0.unwrap_or(eta));
@@ -293,6 +295,12 @@ impl Bsdf {
                 p[slot::CONDUCTOR_ALPHA] = Distribution::new(distribution, alpha).alpha;
                 p[slot::CONDUCTOR_DISTRIBUTION] = distribution_flag(distribution);
                 p[slot::CONDUCTOR_SCHLICK] = schlick_f0.is_some() as u32 as f32;
+                // Multiple scattering: the white lobe's albedo in the table, its mean (0: off).
+                if multiscatter && schlick_f0.is_some() && alpha > 0.0 {
+                    let t = plastic::tables(distribution, alpha, 1.5);
+                    p[slot::CONDUCTOR_MULTISCATTER_AVERAGE] = t.white_albedo_average;
+                    table = t.white_albedo;
+                }
             }
             // Alpha 0: smooth. The internal reflectance is Fdr_int (rough: the coating's); the
             // table holds t(cos θ).
@@ -491,6 +499,7 @@ mod tests {
             alpha: 0.3,
             distribution: Microfacet::Ggx,
             schlick_f0: None,
+            multiscatter: false,
         };
         let (p, _) = c.leaf_block(MAT_CONDUCTOR);
         let v3 = |p: &[f32; GPU_PARAMS], s: usize| Rgb::new(p[s], p[s + 1], p[s + 2]);

@@ -352,6 +352,17 @@ pub fn eval_reflectance(d: &Distribution, wi: Vec3, eta: f32) -> f32 {
     }) as f32
 }
 
+/// Albedo of the reflection lobe from `wi` with a Fresnel of 1 (a white metal): `∫ G1(wo) dD_wi`.
+pub fn eval_white_albedo(d: &Distribution, wi: Vec3) -> f32 {
+    integrate_visible(d, wi, quad_res(1.5), |m| {
+        let wo = fresnel::reflect(wi, m);
+        if wo.z <= 0.0 || wi.z <= 0.0 {
+            return 0.0;
+        }
+        d.g1(wo, m) as f64
+    }) as f32
+}
+
 /// Fraction of light from `wi` refracted through the rough interface (without the radiance
 /// compression factor): `∫ (1 − F) G1(wt) dD_wi`.
 pub fn eval_transmittance(d: &Distribution, wi: Vec3, eta: f32) -> f32 {

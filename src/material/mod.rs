@@ -72,6 +72,9 @@ pub enum Bsdf {
         alpha: f32,
         distribution: Microfacet,
         schlick_f0: Option<Rgb>,
+        /// The light that single-scattering microfacets lose restored, with Schlick's F0 only
+        /// ([`conductor::multiscatter_factor`]; glTF's metal, as Cycles renders it).
+        multiscatter: bool,
     },
     /// Perfect mirror with a constant colour (YafaRay `mirror`, Mitsuba `conductor material=none`).
     Mirror { color: Rgb },
@@ -619,6 +622,7 @@ impl Bsdf {
                 alpha,
                 distribution,
                 schlick_f0,
+                ..
             } => {
                 if wo.z <= 0.0 {
                     return None;
@@ -1022,15 +1026,25 @@ impl Bsdf {
                 alpha,
                 distribution,
                 schlick_f0,
-            } if alpha > 0.0 && lobe == 0 => conductor::rough_eval(
-                &Self::distribution(distribution, alpha),
-                eta,
-                k,
-                schlick_f0,
-                specular,
-                wo,
-                wi,
-            ),
+                multiscatter,
+            } if alpha > 0.0 && lobe == 0 => {
+                let f = conductor::rough_eval(
+                    &Self::distribution(distribution, alpha),
+                    eta,
+                    k,
+                    schlick_f0,
+                    specular,
+                    wo,
+                    wi,
+                );
+                match schlick_f0 {
+                    Some(f0) if multiscatter && f != Rgb::ZERO => {
+                        let t = plastic::tables(distribution, alpha, 1.5);
+                        f * conductor::multiscatter_factor(t, f0, wo.z)
+                    }
+                    _ => f,
+                }
+            }
             Bsdf::Plastic {
                 diffuse,
                 specular,

@@ -9,19 +9,12 @@
 //         albedo and the Disney base's roughness; table: t(cos θ) at cos θ = i / 63 (albedo-scaled: the coat's
 //         albedo E(cos θ) instead).
 
-#define PLASTIC_TABLE_RES 64
 // P_PLASTIC_COATING values (gpu.rs leaf_block): Mitsuba's interface, albedo-scaled, Disney.
 #define PLASTIC_COATING_ALBEDO_SCALED 1.0f
 #define PLASTIC_COATING_DISNEY 2.0f
 
 // The table at cos θ = x: t, or the coat's albedo E for an albedo-scaled plastic.
-static inline float plastic_transmittance(__global const GpuMaterial* m, float x) {
-    x = clamp(x, 0.0f, 1.0f) * (float)(PLASTIC_TABLE_RES - 1);
-    uint i = min((uint)x, (uint)(PLASTIC_TABLE_RES - 2));
-    float w1 = x - (float)i;
-    __global const float* t = m->table;
-    return (1.0f - w1) * t[i] + w1 * t[i + 1];
-}
+static inline float plastic_transmittance(__global const GpuMaterial* m, float x) { return mat_table(m, x); }
 
 static inline float3 plastic_base(float3 rho, float r_int, int nonlinear) {
     return nonlinear ? rho / (1.0f - rho * r_int) : rho / (1.0f - r_int);

@@ -36,6 +36,10 @@ pub struct CoatingTables {
     pub coat_albedo: [f32; TABLE_RES],
     /// `2 ∫ E(μ) μ dμ` of the interpolated table: the coat's albedo under diffuse light.
     pub coat_albedo_average: f32,
+    /// The same lobe's albedo with a Fresnel of 1 (a white metal's), and its mean: what
+    /// single scattering keeps, for the conductor's multiple-scattering term (eta plays no part).
+    pub white_albedo: [f32; TABLE_RES],
+    pub white_albedo_average: f32,
 }
 
 impl CoatingTables {
@@ -43,30 +47,35 @@ impl CoatingTables {
         let d = Distribution::new(kind, alpha);
         let mut ext = [0.0f32; TABLE_RES];
         let mut coat = [0.0f32; TABLE_RES];
+        let mut white = [0.0f32; TABLE_RES];
         let mut int_sum = 0.0f64;
         for i in 0..TABLE_RES {
             let mu = (i as f32 / (TABLE_RES - 1) as f32).max(1e-6);
             let wi = Vec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
             ext[i] = microfacet::eval_transmittance(&d, wi, eta);
             coat[i] = microfacet::eval_reflectance(&d, wi, eta);
+            white[i] = microfacet::eval_white_albedo(&d, wi);
             int_sum += (microfacet::eval_reflectance(&d, wi, 1.0 / eta) * mu) as f64;
         }
         // Exact for the piecewise-linear table: ∫ over [x0, x1] of the line through (x0, t0)
         // and (x1, t1) times μ is Δ·(t0·(2x0 + x1) + t1·(x0 + 2x1)) / 6.
         let dx = 1.0 / (TABLE_RES - 1) as f64;
-        let coat_albedo_average = 2.0
-            * (0..TABLE_RES - 1)
+        let average = |t: &[f32; TABLE_RES]| {
+            2.0 * (0..TABLE_RES - 1)
                 .map(|i| {
                     let (x0, x1) = (i as f64 * dx, (i + 1) as f64 * dx);
-                    let (e0, e1) = (coat[i] as f64, coat[i + 1] as f64);
+                    let (e0, e1) = (t[i] as f64, t[i + 1] as f64);
                     dx * (e0 * (2.0 * x0 + x1) + e1 * (x0 + 2.0 * x1)) / 6.0
                 })
-                .sum::<f64>();
+                .sum::<f64>() as f32
+        };
         CoatingTables {
             ext_transmittance: ext,
             int_reflectance: (2.0 * int_sum / TABLE_RES as f64) as f32,
+            coat_albedo_average: average(&coat),
             coat_albedo: coat,
-            coat_albedo_average: coat_albedo_average as f32,
+            white_albedo_average: average(&white),
+            white_albedo: white,
         }
     }
 
@@ -78,6 +87,11 @@ impl CoatingTables {
     /// The coat's directional albedo `E` at `cos θ = x`, interpolated the same way.
     pub fn coat_albedo_at(&self, x: f32) -> f32 {
         lerp_table(&self.coat_albedo, x)
+    }
+
+    /// The white lobe's albedo at `cos θ = x`, interpolated the same way.
+    pub fn white_albedo_at(&self, x: f32) -> f32 {
+        lerp_table(&self.white_albedo, x)
     }
 }
 

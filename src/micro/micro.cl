@@ -228,6 +228,12 @@ static inline float claimed_depth(__global const Node* nodes, uint i, float t, f
         if (c < INFINITY) { depth[k] = c; index[k] = post[e]; }                                       \
     }
 
+// A pixel's sample direction inside the traversal, from a private table filled once per buffer
+// (zero: no sample). Recomputing it from the lobe at every splat cost the H200 1.9× the kernel
+// time at R = 8, threshold 16, and 16 % at R = 16, threshold 1 (Sponza, 10⁶ points); the
+// CPU keeps its directions in the buffer for the same reason.
+#define PIXEL_DIR(k, dir) ((dir = dirs[k]).x != 0.0f || dir.y != 0.0f || dir.z != 0.0f)
+
 // The buffers live in private (AS = __private) or local (AS = __local) memory: one body, two
 // address spaces, since OpenCL C 1.2 has no generic pointers.
 #define DEFINE_GATHER(NAME, AS)                                                                       \
@@ -236,6 +242,11 @@ static inline float3 NAME(__global const Node* nodes, __global const ulong* mask
                    const LobeQuery* q, float threshold,                                              \
                    AS float* depth, AS uint* index, uint* visits_out) {                              \
     for (uint k = 0; k < NPIX; k++) { depth[k] = INFINITY; index[k] = NO_NODE; }                     \
+    float3 dirs[NPIX];                                                                               \
+    for (uint k = 0; k < NPIX; k++) {                                                                 \
+        float3 d0, w0;                                                                                \
+        dirs[k] = pixel_sample(q, k, &d0, &w0) ? d0 : (float3)(0.0f);                                 \
+    }                                                                                                \
     /* (node, leaves, first leaf): the first leaf gives an inner node's cover-mask rank. */           \
     uint stack_i[MAX_STACK], stack_n[MAX_STACK], stack_f[MAX_STACK];                                 \
     uint post[MAX_POST];                                                                             \
@@ -275,7 +286,7 @@ static inline float3 NAME(__global const Node* nodes, __global const ulong* mask
                     /* List full: resolve it now, one pass over the pixels. */                        \
                     for (uint k = 0; k < NPIX; k++) {                                                 \
                         float3 dir, w;                                                                \
-                        if (pixel_sample(q, k, &dir, &w)) RESOLVE_POST(k, dir);                       \
+                        if (PIXEL_DIR(k, dir)) RESOLVE_POST(k, dir);                                  \
                     }                                                                                \
                     npost = 0;                                                                        \
                 }                                                                                    \
@@ -302,7 +313,7 @@ static inline float3 NAME(__global const Node* nodes, __global const ulong* mask
                     if (a < 0 || b < 0 || a >= RES || b >= RES) continue;                             \
                     uint k = (uint)(b * RES + a);                                                     \
                     float3 dir, w;                                                                    \
-                    if (!pixel_sample(q, k, &dir, &w)) continue;                                      \
+                    if (!PIXEL_DIR(k, dir)) continue;                                                 \
                     float t = coverage_depth(node, q->x, dir);                                        \
                     /* The common miss first, before the mask. */                                     \
                     if (t * DEPTH_TIE >= depth[k]                                                     \

@@ -1408,6 +1408,7 @@ impl State {
                         alpha,
                         distribution,
                         schlick_f0: None,
+                        multiscatter: false,
                     })
                 }
             }

@@ -7,7 +7,8 @@
 //! - metal: a GGX conductor with Schlick's Fresnel from F0 = the base colour, as both
 //!   specifications have it (no complex IOR gives that curve: η = 1, k = 2√(F0/(1 − F0)) rises
 //!   sooner where F0 is low, 0.38 at 60° for F0 = 0.3 against 0.32; a real IOR dips at grazing
-//!   angles where F0 is high, 0.64 at 85° for F0 = 0.9 against 0.96);
+//!   angles where F0 is high, 0.64 at 85° for F0 = 0.9 against 0.96); glTF's restores the
+//!   light that single scattering loses, as Cycles does (principled's, as Mitsuba's, does not);
 //! - glass: a rough dielectric of the same IOR and roughness (smooth at roughness 0).
 
 use crate::material::{Bsdf, Coating, Microfacet};
@@ -80,6 +81,8 @@ impl MetallicRoughness {
                 alpha: self.alpha,
                 distribution: Microfacet::Ggx,
                 schlick_f0: Some(f0),
+                // glTF's metal as Blender renders it; principled's is Mitsuba's single-scattering one.
+                multiscatter: self.coating == Coating::AlbedoScaled,
             }
         };
         let mix = |weight: Tex, non_metal: Bsdf| Bsdf::Blend {
