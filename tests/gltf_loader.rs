@@ -1931,6 +1931,62 @@ fn blender_coated_spheres_match_cycles() {
     );
 }
 
+/// Blender's OBJ exporter with its PBR extensions (`Pr`, `Pm`, `Pc` = 4 × Coat Weight, `Pcr`,
+/// Specular IOR Level as `Ks`) writes the coated spheres' materials into `coated.mtl`: each
+/// loads as the same BSDF as the glb's material of that name, up to the MTL's six decimals.
+#[test]
+fn blender_mtl_pbr_extensions_match_its_gltf() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/blender");
+    let gltf = load(&dir.join("coated.glb"), &LoadOptions::default()).unwrap();
+    let tmp = std::env::temp_dir().join(format!("mr_mtl_pbr_{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    std::fs::copy(dir.join("coated.mtl"), tmp.join("coated.mtl")).unwrap();
+    let mut obj = String::from("mtllib coated.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n");
+    for name in ["s0", "s1", "s2", "s3", "floor"] {
+        obj.push_str(&format!("usemtl {name}\nf 1 2 3\n"));
+    }
+    std::fs::write(tmp.join("coated.obj"), obj).unwrap();
+    let sc = load(&tmp.join("coated.obj"), &LoadOptions::default()).unwrap();
+    std::fs::remove_dir_all(&tmp).ok();
+    let close = |a: &Bsdf, b: &Bsdf| {
+        // Equal up to the text's rounding: compare the debug forms' numbers.
+        let nums = |b: &Bsdf| -> Vec<f64> {
+            format!("{b:?}")
+                .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e'))
+                .filter_map(|w| w.parse::<f64>().ok())
+                .collect()
+        };
+        let (x, y) = (nums(a), nums(b));
+        let shape = |b: &Bsdf| {
+            format!("{b:?}")
+                .chars()
+                .filter(|c| c.is_alphabetic())
+                .collect::<String>()
+        };
+        shape(a) == shape(b)
+            && x.len() == y.len()
+            && x.iter()
+                .zip(&y)
+                .all(|(p, q)| (p - q).abs() <= 1e-5 * (1.0 + p.abs()))
+    };
+    for name in ["s0", "s1", "s2", "s3", "floor"] {
+        let find = |s: &Scene| {
+            s.materials
+                .iter()
+                .find(|m| m.name == name)
+                .unwrap()
+                .bsdf
+                .clone()
+        };
+        let (a, b) = (find(&gltf), find(&sc));
+        assert!(close(&a, &b), "{name}:\n glTF {a:?}\n MTL  {b:?}");
+    }
+    assert!(matches!(
+        sc.materials.iter().find(|m| m.name == "s2").unwrap().bsdf,
+        Bsdf::Coated { .. }
+    ));
+}
+
 /// KHR_materials_clearcoat: factor and roughness make the coat (roughness² its α); factor 0 or
 /// no extension leaves none; a factor outside [0, 1] or a texture index that names nothing is an
 /// error naming the field; the coat's normal texture is warned of.

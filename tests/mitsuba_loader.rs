@@ -1835,3 +1835,56 @@ fn principled_parameters() {
         assert_err_at(&msg, &file, 4, needle);
     }
 }
+
+/// MTL's PBR extension: `Pr`/`Pm` make the metallic–roughness surface (a metal here), `Pc` four
+/// times the coat's weight as Blender writes it, `Ps` warned of; a `Pr` outside 0…1 or a `Pc`
+/// above 4 is an error naming its line.
+#[test]
+fn mtl_pbr_extension_makes_metals_and_coats() {
+    let p = obj_with_mtl(
+        "pbr",
+        "",
+        "newmtl A\nKd 0.9 0.6 0.3\nKs 0.5 0.5 0.5\nPr 0.4\nPm 1\nPc 2\nPcr 0.2\nPs 0.3\nKe 1 1 1\n",
+    );
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    match &sc.materials[0].bsdf {
+        Bsdf::Coated {
+            base,
+            weight,
+            alpha,
+            ..
+        } => {
+            assert_eq!(*weight, 0.5);
+            assert!((alpha - 0.04).abs() < 1e-6);
+            assert!(
+                matches!(**base, Bsdf::Conductor { alpha, schlick_f0: Some(f0), multiscatter: true, .. }
+                    if (alpha - 0.16).abs() < 1e-6 && f0 == Rgb::new(0.9, 0.6, 0.3)),
+                "{base:?}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(
+        sc.warnings.iter().any(|w| w.contains("Ps is not rendered")),
+        "{:?}",
+        sc.warnings
+    );
+    for (case, mtl, line, needle) in [
+        (
+            "pr",
+            "newmtl A\nKd 1 1 1\nPr 1.5\n",
+            3,
+            "Pr 1.5 must be a number in 0…1",
+        ),
+        (
+            "pc",
+            "newmtl A\nKd 1 1 1\nPm 0\nPc 5\n",
+            4,
+            "Pc 5 must be a number in 0…4",
+        ),
+    ] {
+        let p = obj_with_mtl(case, "", mtl);
+        let e = load(&p, &LoadOptions::default()).unwrap_err().to_string();
+        assert_err_at(&e, &p.with_file_name("m.mtl"), line, needle);
+    }
+}

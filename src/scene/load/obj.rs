@@ -5,11 +5,12 @@
 //! UVs are kept as the file gives them: the IR's convention is OBJ's (v = 0 at the image bottom).
 
 use super::LoadOptions;
+use super::pbr::MetallicRoughness;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
 use crate::material::{Bsdf, Coating, Material, Microfacet, NormalDetail};
-use crate::math::{Rgb, Vec2, Vec3};
+use crate::math::{Rgb, Vec2, Vec3, avg};
 use crate::scene::Scene;
 use crate::scene::tangents::mikktspace;
 use crate::texture::{ColorSpace, Image, Tex};
@@ -702,6 +703,70 @@ fn mtl_colour(
     Ok(Some(c))
 }
 
+/// The PBR extension of MTL as Blender writes it (`Pr` roughness, `Pm` metallic, `Pc`/`Pcr`
+/// its coat, `Ps` sheen, `aniso`), where the material has `Pr` or `Pm`.
+struct MtlPbr {
+    roughness: f32,
+    metallic: f32,
+    /// The clear coat's weight and GGX α.
+    coat: Option<(f32, f32)>,
+}
+
+/// Reads the PBR keys: `Pr`, `Pm` and `Pcr` lie in 0…1, `Pc` in 0…4, since Blender writes four
+/// times its Coat Weight there (and reads it back so); sheen and anisotropy are warned of.
+fn mtl_pbr(
+    m: &tobj::Material,
+    mtl_file: &Path,
+    warnings: &mut Vec<String>,
+    at: &dyn Fn() -> String,
+) -> Result<Option<MtlPbr>> {
+    let number = |key: &str, max: f32| -> Result<Option<f32>> {
+        let Some(v) = m.unknown_param.get(key) else {
+            return Ok(None);
+        };
+        match v.split_whitespace().next().map(str::parse::<f32>) {
+            Some(Ok(x)) if (0.0..=max).contains(&x) => Ok(Some(x)),
+            _ => Err(Error::scene(
+                mtl_file,
+                mtl_key_line(mtl_file, &m.name, key),
+                format!(
+                    "material '{}': {key} {v} must be a number in 0…{max}",
+                    m.name
+                ),
+            )),
+        }
+    };
+    let (pr, pm) = (number("Pr", 1.0)?, number("Pm", 1.0)?);
+    if pr.is_none() && pm.is_none() && !m.unknown_param.contains_key("map_Pr") {
+        return Ok(None);
+    }
+    let coat = number("Pc", 4.0)?
+        .filter(|&c| c > 0.0)
+        .map(|c| (c / 4.0, number("Pcr", 1.0)));
+    let coat = match coat {
+        Some((weight, rough)) => Some((weight, (rough?.unwrap_or(0.0).powi(2)).max(1e-3))),
+        None => None,
+    };
+    for key in ["Ps", "aniso", "map_Pc", "map_Pcr", "map_Ps"] {
+        let set = match key {
+            "Ps" | "aniso" => number(key, f32::MAX)?.is_some_and(|x| x > 0.0),
+            _ => m.unknown_param.contains_key(key),
+        };
+        if set {
+            warnings.push(format!(
+                "{}: material '{}': {key} is not rendered",
+                at(),
+                m.name
+            ));
+        }
+    }
+    Ok(Some(MtlPbr {
+        roughness: pr.unwrap_or(0.5),
+        metallic: pm.unwrap_or(0.0),
+        coat,
+    }))
+}
+
 /// A tangent-space normal map is bluish with red and green about ½ on average; a height map
 /// is grey.
 fn looks_like_normal_map(im: &Image) -> bool {
@@ -799,7 +864,12 @@ fn convert_mtl(
         tr_given
     };
     let d = m.dissolve.or(tr.map(|t| 1.0 - t)).unwrap_or(1.0);
-    let mut image = |key: &str, name: &str, cs: ColorSpace| -> Result<u32> {
+    // The image store passed in at each call, so that `images` can be read between loads.
+    let mut image = |images: &mut Vec<std::sync::Arc<Image>>,
+                     key: &str,
+                     name: &str,
+                     cs: ColorSpace|
+     -> Result<u32> {
         let p = dir.join(name.replace('\\', "/"));
         let k = (p, cs == ColorSpace::Srgb);
         if let Some(&id) = image_ids.get(&k) {
@@ -820,7 +890,7 @@ fn convert_mtl(
     let diffuse = match &m.diffuse_texture {
         Some(spec) => {
             let (name, _) = map_options(spec);
-            let id = image("map_Kd", &name, ColorSpace::Srgb)?;
+            let id = image(images, "map_Kd", &name, ColorSpace::Srgb)?;
             // MTL multiplies map_Kd by Kd only in some exporters; most (Blender, assimp) write Kd
             // as a preview colour, so the map alone is the albedo.
             Tex::Image {
@@ -839,7 +909,7 @@ fn convert_mtl(
     let dissolve_map = match &m.dissolve_texture {
         Some(spec) if !glass => {
             let (name, _) = map_options(spec);
-            Some((image("map_d", &name, ColorSpace::Linear)?, name))
+            Some((image(images, "map_d", &name, ColorSpace::Linear)?, name))
         }
         _ => None,
     };
@@ -856,7 +926,66 @@ fn convert_mtl(
         if d < 1.0 {
             opacity = Some(Tex::Const(Rgb::splat(d.clamp(0.0, 1.0))));
         }
-        if ks.max_element() > 0.0 && illum >= 2 {
+        if let Some(pbr) = mtl_pbr(m, mtl_file, &mut warnings, &at)? {
+            let mut mean_of =
+                |images: &mut Vec<std::sync::Arc<Image>>, key: &str, factor: f32| -> Result<f32> {
+                    match m.unknown_param.get(key) {
+                        Some(spec) => {
+                            let (name, _) = map_options(spec);
+                            let id = image(images, key, &name, ColorSpace::Linear)?;
+                            warnings.push(format!(
+                                "{}: material '{}': {key} is reduced to its mean",
+                                at(),
+                                m.name
+                            ));
+                            Ok(images[id as usize].mean().x * factor)
+                        }
+                        None => Ok(factor),
+                    }
+                };
+            let roughness = mean_of(images, "map_Pr", pbr.roughness)?;
+            let metallic = mean_of(images, "map_Pm", pbr.metallic)?;
+            let base_mean = match &diffuse {
+                Tex::Image { id, .. } => images[*id as usize].mean(),
+                _ => kd,
+            };
+            // Blender writes its Specular IOR Level as Ks: ½ leaves F0 to the IOR (glTF's 1).
+            let level = if m.specular.is_some() {
+                2.0 * avg(ks)
+            } else {
+                1.0
+            };
+            if level > 1.0 {
+                warnings.push(format!(
+                    "{}: material '{}': Ks {ks} (specular level) above 0.5 is taken as 0.5",
+                    at(),
+                    m.name
+                ));
+            }
+            let surface = MetallicRoughness {
+                base: diffuse,
+                base_mean,
+                metallic: metallic.clamp(0.0, 1.0),
+                metal_weight: None,
+                alpha: (roughness * roughness).max(1e-3),
+                smooth_glass: false,
+                eta: mtl_ior(m.optical_density),
+                specular: Rgb::splat(level.min(1.0)),
+                coating: Coating::AlbedoScaled,
+                transmission: 0.0,
+                transmit_tint: Rgb::ONE,
+            }
+            .bsdf();
+            match pbr.coat {
+                Some((weight, alpha)) => Bsdf::Coated {
+                    base: Box::new(surface),
+                    weight,
+                    eta: 1.5,
+                    alpha,
+                },
+                None => surface,
+            }
+        } else if ks.max_element() > 0.0 && illum >= 2 {
             // The coat dims the base by what it reflects: a weight above 1 would take more.
             if ks.max_element() > 1.0 {
                 warnings.push(format!(
@@ -885,13 +1014,13 @@ fn convert_mtl(
         (Some(spec), _) => {
             let (file, _) = map_options(spec);
             Some(NormalDetail::NormalMap {
-                image: image("norm", &file, ColorSpace::Linear)?,
+                image: image(images, "norm", &file, ColorSpace::Linear)?,
                 scale: 1.0,
             })
         }
         (None, Some(spec)) => {
             let (file, bm) = map_options(spec);
-            let id = image("bump", &file, ColorSpace::Linear)?;
+            let id = image(images, "bump", &file, ColorSpace::Linear)?;
             // Blender writes its normal maps as `map_Bump` (and reads them back so); older
             // exporters wrote grey height maps there.
             Some(if looks_like_normal_map(&images[id as usize]) {

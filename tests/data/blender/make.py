@@ -5,7 +5,8 @@ glTF exporter and rendered by Cycles (160x64, 32-bit float EXR) as the reference
 Two scenes, same camera, world, floor and Cycles settings:
   * default: spheres.glb + cycles.exr, dielectric and metal spheres (no coat).
   * `coat`:  coated.glb + coated.exr, spheres with the Principled Coat layer (Coat IOR 1.5,
-    Coat Tint white), which the exporter writes as KHR_materials_clearcoat.
+    Coat Tint white), which the exporter writes as KHR_materials_clearcoat; and coated.mtl,
+    the same materials as its OBJ exporter writes them with the PBR extensions.
 
     pip install bpy        # Blender 5.0.1 as a Python module
     python3 tests/data/blender/make.py -- tests/data/blender 4096        # spheres.glb, cycles.exr
@@ -56,4 +57,12 @@ sc.view_settings.view_transform = 'Standard'; sc.view_settings.look = 'None'
 sc.render.image_settings.file_format = 'OPEN_EXR'; sc.render.image_settings.color_depth = '32'
 sc.render.filepath = out + ("/coated.exr" if coat else "/cycles.exr")
 bpy.ops.export_scene.gltf(filepath=out + ("/coated.glb" if coat else "/spheres.glb"), export_format='GLB', export_cameras=True)
+if coat:
+    # The same materials through Blender's OBJ exporter with its PBR extensions (only the .mtl
+    # is kept: tests/gltf_loader.rs reads it against the glb's materials).
+    import os, shutil, tempfile
+    tmp = tempfile.mkdtemp()
+    bpy.ops.wm.obj_export(filepath=tmp + "/coated.obj", export_pbr_extensions=True)
+    shutil.copy(tmp + "/coated.mtl", out + "/coated.mtl")
+    shutil.rmtree(tmp)
 bpy.ops.render.render(write_still=True)
