@@ -1132,8 +1132,8 @@ fn albedo_scaled_plastic_keeps_a_white_base_s_light() {
     }
 }
 
-/// A clear coat takes from its base what it reflects, and no more: over a white Lambert base
-/// or a white mirror everything comes back; over a black base exactly the coat's reflectance
+/// A clear coat takes from its base what it reflects, and no more: over a white Lambert base,
+/// a white albedo-scaled plastic (glTF's dielectric) or a white mirror everything comes back; over a black base exactly the coat's reflectance
 /// `E(θo)`, over a grey one `ρ(1 − E) + E`; at weight 0 it is its base. A rough metal under it
 /// (the min(a(θo), a(θi)) rule, exact only for narrow lobes) reflects `A(1 − E) + E` of its
 /// own albedo `A` within 0.05 (α 0.3 under a coat of α 0.01 loses 0.034 at θo 45°), never more.
@@ -1162,11 +1162,18 @@ fn clear_coat_keeps_white_bases_light() {
             let half = reflects(lambert(0.5), 1.0);
             let mirror = reflects(Bsdf::Mirror { color: Rgb::ONE }, 1.0);
             let half_weight = reflects(lambert(1.0), 0.5);
+            // glTF's coated dielectric: a white albedo-scaled base keeps its light too.
+            let white_plastic = reflects(mix_plastic(0.01, Microfacet::Ggx, 1.0, 1.0), 1.0);
+            // (Its own coat is a narrow lobe: the min rule takes up to 1.3 % at 85°, never gives.)
+            assert!(
+                white_plastic > 0.985 && white_plastic < 1.003,
+                "α {a} θo {theta}: white albedo-scaled plastic under the coat {white_plastic}"
+            );
             let rough_metal = reflects(white_metal(0.3), 1.0);
             let bare_metal = albedo(&mat(white_metal(0.3)), wo, 200_000, 9).x;
             let metal_expected = bare_metal * (1.0 - coat) + coat;
             report.push(format!(
-                "α {a} θo {theta}: white {white:.4} coat {coat:.4} half {half:.4} mirror {mirror:.4} metal {rough_metal:.4} (expected {metal_expected:.4})"
+                "α {a} θo {theta}: white {white:.4} plastic {white_plastic:.4} coat {coat:.4} half {half:.4} mirror {mirror:.4} metal {rough_metal:.4} (expected {metal_expected:.4})"
             ));
             assert!(
                 (white - 1.0).abs() < 3e-3,

@@ -1869,6 +1869,37 @@ fn mtl_pbr_extension_makes_metals_and_coats() {
         "{:?}",
         sc.warnings
     );
+    // A roughness map replaces `Pr` (Blender writes the unlinked value beside it) and is
+    // averaged as α = r²: texels 0 and 1 give α ½, not (½·Pr)². A metalness map alone makes
+    // the surface PBR.
+    let p = obj_with_mtl(
+        "pbr_maps",
+        "",
+        "newmtl A\nKd 0.5 0.5 0.5\nPr 0.5\nmap_Pr rough.png\nKe 1 1 1\n",
+    );
+    let mut rough = image::GrayImage::new(2, 1);
+    rough.put_pixel(1, 0, image::Luma([255u8]));
+    rough.save(p.with_file_name("rough.png")).unwrap();
+    image::GrayImage::from_pixel(1, 1, image::Luma([255u8]))
+        .save(p.with_file_name("metal.png"))
+        .unwrap();
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    assert!(
+        matches!(sc.materials[0].bsdf, Bsdf::Plastic { alpha, .. } if (alpha - 0.5).abs() < 1e-6),
+        "{:?}",
+        sc.materials[0].bsdf
+    );
+    std::fs::write(
+        p.with_file_name("m.mtl"),
+        "newmtl A\nKd 0.5 0.5 0.5\nmap_Pm metal.png\nKe 1 1 1\n",
+    )
+    .unwrap();
+    let sc = load(&p, &LoadOptions::default()).unwrap();
+    assert!(
+        matches!(sc.materials[0].bsdf, Bsdf::Conductor { .. }),
+        "{:?}",
+        sc.materials[0].bsdf
+    );
     for (case, mtl, line, needle) in [
         (
             "pr",

@@ -2,8 +2,11 @@
 //! rough GGX dielectric reflection of weight `w` on top, and the base beneath it dimmed by what
 //! the coat reflects, `a(θ) = 1 − w·E(θ)` with `E` the coat's directional albedo (the table the
 //! albedo-scaled plastic reads). The factor on the base is reciprocal, as photon tracing needs:
-//! - a cosine lobe: `a(θo) a(θi) / ā` (`ā` its cosine-weighted mean), so that the lobe's albedo
-//!   seen from θo is `a(θo)` times the base's, exactly (as the albedo-scaled plastic's base);
+//! - a cosine lobe: `a(θo) a(θi) / K`, `K` the lobe's own mean of `a(θi)`: `ā` (the
+//!   cosine-weighted mean) for Lambert, `⟨a·a_b⟩ / ⟨a_b⟩` for the albedo-scaled base, whose
+//!   lobe goes as `a_b(θi) = 1 − s E_b(θi)` ([`albedo_scaled_norm`]). The lobe's albedo seen from
+//!   θo is then `a(θo)` times the base's, exactly; for lobes whose shape also depends on θo
+//!   (Oren–Nayar, Burley's) `ā` is used, nearly so;
 //! - a glossy lobe or a delta reflection: `min(a(θo), a(θi))`, exactly `a(θo)` for a mirror
 //!   (θi = θo) and nearly so for a narrow lobe; a broad lobe loses a little where it leaves
 //!   more grazing than it came, and gains nowhere (`√(a(θo) a(θi))` gained 5 % at 75°);
@@ -17,9 +20,10 @@ use super::plastic::CoatingTables;
 use crate::math::Vec3;
 
 /// How a base lobe meets the coat.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BaseLobe {
-    Cosine,
+    /// A cosine lobe, with its normaliser `K` (see the module's rules).
+    Cosine { norm: f32 },
     /// Glossy lobes and delta parts.
     Narrow,
 }
@@ -39,10 +43,7 @@ pub fn base_factor(t: &CoatingTables, weight: f32, kind: BaseLobe, wo: Vec3, wi:
                 transmittance(t, weight, wi.z),
             );
             match kind {
-                BaseLobe::Cosine => {
-                    let mean = (1.0 - weight * t.coat_albedo_average).max(1e-6);
-                    ao * ai / mean
-                }
+                BaseLobe::Cosine { norm } => ao * ai / norm.max(1e-6),
                 BaseLobe::Narrow => ao.min(ai),
             }
         }
@@ -50,6 +51,48 @@ pub fn base_factor(t: &CoatingTables, weight: f32, kind: BaseLobe, wo: Vec3, wi:
         (false, true) => transmittance(t, weight, wi.z),
         (false, false) => 1.0,
     }
+}
+
+/// `K` for a Lambert base: the coat's `ā = 1 − w Ē`.
+pub fn lambert_norm(t: &CoatingTables, weight: f32) -> f32 {
+    1.0 - weight * t.coat_albedo_average
+}
+
+/// `K` for the albedo-scaled base of coat weight `s` and table `base`: `⟨a·a_b⟩ / ⟨a_b⟩` with
+/// `⟨x⟩ = 2∫ x μ dμ`, i.e. `(1 − sĒ_b − wĒ + s w ⟨E_b E⟩) / (1 − sĒ_b)`.
+pub fn albedo_scaled_norm(
+    t: &'static CoatingTables,
+    weight: f32,
+    base: &'static CoatingTables,
+    s: f32,
+) -> f32 {
+    let (e, eb) = (t.coat_albedo_average, base.coat_albedo_average);
+    let m = cross_moment(t, base);
+    (1.0 - s * eb - weight * e + s * weight * m) / (1.0 - s * eb).max(1e-6)
+}
+
+/// `⟨E_a E_b⟩ = 2∫ E_a(μ) E_b(μ) μ dμ` of two coats' albedo tables, by the midpoint rule on
+/// 1024 steps of the interpolated tables; kept per pair (the tables live as long as the process).
+pub fn cross_moment(a: &'static CoatingTables, b: &'static CoatingTables) -> f32 {
+    type Pair = (usize, usize);
+    thread_local! {
+        static KEPT: std::cell::RefCell<Vec<(Pair, f32)>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    let key = (a as *const _ as usize, b as *const _ as usize);
+    if let Some(m) = KEPT.with(|k| k.borrow().iter().find(|(p, _)| *p == key).map(|e| e.1)) {
+        return m;
+    }
+    const STEPS: usize = 1024;
+    let m = (0..STEPS)
+        .map(|i| {
+            let mu = (i as f32 + 0.5) / STEPS as f32;
+            (a.coat_albedo_at(mu) * b.coat_albedo_at(mu) * mu) as f64
+        })
+        .sum::<f64>()
+        * 2.0
+        / STEPS as f64;
+    KEPT.with(|k| k.borrow_mut().push((key, m as f32)));
+    m as f32
 }
 
 /// Probability of sampling the coat rather than the base from `wo`: the coat's reflectance

@@ -4,8 +4,8 @@
 // after the scene's materials (material::gpu::gpu_materials); the leaf dispatch
 // `mat_leaf_lobe_*` (generated before this file) runs it. `albedo` is the base lobe's colour.
 //
-// params: P_COATED_* slots (material/gpu.rs, `param_slots!`): weight, eta, GGX alpha, the coat's
-//         mean albedo ā, the offset to the base block and the base lobes that are cosine lobes
+// params: P_COATED_* slots (material/gpu.rs, `param_slots!`): weight, eta, GGX alpha, the
+//         cosine lobes' normaliser K (coat.rs), the offset to the base block and the base lobes that are cosine lobes
 //         (bit l), the integers as bit patterns; table: the coat's albedo E(cos θ), as
 //         plastic_transmittance reads it.
 
@@ -22,8 +22,7 @@ static inline float coated_base_factor(__global const GpuMaterial* m, uint base_
     if (wo.z > 0.0f && wi.z > 0.0f) {
         float ao = coated_through(m, wo.z), ai = coated_through(m, wi.z);
         if ((as_uint(m->params[P_COATED_BASE_COSINE]) >> base_lobe) & 1u) {
-            float mean = fmax(1.0f - m->params[P_COATED_WEIGHT] * m->params[P_COATED_ALBEDO_AVERAGE], 1e-6f);
-            return ao * ai / mean;
+            return ao * ai / fmax(m->params[P_COATED_COSINE_NORM], 1e-6f);
         }
         return fmin(ao, ai);
     }

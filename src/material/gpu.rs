@@ -73,7 +73,7 @@ param_slots! {
     COATED_WEIGHT = 0,
     COATED_ETA = 1,
     COATED_ALPHA = 2,
-    COATED_ALBEDO_AVERAGE = 3,
+    COATED_COSINE_NORM = 3,
     COATED_BASE_OFFSET = 4,
     COATED_BASE_COSINE = 5,
 }
@@ -365,10 +365,16 @@ impl Bsdf {
                 p[slot::COATED_WEIGHT] = weight;
                 p[slot::COATED_ETA] = eta;
                 p[slot::COATED_ALPHA] = Distribution::new(Microfacet::Ggx, alpha).alpha;
-                p[slot::COATED_ALBEDO_AVERAGE] = t.coat_albedo_average;
                 let cosine = (0..base.lobe_count().min(31))
                     .filter(|&l| base.lobe_is_cosine(l))
                     .fold(0u32, |bits, l| bits | 1 << l);
+                // A leaf's cosine lobes share one normaliser (a leaf has at most one).
+                p[slot::COATED_COSINE_NORM] = (0..base.lobe_count())
+                    .find_map(|l| match base.coat_lobe_kind(t, weight, l) {
+                        super::coat::BaseLobe::Cosine { norm } => Some(norm),
+                        super::coat::BaseLobe::Narrow => None,
+                    })
+                    .unwrap_or(1.0);
                 p[slot::COATED_BASE_COSINE] = f32::from_bits(cosine);
                 table = t.coat_albedo;
             }

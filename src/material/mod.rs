@@ -208,10 +208,17 @@ impl Bsdf {
                 specular,
                 alpha,
                 schlick_f0,
+                multiscatter,
                 ..
             } => bad_colour("eta", *eta)
                 .or_else(|| bad_colour("k", *k))
                 .or_else(|| schlick_f0.and_then(|f0| bad_colour("F0", f0)))
+                .or_else(|| {
+                    // The multiple-scattering term's F̄ reaches 1 at F0 = 1 and divides past it.
+                    schlick_f0
+                        .filter(|f0| *multiscatter && f0.max_element() > 1.0)
+                        .map(|f0| format!("F0 {f0} above 1 (multiple scattering)"))
+                })
                 .or_else(|| bad_colour("specular reflectance", *specular))
                 .or_else(|| bad_number("roughness alpha", *alpha, false)),
             Bsdf::Mirror { color } => bad_colour("mirror colour", *color),
@@ -811,18 +818,53 @@ impl Bsdf {
         }
     }
 
-    /// For a coat: the factor on base lobe `lobe` (the coat's lobe is 0; see [`coat`]).
+    /// For a coat: the factor on its lobe `lobe` (the coat's own is 0; see [`coat`]).
     fn coat_factor(&self, lobe: usize, wo: Vec3, wi: Vec3) -> f32 {
         match (self, self.coat_tables()) {
             (Bsdf::Coated { base, .. }, Some((t, weight))) => {
-                let kind = if base.lobe_is_cosine(lobe - 1) {
-                    coat::BaseLobe::Cosine
-                } else {
-                    coat::BaseLobe::Narrow
-                };
-                coat::base_factor(t, weight, kind, wo, wi)
+                coat::base_factor(t, weight, base.coat_lobe_kind(t, weight, lobe - 1), wo, wi)
             }
             _ => 1.0,
+        }
+    }
+
+    /// How this base's lobe `lobe` meets a coat of tables `t` and weight `weight`: a cosine lobe
+    /// with its normaliser (the albedo-scaled plastic's from its own table), or a narrow one.
+    pub(crate) fn coat_lobe_kind(
+        &self,
+        t: &'static plastic::CoatingTables,
+        weight: f32,
+        lobe: usize,
+    ) -> coat::BaseLobe {
+        let (leaf, l) = self.lobe_leaf(lobe);
+        if !leaf.lobe_is_cosine(l) {
+            return coat::BaseLobe::Narrow;
+        }
+        let norm = match *leaf {
+            Bsdf::Plastic {
+                specular,
+                eta,
+                alpha,
+                distribution,
+                coating: Coating::AlbedoScaled,
+                ..
+            } => {
+                let base = plastic::tables(distribution, alpha, eta);
+                coat::albedo_scaled_norm(t, weight, base, avg(specular))
+            }
+            _ => coat::lambert_norm(t, weight),
+        };
+        coat::BaseLobe::Cosine { norm }
+    }
+
+    /// The model holding lobe `lobe` through blends, and its index there.
+    fn lobe_leaf(&self, lobe: usize) -> (&Bsdf, usize) {
+        match self {
+            Bsdf::Blend { a, b, .. } => {
+                let (c, l) = Self::blend_lobe(a, b, lobe);
+                c.lobe_leaf(l)
+            }
+            _ => (self, lobe),
         }
     }
 
@@ -843,8 +885,15 @@ impl Bsdf {
             }
             Bsdf::Coated { base, .. } => match self.coat_tables() {
                 Some((t, weight)) => {
+                    let norm = coat::lambert_norm(t, weight);
                     base.diffuse_reflectance(ctx)
-                        * coat::base_factor(t, weight, coat::BaseLobe::Cosine, Vec3::Z, Vec3::Z)
+                        * coat::base_factor(
+                            t,
+                            weight,
+                            coat::BaseLobe::Cosine { norm },
+                            Vec3::Z,
+                            Vec3::Z,
+                        )
                 }
                 None => Rgb::ZERO,
             },

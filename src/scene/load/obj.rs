@@ -737,7 +737,10 @@ fn mtl_pbr(
         }
     };
     let (pr, pm) = (number("Pr", 1.0)?, number("Pm", 1.0)?);
-    if pr.is_none() && pm.is_none() && !m.unknown_param.contains_key("map_Pr") {
+    let mapped = ["map_Pr", "map_Pm"]
+        .iter()
+        .any(|k| m.unknown_param.contains_key(*k));
+    if pr.is_none() && pm.is_none() && !mapped {
         return Ok(None);
     }
     let coat = number("Pc", 4.0)?
@@ -927,24 +930,28 @@ fn convert_mtl(
             opacity = Some(Tex::Const(Rgb::splat(d.clamp(0.0, 1.0))));
         }
         if let Some(pbr) = mtl_pbr(m, mtl_file, &mut warnings, &at)? {
-            let mut mean_of =
-                |images: &mut Vec<std::sync::Arc<Image>>, key: &str, factor: f32| -> Result<f32> {
-                    match m.unknown_param.get(key) {
-                        Some(spec) => {
-                            let (name, _) = map_options(spec);
-                            let id = image(images, key, &name, ColorSpace::Linear)?;
-                            warnings.push(format!(
-                                "{}: material '{}': {key} is reduced to its mean",
-                                at(),
-                                m.name
-                            ));
-                            Ok(images[id as usize].mean().x * factor)
-                        }
-                        None => Ok(factor),
-                    }
+            // A map replaces its factor (Blender writes the socket's unlinked value beside it),
+            // reduced to the mean of `power` of its texels (roughness: α = r², as glTF's).
+            let mut mean_of = |images: &mut Vec<std::sync::Arc<Image>>,
+                               key: &str,
+                               power: i32|
+             -> Result<Option<f32>> {
+                let Some(spec) = m.unknown_param.get(key) else {
+                    return Ok(None);
                 };
-            let roughness = mean_of(images, "map_Pr", pbr.roughness)?;
-            let metallic = mean_of(images, "map_Pm", pbr.metallic)?;
+                let (name, _) = map_options(spec);
+                let id = image(images, key, &name, ColorSpace::Linear)?;
+                warnings.push(format!(
+                    "{}: material '{}': {key} is reduced to its mean",
+                    at(),
+                    m.name
+                ));
+                let texels = &images[id as usize].rgb;
+                let sum: f32 = texels.iter().map(|c| c.x.clamp(0.0, 1.0).powi(power)).sum();
+                Ok(Some(sum / texels.len().max(1) as f32))
+            };
+            let alpha = mean_of(images, "map_Pr", 2)?.unwrap_or(pbr.roughness * pbr.roughness);
+            let metallic = mean_of(images, "map_Pm", 1)?.unwrap_or(pbr.metallic);
             let base_mean = match &diffuse {
                 Tex::Image { id, .. } => images[*id as usize].mean(),
                 _ => kd,
@@ -967,7 +974,7 @@ fn convert_mtl(
                 base_mean,
                 metallic: metallic.clamp(0.0, 1.0),
                 metal_weight: None,
-                alpha: (roughness * roughness).max(1e-3),
+                alpha: alpha.max(1e-3),
                 smooth_glass: false,
                 eta: mtl_ior(m.optical_density),
                 specular: Rgb::splat(level.min(1.0)),
