@@ -352,10 +352,15 @@ fn opencl_gather_matches_cpu_gather_on_glossy_materials() {
         0.1,
     );
     scene.materials[1].bsdf = coated(conductor(0.25, Microfacet::Ggx), 0.8, 0.2);
+    scene.materials[2].bsdf = coated(
+        blend(mix_plastic(0.3), conductor(0.2, Microfacet::Ggx), 0.5),
+        1.0,
+        0.1,
+    );
     let offs = differential(
         &dev,
         &scene,
-        "clear coat over diffuse / over metal / smooth plastic",
+        "clear coat over diffuse / over metal / over a plastic-metal blend",
         &[(8, Mapping::WorkItem, 1.0)],
     );
     assert_eq!(offs, [0], "clear coats: tasks above 1e-3");
@@ -586,6 +591,27 @@ fn every_model() -> Vec<Material> {
                 },
                 0.6,
                 0.1,
+            ),
+            true,
+        ),
+        material(
+            "clear coat over a blend (glTF half metal)",
+            coated(
+                blend(
+                    mix_plastic(0.2),
+                    Bsdf::Conductor {
+                        eta: Rgb::ONE,
+                        k: Rgb::ZERO,
+                        specular: Rgb::ONE,
+                        alpha: 0.2,
+                        distribution: Microfacet::Ggx,
+                        schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+                        multiscatter: true,
+                    },
+                    0.4,
+                ),
+                1.0,
+                0.05,
             ),
             true,
         ),
@@ -831,7 +857,7 @@ fn unsupported_materials_are_refused() {
     };
     assert!(program::micro_program(&scene.materials, 8, None).is_ok());
     // A blend with a textured weight (the factor would have to travel with each task), a
-    // nested blend and a coat over a blend (no recursion in OpenCL C) are refused, naming the
+    // nested blend and a coat over one (no recursion in OpenCL C) are refused, naming the
     // material.
     let textured = Bsdf::Blend {
         a: Box::new(Bsdf::Null),
@@ -842,8 +868,8 @@ fn unsupported_materials_are_refused() {
         },
     };
     let nested = blend(blend(oren_nayar(), Bsdf::Null, 0.5), oren_nayar(), 0.5);
-    let coated_blend = coated(blend(oren_nayar(), Bsdf::Null, 0.5), 1.0, 0.1);
-    for bsdf in [textured, nested, coated_blend] {
+    let coated_nested = coated(nested.clone(), 1.0, 0.1);
+    for bsdf in [textured, nested, coated_nested] {
         scene.materials[0].bsdf = bsdf;
         scene.materials[0].name = "ghost".into();
         match program::micro_program(&scene.materials, 8, None) {

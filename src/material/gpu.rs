@@ -9,7 +9,8 @@
 //! appended after the scene's materials by [`gpu_materials`], and the snippet calls the leaf
 //! dispatch on them. Refused (no snippet, so the OpenCL strategy refuses the scene naming the
 //! material): a blend whose weight is a texture (the factor would have to travel with each
-//! task), and a composite inside a composite (OpenCL C has no recursion).
+//! task), and a composite inside a composite (OpenCL C has no recursion) but for a blend of
+//! leaves under a coat, whose snippet calls the blend's lobes itself.
 
 use super::microfacet::Distribution;
 use super::{Bsdf, BsdfCtx, Coating, Material, Microfacet, fresnel, plastic};
@@ -223,7 +224,7 @@ const COATED: ClSnippet = ClSnippet {
     prefix: "coated",
     file: "src/material/coated.cl",
     source: include_str!("coated.cl"),
-    deps: &[PLASTIC],
+    deps: &[PLASTIC, BLEND],
     composite: true,
 };
 
@@ -259,8 +260,15 @@ impl Bsdf {
                 BLEND
             }
             Bsdf::Coated { base, .. } => {
-                // The factor's cosine-lobe flags are bits of one float's pattern.
-                if base.opencl_source()?.composite || base.lobe_count() > 31 {
+                // The base is a leaf or a blend of leaves (coated.cl calls the blend's lobes);
+                // the factor's cosine-lobe flags are bits of one float's pattern, and its
+                // cosine lobes share one normaliser.
+                let inner = base.opencl_source()?;
+                if (inner.composite && inner.tag != MAT_BLEND) || base.lobe_count() > 31 {
+                    return None;
+                }
+                let norms: Vec<f32> = self.coat_cosine_norms();
+                if norms.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-6) {
                     return None;
                 }
                 COATED
@@ -368,13 +376,9 @@ impl Bsdf {
                 let cosine = (0..base.lobe_count().min(31))
                     .filter(|&l| base.lobe_is_cosine(l))
                     .fold(0u32, |bits, l| bits | 1 << l);
-                // A leaf's cosine lobes share one normaliser (a leaf has at most one).
-                p[slot::COATED_COSINE_NORM] = (0..base.lobe_count())
-                    .find_map(|l| match base.coat_lobe_kind(t, weight, l) {
-                        super::coat::BaseLobe::Cosine { norm } => Some(norm),
-                        super::coat::BaseLobe::Narrow => None,
-                    })
-                    .unwrap_or(1.0);
+                // The cosine lobes' one normaliser (opencl_source refuses a base with two).
+                p[slot::COATED_COSINE_NORM] =
+                    self.coat_cosine_norms().first().copied().unwrap_or(1.0);
                 p[slot::COATED_BASE_COSINE] = f32::from_bits(cosine);
                 table = t.coat_albedo;
             }
@@ -400,7 +404,13 @@ impl Material {
                 v.push(a.opencl_source()?);
                 v.push(b.opencl_source()?);
             }
-            Bsdf::Coated { base, .. } => v.push(base.opencl_source()?),
+            Bsdf::Coated { base, .. } => {
+                if let Bsdf::Blend { a, b, .. } = &**base {
+                    v.push(a.opencl_source()?);
+                    v.push(b.opencl_source()?);
+                }
+                v.push(base.opencl_source()?);
+            }
             _ => {}
         }
         v.push(own);
@@ -455,38 +465,48 @@ impl Material {
 /// integers as their bit patterns.
 pub fn gpu_materials(materials: &[Material]) -> Vec<GpuMaterial> {
     let mut out: Vec<GpuMaterial> = materials.iter().map(|m| m.gpu()).collect();
-    // Appends a child's block; its offset from block `i`.
-    fn child(out: &mut Vec<GpuMaterial>, i: usize, c: &Bsdf) -> f32 {
-        let tag = c.opencl_source().map(|s| s.tag).unwrap_or(0);
-        let (params, table) = c.leaf_block(tag);
-        out.push(GpuMaterial {
-            tag,
-            lobes: c.lobe_count() as u32,
-            // Orientation is the composite's, applied once by the top-level dispatch.
-            two_sided: 0,
-            pad: 0,
-            params,
-            table,
-        });
-        f32::from_bits((out.len() - 1 - i) as u32)
-    }
     for (i, m) in materials.iter().enumerate() {
-        match (&m.bsdf, out[i].tag) {
-            (Bsdf::Coated { base, .. }, MAT_COATED) => {
-                out[i].params[slot::COATED_BASE_OFFSET] = child(&mut out, i, base);
-            }
-            (Bsdf::Blend { a, b, weight }, MAT_BLEND) => {
-                let (oa, ob) = (child(&mut out, i, a), child(&mut out, i, b));
-                let p = &mut out[i].params;
-                p[slot::BLEND_WEIGHT] = const_blend_weight(weight).unwrap_or(0.0);
-                p[slot::BLEND_A_OFFSET] = oa;
-                p[slot::BLEND_B_OFFSET] = ob;
-                p[slot::BLEND_A_LOBES] = f32::from_bits(a.lobe_count() as u32);
-            }
-            _ => {}
-        }
+        link_children(&mut out, i, &m.bsdf);
     }
     out
+}
+
+/// Appends `c`'s block (and its children's, for a blend under a coat); its index.
+fn append_block(out: &mut Vec<GpuMaterial>, c: &Bsdf) -> usize {
+    let tag = c.opencl_source().map(|s| s.tag).unwrap_or(0);
+    let (params, table) = c.leaf_block(tag);
+    out.push(GpuMaterial {
+        tag,
+        lobes: c.lobe_count() as u32,
+        // Orientation is the top composite's, applied once by the top-level dispatch.
+        two_sided: 0,
+        pad: 0,
+        params,
+        table,
+    });
+    let i = out.len() - 1;
+    link_children(out, i, c);
+    i
+}
+
+/// Appends the children of composite block `i` (model `c`) and writes their offsets into it.
+fn link_children(out: &mut Vec<GpuMaterial>, i: usize, c: &Bsdf) {
+    let offset = |j: usize| f32::from_bits((j - i) as u32);
+    match (c, out[i].tag) {
+        (Bsdf::Coated { base, .. }, MAT_COATED) => {
+            let j = append_block(out, base);
+            out[i].params[slot::COATED_BASE_OFFSET] = offset(j);
+        }
+        (Bsdf::Blend { a, b, weight }, MAT_BLEND) => {
+            let (ja, jb) = (append_block(out, a), append_block(out, b));
+            let p = &mut out[i].params;
+            p[slot::BLEND_WEIGHT] = const_blend_weight(weight).unwrap_or(0.0);
+            p[slot::BLEND_A_OFFSET] = offset(ja);
+            p[slot::BLEND_B_OFFSET] = offset(jb);
+            p[slot::BLEND_A_LOBES] = f32::from_bits(a.lobe_count() as u32);
+        }
+        _ => {}
+    }
 }
 
 #[cfg(test)]

@@ -857,6 +857,19 @@ impl Bsdf {
         coat::BaseLobe::Cosine { norm }
     }
 
+    /// For a coat: the normalisers of its base's cosine lobes, in lobe order.
+    pub(crate) fn coat_cosine_norms(&self) -> Vec<f32> {
+        match (self, self.coat_tables()) {
+            (Bsdf::Coated { base, .. }, Some((t, weight))) => (0..base.lobe_count())
+                .filter_map(|l| match base.coat_lobe_kind(t, weight, l) {
+                    coat::BaseLobe::Cosine { norm } => Some(norm),
+                    coat::BaseLobe::Narrow => None,
+                })
+                .collect(),
+            _ => vec![],
+        }
+    }
+
     /// The model holding lobe `lobe` through blends, and its index there.
     fn lobe_leaf(&self, lobe: usize) -> (&Bsdf, usize) {
         match self {
