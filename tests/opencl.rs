@@ -292,6 +292,19 @@ fn blend(a: Bsdf, b: Bsdf, w: f32) -> Bsdf {
     }
 }
 
+/// glTF's metal (Schlick's Fresnel from a gold F0), with or without multiple scattering.
+fn gold_metal(alpha: f32, multiscatter: bool) -> Bsdf {
+    Bsdf::Conductor {
+        eta: Rgb::ONE,
+        k: Rgb::ZERO,
+        specular: Rgb::ONE,
+        alpha,
+        distribution: Microfacet::Ggx,
+        schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
+        multiscatter,
+    }
+}
+
 fn coated(base: Bsdf, weight: f32, alpha: f32) -> Bsdf {
     Bsdf::Coated {
         base: Box::new(base),
@@ -521,15 +534,7 @@ fn every_model() -> Vec<Material> {
         material("plastic albedo-scaled (glTF)", mix_plastic(0.25), false),
         material(
             "conductor Schlick (glTF metal)",
-            Bsdf::Conductor {
-                eta: Rgb::ONE,
-                k: Rgb::ZERO,
-                specular: Rgb::ONE,
-                alpha: 0.3,
-                distribution: Microfacet::Ggx,
-                schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
-                multiscatter: false,
-            },
+            gold_metal(0.3, false),
             false,
         ),
         material("plastic Disney (principled)", disney_plastic(0.3), false),
@@ -561,15 +566,7 @@ fn every_model() -> Vec<Material> {
         ),
         material(
             "conductor Schlick, multiple scattering",
-            Bsdf::Conductor {
-                eta: Rgb::ONE,
-                k: Rgb::ZERO,
-                specular: Rgb::ONE,
-                alpha: 0.5,
-                distribution: Microfacet::Ggx,
-                schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
-                multiscatter: true,
-            },
+            gold_metal(0.5, true),
             false,
         ),
         material(
@@ -579,37 +576,13 @@ fn every_model() -> Vec<Material> {
         ),
         material(
             "clear coat over Schlick metal, 2-sided",
-            coated(
-                Bsdf::Conductor {
-                    eta: Rgb::ONE,
-                    k: Rgb::ZERO,
-                    specular: Rgb::ONE,
-                    alpha: 0.2,
-                    distribution: Microfacet::Ggx,
-                    schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
-                    multiscatter: false,
-                },
-                0.6,
-                0.1,
-            ),
+            coated(gold_metal(0.2, false), 0.6, 0.1),
             true,
         ),
         material(
             "clear coat over a blend (glTF half metal)",
             coated(
-                blend(
-                    mix_plastic(0.2),
-                    Bsdf::Conductor {
-                        eta: Rgb::ONE,
-                        k: Rgb::ZERO,
-                        specular: Rgb::ONE,
-                        alpha: 0.2,
-                        distribution: Microfacet::Ggx,
-                        schlick_f0: Some(Rgb::new(0.9, 0.6, 0.3)),
-                        multiscatter: true,
-                    },
-                    0.4,
-                ),
+                blend(mix_plastic(0.2), gold_metal(0.2, true), 0.4),
                 1.0,
                 0.05,
             ),

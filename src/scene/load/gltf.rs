@@ -569,6 +569,7 @@ impl Ctx<'_> {
             coating: Coating::AlbedoScaled,
             transmission,
             transmit_tint: base_mean,
+            multiscatter: true,
         }
         .bsdf();
         let bsdf = match self.clearcoat(&m, &name)? {

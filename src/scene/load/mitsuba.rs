@@ -1258,6 +1258,7 @@ impl State {
             transmission: spec_trans,
             // Each of the glass's two faces tints by √base (Mitsuba's spec_trans lobe).
             transmit_tint: base_mean.map(f32::sqrt),
+            multiscatter: false,
         }
         .bsdf())
     }

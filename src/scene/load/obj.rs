@@ -981,6 +981,7 @@ fn convert_mtl(
                 coating: Coating::AlbedoScaled,
                 transmission: 0.0,
                 transmit_tint: Rgb::ONE,
+                multiscatter: true,
             }
             .bsdf();
             match pbr.coat {

@@ -35,6 +35,9 @@ pub struct MetallicRoughness {
     /// The glass's share of the non-metal part, and its tint.
     pub transmission: f32,
     pub transmit_tint: Rgb,
+    /// The metal restores what single scattering loses (glTF's and MTL's, as Cycles renders
+    /// them; principled's is Mitsuba's single-scattering one).
+    pub multiscatter: bool,
 }
 
 impl MetallicRoughness {
@@ -81,8 +84,7 @@ impl MetallicRoughness {
                 alpha: self.alpha,
                 distribution: Microfacet::Ggx,
                 schlick_f0: Some(f0),
-                // glTF's metal as Blender renders it; principled's is Mitsuba's single-scattering one.
-                multiscatter: self.coating == Coating::AlbedoScaled,
+                multiscatter: self.multiscatter,
             }
         };
         let mix = |weight: Tex, non_metal: Bsdf| Bsdf::Blend {
