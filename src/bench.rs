@@ -16,7 +16,7 @@ use crate::micro::points::PointParams;
 use crate::micro::task::make_tasks;
 use crate::micro::{MicroParams, MicroQuery, accumulate, build_hierarchy, gather_tasks};
 use crate::photon::{PhotonMaps, PhotonSettings};
-use crate::sampling::Pcg32;
+use crate::sampling::{Pcg32, hash_u64};
 use crate::scene::Scene;
 use crate::scene::load::{LoadOptions, load};
 use serde::Serialize;
@@ -178,12 +178,20 @@ fn nudged_by_one_ulp(gp: &GatherPoint) -> GatherPoint {
     }
 }
 
+/// `n` of the points, one from each of `n` equal runs of the list, at a hashed place in its run.
+/// The points come row by row, so a plain stride equal to the row width took one image column:
+/// every figure of the 1024² Sponza batch came from the image's left edge until 2026-12-24.
 fn subset(points: &[GatherPoint], n: usize) -> Vec<GatherPoint> {
     if points.len() <= n {
         return points.to_vec();
     }
     let step = points.len() as f64 / n as f64;
-    (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
+    (0..n)
+        .map(|i| {
+            let jitter = (hash_u64(i as u64) >> 11) as f64 / (1u64 << 53) as f64;
+            points[((i as f64 + jitter) * step) as usize]
+        })
+        .collect()
 }
 
 /// The points with other seeds: the reference gather must not share random numbers with the
@@ -635,5 +643,47 @@ pub fn bvh_figures(scene: &Scene, width: u32, height: u32) -> BvhFigures {
         build_s,
         rays,
         rays_per_s: rays as f64 / secs,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{Vec2, Vec3};
+
+    /// Checked points spread over the whole image of a row-major batch, one per run of the list,
+    /// not down one column as a stride of the row width gave.
+    #[test]
+    fn checked_points_cover_the_image_not_one_column() {
+        let (w, h) = (1024u32, 1024u32);
+        let points: Vec<GatherPoint> = (0..w * h)
+            .map(|pixel| GatherPoint {
+                p: Vec3::ZERO,
+                ng: Vec3::Z,
+                ns: Vec3::Z,
+                wo_local: Vec3::Z,
+                tri: 0,
+                uv: Vec2::ZERO,
+                pixel,
+                sample: 0,
+                seed: pixel as u64,
+            })
+            .collect();
+        let picked = subset(&points, 1024);
+        assert_eq!(picked.len(), 1024);
+        let step = points.len() / 1024;
+        for (i, p) in picked.iter().enumerate() {
+            assert_eq!(p.pixel as usize / step, i, "one point from each run");
+        }
+        let mut columns: Vec<u32> = picked.iter().map(|p| p.pixel % w).collect();
+        columns.sort_unstable();
+        columns.dedup();
+        assert!(columns.len() > 500, "{} distinct columns", columns.len());
+        let left = picked.iter().filter(|p| p.pixel % w < w / 2).count();
+        assert!(
+            (400..=624).contains(&left),
+            "{left} of 1024 in the left half"
+        );
+        assert_eq!(subset(&points[..10], 1024).len(), 10);
     }
 }
