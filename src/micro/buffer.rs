@@ -215,6 +215,11 @@ pub struct LobeQuery<'a> {
     pub lobe: usize,
     /// Unit normal of the hemisphere this lobe samples.
     pub hemi: Vec3,
+    /// The geometric normal on the side the lobe's directions leave by. A pixel whose direction
+    /// lies on its other side gets no sample: under a shading normal bent far from the
+    /// geometric one (Sponza's smoothed mouldings), such rays would start inside the surface,
+    /// and the ray-traced gather counts nothing for them.
+    pub ng: Vec3,
 }
 
 /// Column and row of the buffer's pixel containing unit-square point `sq`.
@@ -553,7 +558,7 @@ pub fn setup_directions(q: &LobeQuery, pattern: u32, jitter: Vec2, buf: &mut Mic
             let sq = multi_jittered(i, j, res, pattern, jitter);
             let u = square_to_polar_params(sq);
             match q.material.lobe_sample(&q.ctx, q.lobe, q.wo, u) {
-                Some((wi, w, _)) if w.is_finite() => {
+                Some((wi, w, _)) if w.is_finite() && q.frame.to_world(wi).dot(q.ng) > 0.0 => {
                     buf.dir[k] = q.frame.to_world(wi);
                     buf.weight[k] = w;
                 }

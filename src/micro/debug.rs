@@ -153,6 +153,7 @@ pub fn microbuffer_image(
             },
             lobe: t.lobe as usize,
             hemi: Vec3::from_array(t.hemi),
+            ng: Vec3::from_array(t.ng),
         };
         buffer::setup_directions(
             &lq,

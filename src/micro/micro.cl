@@ -12,7 +12,7 @@ static inline float3 ld3(const float a[3]) { return (float3)(a[0], a[1], a[2]); 
 static inline float3 gld3(__global const float a[3]) { return (float3)(a[0], a[1], a[2]); }
 
 typedef struct {
-    float3 x, s, t, n, wo, hemi, albedo;
+    float3 x, s, t, n, wo, hemi, albedo, ng;
     float2 jitter;
     // The pixel pattern's permutations, tabulated once (pixel samples are recomputed per use).
     uchar sub_col[RES], sub_row[RES];
@@ -47,6 +47,8 @@ static inline int pixel_sample(const LobeQuery* q, uint k, float3* dir, float3* 
     if (!(isfinite(w.x) && isfinite(w.y) && isfinite(w.z))) return 0;
     if (w.x == 0.0f && w.y == 0.0f && w.z == 0.0f) return 0;
     *dir = to_world(q, wi);
+    // Twin of setup_directions: no sample on the far side of the geometric surface.
+    if (!(dot(*dir, q->ng) > 0.0f)) return 0;
     *weight = w;
     return 1;
 }
@@ -345,7 +347,7 @@ DEFINE_GATHER(gather_local, __local)
 static inline LobeQuery load_task(__global const LobeTask* t, __global const GpuMaterial* mats) {
     LobeQuery q;
     q.x = gld3(t->x); q.s = gld3(t->s); q.t = gld3(t->t); q.n = gld3(t->n);
-    q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo);
+    q.wo = gld3(t->wo); q.hemi = gld3(t->hemi); q.albedo = gld3(t->albedo); q.ng = gld3(t->ng);
     q.jitter = (float2)(t->jitter[0], t->jitter[1]);
     for (uint r = 0; r < RES; r++) {
         q.sub_col[r] = (uchar)permute(r, RES, pattern_seed_x(t->pattern));

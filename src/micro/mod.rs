@@ -132,6 +132,7 @@ pub fn gather_task(
         },
         lobe: task.lobe as usize,
         hemi: Vec3::from_array(task.hemi),
+        ng: Vec3::from_array(task.ng),
     };
     buffer::setup_directions(&lq, task.pattern, Vec2::from_array(task.jitter), buf);
     buffer::traverse(h, &lq, params.threshold, buf, stats);

@@ -36,12 +36,16 @@ pub struct LobeTask {
     /// Offset inside each pixel's sub-cell, shared by all pixels of this buffer.
     pub jitter: [f32; 2],
     pub uv: [f32; 2],
+    /// Geometric normal on the side the lobe's directions leave by ([`LobeQuery::ng`]).
+    pub ng: [f32; 3],
+    pub pad3: u32,
 }
 
 cl_layout!(LobeTask, "LobeTask", {
     x: "float[3]", material: "uint", s: "float[3]", lobe: "uint", t: "float[3]", query: "uint",
     n: "float[3]", pad0: "uint", wo: "float[3]", pad1: "uint", hemi: "float[3]", pad2: "uint",
-    albedo: "float[3]", pattern: "uint", jitter: "float[2]", uv: "float[2]",
+    albedo: "float[3]", pattern: "uint", jitter: "float[2]", uv: "float[2]", ng: "float[3]",
+    pad3: "uint",
 });
 
 impl LobeTask {
@@ -73,7 +77,19 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
                 side
             };
             let hemi = q.ns * hemi_sign;
-            let ng_side = if q.ng.dot(hemi) >= 0.0 { q.ng } else { -q.ng };
+            // The geometric side the lobe's directions leave by: the viewer's for reflection,
+            // the other for transmission, as the ray-traced gather keeps them. Under a bent
+            // shading normal that side and the hemisphere's can differ.
+            let viewer_side = if q.ng.dot(frame.to_world(q.wo)) >= 0.0 {
+                q.ng
+            } else {
+                -q.ng
+            };
+            let ng_side = if material.lobe_transmits(lobe) {
+                -viewer_side
+            } else {
+                viewer_side
+            };
             let j = rng.next_2d();
             let pattern = rng.next_u32();
             out.push(LobeTask {
@@ -90,6 +106,7 @@ pub fn make_tasks(scene: &Scene, queries: &[MicroQuery]) -> Vec<LobeTask> {
                 pattern,
                 jitter: j.to_array(),
                 uv: q.uv.to_array(),
+                ng: ng_side.to_array(),
                 ..Default::default()
             });
         }
