@@ -1541,3 +1541,77 @@ fn a_bent_shading_normal_keeps_buffers_out_of_the_surface() {
         "dropped {got} of the pixels, the lobe has {below} below"
     );
 }
+
+/// A lip over the gather point: a wall x = 0 facing +x under a shelf z = 1 that reaches out over
+/// it, its normal up, away from the gather point 2 mm below it. Rays going up meet the shelf's
+/// underside within millimetres, at point-blank range from its back: the overhang rule took its
+/// discs for ones poking past their triangle and skipped them, and the rays went through to what
+/// lies beyond (the living room's worst point, under a moulding's lip, read 1.10 against 0.23).
+/// Discs that lie inside their triangle are surface and stay. Measured (seeded): 0.994 of the
+/// rays toward the shelf found nothing before, 0.041 after, the rest near the shelf's diagonal
+/// and its edges, whose discs reach past their triangles and stay under the rule.
+#[test]
+fn a_lip_over_the_gather_point_is_seen_from_below() {
+    use microrender::micro::hierarchy::Hierarchy;
+    let mut s = Scene::empty("lip");
+    s.materials.push(microrender::material::Material::diffuse(
+        "lip",
+        Rgb::splat(0.5),
+    ));
+    let pos = [
+        // Shelf z = 1 over x ∈ [0, 2], y ∈ [−4, 4], wound to face +z.
+        Vec3::new(0.0, -4.0, 1.0),
+        Vec3::new(2.0, -4.0, 1.0),
+        Vec3::new(2.0, 4.0, 1.0),
+        Vec3::new(0.0, 4.0, 1.0),
+        // Wall x = 0 below it, z ∈ [0, 1], facing +x.
+        Vec3::new(0.0, -4.0, 0.0),
+        Vec3::new(0.0, 4.0, 0.0),
+    ];
+    s.add_mesh(
+        &pos,
+        &[],
+        &[],
+        &[[0, 1, 2], [0, 2, 3], [4, 5, 3], [4, 3, 0]],
+        0,
+        true,
+    );
+    let (pts, shade) = white_two_sided_points(&s, 4);
+    let inside = pts.iter().filter(|p| p.inside).count() as f64 / pts.len() as f64;
+    let h = Hierarchy::build(pts, &shade);
+    let mut rng = Pcg32::new(5, 1);
+    let mut buf = MicroBuffer::new(8);
+    let mut stats = TraversalStats::default();
+    let (mut toward_shelf, mut holes) = (0usize, 0usize);
+    for _ in 0..50 {
+        let x = Vec3::new(
+            ray_epsilon(Vec3::ONE),
+            -1.0 + 2.0 * rng.next_f32(),
+            1.0 - 0.002,
+        );
+        let lq = facing_query(&s, x, Vec3::X);
+        buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
+        buffer::traverse(&h, &lq, 16.0, &mut buf, &mut stats);
+        for k in 0..64 {
+            let d = buf.dir[k];
+            if buf.weight[k] == Rgb::ZERO || d.z < 0.05 {
+                continue;
+            }
+            let p = x + d * ((1.0 - x.z) / d.z);
+            if p.x < 1.9 && p.y.abs() < 3.9 {
+                toward_shelf += 1;
+                holes += (buf.index[k] == NO_NODE) as usize;
+            }
+        }
+    }
+    let holes = holes as f64 / toward_shelf as f64;
+    eprintln!(
+        "lip: {inside:.3} of the discs inside their triangles; {toward_shelf} rays toward the shelf, {holes:.4} holes"
+    );
+    assert!(inside > 0.8, "{inside} of the discs inside their triangles");
+    assert!(toward_shelf > 500, "{toward_shelf} rays");
+    assert!(
+        holes < 0.05,
+        "the shelf is missing from {holes} of its rays"
+    );
+}

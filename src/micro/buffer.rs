@@ -302,11 +302,14 @@ pub const OVERHANG_FACING: f32 = -0.25;
 /// paneling and Sponza (2 cores, R = 8, dev machine): with 2 radii and facing > 0.5, neighbouring
 /// paneling discs seen from behind owned hundreds of pixels; at 3 radii and −0.25 the living
 /// room's gather went from relMSE 0.134 / mean 1.133 to 0.075 / 1.076 and Sponza's from 0.0153 /
-/// 0.961 to 0.0122 / 0.991.
+/// 0.961 to 0.0122 / 0.991. A disc that lies inside its own triangle ([`Node::inside_its_triangle`])
+/// reaches nowhere the surface does not: it is a real lip over the gather point, and stays (the
+/// living room's worst point read 1.10 against 0.23 with its lip culled).
 #[inline]
 pub fn overhang(leaf: &Node, x: Vec3, hemi: Vec3, d: f32) -> bool {
     let a = leaf.axis();
-    d < OVERHANG_RADII * leaf.radius
+    !leaf.inside_its_triangle()
+        && d < OVERHANG_RADII * leaf.radius
         && (x - leaf.center()).dot(a) < 0.0
         && hemi.dot(a) > OVERHANG_FACING
 }

@@ -15,9 +15,10 @@ use std::path::Path;
 /// null surfaces; 8: leaves without a diffuse part lit by gather paths, and the body checksummed;
 /// 9: curved nodes cover by their convexity; 10: inner nodes without a clip carry their box;
 /// 11: diffuse leaves lit by a gather of their own; 12: curved nodes carry cover masks; 13: the
-/// scene hash takes each texture by its own hash), so an older cache is refused rather than
+/// scene hash takes each texture by its own hash; 14: leaves say whether they lie inside their
+/// triangles), so an older cache is refused rather than
 /// silently reused.
-const HEADER: &[u8; 8] = b"MRMICR13";
+const HEADER: &[u8; 8] = b"MRMICR14";
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MicroKey {

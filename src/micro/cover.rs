@@ -253,6 +253,7 @@ mod tests {
             tri: 0,
             uv: Default::default(),
             clip: None,
+            inside: false,
         };
         let node = Node {
             center: [0.0; 3],

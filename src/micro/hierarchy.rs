@@ -139,7 +139,8 @@ pub struct Node {
     /// mean over the leaves that face that side (flat nodes: of the layer on that side).
     pub front: [f32; 3],
     /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
-    /// (0 for a leaf). Other nodes: the radius of a disc of the area the node shows (its surface
+    /// (0 for a leaf; −0 for a leaf whose disc lies inside its triangle,
+    /// [`Node::inside_its_triangle`]). Other nodes: the radius of a disc of the area the node shows (its surface
     /// area times [`cover_fraction`]), which splatting uses as the node's coverage.
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
@@ -155,6 +156,13 @@ crate::cl_layout!(Node, "Node", {
 });
 
 impl Node {
+    /// A leaf whose disc, cut by its clip, lies wholly in its own triangle
+    /// ([`SurfacePoint::inside`]): it covers nothing but surface. Kept in the sign of the leaf's
+    /// zero slab, where the OpenCL twin reads it with `signbit`: a leaf has no flag bit left.
+    #[inline]
+    pub fn inside_its_triangle(&self) -> bool {
+        self.slab.is_sign_negative()
+    }
     pub fn center(&self) -> Vec3 {
         Vec3::from_array(self.center)
     }
@@ -264,7 +272,8 @@ fn leaf(p: &SurfacePoint, s: &LeafShade) -> Node {
         axis: p.n.to_array(),
         cone_cos: 1.0,
         front: s.front.to_array(),
-        slab: 0.0,
+        // See `Node::inside_its_triangle`.
+        slab: if p.inside { -0.0 } else { 0.0 },
         back: s.back.to_array(),
         flags: if s.two_sided { NODE_TWO_SIDED } else { 0 }
             | p.clip
@@ -447,7 +456,8 @@ impl Hierarchy {
             .map(|&(i, n, first)| {
                 let node = &self.nodes[i as usize];
                 if n == 1 {
-                    return (i, 0.0, None, 0);
+                    // A leaf keeps its slab, whose sign says it lies inside its triangle.
+                    return (i, node.slab, None, 0);
                 }
                 if node.cone_cos < FLAT_CONE_COS {
                     // Not flat: the slot holds the coverage radius instead: that of a disc of the
@@ -673,6 +683,7 @@ mod tests {
             tri: 0,
             uv: crate::math::Vec2::ZERO,
             clip: None,
+            inside: false,
         };
         let sphere: Vec<Vec3> = (0..200)
             .map(|k| {

@@ -77,7 +77,8 @@ static inline int culled(__global const Node* node, float3 x, float3 hemi, float
 
 static inline int overhang(__global const Node* leaf, float3 x, float3 hemi, float d) {
     float3 a = gld3(leaf->axis);
-    return d < OVERHANG_RADII * leaf->radius && dot(x - gld3(leaf->center), a) < 0.0f
+    // signbit(slab): the disc lies inside its triangle (Node::inside_its_triangle).
+    return !signbit(leaf->slab) && d < OVERHANG_RADII * leaf->radius && dot(x - gld3(leaf->center), a) < 0.0f
         && dot(hemi, a) > OVERHANG_FACING;
 }
 

@@ -29,6 +29,9 @@ pub struct SurfacePoint {
     /// the part `(q − p)·m > d` of the disc is not surface. `m` lies in the disc's plane, across
     /// the edge; `d` (< radius) is the point's distance to the edge.
     pub clip: Option<(Vec3, f32)>,
+    /// The disc, cut by its clip, lies wholly in its own triangle: all it covers is surface, so
+    /// the traversal's overhang rule ([`super::buffer::overhang`]) leaves it alone.
+    pub inside: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -219,33 +222,48 @@ pub fn feature_edges(scene: &Scene) -> Vec<[bool; 3]> {
         .collect()
 }
 
-/// The clip of a disc at `p` with `radius` in triangle `[a, b, c]` (unit normal `n`): its
-/// nearest feature edge closer than the radius, as an in-plane direction across the edge and the
-/// distance to it.
-pub fn disc_clip(
-    [a, b, c]: [Vec3; 3],
-    n: Vec3,
-    features: [bool; 3],
-    p: Vec3,
-    radius: f32,
-) -> Option<(Vec3, f32)> {
+/// For each edge of triangle `[a, b, c]` (unit normal `n`), the in-plane unit direction from
+/// `p` across it and `p`'s distance to its line.
+fn edge_lines([a, b, c]: [Vec3; 3], n: Vec3, p: Vec3) -> [(Vec3, f32); 3] {
     let v = [a, b, c];
-    let mut best: Option<(Vec3, f32)> = None;
-    for k in 0..3 {
-        if !features[k] {
-            continue;
-        }
+    std::array::from_fn(|k| {
         let (e0, e1, opposite) = (v[k], v[(k + 1) % 3], v[(k + 2) % 3]);
         let mut m = (e1 - e0).cross(n).normalize_or_zero();
         if m.dot(opposite - e0) > 0.0 {
             m = -m;
         }
-        let d = (e0 - p).dot(m).max(0.0);
-        if d < radius && best.is_none_or(|(_, bd)| d < bd) {
-            best = Some((m, d));
-        }
-    }
-    best
+        (m, (e0 - p).dot(m).max(0.0))
+    })
+}
+
+/// The edge that clips a disc at `p` with `radius` in triangle `tri` (unit normal `n`): its
+/// nearest feature edge closer than the radius, by index.
+fn clip_edge(tri: [Vec3; 3], n: Vec3, features: [bool; 3], p: Vec3, radius: f32) -> Option<usize> {
+    let lines = edge_lines(tri, n, p);
+    (0..3)
+        .filter(|&k| features[k] && lines[k].1 < radius)
+        .min_by(|&i, &j| lines[i].1.total_cmp(&lines[j].1))
+}
+
+/// The clip of a disc at `p` with `radius` in triangle `tri` (unit normal `n`): its nearest
+/// feature edge closer than the radius, as an in-plane direction across the edge and the
+/// distance to it.
+pub fn disc_clip(
+    tri: [Vec3; 3],
+    n: Vec3,
+    features: [bool; 3],
+    p: Vec3,
+    radius: f32,
+) -> Option<(Vec3, f32)> {
+    clip_edge(tri, n, features, p, radius).map(|k| edge_lines(tri, n, p)[k])
+}
+
+/// Whether that disc lies in its triangle once its clip cuts it: every edge but the clip's is at
+/// least a radius away.
+pub fn disc_inside(tri: [Vec3; 3], n: Vec3, features: [bool; 3], p: Vec3, radius: f32) -> bool {
+    let clip = clip_edge(tri, n, features, p, radius);
+    let lines = edge_lines(tri, n, p);
+    (0..3).all(|k| lines[k].1 >= radius || clip == Some(k))
 }
 
 /// Generates the discs. Sequential by construction: best-candidate selection depends on the
@@ -318,6 +336,7 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
                 tri: t,
                 uv,
                 clip: disc_clip([a, b, c], ng, features[t as usize], p, radius),
+                inside: disc_inside([a, b, c], ng, features[t as usize], p, radius),
             });
             grid.insert(p, id);
         }
