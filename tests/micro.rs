@@ -580,6 +580,25 @@ fn white_two_sided_points(
     (pts, shade)
 }
 
+/// A scene of one two-sided diffuse mesh (`pos`, `tris`) and the hierarchy of its white points.
+fn white_mesh(
+    name: &str,
+    pos: &[Vec3],
+    tris: &[[u32; 3]],
+    seed: u64,
+) -> (Scene, microrender::micro::hierarchy::Hierarchy, f64) {
+    let mut s = Scene::empty(name);
+    s.materials.push(microrender::material::Material::diffuse(
+        name,
+        Rgb::splat(0.5),
+    ));
+    s.add_mesh(pos, &[], &[], tris, 0, true);
+    let (pts, shade) = white_two_sided_points(&s, seed);
+    let inside = pts.iter().filter(|p| p.inside).count() as f64 / pts.len() as f64;
+    let h = microrender::micro::hierarchy::Hierarchy::build(pts, &shade);
+    (s, h, inside)
+}
+
 /// The diffuse lobe of `s`'s first material at `x`, its normal along `normal`.
 fn facing_query(s: &Scene, x: Vec3, normal: Vec3) -> LobeQuery<'_> {
     LobeQuery {
@@ -813,12 +832,6 @@ fn node_boxes_keep_coarse_nodes_off_rays_that_pass_beside_them() {
 /// 0.035.
 #[test]
 fn a_wall_a_millimetre_from_the_gather_point_is_seen() {
-    use microrender::micro::hierarchy::Hierarchy;
-    let mut s = Scene::empty("corner");
-    s.materials.push(microrender::material::Material::diffuse(
-        "corner",
-        Rgb::splat(0.5),
-    ));
     // Floor z = 0 over [0, 8]², wall y = 0 over x ∈ [0, 8], z ∈ [0, 3]: a room's size, so that
     // the old tolerance (ray_epsilon at x ≈ 5 and a thousandth of metre-sized nodes) exceeds
     // the 0.9 mm.
@@ -832,16 +845,8 @@ fn a_wall_a_millimetre_from_the_gather_point_is_seen() {
     ];
     // The wall's normal faces the gather point: seen from behind, its leaves at point-blank
     // range would be skipped as overhangs, which is another rule.
-    s.add_mesh(
-        &pos,
-        &[],
-        &[],
-        &[[0, 1, 2], [0, 2, 3], [0, 5, 1], [0, 4, 5]],
-        0,
-        true,
-    );
-    let (pts, shade) = white_two_sided_points(&s, 8);
-    let h = Hierarchy::build(pts, &shade);
+    let tris = [[0, 1, 2], [0, 2, 3], [0, 5, 1], [0, 4, 5]];
+    let (s, h, _) = white_mesh("corner", &pos, &tris, 8);
     let mut rng = Pcg32::new(2, 8);
     let mut buf = MicroBuffer::new(8);
     let mut stats = TraversalStats::default();
@@ -1552,12 +1557,6 @@ fn a_bent_shading_normal_keeps_buffers_out_of_the_surface() {
 /// and its edges, whose discs reach past their triangles and stay under the rule.
 #[test]
 fn a_lip_over_the_gather_point_is_seen_from_below() {
-    use microrender::micro::hierarchy::Hierarchy;
-    let mut s = Scene::empty("lip");
-    s.materials.push(microrender::material::Material::diffuse(
-        "lip",
-        Rgb::splat(0.5),
-    ));
     let pos = [
         // Shelf z = 1 over x ∈ [0, 2], y ∈ [−4, 4], wound to face +z.
         Vec3::new(0.0, -4.0, 1.0),
@@ -1568,17 +1567,8 @@ fn a_lip_over_the_gather_point_is_seen_from_below() {
         Vec3::new(0.0, -4.0, 0.0),
         Vec3::new(0.0, 4.0, 0.0),
     ];
-    s.add_mesh(
-        &pos,
-        &[],
-        &[],
-        &[[0, 1, 2], [0, 2, 3], [4, 5, 3], [4, 3, 0]],
-        0,
-        true,
-    );
-    let (pts, shade) = white_two_sided_points(&s, 4);
-    let inside = pts.iter().filter(|p| p.inside).count() as f64 / pts.len() as f64;
-    let h = Hierarchy::build(pts, &shade);
+    let tris = [[0, 1, 2], [0, 2, 3], [4, 5, 3], [4, 3, 0]];
+    let (s, h, inside) = white_mesh("lip", &pos, &tris, 4);
     let mut rng = Pcg32::new(5, 1);
     let mut buf = MicroBuffer::new(8);
     let mut stats = TraversalStats::default();
