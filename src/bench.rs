@@ -48,6 +48,9 @@ pub struct BenchConfig {
     /// CPU micro runs only on this many points (it is the slow one); throughput is per point.
     pub cpu_points: usize,
     pub seed: u64,
+    /// Write every checked point's values into the report (`checked`, `Row::values`), to find
+    /// which points make a figure.
+    pub per_point: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -85,6 +88,26 @@ pub struct Row {
     pub cpu_agreement: Option<f64>,
     /// Share of the batch each OpenCL device took (split by measured speed).
     pub shares: Vec<(String, f64)>,
+    /// Each checked point's gathered radiance, in the order of the scene's `checked` points
+    /// (with `--per-point` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub values: Option<Vec<[f32; 3]>>,
+}
+
+/// A checked point of a scene's batch and its reference radiance (`--per-point`).
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckedPoint {
+    /// Film pixel `y · width + x` of the gather batch.
+    pub pixel: u32,
+    pub p: [f32; 3],
+    pub reference: [f32; 3],
+}
+
+/// The checked points of one scene (`--per-point`).
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckedPoints {
+    pub scene: String,
+    pub points: Vec<CheckedPoint>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -93,6 +116,8 @@ pub struct BenchReport {
     pub machine: String,
     pub stages: Vec<StageTimes>,
     pub rows: Vec<Row>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub checked: Vec<CheckedPoints>,
 }
 
 /// Gather points: the first non-delta hit of one camera ray through each pixel centre.
@@ -211,6 +236,7 @@ fn reseeded_for_reference(points: &[GatherPoint]) -> Vec<GatherPoint> {
 pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
     let mut stages = vec![];
     let mut rows = vec![];
+    let mut checked = vec![];
     for scene_path in &cfg.scenes {
         let t0 = Instant::now();
         let scene: Scene = match scene_path {
@@ -289,6 +315,24 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         }
         .gather(&gctx, &reseeded_for_reference(&check))
         .ok_or_else(|| interrupted("the reference gather"))?;
+        if cfg.per_point {
+            checked.push(CheckedPoints {
+                scene: name.clone(),
+                points: check
+                    .iter()
+                    .zip(&reference)
+                    .map(|(g, r)| CheckedPoint {
+                        pixel: g.pixel,
+                        p: g.p.to_array(),
+                        reference: r.to_array(),
+                    })
+                    .collect(),
+            });
+        }
+        let values = |v: &[Rgb]| {
+            cfg.per_point
+                .then(|| v.iter().map(|c| c.to_array()).collect())
+        };
         for &fg in &cfg.fg_samples {
             let g = RayTracedGather {
                 samples: fg,
@@ -324,6 +368,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                 mean_ratio: ratio,
                 cpu_agreement: None,
                 shares: vec![],
+                values: values(&got),
             });
         }
         for &npoints in &cfg.points {
@@ -412,6 +457,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         mean_ratio: ratio,
                         cpu_agreement: None,
                         shares: vec![],
+                        values: values(&cpu_check),
                     });
                 }
                 if cfg.device == DeviceChoice::Cpu {
@@ -515,6 +561,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
                         mean_ratio: ratio,
                         cpu_agreement: Some(agreement),
                         shares: st.shares.clone(),
+                        values: values(&gpu_check),
                     });
                 }
             }
@@ -533,6 +580,7 @@ pub fn run(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         machine,
         stages,
         rows,
+        checked,
     })
 }
 

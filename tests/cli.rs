@@ -365,3 +365,82 @@ fn outputs_that_would_overwrite_inputs_are_usage_errors() {
     );
     assert!(!same.exists() && !dir.join("r.md").exists());
 }
+
+/// `bench --per-point` writes every checked point (pixel, position, reference) and each
+/// strategy's value there, and each row's relMSE and mean ratio follow from those values: the
+/// figures can be traced to the points that make them.
+#[test]
+fn bench_per_point_values_make_the_rows_figures() {
+    let dir = tmpdir("bench-per-point");
+    let (json, md) = (dir.join("b.json"), dir.join("b.md"));
+    let out = microrender()
+        .args([
+            "bench",
+            "--gather",
+            "12x12",
+            "--points",
+            "3000",
+            "--res",
+            "8",
+            "--fg-samples",
+            "4",
+            "--cpu-points",
+            "8",
+            "--check-points",
+            "24",
+            "--reference-samples",
+            "16",
+            "--device",
+            "cpu",
+            "--param",
+            "diffuse_photons=20000",
+            "--per-point",
+            "--out",
+        ])
+        .arg(&json)
+        .arg("--markdown")
+        .arg(&md)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let checked = &report["checked"][0]["points"];
+    let n = checked.as_array().unwrap().len();
+    assert_eq!(n, 24);
+    let rgb =
+        |v: &serde_json::Value| -> [f64; 3] { std::array::from_fn(|c| v[c].as_f64().unwrap()) };
+    let reference: Vec<[f64; 3]> = (0..n).map(|i| rgb(&checked[i]["reference"])).collect();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "a ray-traced and a CPU micro row");
+    for row in rows {
+        let values = row["values"].as_array().unwrap();
+        assert_eq!(values.len(), n);
+        // compare::metrics: per channel (v − r)² / (r² + 10⁻²), and Σ values / Σ reference.
+        let (mut rel, mut sv, mut sr) = (0.0, 0.0, 0.0);
+        for (v, r) in values.iter().map(rgb).zip(&reference) {
+            for c in 0..3 {
+                rel += (v[c] - r[c]).powi(2) / (r[c] * r[c] + 1e-2);
+                sv += v[c];
+                sr += r[c];
+            }
+        }
+        let relmse = rel / (3 * n) as f64;
+        let got = row["relmse"].as_f64().unwrap();
+        assert!(
+            (relmse - got).abs() <= 1e-6 + 1e-3 * got,
+            "{relmse} against {got}"
+        );
+        let ratio = row["mean_ratio"].as_f64().unwrap();
+        assert!(
+            (sv / sr - ratio).abs() < 1e-4,
+            "{} against {ratio}",
+            sv / sr
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -215,6 +215,10 @@ struct BenchArgs {
     /// Only the BVH figures (build time, closest-hit rays/s) of each scene.
     #[arg(long)]
     bvh: bool,
+    /// Also write each checked point (pixel, position, reference) and every strategy's value
+    /// there into the JSON report, to find the points that make an error figure.
+    #[arg(long)]
+    per_point: bool,
 }
 
 fn list<T: std::str::FromStr>(s: &str, what: &str) -> Result<Vec<T>> {
@@ -286,6 +290,7 @@ fn run_bench(a: BenchArgs) -> Result<i32> {
         reference_samples: a.reference_samples,
         cpu_points: a.cpu_points,
         seed: 1,
+        per_point: a.per_point,
     };
     check_bench(&cfg, &[&a.out, &a.markdown])?;
     let report = match microrender::bench::run(&cfg, &|l| eprintln!("{l}")) {
