@@ -71,12 +71,7 @@ fn mix_plastic(alpha: f32, d: Microfacet, rho: f32, specular: f32) -> Bsdf {
 }
 
 fn coated(base: Bsdf, weight: f32, alpha: f32) -> Bsdf {
-    Bsdf::Coated {
-        base: Box::new(base),
-        weight,
-        eta: 1.5,
-        alpha,
-    }
+    base.with_clear_coat(Some((weight, alpha)))
 }
 
 fn glass(alpha: f32, d: Microfacet) -> Bsdf {

@@ -599,6 +599,34 @@ fn white_mesh(
     (s, h, inside)
 }
 
+/// Of 50 gather points `at(rng)` (diffuse, facing `normal`; R = 8, threshold 16), the pixel rays
+/// that `aimed(x, d)` selects, and the share of them that show no node.
+fn rays_and_holes(
+    s: &Scene,
+    h: &microrender::micro::hierarchy::Hierarchy,
+    mut rng: Pcg32,
+    at: impl Fn(&mut Pcg32) -> Vec3,
+    normal: Vec3,
+    aimed: impl Fn(Vec3, Vec3) -> bool,
+) -> (usize, f64) {
+    let mut buf = MicroBuffer::new(8);
+    let mut stats = TraversalStats::default();
+    let (mut rays, mut holes) = (0usize, 0usize);
+    for _ in 0..50 {
+        let x = at(&mut rng);
+        let lq = facing_query(s, x, normal);
+        buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
+        buffer::traverse(h, &lq, 16.0, &mut buf, &mut stats);
+        for k in 0..64 {
+            if buf.weight[k] != Rgb::ZERO && aimed(x, buf.dir[k]) {
+                rays += 1;
+                holes += (buf.index[k] == NO_NODE) as usize;
+            }
+        }
+    }
+    (rays, holes as f64 / rays.max(1) as f64)
+}
+
 /// The diffuse lobe of `s`'s first material at `x`, its normal along `normal`.
 fn facing_query(s: &Scene, x: Vec3, normal: Vec3) -> LobeQuery<'_> {
     LobeQuery {
@@ -847,33 +875,24 @@ fn a_wall_a_millimetre_from_the_gather_point_is_seen() {
     // range would be skipped as overhangs, which is another rule.
     let tris = [[0, 1, 2], [0, 2, 3], [0, 5, 1], [0, 4, 5]];
     let (s, h, _) = white_mesh("corner", &pos, &tris, 8);
-    let mut rng = Pcg32::new(2, 8);
-    let mut buf = MicroBuffer::new(8);
-    let mut stats = TraversalStats::default();
-    let (mut toward_wall, mut holes) = (0usize, 0usize);
-    for _ in 0..50 {
-        let x = Vec3::new(
-            1.0 + 2.0 * rng.next_f32(),
-            0.0009,
-            ray_epsilon(Vec3::splat(4.0)),
-        );
-        let lq = facing_query(&s, x, Vec3::Z);
-        buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
-        buffer::traverse(&h, &lq, 16.0, &mut buf, &mut stats);
-        for k in 0..64 {
-            let d = buf.dir[k];
-            // Rays meeting the wall's plane well inside the wall.
-            if buf.weight[k] == Rgb::ZERO || d.y >= -0.05 {
-                continue;
-            }
+    let (toward_wall, holes) = rays_and_holes(
+        &s,
+        &h,
+        Pcg32::new(2, 8),
+        |rng| {
+            Vec3::new(
+                1.0 + 2.0 * rng.next_f32(),
+                0.0009,
+                ray_epsilon(Vec3::splat(4.0)),
+            )
+        },
+        Vec3::Z,
+        // Rays meeting the wall's plane well inside the wall.
+        |x, d| {
             let p = x + d * (-x.y / d.y);
-            if p.x > 0.1 && p.x < 7.9 && p.z < 2.9 {
-                toward_wall += 1;
-                holes += (buf.index[k] == NO_NODE) as usize;
-            }
-        }
-    }
-    let holes = holes as f64 / toward_wall as f64;
+            d.y < -0.05 && p.x > 0.1 && p.x < 7.9 && p.z < 2.9
+        },
+    );
     eprintln!("corner: {toward_wall} rays toward the wall, {holes:.4} holes");
     assert!(toward_wall > 500, "{toward_wall} rays");
     // Measured: 0.496 with the old tolerance, 0.397 at 77d8fbc, 0.398 with cover masks. Most of
@@ -1569,32 +1588,23 @@ fn a_lip_over_the_gather_point_is_seen_from_below() {
     ];
     let tris = [[0, 1, 2], [0, 2, 3], [4, 5, 3], [4, 3, 0]];
     let (s, h, inside) = white_mesh("lip", &pos, &tris, 4);
-    let mut rng = Pcg32::new(5, 1);
-    let mut buf = MicroBuffer::new(8);
-    let mut stats = TraversalStats::default();
-    let (mut toward_shelf, mut holes) = (0usize, 0usize);
-    for _ in 0..50 {
-        let x = Vec3::new(
-            ray_epsilon(Vec3::ONE),
-            -1.0 + 2.0 * rng.next_f32(),
-            1.0 - 0.002,
-        );
-        let lq = facing_query(&s, x, Vec3::X);
-        buffer::setup_directions(&lq, rng.next_u32(), rng.next_2d(), &mut buf);
-        buffer::traverse(&h, &lq, 16.0, &mut buf, &mut stats);
-        for k in 0..64 {
-            let d = buf.dir[k];
-            if buf.weight[k] == Rgb::ZERO || d.z < 0.05 {
-                continue;
-            }
+    let (toward_shelf, holes) = rays_and_holes(
+        &s,
+        &h,
+        Pcg32::new(5, 1),
+        |rng| {
+            Vec3::new(
+                ray_epsilon(Vec3::ONE),
+                -1.0 + 2.0 * rng.next_f32(),
+                1.0 - 0.002,
+            )
+        },
+        Vec3::X,
+        |x, d| {
             let p = x + d * ((1.0 - x.z) / d.z);
-            if p.x < 1.9 && p.y.abs() < 3.9 {
-                toward_shelf += 1;
-                holes += (buf.index[k] == NO_NODE) as usize;
-            }
-        }
-    }
-    let holes = holes as f64 / toward_shelf as f64;
+            d.z >= 0.05 && p.x < 1.9 && p.y.abs() < 3.9
+        },
+    );
     eprintln!(
         "lip: {inside:.3} of the discs inside their triangles; {toward_shelf} rays toward the shelf, {holes:.4} holes"
     );

@@ -306,12 +306,7 @@ fn gold_metal(alpha: f32, multiscatter: bool) -> Bsdf {
 }
 
 fn coated(base: Bsdf, weight: f32, alpha: f32) -> Bsdf {
-    Bsdf::Coated {
-        base: Box::new(base),
-        weight,
-        eta: 1.5,
-        alpha,
-    }
+    base.with_clear_coat(Some((weight, alpha)))
 }
 
 fn material(name: &str, bsdf: Bsdf, two_sided: bool) -> Material {

@@ -194,7 +194,25 @@ fn bad_number(what: &str, x: f32, positive: bool) -> Option<String> {
     })
 }
 
+/// The IOR of a clear coat whose format gives none: glTF's KHR_materials_clearcoat and MTL's
+/// `Pc` both fix it at 1.5.
+pub const CLEAR_COAT_IOR: f32 = 1.5;
+
 impl Bsdf {
+    /// This BSDF under a clear coat of `(weight, alpha)` and IOR [`CLEAR_COAT_IOR`] (as glTF and
+    /// MTL define one); unchanged for `None`.
+    pub fn with_clear_coat(self, coat: Option<(f32, f32)>) -> Bsdf {
+        match coat {
+            Some((weight, alpha)) => Bsdf::Coated {
+                base: Box::new(self),
+                weight,
+                eta: CLEAR_COAT_IOR,
+                alpha,
+            },
+            None => self,
+        }
+    }
+
     /// The first value that no surface can have (a negative reflectance, a NaN roughness, a zero
     /// IOR): loaders pass numbers through, and such a value renders black or NaN silently.
     pub fn invalid_value(&self) -> Option<String> {

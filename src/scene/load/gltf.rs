@@ -29,7 +29,7 @@ use super::reuse::LoadCache;
 use crate::camera::{Camera, FovAxis, Projection};
 use crate::error::{Error, Result};
 use crate::light::Light;
-use crate::material::{Bsdf, Coating, Material, NormalDetail};
+use crate::material::{Coating, Material, NormalDetail};
 use crate::math::{Mat4, Rgb, Vec2, Vec3};
 use crate::scene::Scene;
 use crate::scene::tangents::TangentMesh;
@@ -572,15 +572,7 @@ impl Ctx<'_> {
             multiscatter: true,
         }
         .bsdf();
-        let bsdf = match self.clearcoat(&m, &name)? {
-            Some((weight, alpha)) => Bsdf::Coated {
-                base: Box::new(bsdf),
-                weight,
-                eta: 1.5,
-                alpha,
-            },
-            None => bsdf,
-        };
+        let bsdf = bsdf.with_clear_coat(self.clearcoat(&m, &name)?);
         // BLEND: alpha is coverage, rendered as stochastic opacity. MASK: opaque where alpha
         // reaches `alphaCutoff` (default 0.5), absent elsewhere, as foliage cards expect.
         let opacity = match m.alpha_mode() {

@@ -984,15 +984,7 @@ fn convert_mtl(
                 multiscatter: true,
             }
             .bsdf();
-            match pbr.coat {
-                Some((weight, alpha)) => Bsdf::Coated {
-                    base: Box::new(surface),
-                    weight,
-                    eta: 1.5,
-                    alpha,
-                },
-                None => surface,
-            }
+            surface.with_clear_coat(pbr.coat)
         } else if ks.max_element() > 0.0 && illum >= 2 {
             // The coat dims the base by what it reflects: a weight above 1 would take more.
             if ks.max_element() > 1.0 {
