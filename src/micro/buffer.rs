@@ -560,9 +560,10 @@ pub fn setup_directions(q: &LobeQuery, pattern: u32, jitter: Vec2, buf: &mut Mic
             let k = (j * res + i) as usize;
             let sq = multi_jittered(i, j, res, pattern, jitter);
             let u = square_to_polar_params(sq);
-            match q.material.lobe_sample(&q.ctx, q.lobe, q.wo, u) {
-                Some((wi, w, _)) if w.is_finite() && q.frame.to_world(wi).dot(q.ng) > 0.0 => {
-                    buf.dir[k] = q.frame.to_world(wi);
+            let sample = q.material.lobe_sample(&q.ctx, q.lobe, q.wo, u);
+            match sample.map(|(wi, w, _)| (q.frame.to_world(wi), w)) {
+                Some((dir, w)) if w.is_finite() && dir.dot(q.ng) > 0.0 => {
+                    buf.dir[k] = dir;
                     buf.weight[k] = w;
                 }
                 _ => {
