@@ -140,8 +140,8 @@ pub struct Node {
     pub front: [f32; 3],
     /// Flat nodes (`cone_cos ≥ FLAT_CONE_COS`): half-thickness of the leaf centres along `axis`
     /// (0 for a leaf; −0 for a leaf whose disc lies inside its triangle,
-    /// [`Node::inside_its_triangle`]). Other nodes: the radius of a disc of the area the node shows (its surface
-    /// area times [`cover_fraction`]), which splatting uses as the node's coverage.
+    /// [`Node::inside_its_triangle`]). Other nodes: the radius of a disc of the area the node
+    /// shows (its surface area times [`cover_fraction`]), which splatting uses as its coverage.
     pub slab: f32,
     /// Outgoing radiance seen from the `−axis` side.
     pub back: [f32; 3],

@@ -236,18 +236,26 @@ fn edge_lines([a, b, c]: [Vec3; 3], n: Vec3, p: Vec3) -> [(Vec3, f32); 3] {
     })
 }
 
-/// The edge that clips a disc at `p` with `radius` in triangle `tri` (unit normal `n`): its
-/// nearest feature edge closer than the radius, by index.
-fn clip_edge(tri: [Vec3; 3], n: Vec3, features: [bool; 3], p: Vec3, radius: f32) -> Option<usize> {
+/// The clip of a disc at `p` with `radius` in triangle `tri` (unit normal `n`), and whether the
+/// disc, once clipped, lies in its triangle. The clip is the nearest feature edge closer than the
+/// radius, as an in-plane direction across the edge and the distance to it; the disc lies inside
+/// when every other edge is at least a radius away.
+pub fn disc_clip_and_inside(
+    tri: [Vec3; 3],
+    n: Vec3,
+    features: [bool; 3],
+    p: Vec3,
+    radius: f32,
+) -> (Option<(Vec3, f32)>, bool) {
     let lines = edge_lines(tri, n, p);
-    (0..3)
+    let clip = (0..3)
         .filter(|&k| features[k] && lines[k].1 < radius)
-        .min_by(|&i, &j| lines[i].1.total_cmp(&lines[j].1))
+        .min_by(|&i, &j| lines[i].1.total_cmp(&lines[j].1));
+    let inside = (0..3).all(|k| lines[k].1 >= radius || clip == Some(k));
+    (clip.map(|k| lines[k]), inside)
 }
 
-/// The clip of a disc at `p` with `radius` in triangle `tri` (unit normal `n`): its nearest
-/// feature edge closer than the radius, as an in-plane direction across the edge and the
-/// distance to it.
+/// The clip alone ([`disc_clip_and_inside`]).
 pub fn disc_clip(
     tri: [Vec3; 3],
     n: Vec3,
@@ -255,15 +263,7 @@ pub fn disc_clip(
     p: Vec3,
     radius: f32,
 ) -> Option<(Vec3, f32)> {
-    clip_edge(tri, n, features, p, radius).map(|k| edge_lines(tri, n, p)[k])
-}
-
-/// Whether that disc lies in its triangle once its clip cuts it: every edge but the clip's is at
-/// least a radius away.
-pub fn disc_inside(tri: [Vec3; 3], n: Vec3, features: [bool; 3], p: Vec3, radius: f32) -> bool {
-    let clip = clip_edge(tri, n, features, p, radius);
-    let lines = edge_lines(tri, n, p);
-    (0..3).all(|k| lines[k].1 >= radius || clip == Some(k))
+    disc_clip_and_inside(tri, n, features, p, radius).0
 }
 
 /// Generates the discs. Sequential by construction: best-candidate selection depends on the
@@ -319,6 +319,8 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
             let ng = scene.tri_normal(t);
             let n = if ng.dot(ns) >= 0.0 { ng } else { -ng };
             let uv = scene.tri_uv(t, bc.x, bc.y);
+            let (clip, inside) =
+                disc_clip_and_inside([a, b, c], ng, features[t as usize], p, radius);
             let id = pts.len() as u32;
             // As the integrators' `passes_through` does, stochastically for partial opacity.
             kept.push(match material {
@@ -335,8 +337,8 @@ pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
                 area: area_per_point,
                 tri: t,
                 uv,
-                clip: disc_clip([a, b, c], ng, features[t as usize], p, radius),
-                inside: disc_inside([a, b, c], ng, features[t as usize], p, radius),
+                clip,
+                inside,
             });
             grid.insert(p, id);
         }
