@@ -255,17 +255,6 @@ pub fn disc_clip_and_inside(
     (clip.map(|k| lines[k]), inside)
 }
 
-/// The clip alone ([`disc_clip_and_inside`]).
-pub fn disc_clip(
-    tri: [Vec3; 3],
-    n: Vec3,
-    features: [bool; 3],
-    p: Vec3,
-    radius: f32,
-) -> Option<(Vec3, f32)> {
-    disc_clip_and_inside(tri, n, features, p, radius).0
-}
-
 /// Generates the discs. Sequential by construction: best-candidate selection depends on the
 /// order of placement, and a fixed order keeps the result identical whatever the thread count.
 pub fn generate(scene: &Scene, params: &PointParams) -> Vec<SurfacePoint> {
@@ -540,10 +529,16 @@ mod tests {
         // A disc 0.1 from the crease, radius 0.3: cut off beyond the crease, not before it.
         let n = s.tri_normal(0);
         let p = v(0.9, 0.0, 0.5);
-        let (m, d) = disc_clip(s.tri_vertices(0), n, f[0], p, 0.3).expect("clipped");
+        let (m, d) = disc_clip_and_inside(s.tri_vertices(0), n, f[0], p, 0.3)
+            .0
+            .expect("clipped");
         assert!((m - v(1., 0., 0.)).length() < 1e-5, "{m}");
         assert!((d - 0.1).abs() < 1e-5);
-        assert!(disc_clip(s.tri_vertices(0), n, f[0], v(0.5, 0.0, 0.5), 0.3).is_none());
+        assert!(
+            disc_clip_and_inside(s.tri_vertices(0), n, f[0], v(0.5, 0.0, 0.5), 0.3)
+                .0
+                .is_none()
+        );
         // Generated points carry their clips, and every clip line of a floor disc meets the floor.
         let pts = generate(
             &s,
